@@ -1,0 +1,1 @@
+"""LaserSAM: LiDAR change detection through virtual camera views (no mujoco, no ompl)."""

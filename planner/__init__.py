@@ -1,0 +1,1 @@
+"""Corridor-constrained sampling planner, obstacle memory and path tracker (no mujoco)."""

@@ -1,0 +1,1 @@
+"""Simulator: MuJoCo world, vehicle, LiDAR, teach/repeat episodes, gymnasium env, CLI."""

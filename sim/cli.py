@@ -1,0 +1,71 @@
+"""The ``lasersam`` command line: one sub-command per job, each in ``sim/commands/<name>.py``.
+
+Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and is imported
+only when its command runs, so ``--help`` stays fast. Bad input (a :class:`~sim.config.ScenarioError`
+or :class:`UsageError`) prints one line and exits with status 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# command -> (module, one-line help). Order is the order shown by --help.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("sim.commands.run", "run a scenario's teach and repeat closed loop (default job)"),
+    "check": ("sim.commands.check", "validate scenario files"),
+    "teach": ("sim.commands.teach", "drive a scenario's route once and save the teach record"),
+    "eval": ("sim.commands.eval", "open-loop Table I evaluation of the change detectors"),
+    "sweep": ("sim.commands.sweep", "many seeded episodes in parallel, with an aggregate"),
+    "bench": ("sim.commands.bench", "speed benchmarks: lidar, perception, planner, env"),
+}
+
+
+class UsageError(Exception):
+    """Bad user input that is not a scenario file problem (a flag, a path). Exit code 2."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Build the top-level parser; each command adds its own arguments lazily."""
+    parser = argparse.ArgumentParser(
+        prog="lasersam",
+        description=(
+            "LaserSAM testbed: simulated teach-and-repeat with LiDAR change detection.\n"
+            "Run 'lasersam run' for the default closed-loop scenario."
+        ),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        # Arguments are needed for parsing, so the module is imported for the chosen command only.
+        if len(sys.argv) > 1 and sys.argv[1] == name:
+            importlib.import_module(module).add_arguments(p)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``lasersam`` console script."""
+    from sim.config import ScenarioError
+
+    if argv is not None:
+        sys.argv = [sys.argv[0], *argv]
+    parser = build_parser()
+    args = parser.parse_args(sys.argv[1:])
+    if args.command is None:
+        parser.print_help()
+        return 0
+    try:
+        return int(importlib.import_module(args._module).run(args) or 0)
+    except (ScenarioError, UsageError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

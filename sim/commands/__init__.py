@@ -1,0 +1,1 @@
+"""Sub-commands of the ``lasersam`` CLI (see :mod:`sim.cli`)."""
