@@ -1,0 +1,203 @@
+"""Path tracker: wheel-level (v, omega) commands that follow a planned path.
+
+Control law (documented choice: a Frenet-frame path-following law, not pure pursuit, so that
+curves are followed without the corner cutting of a lookahead point). In the path's
+curvilinear frame let ``q`` be the lateral error [m] (left positive), ``e`` the heading error
+``yaw - heading(p)`` [rad] and ``kappa`` the path curvature [1/m]. Samson's unicycle law
+
+    omega = v kappa cos(e) / (1 - kappa q) - k_q v q sinc(e) - k_e max(v, v_turn) e
+
+makes ``q`` and ``e`` decay (exponentially for constant ``v``) while the curvature feedforward
+removes the steady-state error on curves.
+
+Skid-steer yaw slip: a skid-steer realises only a fraction ``r`` of the commanded yaw rate
+(~0.3-0.4 in the MuJoCo Warthog). The pose feedback above already corrects any slip; when the
+caller passes the time stamp ``t`` the tracker also estimates ``r`` online (measured yaw rate /
+commanded yaw rate, low-pass filtered, only while turning) and divides its yaw-rate command by
+it, so the curvature feedforward is realised too. ``yaw_rate_ratio`` sets the initial value
+(1.0 = a kinematic unicycle).
+
+Speed: the target speed, capped by ``max_omega_share * max_omega / |kappa|`` ahead, by the
+lateral acceleration limit, and by a braking profile ``sqrt(2 a (d - tol))`` to the end of the
+path, so the robot stops at the path end (e.g. a stop point before an obstacle).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from planner.curvilinear import CurvilinearFrame
+from planner.errors import PlannerInputError
+
+
+def _wrap(a: float) -> float:
+    """Wrap an angle to [-pi, pi)."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
+
+
+class PathTracker:
+    """Follow a path with a unicycle / skid-steer vehicle.
+
+    Args:
+        path_xy: ``(N, 2)`` float, map frame [m], N >= 2 distinct points.
+        target_speed: cruise speed [m/s].
+        max_speed: hard limit on ``|v|`` [m/s].
+        max_omega: hard limit on ``|omega|`` [rad/s].
+        k_lateral: lateral error gain ``k_q`` [1/m^2].
+        k_heading: heading error gain ``k_e`` [1/m].
+        max_accel: braking deceleration used for the stop profile [m/s^2].
+        max_lat_accel: lateral acceleration limit for slowing in curves [m/s^2].
+        max_omega_share: share of ``max_omega`` the curvature feedforward may use, the rest
+            is kept for feedback.
+        preview_m: distance ahead [m] over which the curvature limits the speed.
+        stop_tol_m: the robot stops this far before the path end [m].
+        yaw_rate_ratio: initial realised / commanded yaw rate ratio (1 = no slip).
+        adapt_slip: estimate the ratio online when ``command`` receives ``t``.
+        v_turn: speed floor [m/s] in the heading term so that the robot can turn when slow.
+    """
+
+    def __init__(
+        self,
+        path_xy: np.ndarray,
+        target_speed: float = 1.0,
+        max_speed: float = 1.5,
+        max_omega: float = 0.85,
+        k_lateral: float = 1.0,
+        k_heading: float = 1.8,
+        max_accel: float = 0.5,
+        max_lat_accel: float = 0.5,
+        max_omega_share: float = 0.7,
+        preview_m: float = 2.0,
+        stop_tol_m: float = 0.05,
+        yaw_rate_ratio: float = 1.0,
+        adapt_slip: bool = True,
+        v_turn: float = 0.3,
+    ) -> None:
+        for name, val in (
+            ("target_speed", target_speed),
+            ("max_speed", max_speed),
+            ("max_omega", max_omega),
+            ("max_accel", max_accel),
+            ("max_lat_accel", max_lat_accel),
+        ):
+            if not (math.isfinite(val) and val > 0):
+                raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
+        if not 0.05 <= yaw_rate_ratio <= 1.5:
+            raise PlannerInputError(f"yaw_rate_ratio must be in [0.05, 1.5], got {yaw_rate_ratio}")
+        self.target_speed = float(target_speed)
+        self.max_speed = float(max_speed)
+        self.max_omega = float(max_omega)
+        self.k_lateral = float(k_lateral)
+        self.k_heading = float(k_heading)
+        self.max_accel = float(max_accel)
+        self.max_lat_accel = float(max_lat_accel)
+        self.max_omega_share = float(max_omega_share)
+        self.preview_m = float(preview_m)
+        self.stop_tol_m = float(stop_tol_m)
+        self.adapt_slip = bool(adapt_slip)
+        self.v_turn = float(v_turn)
+        self.yaw_rate_ratio = float(yaw_rate_ratio)
+        self._last: tuple[float, float, float] | None = None  # (t, yaw, omega_commanded)
+        self.lateral_error: float = 0.0  # [m] last q
+        self.heading_error: float = 0.0  # [rad] last e
+        self.set_path(path_xy)
+
+    # -- path -------------------------------------------------------------------------------
+    def set_path(self, path_xy: np.ndarray) -> None:
+        """Replace the path (``(N, 2)`` map frame [m]); progress is re-found on the next command."""
+        self.frame = CurvilinearFrame(path_xy)
+        self.path_xy: np.ndarray = self.frame.points
+        self.progress_s: float = 0.0  # [m] arc length of the robot's projection
+        self._have_progress = False
+
+    def at_goal(self, x: float, y: float, tol: float = 1.0) -> bool:
+        """True if (x, y) [m, map frame] is within ``tol`` [m] of the path's last point."""
+        end = self.path_xy[-1]
+        return bool(math.hypot(x - end[0], y - end[1]) <= tol)
+
+    @property
+    def remaining_m(self) -> float:
+        """Arc length [m] left to the path end from the robot's last projection."""
+        return max(self.frame.length - self.progress_s, 0.0)
+
+    # -- control ----------------------------------------------------------------------------
+    def command(
+        self, x: float, y: float, yaw: float, v_measured: float, t: float | None = None
+    ) -> tuple[float, float]:
+        """One control step.
+
+        Args:
+            x: robot position x, map frame [m].
+            y: robot position y, map frame [m].
+            yaw: robot heading, map frame [rad].
+            v_measured: measured forward speed [m/s] (used for the curvature terms).
+            t: time stamp [s]; optional, enables the online yaw-slip estimate.
+
+        Returns:
+            ``(v, omega)``: forward speed [m/s] and yaw rate [rad/s] commands, within
+            ``max_speed`` and ``max_omega``; ``(0, 0)`` once the path end is reached.
+        """
+        vals = (x, y, yaw, v_measured)
+        if not all(math.isfinite(float(a)) for a in vals):
+            raise PlannerInputError(f"robot state must be finite, got {vals}")
+        hint = self.progress_s if self._have_progress else None
+        p, q = self.frame.to_pq(np.array([[x, y]]), p_hint=hint, search_back_m=2.0,
+                                search_ahead_m=5.0)[0]
+        self.progress_s = float(min(max(p, 0.0), self.frame.length))
+        self._have_progress = True
+        self._update_slip(yaw, t)
+
+        e = _wrap(yaw - float(self.frame.heading_at(p)))
+        self.lateral_error, self.heading_error = float(q), e
+        remaining = self.frame.length - p
+        if remaining <= self.stop_tol_m:
+            self._last = (t, yaw, 0.0) if t is not None else None
+            return 0.0, 0.0
+
+        # speed: target, curvature ahead, braking to the path end, heading alignment
+        ks = self.frame.curvature_at(np.linspace(p, p + self.preview_m, 9))
+        kmax = float(np.max(np.abs(ks)))
+        v = min(self.target_speed, self.max_speed)
+        if kmax > 1e-6:
+            v = min(v, self.max_omega_share * self.max_omega / kmax,
+                    math.sqrt(self.max_lat_accel / kmax))
+        v = min(v, math.sqrt(2.0 * self.max_accel * max(remaining - self.stop_tol_m, 0.0)))
+        v *= max(math.cos(e), 0.0) ** 2  # turn towards the path first when badly misaligned
+        v_fb = max(abs(v_measured), 0.5 * v)
+
+        kappa = float(self.frame.curvature_at(p))
+        denom = max(1.0 - kappa * q, 0.2)
+        sinc = math.sin(e) / e if abs(e) > 1e-6 else 1.0
+        omega = (
+            v_fb * kappa * math.cos(e) / denom
+            - self.k_lateral * v_fb * q * sinc
+            - self.k_heading * max(v_fb, self.v_turn) * e
+        )
+        omega /= self.yaw_rate_ratio
+        if abs(omega) > self.max_omega:
+            # keep the commanded curvature by slowing down, then clip
+            if abs(v) > 1e-9:
+                v *= max(self.max_omega / abs(omega), 0.3)
+            omega = math.copysign(self.max_omega, omega)
+        v = float(np.clip(v, -self.max_speed, self.max_speed))
+        if t is not None:
+            self._last = (float(t), float(yaw), float(omega))
+        return v, float(omega)
+
+    def _update_slip(self, yaw: float, t: float | None) -> None:
+        """Low-pass estimate of realised / commanded yaw rate from consecutive calls."""
+        if t is None or not self.adapt_slip:
+            self._last = None
+            return
+        if self._last is None:
+            return
+        t0, yaw0, om0 = self._last
+        dt = float(t) - t0
+        if dt <= 1e-4 or dt > 1.0 or abs(om0) < 0.15:
+            return  # too short, a gap, or not turning enough to tell
+        measured = _wrap(yaw - yaw0) / dt
+        ratio = measured / om0
+        if 0.05 <= ratio <= 1.5:
+            self.yaw_rate_ratio += 0.2 * (ratio - self.yaw_rate_ratio)
