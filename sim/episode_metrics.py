@@ -1,0 +1,327 @@
+"""Closed-loop metrics of one repeat episode, accumulated step by step.
+
+Definitions (all distances in metres, world frame; p/q in the teach path's curvilinear frame):
+
+- collisions: contact onsets between a vehicle geom and any non-ground geom (a change or a
+  static object); a contact held over many steps counts once.
+- changes: a change is *passed* once the robot's arc length exceeds the change's arc length by
+  ``pass_margin_m``; *avoided* = passed with no contact with it at any time.
+- min_clearance_m: smallest distance between the vehicle footprint (oriented rectangle) and any
+  change, each change taken as a disc of its instance radius (negative = overlap).
+- max_lateral_deviation_m: max |q| over the episode.
+- false_evasions: maximal intervals with |q| > ``evasion_q_m`` during which no change came within
+  ``evasion_near_m`` of the vehicle centre.
+- stops: intervals of speed < ``stop_speed_mps`` lasting >= ``stop_min_s`` after the robot first
+  moved, except a final stop at the goal.
+- perception: TP/FP/FN pooled over frames (point-wise, live points in the camera view), and the
+  same restricted to the corridor (|q| <= half-width, within the planning horizon ahead).
+- timing_ms: medians of wall-clock stage times (excluded from determinism checks).
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from dataclasses import dataclass, field
+
+import numpy as np
+
+WALL_TIME_KEYS: tuple[str, ...] = ("timing_ms", "realtime_factor", "wall_time_s")
+
+
+@dataclass
+class Counts:
+    """Pooled point-wise confusion counts."""
+
+    tp: int = 0
+    fp: int = 0
+    fn: int = 0
+
+    def add(self, pred: np.ndarray, truth: np.ndarray) -> None:
+        """Add one frame: ``pred``, ``truth`` (N,) bool over the same points."""
+        self.tp += int(np.count_nonzero(pred & truth))
+        self.fp += int(np.count_nonzero(pred & ~truth))
+        self.fn += int(np.count_nonzero(~pred & truth))
+
+    def summary(self) -> dict[str, float | int | None]:
+        """IoU, precision, recall (None when undefined: nothing predicted / nothing true)."""
+        union = self.tp + self.fp + self.fn
+        return {
+            "iou": self.tp / union if union else None,
+            "precision": self.tp / (self.tp + self.fp) if self.tp + self.fp else None,
+            "recall": self.tp / (self.tp + self.fn) if self.tp + self.fn else None,
+            "tp": self.tp,
+            "fp": self.fp,
+            "fn": self.fn,
+        }
+
+
+def footprint_clearance(
+    pose2d: tuple[float, float, float],
+    length_m: float,
+    width_m: float,
+    centers_xy: np.ndarray,
+    radii_m: np.ndarray,
+) -> np.ndarray:
+    """Distance from an oriented rectangle to discs.
+
+    Args:
+        pose2d: rectangle centre and heading (x, y, yaw) [m, m, rad].
+        length_m: rectangle size along the heading [m].
+        width_m: rectangle size across the heading [m].
+        centers_xy: (C, 2) disc centres, world frame [m].
+        radii_m: (C,) disc radii [m].
+
+    Returns:
+        (C,) float64 clearance [m]; negative when a disc overlaps the rectangle.
+    """
+    x, y, yaw = pose2d
+    c, s = np.cos(yaw), np.sin(yaw)
+    d = np.asarray(centers_xy, dtype=np.float64).reshape(-1, 2) - (x, y)
+    local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    half = np.array([length_m / 2, width_m / 2])
+    outside = np.maximum(np.abs(local) - half, 0.0)
+    dist_out = np.linalg.norm(outside, axis=1)
+    inside = np.minimum(np.max(np.abs(local) - half, axis=1), 0.0)  # <= 0 inside
+    return dist_out + inside - np.asarray(radii_m, dtype=np.float64)
+
+
+@dataclass
+class _Interval:
+    active: bool = False
+    start: float = 0.0
+    near: bool = False
+
+
+@dataclass
+class EpisodeMetrics:
+    """Accumulator of one episode's closed-loop metrics (see module docstring)."""
+
+    scenario: str
+    seed: int
+    change_ids: list[int]
+    change_radii: np.ndarray
+    vehicle_length_m: float = 1.52
+    vehicle_width_m: float = 1.38
+    pass_margin_m: float = 1.0
+    evasion_q_m: float = 0.5
+    evasion_near_m: float = 6.0
+    stop_speed_mps: float = 0.05
+    stop_min_s: float = 1.0
+    collisions: int = 0
+    collided_with: set[int] = field(default_factory=set)
+    passed: set[int] = field(default_factory=set)
+    min_clearance_m: float = float("inf")
+    max_lateral_deviation_m: float = 0.0
+    false_evasions: int = 0
+    evasions: int = 0
+    stops: int = 0
+    frames: int = 0
+    perception_frames: int = 0
+    sim_time_s: float = 0.0
+    reached_goal: bool = False
+    localization_fallbacks: int = 0
+    max_localization_error_m: float = 0.0
+    loc_errors: list[float] = field(default_factory=list)
+    timings: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
+    counts: Counts = field(default_factory=Counts)
+    corridor_counts: Counts = field(default_factory=Counts)
+    plan_status_counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
+    _contacts: set[int] = field(default_factory=set)
+    _evasion: _Interval = field(default_factory=_Interval)
+    _stop: _Interval = field(default_factory=_Interval)
+    _moved: bool = False
+
+    def record_step(
+        self,
+        t: float,
+        pose2d: tuple[float, float, float],
+        p: float,
+        q: float,
+        speed: float,
+        contact_instances: set[int],
+        change_xy: np.ndarray,
+        change_p: np.ndarray,
+    ) -> bool:
+        """Record one physics-level sample (at the tracker or LiDAR rate).
+
+        Args:
+            t: sim time [s].
+            pose2d: true vehicle pose (x, y, yaw) [m, m, rad].
+            p: arc length of the vehicle on the teach path [m].
+            q: lateral offset of the vehicle, left positive [m].
+            speed: forward speed [m/s].
+            contact_instances: instance ids touching the vehicle now.
+            change_xy: (C, 2) current change positions, world frame [m].
+            change_p: (C,) their arc lengths [m].
+
+        Returns:
+            True when a new collision started at this sample.
+        """
+        self.sim_time_s = t
+        new = contact_instances - self._contacts
+        self.collisions += len(new)
+        self._contacts = set(contact_instances)
+        self.collided_with |= contact_instances
+        self.max_lateral_deviation_m = max(self.max_lateral_deviation_m, abs(q))
+        if len(self.change_ids):
+            clear = footprint_clearance(
+                pose2d, self.vehicle_length_m, self.vehicle_width_m, change_xy, self.change_radii
+            )
+            self.min_clearance_m = min(self.min_clearance_m, float(clear.min()))
+            for cid, cp in zip(self.change_ids, change_p, strict=True):
+                if p > cp + self.pass_margin_m:
+                    self.passed.add(cid)
+            near = bool(
+                np.any(np.linalg.norm(change_xy - np.asarray(pose2d[:2]), axis=1)
+                       < self.evasion_near_m)
+            )
+        else:
+            near = False
+        self._update_evasion(abs(q) > self.evasion_q_m, near)
+        self._update_stop(t, speed)
+        return bool(new)
+
+    def _update_evasion(self, deviating: bool, near: bool) -> None:
+        ev = self._evasion
+        if deviating and not ev.active:
+            ev.active, ev.near = True, near
+            self.evasions += 1
+        elif deviating:
+            ev.near |= near
+        elif ev.active:
+            ev.active = False
+            if not ev.near:
+                self.false_evasions += 1
+
+    def _update_stop(self, t: float, speed: float) -> None:
+        st = self._stop
+        if abs(speed) > 3 * self.stop_speed_mps:
+            self._moved = True
+        if not self._moved:
+            return
+        if abs(speed) < self.stop_speed_mps:
+            if not st.active:
+                st.active, st.start, st.near = True, t, False
+            elif not st.near and t - st.start >= self.stop_min_s:
+                st.near = True  # counted once per interval
+                self.stops += 1
+        else:
+            st.active = False
+
+    def stopped_for(self, t: float) -> float:
+        """Seconds the vehicle has been standing still at time ``t`` (0 when moving)."""
+        return t - self._stop.start if self._stop.active else 0.0
+
+    def record_perception(
+        self, pred: np.ndarray, truth: np.ndarray, in_view: np.ndarray, in_corridor: np.ndarray
+    ) -> None:
+        """Pool one perception frame: (N,) bool arrays over the live scan points."""
+        self.perception_frames += 1
+        self.counts.add(pred[in_view], truth[in_view])
+        m = in_view & in_corridor
+        self.corridor_counts.add(pred[m], truth[m])
+
+    def record_timing(self, key: str, ms: float) -> None:
+        """Add a wall-clock stage time [ms]."""
+        self.timings[key].append(float(ms))
+
+    def record_localization(self, error_m: float, fallback: bool) -> None:
+        """Add a localization error (estimate vs truth, [m]) and whether ICP was rejected."""
+        self.loc_errors.append(float(error_m))
+        self.max_localization_error_m = max(self.max_localization_error_m, float(error_m))
+        self.localization_fallbacks += int(fallback)
+
+    def result(self, *, complete: bool, end_reason: str | None, wall_time_s: float) -> dict:
+        """The metrics dict written to ``metrics.json``."""
+        if self._evasion.active and not self._evasion.near:
+            false_ev = self.false_evasions + 1  # an open deviation with nothing near counts
+        else:
+            false_ev = self.false_evasions
+        avoided = len([c for c in self.change_ids if c in self.passed and c not in
+                       self.collided_with])
+        perception = {
+            "frames": self.perception_frames,
+            **{k: v for k, v in self.counts.summary().items()},
+            "corridor": self.corridor_counts.summary(),
+        }
+        timing = {
+            k: float(np.median(self.timings.get(k, [np.nan])))
+            for k in ("lidar", "localization", "perception", "planner", "physics", "step")
+        }
+        return {
+            "scenario": self.scenario,
+            "seed": self.seed,
+            "complete": complete,
+            "success": bool(self.reached_goal and self.collisions == 0),
+            "reached_goal": bool(self.reached_goal),
+            "end_reason": end_reason,
+            "collisions": self.collisions,
+            "changes": {"total": len(self.change_ids), "avoided": avoided,
+                        "passed": len(self.passed)},
+            "min_clearance_m": self.min_clearance_m if self.change_ids else None,
+            "max_lateral_deviation_m": self.max_lateral_deviation_m,
+            "false_evasions": false_ev,
+            "evasions": self.evasions,
+            "stops": self.stops,
+            "frames": self.frames,
+            "sim_time_s": self.sim_time_s,
+            "perception": perception,
+            "localization": {
+                "fallbacks": self.localization_fallbacks,
+                "max_error_m": self.max_localization_error_m,
+                "mean_error_m": float(np.mean(self.loc_errors)) if self.loc_errors else None,
+            },
+            "plan_status": dict(sorted(self.plan_status_counts.items())),
+            "timing_ms": timing,
+            "wall_time_s": wall_time_s,
+            "realtime_factor": self.sim_time_s / wall_time_s if wall_time_s > 0 else None,
+        }
+
+
+def strip_wall_time(metrics: dict) -> dict:
+    """Copy of a metrics dict without the wall-clock fields (for determinism comparisons)."""
+    return {k: v for k, v in metrics.items() if k not in WALL_TIME_KEYS}
+
+
+def check_criteria(metrics: dict, criteria: object) -> list[str]:
+    """Compare metrics with a scenario's ``[criteria]`` (a ``CriteriaConfig``).
+
+    Returns one human-readable line per failed criterion (empty list = pass).
+    """
+    c = criteria
+    fails: list[str] = []
+    reached = c.reached_goal if c.reached_goal is not None else c.success
+    if c.success and not metrics["success"]:
+        fails.append(f"success expected, got end_reason={metrics['end_reason']!r}, "
+                     f"collisions={metrics['collisions']}")
+    if reached and not metrics["reached_goal"]:
+        fails.append(f"goal not reached (end_reason={metrics['end_reason']!r})")
+    if not reached and metrics["reached_goal"]:
+        fails.append("goal reached but the scenario expects the robot not to reach it")
+    if metrics["collisions"] > c.max_collisions:
+        fails.append(f"collisions {metrics['collisions']} > {c.max_collisions}")
+    ch = metrics["changes"]
+    need = ch["total"] if c.min_changes_avoided == "all" else c.min_changes_avoided
+    if ch["avoided"] < need:
+        fails.append(f"changes avoided {ch['avoided']} < {need} (of {ch['total']})")
+    iou = metrics["perception"]["iou"]
+    if c.min_perception_iou > 0 and (iou is None or iou < c.min_perception_iou):
+        fails.append(f"perception IoU {iou} < {c.min_perception_iou}")
+    rec = metrics["perception"]["recall"]
+    if c.min_perception_recall > 0 and (rec is None or rec < c.min_perception_recall):
+        fails.append(f"perception recall {rec} < {c.min_perception_recall}")
+    if metrics["false_evasions"] > c.max_false_evasions:
+        fails.append(f"false evasions {metrics['false_evasions']} > {c.max_false_evasions}")
+    if metrics["max_lateral_deviation_m"] > c.max_lateral_deviation_m:
+        fails.append(f"max lateral deviation {metrics['max_lateral_deviation_m']:.2f} m > "
+                     f"{c.max_lateral_deviation_m} m")
+    if metrics["stops"] < c.min_stops:
+        fails.append(f"stops {metrics['stops']} < {c.min_stops}")
+    if c.end_reason is not None and metrics["end_reason"] != c.end_reason:
+        fails.append(f"end_reason {metrics['end_reason']!r} != {c.end_reason!r}")
+    for key in ("max_perception_fp_points",):
+        limit = getattr(c, key, None)
+        if limit is not None and metrics["perception"]["fp"] > limit:
+            fails.append(f"perception false-positive points {metrics['perception']['fp']} > "
+                         f"{limit}")
+    return fails
