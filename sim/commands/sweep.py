@@ -1,0 +1,75 @@
+"""``lasersam sweep SCENARIO... --seeds A:B --workers N``: seeded episodes in parallel.
+
+Results go to ``<out>/episodes/<scenario>/seed_<n>.json`` as each episode finishes; a rerun with
+the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). The
+aggregate (success rate, changes avoided, collisions, perception IoU, each with a 95%
+interval) is written to ``<out>/aggregate.json`` and printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sim.sweep import DEFAULT_EPISODE_FN, SweepError, format_aggregate, parse_seeds, run_sweep
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add this command's arguments."""
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    p.add_argument("--seeds", required=True, help="A:B runs seeds A..B-1; also N or a list 1,4,9")
+    p.add_argument("--workers", type=int, default=1, help="episodes run at once (default 1)")
+    p.add_argument("--out", default="sweep_out", help="output folder (default sweep_out)")
+    p.add_argument("--backend", choices=("process", "ray"), default="process")
+    p.add_argument("--ray-address", default=None, help="Ray cluster address (default: local)")
+    p.add_argument("--cache-dir", default=None, help="teach cache folder (default: runner's)")
+    p.add_argument(
+        "--keep-runs",
+        action="store_true",
+        help="also keep each episode's run folder (frames.jsonl, metrics.json) under OUT/runs",
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--episode-fn",
+        default=DEFAULT_EPISODE_FN,
+        help=argparse.SUPPRESS,  # 'module:function' with run_episode's signature (tests, tools)
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the sweep; exit 0 if every episode has a result, 1 if some failed, 130 on Ctrl-C."""
+    from sim.cli import UsageError
+
+    try:
+        seeds = parse_seeds(args.seeds)
+        outcome = run_sweep(
+            args.scenarios,
+            seeds,
+            args.out,
+            workers=args.workers,
+            backend=args.backend,
+            ray_address=args.ray_address,
+            episode_fn=args.episode_fn,
+            cache_dir=args.cache_dir,
+            runs_dir=f"{args.out}/runs" if args.keep_runs else None,
+            progress=not args.no_progress,
+            prefetch_teach=args.episode_fn == DEFAULT_EPISODE_FN,
+        )
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    except KeyboardInterrupt:
+        print(
+            f"interrupted: finished episodes are saved under {args.out}/episodes; "
+            "rerun the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+    print(format_aggregate(outcome.aggregate))
+    print(
+        f"ran {len(outcome.ran)}, skipped {len(outcome.skipped)} already done, "
+        f"failed {len(outcome.failed)} in {outcome.wall_s:.1f} s; "
+        f"aggregate: {args.out}/aggregate.json"
+    )
+    for job, err in outcome.failed:
+        print(f"failed: {job.scenario_name} seed {job.seed}: {err}", file=sys.stderr)
+    return 1 if outcome.failed else 0
