@@ -249,6 +249,8 @@ class RepeatConfig(Section):
     tracker_hz: PositiveFloat = 20.0
     perception_latency_s: float | Literal["measured"] = 0.0
     goal_tolerance_m: PositiveFloat = 1.0
+    # Repeat-only lighting (None: as world.time_of_day); the teach keeps world.time_of_day.
+    time_of_day: Literal["day", "night"] | None = None
 
 
 class CriteriaConfig(Section):
