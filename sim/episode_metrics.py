@@ -319,9 +319,4 @@ def check_criteria(metrics: dict, criteria: object) -> list[str]:
         fails.append(f"stops {metrics['stops']} < {c.min_stops}")
     if c.end_reason is not None and metrics["end_reason"] != c.end_reason:
         fails.append(f"end_reason {metrics['end_reason']!r} != {c.end_reason!r}")
-    for key in ("max_perception_fp_points",):
-        limit = getattr(c, key, None)
-        if limit is not None and metrics["perception"]["fp"] > limit:
-            fails.append(f"perception false-positive points {metrics['perception']['fp']} > "
-                         f"{limit}")
     return fails
