@@ -143,8 +143,9 @@ class PathTracker:
         if not all(math.isfinite(float(a)) for a in vals):
             raise PlannerInputError(f"robot state must be finite, got {vals}")
         hint = self.progress_s if self._have_progress else None
-        p, q = self.frame.to_pq(np.array([[x, y]]), p_hint=hint, search_back_m=2.0,
-                                search_ahead_m=5.0)[0]
+        p, q = self.frame.to_pq(
+            np.array([[x, y]]), p_hint=hint, search_back_m=2.0, search_ahead_m=5.0
+        )[0]
         self.progress_s = float(min(max(p, 0.0), self.frame.length))
         self._have_progress = True
         self._update_slip(yaw, t)
@@ -161,8 +162,11 @@ class PathTracker:
         kmax = float(np.max(np.abs(ks)))
         v = min(self.target_speed, self.max_speed)
         if kmax > 1e-6:
-            v = min(v, self.max_omega_share * self.max_omega / kmax,
-                    math.sqrt(self.max_lat_accel / kmax))
+            v = min(
+                v,
+                self.max_omega_share * self.max_omega / kmax,
+                math.sqrt(self.max_lat_accel / kmax),
+            )
         v = min(v, math.sqrt(2.0 * self.max_accel * max(remaining - self.stop_tol_m, 0.0)))
         v *= max(math.cos(e), 0.0) ** 2  # turn towards the path first when badly misaligned
         v_fb = max(abs(v_measured), 0.5 * v)

@@ -1,0 +1,166 @@
+"""Collision model: the vehicle footprint, obstacle inflation and a (p, q) clearance grid.
+
+The footprint is the Warthog's 1.52 x 1.38 m rectangle. The planner state is a point (p, q)
+without heading, so the rectangle is covered by its circumscribed disc (radius
+``hypot(L, W) / 2`` = 1.03 m) plus a safety margin: any heading is then safe. The corridor bound
+``|q| <= q_max`` applies to the vehicle's reference point (its centre), as in vtr3's CBIT.
+
+:class:`ClearanceGrid` samples the planning window on a regular (p, q) lattice, maps every node
+to the map frame with the curvilinear frame and stores its Euclidean (map-frame) distance to
+the nearest obstacle point (a ``cKDTree`` query), so curves cause no distortion. A state is
+valid when the clearance of its nearest node exceeds the inflation radius: the OMPL validity
+checker is one array lookup. The same grid answers "is there any passage through the
+corridor?" with a connected-component labelling of its free nodes.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.spatial import cKDTree
+
+from planner.curvilinear import CurvilinearFrame
+
+WARTHOG_LENGTH_M = 1.52
+WARTHOG_WIDTH_M = 1.38
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Rectangular vehicle footprint [m] and safety margin [m]."""
+
+    length_m: float = WARTHOG_LENGTH_M
+    width_m: float = WARTHOG_WIDTH_M
+    margin_m: float = 0.2
+
+    @property
+    def radius_m(self) -> float:
+        """Circumscribed disc radius of the rectangle [m] (no margin)."""
+        return 0.5 * math.hypot(self.length_m, self.width_m)
+
+    @property
+    def inflation_m(self) -> float:
+        """Obstacle inflation radius [m]: circumscribed radius plus margin."""
+        return self.radius_m + self.margin_m
+
+
+class ClearanceGrid:
+    """Clearance of a (p, q) window of the corridor.
+
+    Args:
+        frame: curvilinear frame of the teach path.
+        p_lo: window start [m] (arc length).
+        p_hi: window end [m].
+        q_max: corridor half-width [m]; nodes span ``q`` in ``[-q_max, q_max]``.
+        obstacles_xy: ``(K, 2)`` float, map frame [m] (may be empty).
+        inflation_m: a node is free when its clearance exceeds this [m].
+        resolution_m: node spacing in p and q [m].
+
+    Attributes:
+        clearance: ``(n_p, n_q)`` float64 distance [m] to the nearest obstacle (capped).
+        free: ``(n_p, n_q)`` bool, ``clearance > inflation_m``.
+    """
+
+    def __init__(
+        self,
+        frame: CurvilinearFrame,
+        p_lo: float,
+        p_hi: float,
+        q_max: float,
+        obstacles_xy: np.ndarray,
+        inflation_m: float,
+        resolution_m: float = 0.1,
+    ) -> None:
+        self.p_lo = float(p_lo)
+        self.q_max = float(q_max)
+        self.res = float(resolution_m)
+        self.inv_res = 1.0 / self.res
+        self.n_p = max(int(math.ceil((p_hi - p_lo) / self.res)) + 1, 2)
+        self.n_q = int(round(2.0 * q_max / self.res)) + 1
+        self.p_hi = self.p_lo + (self.n_p - 1) * self.res
+        self.inflation_m = float(inflation_m)
+        ps = self.p_lo + self.res * np.arange(self.n_p)
+        qs = -self.q_max + self.res * np.arange(self.n_q)
+        self.ps, self.qs = ps, qs
+        cap = self.inflation_m + 2.0
+        obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
+        if obs.shape[0] == 0:
+            self.clearance = np.full((self.n_p, self.n_q), cap)
+        else:
+            pp, qq = np.meshgrid(ps, qs, indexing="ij")
+            xy = frame.to_xy(np.stack([pp.ravel(), qq.ravel()], axis=1))
+            # only obstacles near the window matter
+            lo = xy.min(axis=0) - cap
+            hi = xy.max(axis=0) + cap
+            near = np.all((obs >= lo) & (obs <= hi), axis=1)
+            obs = obs[near]
+            if obs.shape[0] == 0:
+                self.clearance = np.full((self.n_p, self.n_q), cap)
+            else:
+                d, _ = cKDTree(obs).query(xy, k=1, distance_upper_bound=cap)
+                self.clearance = np.minimum(d, cap).reshape(self.n_p, self.n_q)
+        self.free = self.clearance > self.inflation_m
+        self._free_list = self.free.tolist()  # nested lists: fastest scalar lookup from Python
+
+    # -- lookups ----------------------------------------------------------------------------
+    def node(self, p: float, q: float) -> tuple[int, int]:
+        """Nearest node index (i along p, j along q), clipped to the grid."""
+        i = min(max(int(round((p - self.p_lo) * self.inv_res)), 0), self.n_p - 1)
+        j = min(max(int(round((q + self.q_max) * self.inv_res)), 0), self.n_q - 1)
+        return i, j
+
+    def is_free(self, p: float, q: float) -> bool:
+        """True if (p, q) [m] is inside the corridor and its nearest node is free."""
+        if q > self.q_max or q < -self.q_max:
+            return False
+        i = int((p - self.p_lo) * self.inv_res + 0.5)
+        j = int((q + self.q_max) * self.inv_res + 0.5)
+        if i < 0 or i >= self.n_p:
+            return False
+        return self._free_list[i][j]
+
+    def polyline_free(self, pq: np.ndarray, step_m: float | None = None) -> bool:
+        """True if every point of the ``(L, 2)`` (p, q) polyline, sampled at ``step_m``, is free."""
+        pts = densify(np.asarray(pq, dtype=np.float64), step_m or 0.5 * self.res)
+        if np.any(np.abs(pts[:, 1]) > self.q_max + 1e-9):
+            return False
+        i = np.rint((pts[:, 0] - self.p_lo) * self.inv_res).astype(np.int64)
+        j = np.rint((pts[:, 1] + self.q_max) * self.inv_res).astype(np.int64)
+        if np.any(i < 0) or np.any(i >= self.n_p):
+            return False
+        return bool(np.all(self.free[i, np.clip(j, 0, self.n_q - 1)]))
+
+    def components(self) -> np.ndarray:
+        """``(n_p, n_q)`` int labels of 4-connected free regions (0 = occupied)."""
+        labels, _ = ndimage.label(self.free)
+        return labels
+
+
+def densify(pq: np.ndarray, step_m: float) -> np.ndarray:
+    """Resample an ``(L, 2)`` polyline so that consecutive points are at most ``step_m`` apart."""
+    if pq.shape[0] < 2:
+        return pq
+    seg = np.diff(pq, axis=0)
+    lens = np.linalg.norm(seg, axis=1)
+    n = np.maximum(np.ceil(lens / step_m).astype(np.int64), 1)
+    out = [pq[:1]]
+    for k in range(len(seg)):
+        t = (np.arange(1, n[k] + 1) / n[k])[:, None]
+        out.append(pq[k] + t * seg[k])
+    return np.concatenate(out, axis=0)
+
+
+def lateral_cost(pq: np.ndarray, alpha: float) -> float:
+    """Closed-form ``integral (1 + alpha q^2) ds`` [m] along an ``(L, 2)`` (p, q) polyline.
+
+    On a straight segment from (p0, q0) to (p1, q1) of length L, q is linear in the segment
+    parameter, so the integral is ``L (1 + alpha (q0^2 + q0 q1 + q1^2) / 3)``.
+    """
+    if pq.shape[0] < 2:
+        return 0.0
+    q0, q1 = pq[:-1, 1], pq[1:, 1]
+    seg_len = np.linalg.norm(np.diff(pq, axis=0), axis=1)
+    return float(np.sum(seg_len * (1.0 + alpha * (q0 * q0 + q0 * q1 + q1 * q1) / 3.0)))

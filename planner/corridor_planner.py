@@ -1,0 +1,448 @@
+"""Corridor-constrained sampling planner in curvilinear (p, q) coordinates (vtr3 CBIT style).
+
+One replan, in order (the cheap answers first, OMPL only when a detour is needed and exists):
+
+1. Project the robot onto the teach path; ``|q| > q_max + outside_tol_m`` raises
+   :class:`~planner.errors.OutsideCorridorError`, a smaller excess is clamped into the corridor.
+2. Build a :class:`~planner.collision.ClearanceGrid` over the window ``[p0, p0 + window_m]``.
+3. "free": if the smooth rejoin curve from the robot back to ``q = 0`` (then the teach path)
+   is collision-free, it is the plan.
+4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
+   (``scipy.ndimage.label``), no path exists inside the corridor. The plan is a straight stop
+   path to ``stop_p``, ``stop_buffer_m`` before the first blocked node ahead; no planning time.
+5. Reuse: the previous avoidance path, trimmed at the robot and extended along ``q = 0``, is
+   kept if it is still collision-free.
+6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable) plans from the robot to
+   the goal at the window's end on ``q = 0`` (or the reachable free ``q`` nearest to 0).
+
+Cost: ``integral (1 + alpha q^2) ds`` in (p, q), a Python ``OptimizationObjective`` whose
+``motionCost`` is the closed form per straight motion ``L (1 + alpha (q0^2 + q0 q1 + q1^2)/3)``
+(measured here: with the grid lookup validity checker a BIT* replan takes ~15-30 ms; a
+``stateCost``-integral objective was ~4x slower). The motion heuristic is the Euclidean length
+(admissible, since ``1 + alpha q^2 >= 1``).
+
+Determinism: OMPL's global seed is reset before each solve (``seed`` plus a solve counter),
+and the solve ends by a counted termination condition (``refine_iterations`` after the first
+exact solution, at most ``max_iterations``), not by wall time, so the same inputs give the
+same plan. ``time_budget_ms`` is only enforced when ``deterministic=False``.
+
+The raw OMPL path is smoothed by Chaikin corner cutting in (p, q), re-checked on the grid
+(falling back to fewer smoothing passes, then the raw path), mapped to the map frame and
+spliced into the teach path after the window.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+
+from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost
+from planner.curvilinear import CurvilinearFrame
+from planner.errors import OutsideCorridorError, PlannerInputError
+
+Status = Literal["free", "avoid", "blocked"]
+ALGORITHMS = ("bitstar", "rrtstar", "informed_rrtstar")
+
+
+@dataclass
+class PlanResult:
+    """Outcome of one replan.
+
+    Attributes:
+        status: ``"free"`` (teach path, or the rejoin onto it), ``"avoid"`` (detour) or
+            ``"blocked"`` (no passage inside the corridor: stop).
+        path_xy: ``(L, 2)`` float64, map frame [m]: the path to track, starting at the robot.
+            free/avoid: window path spliced into the rest of the teach path; blocked: a
+            straight path that ends at the stop point.
+        stop_p: arc length [m] on the teach path to stop at when blocked, else None.
+        solve_ms: wall time of this replan [ms].
+        cost: lateral cost ``integral (1 + alpha q^2) ds`` [m] of the window part of the path.
+        path_pq: ``(W, 2)`` (p, q) [m] of the window part.
+        reused: the previous avoidance path was kept.
+        planner_called: OMPL ran for this result.
+    """
+
+    status: Status
+    path_xy: np.ndarray
+    stop_p: float | None
+    solve_ms: float
+    cost: float
+    path_pq: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    reused: bool = False
+    planner_called: bool = False
+
+
+def _import_ompl() -> tuple[Any, Any, Any]:
+    """Import OMPL lazily, with an install hint."""
+    try:
+        from ompl import base as ob
+        from ompl import geometric as og
+        from ompl import util as ou
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError("the corridor planner needs OMPL: pip install ompl") from exc
+    return ob, og, ou
+
+
+def _make_objective_class(ob: Any) -> type:
+    """Build the lateral-cost objective class (needs the imported ``ompl.base``)."""
+
+    class LateralCostObjective(ob.OptimizationObjective):  # type: ignore[misc, name-defined]
+        """``integral (1 + alpha q^2) ds`` over straight motions in (p, q), closed form."""
+
+        def __init__(self, si: Any, alpha: float) -> None:
+            super().__init__(si)
+            self.alpha = alpha
+
+        def stateCost(self, s: Any) -> Any:  # noqa: N802 - OMPL API name
+            return ob.Cost(1.0)
+
+        def motionCost(self, s1: Any, s2: Any) -> Any:  # noqa: N802
+            p0, q0, p1, q1 = s1[0], s1[1], s2[0], s2[1]
+            length = math.sqrt((p1 - p0) ** 2 + (q1 - q0) ** 2)
+            return ob.Cost(length * (1.0 + self.alpha * (q0 * q0 + q0 * q1 + q1 * q1) / 3.0))
+
+        def motionCostHeuristic(self, s1: Any, s2: Any) -> Any:  # noqa: N802
+            return ob.Cost(math.sqrt((s2[0] - s1[0]) ** 2 + (s2[1] - s1[1]) ** 2))
+
+    return LateralCostObjective
+
+
+def chaikin(pq: np.ndarray, passes: int) -> np.ndarray:
+    """Chaikin corner cutting of an ``(L, 2)`` polyline, end points kept."""
+    out = pq
+    for _ in range(passes):
+        if out.shape[0] < 3:
+            return out
+        a, b = out[:-1], out[1:]
+        mid = np.empty((2 * len(a), 2))
+        mid[0::2] = 0.75 * a + 0.25 * b
+        mid[1::2] = 0.25 * a + 0.75 * b
+        out = np.vstack([out[:1], mid[1:-1], out[-1:]])
+    return out
+
+
+class CorridorPlanner:
+    """Replan a collision-free path inside the corridor of a teach path.
+
+    Args:
+        frame: curvilinear frame of the teach path.
+        q_max: corridor half-width [m]; the robot centre stays within ``|q| <= q_max``.
+        window_m: planning window length ahead of the robot [m].
+        alpha: lateral cost weight [1/m^2].
+        algorithm: ``"bitstar"``, ``"rrtstar"`` or ``"informed_rrtstar"``.
+        footprint: vehicle footprint and margin (sets the obstacle inflation).
+        resolution_m: clearance grid spacing [m].
+        stop_buffer_m: stop this far before the first blocked grid node [m].
+        rejoin_m: minimum length [m] of the smooth rejoin onto ``q = 0``.
+        outside_tol_m: a robot up to this far outside ``q_max`` is clamped; farther raises.
+        seed: OMPL seed (combined with a solve counter).
+        refine_iterations: planner iterations after the first exact solution.
+        max_iterations: planner iteration cap.
+        deterministic: end solves by iteration counts only (default); else also by
+            ``time_budget_ms``.
+        time_budget_ms: wall-clock cap per solve [ms] when not deterministic.
+        splice_step_m: spacing of the output path points [m].
+    """
+
+    def __init__(
+        self,
+        frame: CurvilinearFrame,
+        q_max: float = 2.5,
+        window_m: float = 14.0,
+        alpha: float = 0.3,
+        algorithm: str = "bitstar",
+        footprint: Footprint | None = None,
+        resolution_m: float = 0.1,
+        stop_buffer_m: float = 0.5,
+        rejoin_m: float = 4.0,
+        outside_tol_m: float = 0.5,
+        seed: int = 0,
+        refine_iterations: int = 100,
+        max_iterations: int = 3000,
+        deterministic: bool = True,
+        time_budget_ms: float = 50.0,
+        splice_step_m: float = 0.25,
+    ) -> None:
+        if algorithm not in ALGORITHMS:
+            raise PlannerInputError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
+        for name, val in (("q_max", q_max), ("window_m", window_m), ("resolution_m", resolution_m)):
+            if not (math.isfinite(val) and val > 0):
+                raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
+        self.frame = frame
+        self.q_max = float(q_max)
+        self.window_m = float(window_m)
+        self.alpha = float(alpha)
+        self.algorithm = algorithm
+        self.footprint = footprint or Footprint()
+        self.resolution_m = float(resolution_m)
+        self.stop_buffer_m = float(stop_buffer_m)
+        self.rejoin_m = float(rejoin_m)
+        self.outside_tol_m = float(outside_tol_m)
+        self.seed = int(seed)
+        self.refine_iterations = int(refine_iterations)
+        self.max_iterations = int(max_iterations)
+        self.deterministic = bool(deterministic)
+        self.time_budget_ms = float(time_budget_ms)
+        self.splice_step_m = float(splice_step_m)
+        self._ob, self._og, self._ou = _import_ompl()
+        self._objective_cls = _make_objective_class(self._ob)
+        self._last_p: float | None = None
+        self._prev_pq: np.ndarray | None = None
+        self._n_solves = 0
+        self.last_grid: ClearanceGrid | None = None
+
+    def reset(self) -> None:
+        """Forget the previous solution and the projection hint."""
+        self._last_p = None
+        self._prev_pq = None
+
+    # -- main entry -------------------------------------------------------------------------
+    def plan(
+        self,
+        robot_xy_yaw: tuple[float, float, float],
+        obstacles_xy: np.ndarray,
+        t: float = 0.0,
+    ) -> PlanResult:
+        """Replan from the robot pose.
+
+        Args:
+            robot_xy_yaw: ``(x [m], y [m], yaw [rad])``, map frame.
+            obstacles_xy: ``(K, 2)`` float obstacle points, map frame [m] (K may be 0).
+            t: time stamp [s] (informational).
+
+        Returns:
+            A :class:`PlanResult`.
+
+        Raises:
+            PlannerInputError: non-finite pose or obstacles, wrong shapes.
+            OutsideCorridorError: the robot is farther than ``q_max + outside_tol_m`` from the
+                teach path.
+        """
+        t_start = time.perf_counter()
+        pose = np.asarray(robot_xy_yaw, dtype=np.float64).ravel()
+        if pose.shape != (3,) or not np.all(np.isfinite(pose)):
+            raise PlannerInputError(f"robot_xy_yaw must be 3 finite numbers, got {robot_xy_yaw}")
+        obs = np.asarray(obstacles_xy, dtype=np.float64)
+        if obs.size == 0:
+            obs = np.zeros((0, 2))
+        if obs.ndim != 2 or obs.shape[1] != 2:
+            raise PlannerInputError(f"obstacles_xy must have shape (K, 2), got {obs.shape}")
+        if not np.all(np.isfinite(obs)):
+            raise PlannerInputError("obstacles_xy contains NaN or inf")
+
+        p0, q0 = self.frame.to_pq(pose[None, :2], p_hint=self._last_p)[0]
+        if abs(q0) > self.q_max + self.outside_tol_m:
+            raise OutsideCorridorError(
+                f"robot is {abs(q0):.2f} m from the teach path, corridor half-width is "
+                f"{self.q_max:.2f} m (+{self.outside_tol_m:.2f} m tolerance)"
+            )
+        self._last_p = float(p0)
+        p0 = float(min(max(p0, 0.0), self.frame.length))
+        inner = self.q_max - 0.5 * self.resolution_m
+        q0 = float(np.clip(q0, -inner, inner))
+        p_hi = min(p0 + self.window_m, self.frame.length)
+        p_hi = max(p_hi, p0 + 2.0 * self.resolution_m)
+        grid = ClearanceGrid(
+            self.frame, p0, p_hi, self.q_max, obs, self.footprint.inflation_m, self.resolution_m
+        )
+        self.last_grid = grid
+        p_hi = grid.p_hi
+
+        def done(
+            status: Status, pq: np.ndarray, stop_p: float | None = None, **kw: Any
+        ) -> PlanResult:
+            if status == "blocked":
+                path_xy = self.frame.to_xy(densify(pq, self.splice_step_m))
+            else:
+                path_xy = self._splice(pq)
+            return PlanResult(
+                status=status,
+                path_xy=path_xy,
+                stop_p=stop_p,
+                solve_ms=1e3 * (time.perf_counter() - t_start),
+                cost=lateral_cost(pq, self.alpha),
+                path_pq=pq,
+                **kw,
+            )
+
+        # 3. free window: rejoin the teach path
+        rejoin = self._rejoin_curve(p0, q0, p_hi)
+        if grid.polyline_free(rejoin):
+            self._prev_pq = None
+            return done("free", rejoin)
+
+        # 4. any passage? connected free region from the robot to the window end
+        si, sj = grid.node(p0, q0)
+        if not grid.free[si, sj]:
+            self._prev_pq = None
+            return done("blocked", self._stop_path(p0, q0, p0), stop_p=p0)
+        labels = grid.components()
+        region = labels == labels[si, sj]
+        goal_js = np.flatnonzero(region[-1])
+        if goal_js.size == 0:
+            self._prev_pq = None
+            stop_p = self._stop_p(grid, region, p0, sj)
+            return done("blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p)
+        q_goal = float(grid.qs[goal_js[np.argmin(np.abs(grid.qs[goal_js]))]])
+
+        # 5. reuse the previous detour if it still holds
+        reused = self._reuse(grid, p0, q0, p_hi, q_goal)
+        if reused is not None:
+            self._prev_pq = reused
+            return done("avoid", reused, reused=True)
+
+        # 6. OMPL
+        raw = self._solve(grid, p0, q0, p_hi, q_goal)
+        if raw is None:
+            # the grid says a passage exists but the sampler found none within its iterations:
+            # stop before the obstacle this cycle (safe), retry at the next replan
+            self._prev_pq = None
+            stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
+            return done(
+                "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
+            )
+        pq = raw
+        for passes in (3, 2, 1):
+            cand = chaikin(raw, passes)
+            if grid.polyline_free(cand):
+                pq = cand
+                break
+        self._prev_pq = pq
+        return done("avoid", pq, planner_called=True)
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _rejoin_curve(self, p0: float, q0: float, p_hi: float) -> np.ndarray:
+        """(p, q) polyline from the robot smoothly back to q = 0, then along it to p_hi."""
+        length = max(self.rejoin_m, 3.0 * abs(q0))
+        n = max(int(math.ceil((p_hi - p0) / self.splice_step_m)), 1)
+        ps = np.linspace(p0, p_hi, n + 1)
+        s = np.clip((ps - p0) / length, 0.0, 1.0)
+        qs = q0 * (1.0 - s * s * (3.0 - 2.0 * s))  # smoothstep
+        return np.stack([ps, qs], axis=1)
+
+    def _stop_p(
+        self,
+        grid: ClearanceGrid,
+        region: np.ndarray,
+        p0: float,
+        sj: int,
+        first_blocked_only: bool = False,
+    ) -> float:
+        """Arc length [m] to stop at: before the first blocked node ahead on the robot's q."""
+        col = grid.free[:, sj]
+        blocked = np.flatnonzero(~col)
+        i_stop = int(blocked[0]) if blocked.size else grid.n_p - 1
+        if not first_blocked_only:
+            reach = np.flatnonzero(region.any(axis=1))
+            i_stop = min(i_stop, int(reach.max()) + 1 if reach.size else 0)
+        return float(max(p0 + i_stop * grid.res - self.stop_buffer_m, p0))
+
+    def _stop_path(self, p0: float, q0: float, stop_p: float) -> np.ndarray:
+        """Straight (p, q) path along the robot's q to the stop point (>= 2 distinct points)."""
+        return np.array([[p0, q0], [max(stop_p, p0 + 0.02), q0]])
+
+    def _reuse(
+        self, grid: ClearanceGrid, p0: float, q0: float, p_hi: float, q_goal: float
+    ) -> np.ndarray | None:
+        """The previous detour trimmed to the robot and extended to p_hi, if still valid."""
+        prev = self._prev_pq
+        if prev is None or prev.shape[0] < 2:
+            return None
+        q_prev = float(np.interp(p0, prev[:, 0], prev[:, 1]))
+        if p0 < prev[0, 0] - 0.5 or abs(q_prev - q0) > 0.5:
+            return None
+        ahead = prev[prev[:, 0] > p0 + 0.05]
+        if ahead.shape[0] == 0:
+            return None
+        cand = np.vstack([[p0, q0], ahead])
+        if cand[-1, 0] < p_hi - 1e-6:
+            if abs(cand[-1, 1] - q_goal) > 1e-6:
+                return None
+            cand = np.vstack([cand, [p_hi, q_goal]])
+        return cand if grid.polyline_free(cand) else None
+
+    def _solve(
+        self, grid: ClearanceGrid, p0: float, q0: float, p_hi: float, q_goal: float
+    ) -> np.ndarray | None:
+        """Run OMPL once; ``(L, 2)`` raw (p, q) path or None."""
+        ob, og, ou = self._ob, self._og, self._ou
+        level = ou.getLogLevel()
+        ou.setLogLevel(ou.LOG_NONE)
+        try:
+            ou.RNG.setSeed(int(self.seed * 100_003 + self._n_solves) % (2**31 - 1) + 1)
+            self._n_solves += 1
+            space = ob.RealVectorStateSpace(2)
+            bounds = ob.RealVectorBounds(2)
+            bounds.setLow(0, p0)
+            bounds.setHigh(0, p_hi)
+            bounds.setLow(1, -self.q_max)
+            bounds.setHigh(1, self.q_max)
+            space.setBounds(bounds)
+            si = ob.SpaceInformation(space)
+            is_free = grid.is_free
+            si.setStateValidityChecker(lambda s: is_free(s[0], s[1]))
+            extent = math.hypot(p_hi - p0, 2.0 * self.q_max)
+            si.setStateValidityCheckingResolution(0.5 * grid.res / extent)
+            si.setup()
+            start = space.allocState()
+            start[0], start[1] = p0, q0
+            goal = space.allocState()
+            goal[0], goal[1] = p_hi, q_goal
+            pdef = ob.ProblemDefinition(si)
+            pdef.setStartAndGoalStates(start, goal, 0.5 * grid.res)
+            objective = self._objective_cls(si, self.alpha)
+            pdef.setOptimizationObjective(objective)
+            planner = {
+                "bitstar": og.BITstar,
+                "rrtstar": og.RRTstar,
+                "informed_rrtstar": og.InformedRRTstar,
+            }[self.algorithm](si)
+            planner.setProblemDefinition(pdef)
+            planner.setup()
+
+            count = [0, -1]  # iterations, iteration of the first exact solution
+            t_end = time.perf_counter() + 1e-3 * self.time_budget_ms
+            refine, cap, wall = self.refine_iterations, self.max_iterations, not self.deterministic
+
+            # BIT* publishes its solution only when solve() returns: ask the planner
+            best_cost = getattr(planner, "bestCost", None)
+
+            def solved() -> bool:
+                if best_cost is not None:
+                    return math.isfinite(best_cost().value())
+                return pdef.hasExactSolution()
+
+            def terminate() -> bool:
+                count[0] += 1
+                if count[1] < 0 and solved():
+                    count[1] = count[0]
+                if count[1] >= 0 and count[0] - count[1] >= refine:
+                    return True
+                return count[0] >= cap or (wall and time.perf_counter() > t_end)
+
+            planner.solve(ob.PlannerTerminationCondition(terminate))
+            if not pdef.hasExactSolution():
+                return None
+            path = pdef.getSolutionPath()
+            pq = np.array(
+                [[path.getState(k)[0], path.getState(k)[1]] for k in range(path.getStateCount())]
+            )
+        finally:
+            ou.setLogLevel(level)
+        pq[0] = (p0, q0)
+        pq[-1] = (p_hi, q_goal)
+        return pq
+
+    def _splice(self, pq: np.ndarray) -> np.ndarray:
+        """Window (p, q) path -> map frame, followed by the teach path after the window."""
+        xy = self.frame.to_xy(densify(pq, self.splice_step_m))
+        p_end = float(pq[-1, 0])
+        rest = self.frame.points[self.frame.s > p_end + 0.5 * self.splice_step_m]
+        if rest.shape[0] and abs(pq[-1, 1]) > 1e-6:
+            # the window ended off the path: rejoin after a few metres of teach path
+            rest = self.frame.points[self.frame.s > p_end + self.rejoin_m]
+        return np.vstack([xy, rest]) if rest.shape[0] else xy

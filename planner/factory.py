@@ -1,0 +1,60 @@
+"""Factories: unpack a :class:`~planner.config.PlannerConfig` into explicit arguments."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.collision import Footprint
+from planner.config import PlannerConfig
+from planner.corridor_planner import CorridorPlanner
+from planner.curvilinear import CurvilinearFrame
+from planner.obstacles import ObstacleMemory
+from planner.tracker import PathTracker
+
+
+def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPlanner:
+    """Corridor planner over the teach path ``(N, 2)`` map frame [m]."""
+    return CorridorPlanner(
+        CurvilinearFrame(teach_path_xy),
+        q_max=config.q_max_m,
+        window_m=config.window_m,
+        alpha=config.alpha,
+        algorithm=config.algorithm,
+        footprint=Footprint(config.footprint_length_m, config.footprint_width_m, config.margin_m),
+        resolution_m=config.grid_resolution_m,
+        stop_buffer_m=config.stop_buffer_m,
+        rejoin_m=config.rejoin_m,
+        outside_tol_m=config.outside_tol_m,
+        seed=config.seed,
+        refine_iterations=config.refine_iterations,
+        max_iterations=config.max_iterations,
+        deterministic=config.deterministic,
+        time_budget_ms=config.time_budget_ms,
+    )
+
+
+def make_tracker(config: PlannerConfig, path_xy: np.ndarray) -> PathTracker:
+    """Path tracker over ``path_xy`` ``(N, 2)`` map frame [m]."""
+    return PathTracker(
+        path_xy,
+        target_speed=config.target_speed_mps,
+        max_speed=config.max_speed_mps,
+        max_omega=config.max_omega_radps,
+        k_lateral=config.k_lateral,
+        k_heading=config.k_heading,
+        max_accel=config.max_accel_mps2,
+        yaw_rate_ratio=config.yaw_rate_ratio,
+        adapt_slip=config.adapt_slip,
+    )
+
+
+def make_obstacle_memory(config: PlannerConfig) -> ObstacleMemory:
+    """Obstacle memory with the configured persistence rules."""
+    return ObstacleMemory(
+        n_frames=config.memory_frames,
+        support_radius_m=config.support_radius_m,
+        min_support=config.min_support,
+        max_age_s=config.memory_max_age_s,
+        blind_radius_m=config.blind_radius_m,
+        blind_max_age_s=config.blind_max_age_s,
+    )
