@@ -1,0 +1,35 @@
+"""``lasersam teach SCENARIO --out DIR [--seed N]``: run the teach pass and save its record."""
+
+from __future__ import annotations
+
+import argparse
+
+from sim.config import load_scenario
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add this command's arguments."""
+    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory")
+    p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the teach pass, print the real-time factor and where the record was saved."""
+    from sim.cli import UsageError
+    from sim.teach import run_teach
+
+    sc = load_scenario(args.scenario)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UsageError(f"--seed must be >= 0, got {args.seed}")
+        sc = sc.model_copy(update={"seed": args.seed})
+    rec = run_teach(sc, progress=not args.no_progress)
+    out = rec.save(args.out)
+    m = rec.manifest
+    print(f"sim {m['sim_time_s']:.1f} s in {m['wall_time_s']:.1f} s wall "
+          f"({m['sim_time_s'] / max(m['wall_time_s'], 1e-9):.1f}x real time)")
+    print(f"saved {rec.num_vertices} vertices to {out}"
+          + ("" if m["reached_goal"] else " (goal NOT reached: timeout)"))
+    return 0
