@@ -1,0 +1,66 @@
+"""``lasersam eval SCENARIO... --out DIR``: open-loop Table I of the four change detectors.
+
+Runs the pixel-difference baseline, LaserSAM with pixel-difference prompts, the 3D-difference
+baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario, and writes
+``DIR/table.md`` and ``DIR/table.json`` with the paper's Table I figures beside ours.
+``--segmenter sam_vit_b --checkpoint PATH`` adds the two LaserSAM rows with SAM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from sim.evaluate import DEFAULT_FRAMES_PER_SCENARIO, EvaluationError, evaluate, frames_note
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add this command's arguments."""
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario files or names")
+    p.add_argument("--out", default="eval_out", help="output folder (default eval_out)")
+    p.add_argument(
+        "--frames-per-scenario",
+        type=int,
+        default=DEFAULT_FRAMES_PER_SCENARIO,
+        help=f"frames evenly spaced along each teach path (default {DEFAULT_FRAMES_PER_SCENARIO}"
+        "; 0 = every LiDAR period of the repeat)",
+    )
+    p.add_argument("--segmenter", default=None, help="add LaserSAM rows with this segmenter")
+    p.add_argument("--checkpoint", default=None, help="checkpoint file for --segmenter")
+    p.add_argument("--seed", type=int, default=None, help="LiDAR noise seed (default: scenario)")
+    p.add_argument("--cache-dir", default=None, help="teach cache folder (default: runner's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Evaluate, write the tables and print the pooled table."""
+    from sim.cli import UsageError
+    from sim.table import format_rows_markdown, write_tables
+
+    if args.checkpoint is not None and args.segmenter is None:
+        raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
+    try:
+        result = evaluate(
+            args.scenarios,
+            frames_per_scenario=args.frames_per_scenario,
+            segmenter=args.segmenter,
+            checkpoint=args.checkpoint,
+            seed=args.seed,
+            cache_dir=args.cache_dir,
+            progress=not args.no_progress,
+        )
+    except EvaluationError as exc:
+        raise UsageError(str(exc)) from None
+    except ValueError as exc:  # a segmenter/checkpoint problem reported by lasersam
+        if type(exc).__module__.startswith("lasersam"):
+            raise UsageError(str(exc).splitlines()[0]) from None
+        raise
+    md, js = write_tables(result, args.out)
+    print(format_rows_markdown(result["rows"]))
+    print(
+        f"{frames_note(args.frames_per_scenario)}; {result['frames']} frames from "
+        f"{len(result['scenarios'])} scenario(s) in {result['settings']['wall_s']} s",
+        file=sys.stderr,
+    )
+    print(f"wrote {md} and {js}")
+    return 0

@@ -1,0 +1,487 @@
+"""Open-loop evaluation of the change detectors on repeat frames: the paper's Table I.
+
+For each scenario: the teach record (from the teach cache) gives the taught vertex poses and
+submaps; the repeat world (with its changes, pedestrians, weather and lighting) is built once.
+Frames are poses spread evenly along the teach path. At each frame the vehicle is put at the
+pose kinematically (free-joint ``qpos`` + ``mj_forward``: an open-loop evaluation, no physics
+and no localization error: truth poses), pedestrians are moved to where they are at that time
+(the repeat driven at the target speed), and a live LiDAR scan is cast in the repeat world. Every
+method then runs on the same frame: map cloud = the nearest teach vertex's submap (vertex
+frame), live cloud = the scan (sensor frame), camera at the live sensor pose looking forward.
+
+Scores are point-wise against the scan's ground-truth ``changed`` flags, over the live points
+inside the virtual camera's view ("full") and over those also inside the corridor (within the
+planner's corridor half-width ``planner.q_max_m`` of the taught route and at most
+:data:`CORRIDOR_HORIZON_M` of arc length ahead of the vehicle). TP/FP/FN are pooled over all
+frames before the ratios; a frame without any changed point still counts (its false positives).
+Run time is the wall time of ``LaserSAM.detect`` per frame (mean and standard deviation).
+
+Frames: ``frames_per_scenario`` poses at arc lengths ``s_i = L (i + 1/2) / n`` along the
+vertex chain (length L), each interpolated between its two neighbouring vertices (translation
+lerp, rotation slerp), so frames lie between teach vertices as repeat poses do. ``n = 0``
+takes frames at the LiDAR rate of a repeat driven at the target speed (every 0.1 m at 1 m/s).
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from lasersam.config import LaserSAMConfig
+from lasersam.metrics import corridor_mask, pointwise_metrics
+from lasersam.types import PinholeCamera, PointCloud, T_cam_vehicle, invert_pose
+from sim.config import Scenario, ScenarioError, load_scenario
+
+CORRIDOR_HORIZON_M = 15.0  # planning window ahead of the vehicle (DESIGN: 12-15 m)
+DEFAULT_FRAMES_PER_SCENARIO = 30
+
+
+class EvaluationError(ValueError):
+    """Bad evaluation input (no frames, an unknown segmenter, a teach record without vertices)."""
+
+
+# --------------------------------------------------------------------------- methods
+@dataclass(frozen=True)
+class MethodSpec:
+    """One row of Table I: which detector and prompts, and (optionally) which segmenter.
+
+    ``segmenter`` None keeps the scenario's perception segmenter (``geometric`` by default).
+    """
+
+    key: str
+    label: str
+    method: str
+    prompts: str
+    segmenter: str | None = None
+
+    def config(self, base: LaserSAMConfig, checkpoint: str | None = None) -> LaserSAMConfig:
+        """``base`` (the scenario's ``[perception]``) with this row's method/prompts/segmenter."""
+        update: dict[str, Any] = {"method": self.method, "prompts": self.prompts}
+        if self.segmenter is not None:
+            update["segmenter"] = self.segmenter
+            if checkpoint is not None:
+                update["checkpoint"] = checkpoint
+        return LaserSAMConfig.model_validate({**base.model_dump(), **update})
+
+
+TABLE_METHODS: tuple[MethodSpec, ...] = (
+    MethodSpec("pixel_baseline", "Pixel Difference Baseline", "pixel_baseline", "pixel"),
+    MethodSpec("lasersam_pixel", "LaserSAM with Pixel Difference Prompts", "lasersam", "pixel"),
+    MethodSpec("3d_baseline", "3D Difference Baseline", "3d_baseline", "3d"),
+    MethodSpec("lasersam_3d", "LaserSAM with 3D Difference Prompts", "lasersam", "3d"),
+)
+
+
+def sam_methods(segmenter: str) -> tuple[MethodSpec, MethodSpec]:
+    """The two extra rows with a SAM segmenter (pixel and 3D prompts)."""
+    name = segmenter.replace("_", "-").upper().replace("SAM-", "SAM ")
+    return (
+        MethodSpec(
+            "lasersam_sam_pixel",
+            f"LaserSAM ({name}), pixel prompts",
+            "lasersam",
+            "pixel",
+            segmenter,
+        ),
+        MethodSpec(
+            "lasersam_sam_3d", f"LaserSAM ({name}), 3D prompts", "lasersam", "3d", segmenter
+        ),
+    )
+
+
+# --------------------------------------------------------------------------- frames
+def frame_arc_lengths(path_length_m: float, n_frames: int) -> np.ndarray:
+    """(n,) float64 arc lengths ``L (i + 1/2) / n`` [m], i = 0..n-1 (midpoints of n bins)."""
+    if n_frames < 1:
+        raise EvaluationError(f"need at least one frame, got {n_frames}")
+    return path_length_m * (np.arange(n_frames) + 0.5) / n_frames
+
+
+def poses_along(vertex_poses: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Poses (n,4,4) at arc lengths ``s`` (n,) [m] along a chain of vertex poses (K,4,4).
+
+    Arc length is measured on the vertices' xy positions; each pose interpolates its two
+    neighbouring vertices (translation lerp, rotation slerp). ``s`` outside [0, L] is clipped.
+    """
+    from scipy.spatial.transform import Rotation, Slerp
+
+    V = np.asarray(vertex_poses, np.float64)
+    if V.ndim != 3 or V.shape[1:] != (4, 4) or len(V) < 2:
+        raise EvaluationError(f"need >= 2 vertex poses (K,4,4), got shape {V.shape}")
+    seg = np.linalg.norm(np.diff(V[:, :2, 3], axis=0), axis=1)
+    s_v = np.concatenate([[0.0], np.cumsum(seg)])
+    keep = np.concatenate([[True], seg > 1e-9])  # drop repeated vertices (zero-length steps)
+    V, s_v = V[keep], s_v[keep]
+    if len(V) < 2:
+        raise EvaluationError("the teach vertices do not move: no path to evaluate along")
+    q = np.clip(np.asarray(s, np.float64).reshape(-1), 0.0, s_v[-1])
+    out = np.zeros((len(q), 4, 4))
+    out[:, 3, 3] = 1.0
+    for d in range(3):
+        out[:, d, 3] = np.interp(q, s_v, V[:, d, 3])
+    out[:, :3, :3] = Slerp(s_v, Rotation.from_matrix(V[:, :3, :3]))(q).as_matrix()
+    return out
+
+
+@dataclass(frozen=True)
+class EvalFrame:
+    """One open-loop frame of the repeat.
+
+    ``T_world_vehicle`` (4,4) float64 is the vehicle pose at arc length ``s`` [m] of the teach
+    path, ``time`` [s] the sim time when the repeat reaches it, ``vertex`` the nearest teach
+    vertex (its submap is the map of this frame).
+    """
+
+    index: int
+    s: float
+    time: float
+    T_world_vehicle: np.ndarray
+    vertex: int
+
+
+def make_frames(teach: Any, scenario: Scenario, frames_per_scenario: int) -> list[EvalFrame]:
+    """Frames along the teach path of ``teach`` (a :class:`~sim.teach_record.TeachRecord`).
+
+    See the module docstring for the spacing; ``frames_per_scenario = 0`` means the LiDAR rate.
+    """
+    V = teach.vertex_poses
+    if len(V) < 2:
+        raise EvaluationError(f"teach record of {scenario.name} has {len(V)} vertices (need 2)")
+    length = float(np.linalg.norm(np.diff(V[:, :2, 3], axis=0), axis=1).sum())
+    speed = float(scenario.planner.target_speed_mps)
+    if frames_per_scenario == 0:
+        frames_per_scenario = max(1, int(length / (speed / scenario.lidar.rate_hz)))
+    s = frame_arc_lengths(length, frames_per_scenario)
+    poses = poses_along(V, s)
+    return [
+        EvalFrame(
+            i, float(s[i]), float(s[i] / speed), poses[i], teach.nearest_vertex(poses[i][:2, 3])
+        )
+        for i in range(len(s))
+    ]
+
+
+# --------------------------------------------------------------------------- accumulation
+def _ratio(num: int, den: int) -> float | None:
+    return num / den if den else None
+
+
+def _scores(tp: int, fp: int, fn: int) -> dict[str, Any]:
+    """IoU, precision, recall from pooled counts; None where a denominator is 0."""
+    return {
+        "iou": _ratio(tp, tp + fp + fn),
+        "precision": _ratio(tp, tp + fp),
+        "recall": _ratio(tp, tp + fn),
+        "tp": tp,
+        "fp": fp,
+        "fn": fn,
+    }
+
+
+@dataclass
+class MethodTally:
+    """Pooled TP/FP/FN (full view and corridor) and per-frame run times [ms] of one method."""
+
+    counts: dict[str, list[int]] = field(
+        default_factory=lambda: {"full": [0, 0, 0], "corridor": [0, 0, 0]}
+    )
+    runtimes_ms: list[float] = field(default_factory=list)
+
+    def add(self, view: str, m: dict[str, Any]) -> None:
+        """Add one frame's counts (``pointwise_metrics`` output) to ``view``."""
+        c = self.counts[view]
+        c[0] += int(m["tp"])
+        c[1] += int(m["fp"])
+        c[2] += int(m["fn"])
+
+    def merge(self, other: MethodTally) -> None:
+        """Add another tally's counts and run times (pooling over scenarios)."""
+        for view in self.counts:
+            self.counts[view] = [
+                a + b for a, b in zip(self.counts[view], other.counts[view], strict=True)
+            ]
+        self.runtimes_ms += other.runtimes_ms
+
+    def row(self, spec: MethodSpec, segmenter: str) -> dict[str, Any]:
+        """The table row (see :mod:`sim.table` for its fields)."""
+        rt = np.asarray(self.runtimes_ms, np.float64)
+        return {
+            "key": spec.key,
+            "label": spec.label,
+            "method": spec.method,
+            "prompts": spec.prompts,
+            "segmenter": segmenter if spec.method == "lasersam" else "-",
+            "frames": len(rt),
+            "full": _scores(*self.counts["full"]),
+            "corridor": _scores(*self.counts["corridor"]),
+            "runtime_ms": {
+                "mean": float(rt.mean()) if len(rt) else None,
+                "std": float(rt.std(ddof=1)) if len(rt) > 1 else None,
+                "n": len(rt),
+            },
+        }
+
+
+# --------------------------------------------------------------------------- one scenario
+def _repeat_scenario(scenario: Scenario) -> Scenario:
+    """The scenario of the repeat world: the repeat's own lighting if it sets one."""
+    tod = scenario.repeat.time_of_day
+    if tod is None or tod == scenario.world.time_of_day:
+        return scenario
+    world = scenario.world.model_copy(update={"time_of_day": tod})
+    return scenario.model_copy(update={"world": world})
+
+
+class ScenarioEvaluator:
+    """The repeat world of one scenario, its LiDAR and one detector per method.
+
+    Args:
+        scenario: the scenario.
+        teach: its :class:`~sim.teach_record.TeachRecord`.
+        methods: the table rows to run.
+        seed: LiDAR noise seed (default ``scenario.seed``).
+        checkpoint: SAM checkpoint for rows with a SAM segmenter.
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        teach: Any,
+        methods: Sequence[MethodSpec],
+        *,
+        seed: int | None = None,
+        checkpoint: str | None = None,
+    ) -> None:
+        from lasersam import LaserSAM
+        from sim import constants as C
+        from sim.lidar import Lidar
+        from sim.world import build_world
+
+        self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
+        self.world = build_world(_repeat_scenario(scenario), "repeat")
+        self.model, self.data = self.world.model, self.world.data
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, C.VEHICLE_JOINT)
+        self._qpos = int(self.model.jnt_qposadr[jid])
+        self._qvel = int(self.model.jnt_dofadr[jid])
+        rng_seed = scenario.seed if seed is None else seed
+        rng = np.random.default_rng([rng_seed, zlib.crc32(scenario.name.encode())])
+        self.lidar = Lidar(self.world, scenario.lidar, rng)
+        self.configs = {m.key: m.config(scenario.perception, checkpoint) for m in self.methods}
+        self.detectors = {k: LaserSAM(cfg) for k, cfg in self.configs.items()}
+        cam = scenario.perception.camera
+        self.camera = PinholeCamera(cam.width, cam.height, cam.fov_u_deg, cam.fov_v_deg)
+        self.T_cam_sensor = T_cam_vehicle()  # camera at the LiDAR, looking along its x axis
+        self.route_xy = np.asarray(teach.route_xy, np.float64)
+        self.tallies = {m.key: MethodTally() for m in self.methods}
+        # Each method keeps its own map clouds (as a detector would in the loop), so one
+        # method's cached map index never speeds up another's timing.
+        self._maps: dict[tuple[str, int], PointCloud] = {}
+
+    def place_vehicle(self, T_world_vehicle: np.ndarray, t: float) -> np.ndarray:
+        """Put the vehicle at rest at the pose (kinematically), movers at time ``t`` [s].
+
+        Returns T_world_sensor (4,4) of the LiDAR at that pose.
+        """
+        from sim.world import set_mocap_poses
+
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_world_vehicle[:3, :3]).ravel())
+        self.data.qpos[self._qpos : self._qpos + 3] = T_world_vehicle[:3, 3]
+        self.data.qpos[self._qpos + 3 : self._qpos + 7] = quat
+        self.data.qvel[self._qvel : self._qvel + 6] = 0.0
+        self.data.time = t
+        set_mocap_poses(self.world, t)
+        mujoco.mj_forward(self.model, self.data)
+        return self.lidar.T_world_sensor_now()
+
+    def _map_cloud(self, key: str, k: int) -> PointCloud:
+        cloud = self._maps.get((key, k))
+        if cloud is None:
+            xyz, inten = self.teach.submap(k)
+            cloud = PointCloud(xyz.astype(np.float64), inten)
+            self._maps = {kk: v for kk, v in self._maps.items() if kk[0] != key}  # one per method
+            self._maps[(key, k)] = cloud
+        return cloud
+
+    def run_frame(self, frame: EvalFrame) -> dict[str, dict[str, Any]]:
+        """Scan at ``frame`` and score every method; returns per-method frame metrics."""
+        T_ws = self.place_vehicle(frame.T_world_vehicle, frame.time)
+        scan = self.lidar.scan(T_ws, T_ws, frame.time)
+        live = PointCloud(scan.xyz.astype(np.float64), scan.intensity)
+        truth = np.asarray(scan.changed, bool)
+        T_cam_live = self.T_cam_sensor
+        T_world_vertex = self.teach.vertex_poses[frame.vertex]
+        T_cam_map = self.T_cam_sensor @ invert_pose(T_ws) @ T_world_vertex
+        in_view = self._in_view(live)
+        xy_world = (scan.xyz.astype(np.float64) @ T_ws[:3, :3].T + T_ws[:3, 3])[:, :2]
+        corridor = in_view & corridor_mask(
+            xy_world,
+            self.route_xy,
+            self.scenario.planner.q_max_m,
+            CORRIDOR_HORIZON_M,
+            robot_xy=frame.T_world_vehicle[:2, 3],
+        )
+        out: dict[str, dict[str, Any]] = {}
+        for spec in self.methods:
+            map_cloud = self._map_cloud(spec.key, frame.vertex)
+            t0 = time.perf_counter()
+            det = self.detectors[spec.key].detect(map_cloud, live, T_cam_map, T_cam_live)
+            ms = 1000.0 * (time.perf_counter() - t0)
+            pred = np.asarray(det.changed, bool)
+            full_m = pointwise_metrics(pred, truth, in_view)
+            corr_m = pointwise_metrics(pred, truth, corridor)
+            tally = self.tallies[spec.key]
+            tally.add("full", full_m)
+            tally.add("corridor", corr_m)
+            tally.runtimes_ms.append(ms)
+            out[spec.key] = {"full": full_m, "corridor": corr_m, "ms": ms}
+        return out
+
+    def _in_view(self, live: PointCloud) -> np.ndarray:
+        """(N,) bool: live points that project into the virtual image (as rendering does)."""
+        p = live.xyz @ self.T_cam_sensor[:3, :3].T + self.T_cam_sensor[:3, 3]
+        front = p[:, 2] >= self.scenario.perception.min_depth_m
+        u, v = self.camera.project(np.where(front[:, None], p, 1.0))
+        return front & (u >= 0) & (u < self.camera.width) & (v >= 0) & (v < self.camera.height)
+
+
+# --------------------------------------------------------------------------- the table
+def _resolve(path: str | Path) -> Path:
+    from sim.scenarios_index import find_scenario
+
+    return find_scenario(path)
+
+
+def evaluate(
+    scenario_paths: Sequence[str | Path],
+    *,
+    frames_per_scenario: int = DEFAULT_FRAMES_PER_SCENARIO,
+    segmenter: str | None = None,
+    checkpoint: str | None = None,
+    seed: int | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Table I over the repeat frames of each scenario (see the module docstring).
+
+    Args:
+        scenario_paths: scenario files (or names of shipped scenarios).
+        frames_per_scenario: frames per scenario (0: every LiDAR period of the repeat).
+        segmenter: also run the two LaserSAM rows with this segmenter (e.g. ``sam_vit_b``).
+        checkpoint: checkpoint file for ``segmenter``.
+        seed: LiDAR noise seed for every scenario (default: each scenario's seed).
+        cache_dir: teach cache folder (default: the runner's).
+        progress: show a progress bar (stderr).
+
+    Returns:
+        The evaluation result dict described in :mod:`sim.table` (pooled rows, per-scenario
+        rows, settings, notes). Write it with :func:`sim.table.write_tables`.
+    """
+    from sim.teach_cache import load_or_teach
+
+    if frames_per_scenario < 0:
+        raise EvaluationError(f"--frames-per-scenario must be >= 0, got {frames_per_scenario}")
+    if not scenario_paths:
+        raise EvaluationError("no scenario files given")
+    methods = list(TABLE_METHODS) + (list(sam_methods(segmenter)) if segmenter else [])
+    scenarios: list[Scenario] = []
+    for path in scenario_paths:
+        scenarios.append(load_scenario(_resolve(path)))
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise ScenarioError(scenario_paths[0], "name", f"duplicate scenario names in {names}")
+    if segmenter:  # fail before any teach: unknown segmenter / missing checkpoint
+        from lasersam import LaserSAM
+
+        for spec in sam_methods(segmenter):
+            LaserSAM(spec.config(scenarios[0].perception, checkpoint))
+
+    bar = None
+    if progress:
+        from tqdm import tqdm
+
+        bar = tqdm(total=len(scenarios), unit="frame", desc="eval", dynamic_ncols=True)
+    pooled = {m.key: MethodTally() for m in methods}
+    per_scenario: dict[str, Any] = {}
+    segmenters: dict[str, str] = {}
+    total_frames = 0
+    t_start = time.perf_counter()
+    try:
+        for sc in scenarios:
+            if bar is not None:
+                bar.set_description(f"eval {sc.name}: teach")
+            teach, _ = load_or_teach(sc, cache_dir=cache_dir, progress=False)
+            frames = make_frames(teach, sc, frames_per_scenario)
+            if bar is not None:
+                bar.total += len(frames) - 1
+                bar.set_description(f"eval {sc.name}")
+                bar.refresh()
+            ev = ScenarioEvaluator(sc, teach, methods, seed=seed, checkpoint=checkpoint)
+            for fr in frames:
+                ev.run_frame(fr)
+                if bar is not None:
+                    bar.update(1)
+            total_frames += len(frames)
+            rows = []
+            for m in methods:
+                seg = ev.configs[m.key].segmenter
+                segmenters.setdefault(m.key, seg)
+                rows.append(ev.tallies[m.key].row(m, seg))
+                pooled[m.key].merge(ev.tallies[m.key])
+            per_scenario[sc.name] = {"frames": len(frames), "rows": rows}
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [pooled[m.key].row(m, segmenters.get(m.key, "-")) for m in methods]
+    return {
+        "rows": rows,
+        "scenarios": per_scenario,
+        "frames": total_frames,
+        "settings": {
+            "frames_per_scenario": frames_per_scenario or "LiDAR rate",
+            "frame_poses": "evenly spaced along the teach path, between vertices; truth poses",
+            "map": "nearest teach vertex submap",
+            "corridor": f"|q| <= planner.q_max_m and <= {CORRIDOR_HORIZON_M:g} m ahead",
+            "seed": "scenario seed" if seed is None else seed,
+            "wall_s": round(time.perf_counter() - t_start, 1),
+        },
+        "notes": [
+            "Figures are pooled over frames: TP/FP/FN summed over all frames and scenarios.",
+            "Undefined ratios (zero denominator) are shown as '-'.",
+            "Run time: wall time of LaserSAM.detect per frame on this machine's CPU.",
+            "The paper's figures (in brackets) come from SAM on real OS1-128 data; ours are "
+            "simulated scans with the segmenter named in each row.",
+        ],
+    }
+
+
+def frames_note(frames_per_scenario: int) -> str:
+    """One line saying how frames were subsampled (for the CLI)."""
+    if frames_per_scenario == 0:
+        return "frames: every LiDAR period along the teach path"
+    return f"frames: {frames_per_scenario} per scenario, evenly spaced along the teach path"
+
+
+__all__ = [
+    "CORRIDOR_HORIZON_M",
+    "DEFAULT_FRAMES_PER_SCENARIO",
+    "EvalFrame",
+    "EvaluationError",
+    "MethodSpec",
+    "MethodTally",
+    "ScenarioEvaluator",
+    "TABLE_METHODS",
+    "evaluate",
+    "frame_arc_lengths",
+    "frames_note",
+    "make_frames",
+    "poses_along",
+    "sam_methods",
+]
