@@ -1,0 +1,368 @@
+"""Simulated OS1-128-like spinning LiDAR: beam pattern, per-column timing, noise, intensity.
+
+Sensor frame: x forward, y left, z up, origin at the optical centre (MuJoCo site ``lidar``).
+
+Beam pattern (:class:`BeamPattern`): ring 0 is the top beam; elevations are uniform from
+``elevation_max_deg`` down to ``elevation_min_deg``. Column ``c`` of ``W`` fires at time
+``t0 + c / (W * rate_hz)`` and points at azimuth (counter-clockwise from +x, seen from above)
+``a_c = pi - 2 pi c / W``, wrapped to (-pi, pi]: the scan starts facing backwards and sweeps
+clockwise seen from above. This is Ouster's convention (encoder angle ``2 pi (1 - c / W)`` in the
+lidar frame, whose x axis points to the connector at the back of the sensor), so the seam between
+scans lies behind the vehicle.
+
+Each column is cast from the sensor pose at its own time (translation interpolated linearly,
+rotation by slerp between the scan's start and end poses) and movers are intersected where they
+are at that time, so motion distortion is physical. ``xyz`` is the point in the sensor frame of
+its own column's time (not de-skewed).
+
+Return model (per ray that hits at true range ``r`` [m] with incidence angle ``theta``):
+
+- range: ``r_meas = r + N(0, range_noise_std_m)``; returns with ``r_meas < min_range_m`` (blind
+  zone) or ``r_meas > max_range_m`` are dropped.
+- intensity (signal, counts): ``I = clip(intensity_scale * rho * |cos theta| *
+  (R_REF_M / max(r, R_REF_M))**2, 0, intensity_max)`` with reflectivity ``rho`` from the geom
+  labels and ``R_REF_M = 6 m``: with the default scale 1000 and dropout level 2, a rho = 0.8
+  target at normal incidence fades out at 120 m, the OS1's datasheet range for 80% targets.
+- dropout: a return is kept with probability ``1 - 1 / (1 + (I / dropout_intensity)**4)``
+  (0.5 at ``I = dropout_intensity``, 0.94 at twice that; never dropped if the level is 0).
+- ambient (near-IR, counts): day ``AMBIENT_DAY * rho_amb * (0.3 + 0.7 * max(n_z, 0)) +
+  N(0, AMBIENT_DAY_NOISE)`` with the surface normal ``n`` oriented towards the sensor (surfaces
+  facing the sky are brighter), ``rho_amb = min(rho, 1)``; night ``|N(0, AMBIENT_NIGHT_NOISE)|``.
+  Clipped to >= 0.
+- rays that hit nothing (sky) return nothing.
+
+Vehicle geoms the world marks LiDAR-visible (the mast struts) move with the sensor: they are
+cast once, in the sensor frame, and block the rays they cover on every scan.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.config import LidarConfig
+from sim.raycast import RayHits, TimeGroups, make_caster
+from sim.world_types import GeomLabels, WorldInfo
+
+R_REF_M = 6.0
+AMBIENT_DAY = 600.0
+AMBIENT_DAY_NOISE = 8.0
+AMBIENT_NIGHT_NOISE = 2.0
+LIDAR_SITE = "lidar"
+
+
+class LidarError(ValueError):
+    """Bad LiDAR input (poses, configuration, world without a sensor site)."""
+
+
+@dataclass(frozen=True)
+class BeamPattern:
+    """Beam elevations (B,) and column azimuths (W,) [rad], column time offsets (W,) [s].
+
+    ``dirs`` (B, W, 3) float64 unit directions in the sensor frame.
+    """
+
+    elevation: np.ndarray
+    azimuth: np.ndarray
+    column_dt: np.ndarray
+    dirs: np.ndarray
+
+    @classmethod
+    def from_config(cls, cfg: LidarConfig) -> BeamPattern:
+        """Pattern of ``cfg.beams`` x ``cfg.columns`` rays (see the module docstring)."""
+        el = np.deg2rad(np.linspace(cfg.elevation_max_deg, cfg.elevation_min_deg, cfg.beams))
+        c = np.arange(cfg.columns)
+        az = np.pi - 2.0 * np.pi * c / cfg.columns
+        az = np.where(az > np.pi, az - 2 * np.pi, az)
+        dt = c / (cfg.columns * cfg.rate_hz)
+        ce = np.cos(el)[:, None]
+        dirs = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
+                         np.broadcast_to(np.sin(el)[:, None], (len(el), len(az)))], -1)
+        return cls(el, az, dt, dirs)
+
+    @property
+    def beams(self) -> int:
+        """Number of beams (rings)."""
+        return len(self.elevation)
+
+    @property
+    def columns(self) -> int:
+        """Number of columns per revolution."""
+        return len(self.azimuth)
+
+
+_SCAN_ARRAYS = ("xyz", "range", "intensity", "ambient", "ring", "column", "time", "instance",
+                "cls", "changed")
+
+
+@dataclass
+class Scan:
+    """One revolution's valid returns (N points) and its ground truth.
+
+    xyz (N,3) float32 [m] sensor frame at each point's own time (not de-skewed); range (N,)
+    float32 [m]; intensity (N,) float32 [counts]; ambient (N,) float32 [counts]; ring (N,) int16
+    (0 = top beam); column (N,) int16; time (N,) float64 [s, absolute sim time]; instance (N,)
+    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. stamp: scan start [s];
+    T_world_sensor_start / _end (4,4) float64 ground-truth poses at the scan's start and end.
+    """
+
+    xyz: np.ndarray
+    range: np.ndarray
+    intensity: np.ndarray
+    ambient: np.ndarray
+    ring: np.ndarray
+    column: np.ndarray
+    time: np.ndarray
+    instance: np.ndarray
+    cls: np.ndarray
+    changed: np.ndarray
+    stamp: float
+    T_world_sensor_start: np.ndarray
+    T_world_sensor_end: np.ndarray
+    beams: int
+    columns: int
+
+    def __len__(self) -> int:
+        return len(self.range)
+
+    def _image(self, values: np.ndarray) -> np.ndarray:
+        img = np.zeros((self.beams, self.columns), np.float32)
+        img[self.ring, self.column] = values
+        return img
+
+    def range_image(self) -> np.ndarray:
+        """(beams, columns) float32 range [m], 0 where there is no return."""
+        return self._image(self.range)
+
+    def intensity_image(self) -> np.ndarray:
+        """(beams, columns) float32 intensity [counts], 0 where there is no return."""
+        return self._image(self.intensity)
+
+    def as_dict(self) -> dict[str, Any]:
+        """All fields as numpy arrays / scalars (for ``np.savez``)."""
+        d: dict[str, Any] = {k: getattr(self, k) for k in _SCAN_ARRAYS}
+        d.update(stamp=np.float64(self.stamp), T_world_sensor_start=self.T_world_sensor_start,
+                 T_world_sensor_end=self.T_world_sensor_end, beams=np.int64(self.beams),
+                 columns=np.int64(self.columns))
+        return d
+
+    def to_npz(self, path: str | Path) -> None:
+        """Write the scan to a compressed ``.npz`` file."""
+        np.savez_compressed(path, **self.as_dict())
+
+    @classmethod
+    def from_npz(cls, path: str | Path) -> Scan:
+        """Read a scan written by :meth:`to_npz`."""
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in _SCAN_ARRAYS}
+            return cls(**arrays, stamp=float(z["stamp"]),
+                       T_world_sensor_start=z["T_world_sensor_start"],
+                       T_world_sensor_end=z["T_world_sensor_end"], beams=int(z["beams"]),
+                       columns=int(z["columns"]))
+
+
+class LidarWorld(Protocol):
+    """What the LiDAR needs from a built world (``sim.world`` provides it)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    info: WorldInfo
+
+
+@dataclass
+class SimpleLidarWorld:
+    """A minimal :class:`LidarWorld` for hand-built models (tests, benchmarks)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    info: WorldInfo
+    time_of_day: str = "day"
+    weather: Any = None
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def interpolate_poses(T0: np.ndarray, T1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """Poses (K,4,4) between ``T0`` and ``T1`` (4,4): translation lerp, rotation slerp."""
+    f = np.asarray(fraction, dtype=np.float64).reshape(-1)
+    r0 = Rotation.from_matrix(T0[:3, :3])
+    rel = (Rotation.from_matrix(T1[:3, :3]) * r0.inv()).as_rotvec()
+    T = np.zeros((len(f), 4, 4))
+    T[:, :3, :3] = (Rotation.from_rotvec(f[:, None] * rel) * r0).as_matrix()
+    T[:, :3, 3] = T0[:3, 3] + f[:, None] * (T1[:3, 3] - T0[:3, 3])
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise LidarError(f"{name} must be a finite (4,4) pose, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise LidarError(f"{name} rotation is not orthonormal")
+    return T
+
+
+class Lidar:
+    """The simulated LiDAR of one world.
+
+    ``world``: a :class:`LidarWorld` (``model``, ``data`` at the current state, ``info``), with
+    the day/night setting in ``world.scenario.world.time_of_day`` (or ``world.time_of_day``) and
+    optional weather in ``world.scenario.weather`` (or ``world.weather``). ``rng`` drives all
+    noise. The caster backend comes from ``config.backend``.
+    """
+
+    def __init__(self, world: LidarWorld, config: LidarConfig, rng: np.random.Generator,
+                 sensor_site: str = LIDAR_SITE) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise LidarError("rng must be a numpy.random.Generator")
+        self.config, self.rng = config, rng
+        self.model, self.data, self.info = world.model, world.data, world.info
+        scenario = getattr(world, "scenario", None)
+        self.time_of_day = (scenario.world.time_of_day if scenario is not None
+                            else getattr(world, "time_of_day", "day"))
+        self.weather = scenario.weather if scenario is not None else getattr(world, "weather",
+                                                                              None)
+        self.pattern = BeamPattern.from_config(config)
+        labels: GeomLabels = self.info.labels
+        self.labels = labels
+        visible = labels.lidar_visible & ~labels.moving
+        attached = np.zeros(self.model.ngeom, bool)
+        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor_site)
+        if self._site >= 0:
+            weld = self.model.body_weldid
+            site_weld = weld[self.model.site_bodyid[self._site]]
+            if site_weld != 0:
+                attached = visible & (weld[self.model.geom_bodyid] == site_weld)
+        world_ids = np.flatnonzero(labels.lidar_visible & ~attached)
+        self.caster = make_caster(config.backend, self.model, self.data, labels,
+                                  self.info.movers, world_ids)
+        self._strut_dist, self._strut_geom = self._cast_attached(np.flatnonzero(attached))
+        self._free = ~np.isfinite(self._strut_dist.reshape(-1))
+        self._all_free = bool(self._free.all())
+        self._col_flat = np.tile(np.arange(self.pattern.columns), self.pattern.beams)
+
+    # ------------------------------------------------------------------ setup
+    def T_world_sensor_now(self) -> np.ndarray:
+        """Current world pose (4,4) of the sensor site in ``data`` (after ``mj_kinematics``)."""
+        if self._site < 0:
+            raise LidarError("the model has no LiDAR site; pass sensor poses explicitly")
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[self._site].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[self._site]
+        return T
+
+    def _cast_attached(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (B,W) [m] (inf: clear) and geom (B,W) of the sensor's own struts."""
+        b, w = self.pattern.beams, self.pattern.columns
+        if not len(ids):
+            return np.full((b, w), np.inf), np.full((b, w), -1, np.int32)
+        T = self.T_world_sensor_now()
+        caster = make_caster(self.config.backend, self.model, self.data, self.labels, (), ids)
+        d = self.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
+        hits = caster.cast(np.broadcast_to(T[:3, 3], d.shape), d, self.config.max_range_m)
+        return hits.distance.reshape(b, w), hits.geom.reshape(b, w)
+
+    # ------------------------------------------------------------------ scanning
+    def cast_rays(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                  t_start: float) -> tuple[RayHits, np.ndarray]:
+        """True hits of all B*W rays (ring-major order) and their world directions (B*W,3)."""
+        p = self.pattern
+        T0 = _check_pose(T_world_sensor_start, "T_world_sensor_start")
+        T1 = _check_pose(T_world_sensor_end, "T_world_sensor_end")
+        frac = np.arange(p.columns) / p.columns
+        T_cols = interpolate_poses(T0, T1, frac)
+        times = float(t_start) + p.column_dt
+        # (W,B,3) @ (W,3,3) per column, back to (B,W,3)
+        dirs = np.matmul(p.dirs.transpose(1, 0, 2),
+                         T_cols[:, :3, :3].transpose(0, 2, 1)).transpose(1, 0, 2)
+        free = self._free  # rays the struts do not block, flat (B*W,)
+        d_flat = dirs.reshape(-1, 3)
+        o_flat = np.broadcast_to(T_cols[None, :, :3, 3], dirs.shape).reshape(-1, 3)
+        col = self._col_flat
+        if self._all_free:
+            o_c, d_c, col_c = o_flat.astype(np.float32), d_flat.astype(np.float32), col
+        else:
+            o_c, d_c, col_c = (o_flat[free].astype(np.float32), d_flat[free].astype(np.float32),
+                               col[free])
+        hits = self.caster.cast(o_c, d_c, self.config.max_range_m + 1.0,
+                                groups=TimeGroups(times, col_c), unit_dirs=True)
+        if self._all_free:
+            return hits, d_flat
+        dist = self._strut_dist.reshape(-1).copy()
+        geom = self._strut_geom.reshape(-1).copy()
+        normal = np.zeros((len(dist), 3), np.float32)
+        normal[~free] = -d_flat[~free]  # strut normals face the ray (used for intensity only)
+        dist[free], geom[free], normal[free] = hits.distance, hits.geom, hits.normal
+        return RayHits(dist, geom, normal), d_flat
+
+    def scan(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+             t_start: float) -> Scan:
+        """One revolution starting at ``t_start`` [s].
+
+        The sensor moves from the start pose to the end pose (4,4, world frame) over
+        ``1 / rate_hz`` seconds; returns only the valid points (see the module docstring).
+        """
+        cfg, p, rng = self.config, self.pattern, self.rng
+        hits, dirs_world = self.cast_rays(T_world_sensor_start, T_world_sensor_end, t_start)
+        idx = np.flatnonzero(hits.geom >= 0)
+        r_true = hits.distance[idx]
+        g = hits.geom[idx]
+        ring, column = np.divmod(idx, p.columns)
+        d_sensor = p.dirs.reshape(-1, 3)[idx]
+        d_world = dirs_world[idx]
+        n = hits.normal[idx].astype(np.float64)
+        cos_inc = np.einsum("ij,ij->i", n, d_world)
+        n = np.where((cos_inc > 0)[:, None], -n, n)  # face the sensor
+        cos_inc = np.abs(cos_inc)
+        rho = self.labels.reflectivity[g].astype(np.float64)
+
+        r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, len(idx)) \
+            if cfg.range_noise_std_m > 0 else r_true.copy()
+        intensity = np.clip(cfg.intensity_scale * rho * cos_inc
+                            * (R_REF_M / np.maximum(r_true, R_REF_M)) ** 2,
+                            0.0, cfg.intensity_max)
+        u = rng.random(len(idx))
+        if cfg.dropout_intensity > 0:
+            p_keep = 1.0 - 1.0 / (1.0 + (intensity / cfg.dropout_intensity) ** 4)
+        else:
+            p_keep = np.ones(len(idx))
+        if self.time_of_day == "night":
+            ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(idx)))
+        else:
+            ambient = (AMBIENT_DAY * np.minimum(rho, 1.0) * (0.3 + 0.7 * np.maximum(n[:, 2], 0))
+                       + rng.normal(0.0, AMBIENT_DAY_NOISE, len(idx)))
+        keep = (u < p_keep) & (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
+        r_k = r_meas[keep]
+        scan = Scan(
+            xyz=(d_sensor[keep] * r_k[:, None]).astype(np.float32),
+            range=r_k.astype(np.float32),
+            intensity=intensity[keep].astype(np.float32),
+            ambient=np.maximum(ambient[keep], 0.0).astype(np.float32),
+            ring=ring[keep].astype(np.int16),
+            column=column[keep].astype(np.int16),
+            time=float(t_start) + p.column_dt[column[keep]],
+            instance=self.labels.instance[g[keep]].astype(np.int32),
+            cls=self.labels.cls[g[keep]].astype(np.int16),
+            changed=self.labels.changed[g[keep]].astype(bool),
+            stamp=float(t_start),
+            T_world_sensor_start=np.asarray(T_world_sensor_start, np.float64).copy(),
+            T_world_sensor_end=np.asarray(T_world_sensor_end, np.float64).copy(),
+            beams=p.beams, columns=p.columns,
+        )
+        if self.weather is not None and getattr(self.weather, "kind", "clear") != "clear":
+            from sim.weather import add_clutter
+
+            scan = add_clutter(scan, self.weather, p, cfg, rng)
+        return scan
+
+    def scan_now(self, t_start: float | None = None) -> Scan:
+        """Scan with the sensor held at its current pose in ``data`` (no ego-motion)."""
+        T = self.T_world_sensor_now()
+        return self.scan(T, T, self.data.time if t_start is None else t_start)
+
