@@ -6,7 +6,9 @@ LiDAR period (``1 / scenario.lidar.rate_hz`` s, 0.1 s by default) of the closed-
 tracker. Perception and localization run either way, so a policy can use or ignore the built-in
 LaserSAM output.
 
-Spaces (frames: world = map frame; robot frame = the *estimated* vehicle pose, x forward, y left):
+Spaces (world = map frame; robot frame: x forward, y left). ``state`` and ``path_ahead`` come
+from the true vehicle pose, as the runner reports ``p, q`` (privileged but exact); ``changes``
+are placed with the localization estimate, as the robot would see them:
 
 - action: ``Box(-1, 1, (2,), float32)``: ``v = a[0] * MAX_SPEED_MPS``, ``omega = a[1] *
   MAX_OMEGA_RADPS``; out-of-range values are clipped, a wrong shape or NaN is an error.
@@ -428,6 +430,11 @@ class RepeatEnv(gym.Env):
         """The running :class:`sim.episode.RepeatSession` (None before the first reset)."""
         return self._session
 
+    @property
+    def last_step_info(self) -> Any:
+        """The runner's :class:`sim.episode.StepInfo` of the last reset/step (None before)."""
+        return self._last_info
+
     def _new_session(self, sc: Scenario, seed: int) -> Any:
         from sim.episode import RepeatSession
 
@@ -449,6 +456,7 @@ class RepeatEnv(gym.Env):
     def _observation(self, info: Any) -> dict[str, np.ndarray]:
         sc = self.scenario
         est = tuple(float(v) for v in info.estimated_pose2d)
+        truth = tuple(float(v) for v in info.pose2d)
         length = float(self.observation_space["state"].high[0])
         reach = float(self.observation_space["state"].high[1])
         state = np.array(
@@ -463,7 +471,7 @@ class RepeatEnv(gym.Env):
         frame = self._session.frame
         ahead = np.clip(
             path_ahead(
-                frame.points, frame.s, float(info.p), est, self.path_points, self.path_spacing_m
+                frame.points, frame.s, float(info.p), truth, self.path_points, self.path_spacing_m
             ),
             -reach,
             reach,
@@ -504,9 +512,14 @@ class RepeatEnv(gym.Env):
             "scenario": self.scenario.name,
         }
 
-    def _perception_so_far(self) -> dict[str, float]:
+    def _perception_so_far(self) -> dict[str, float | None]:
+        """Pooled point-wise figures so far; None while undefined (no points yet)."""
         perc = self._session.metrics(complete=False).get("perception", {})
-        return {k: float(perc.get(k, 0.0) or 0.0) for k in ("frames", "iou", "precision", "recall")}
+        out: dict[str, float | None] = {"frames": float(perc.get("frames", 0) or 0)}
+        for k in ("iou", "precision", "recall"):
+            v = perc.get(k)
+            out[k] = float(v) if v is not None and math.isfinite(float(v)) else None
+        return out
 
 
 def _wrap(a: float) -> float:
