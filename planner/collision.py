@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
+from scipy.sparse import csr_matrix
+from scipy.sparse.csgraph import dijkstra
 from scipy.spatial import cKDTree
 
 from planner.curvilinear import CurvilinearFrame
@@ -133,10 +135,56 @@ class ClearanceGrid:
             return False
         return bool(np.all(self.free[i, np.clip(j, 0, self.n_q - 1)]))
 
-    def components(self) -> np.ndarray:
-        """``(n_p, n_q)`` int labels of 4-connected free regions (0 = occupied)."""
-        labels, _ = ndimage.label(self.free)
+    def components(self, connectivity: int = 8) -> np.ndarray:
+        """``(n_p, n_q)`` int labels of 8- (or 4-) connected free regions (0 = occupied)."""
+        structure = np.ones((3, 3), bool) if connectivity == 8 else None
+        labels, _ = ndimage.label(self.free, structure=structure)
         return labels
+
+    def shortest_path(
+        self, start: tuple[int, int], goal: tuple[int, int], alpha: float
+    ) -> np.ndarray | None:
+        """Lowest ``integral (1 + alpha q^2) ds`` path over free nodes (8-neighbour Dijkstra).
+
+        Args:
+            start: start node (i, j).
+            goal: goal node (i, j).
+            alpha: lateral cost weight [1/m^2].
+
+        Returns:
+            ``(L, 2)`` (p, q) [m] node positions from start to goal, or None if unreachable.
+        """
+        n_p, n_q = self.n_p, self.n_q
+        idx = np.arange(n_p * n_q).reshape(n_p, n_q)
+        rows, cols, vals = [], [], []
+        for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+            j0, j1 = max(-dj, 0), n_q - max(dj, 0)
+            a = idx[0 : n_p - di, j0:j1]
+            b = idx[di:n_p, j0 + dj : j1 + dj]
+            fa = self.free.ravel()[a]
+            fb = self.free.ravel()[b]
+            ok = fa & fb
+            a, b = a[ok], b[ok]
+            qa = self.qs[a % n_q]
+            qb = self.qs[b % n_q]
+            length = self.res * math.hypot(di, dj)
+            w = length * (1.0 + alpha * (qa * qa + qa * qb + qb * qb) / 3.0)
+            rows += [a, b]
+            cols += [b, a]
+            vals += [w, w]
+        graph = csr_matrix(
+            (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+            shape=(n_p * n_q, n_p * n_q),
+        )
+        s, g = int(idx[start]), int(idx[goal])
+        dist, pred = dijkstra(graph, indices=s, return_predecessors=True)
+        if not np.isfinite(dist[g]):
+            return None
+        chain = [g]
+        while chain[-1] != s:
+            chain.append(int(pred[chain[-1]]))
+        nodes = np.asarray(chain[::-1])
+        return np.stack([self.ps[nodes // n_q], self.qs[nodes % n_q]], axis=1)
 
 
 def densify(pq: np.ndarray, step_m: float) -> np.ndarray:

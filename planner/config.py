@@ -25,7 +25,8 @@ class PlannerConfig(BaseModel):
     rejoin_m: PositiveFloat = 4.0
     outside_tol_m: float = Field(0.5, ge=0.0)
     seed: int = 0
-    refine_iterations: int = Field(100, ge=0)
+    refine_iterations: int = Field(50, ge=0)
+    samples_per_batch: PositiveInt = 50
     max_iterations: PositiveInt = 3000
     deterministic: bool = True
     time_budget_ms: PositiveFloat = 50.0

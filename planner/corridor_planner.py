@@ -64,6 +64,8 @@ class PlanResult:
         path_pq: ``(W, 2)`` (p, q) [m] of the window part.
         reused: the previous avoidance path was kept.
         planner_called: OMPL ran for this result.
+        fallback: OMPL found no path within its iterations although the grid has a passage;
+            the path is the grid's Dijkstra path, shortcut.
     """
 
     status: Status
@@ -74,6 +76,7 @@ class PlanResult:
     path_pq: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     reused: bool = False
     planner_called: bool = False
+    fallback: bool = False
 
 
 def _import_ompl() -> tuple[Any, Any, Any]:
@@ -111,6 +114,21 @@ def _make_objective_class(ob: Any) -> type:
     return LateralCostObjective
 
 
+def shortcut(grid: ClearanceGrid, pq: np.ndarray) -> np.ndarray:
+    """Greedy shortcutting of an ``(L, 2)`` (p, q) polyline: keep the farthest free chord."""
+    out = [pq[0]]
+    i, n = 0, pq.shape[0]
+    while i < n - 1:
+        j = i + 1
+        k = j + 1
+        while k < n and grid.polyline_free(pq[[i, k]]):
+            j = k
+            k += 1
+        out.append(pq[j])
+        i = j
+    return np.asarray(out)
+
+
 def chaikin(pq: np.ndarray, passes: int) -> np.ndarray:
     """Chaikin corner cutting of an ``(L, 2)`` polyline, end points kept."""
     out = pq
@@ -146,6 +164,7 @@ class CorridorPlanner:
             ``time_budget_ms``.
         time_budget_ms: wall-clock cap per solve [ms] when not deterministic.
         splice_step_m: spacing of the output path points [m].
+        samples_per_batch: BIT* batch size.
     """
 
     def __init__(
@@ -161,11 +180,12 @@ class CorridorPlanner:
         rejoin_m: float = 4.0,
         outside_tol_m: float = 0.5,
         seed: int = 0,
-        refine_iterations: int = 100,
+        refine_iterations: int = 50,
         max_iterations: int = 3000,
         deterministic: bool = True,
         time_budget_ms: float = 50.0,
         splice_step_m: float = 0.25,
+        samples_per_batch: int = 50,
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise PlannerInputError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -188,6 +208,7 @@ class CorridorPlanner:
         self.deterministic = bool(deterministic)
         self.time_budget_ms = float(time_budget_ms)
         self.splice_step_m = float(splice_step_m)
+        self.samples_per_batch = int(samples_per_batch)
         self._ob, self._og, self._ou = _import_ompl()
         self._objective_cls = _make_objective_class(self._ob)
         self._last_p: float | None = None
@@ -280,7 +301,7 @@ class CorridorPlanner:
         if not grid.free[si, sj]:
             self._prev_pq = None
             return done("blocked", self._stop_path(p0, q0, p0), stop_p=p0)
-        labels = grid.components()
+        labels = grid.components(connectivity=8)
         region = labels == labels[si, sj]
         goal_js = np.flatnonzero(region[-1])
         if goal_js.size == 0:
@@ -297,14 +318,20 @@ class CorridorPlanner:
 
         # 6. OMPL
         raw = self._solve(grid, p0, q0, p_hi, q_goal)
-        if raw is None:
-            # the grid says a passage exists but the sampler found none within its iterations:
-            # stop before the obstacle this cycle (safe), retry at the next replan
-            self._prev_pq = None
-            stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
-            return done(
-                "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
-            )
+        fallback = raw is None
+        if fallback:
+            # a passage exists (the grid says so) but the sampler found none within its
+            # iterations (a narrow gap): take the grid's own lowest-cost path, shortcut
+            gj = int(np.argmin(np.abs(grid.qs - q_goal)))
+            nodes = grid.shortest_path((si, sj), (grid.n_p - 1, gj), self.alpha)
+            if nodes is None:  # cannot happen when the labelling found a region; stay safe
+                self._prev_pq = None
+                stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
+                return done(
+                    "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
+                )
+            nodes[0] = (p0, q0)
+            raw = shortcut(grid, nodes)
         pq = raw
         for passes in (3, 2, 1):
             cand = chaikin(raw, passes)
@@ -312,7 +339,7 @@ class CorridorPlanner:
                 pq = cand
                 break
         self._prev_pq = pq
-        return done("avoid", pq, planner_called=True)
+        return done("avoid", pq, planner_called=True, fallback=fallback)
 
     # -- helpers ----------------------------------------------------------------------------
     def _rejoin_curve(self, p0: float, q0: float, p_hi: float) -> np.ndarray:
@@ -386,7 +413,7 @@ class CorridorPlanner:
             is_free = grid.is_free
             si.setStateValidityChecker(lambda s: is_free(s[0], s[1]))
             extent = math.hypot(p_hi - p0, 2.0 * self.q_max)
-            si.setStateValidityCheckingResolution(0.5 * grid.res / extent)
+            si.setStateValidityCheckingResolution(grid.res / extent)
             si.setup()
             start = space.allocState()
             start[0], start[1] = p0, q0
@@ -401,6 +428,8 @@ class CorridorPlanner:
                 "rrtstar": og.RRTstar,
                 "informed_rrtstar": og.InformedRRTstar,
             }[self.algorithm](si)
+            if self.algorithm == "bitstar":
+                planner.setSamplesPerBatch(self.samples_per_batch)
             planner.setProblemDefinition(pdef)
             planner.setup()
 

@@ -30,6 +30,7 @@ def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPl
         max_iterations=config.max_iterations,
         deterministic=config.deterministic,
         time_budget_ms=config.time_budget_ms,
+        samples_per_batch=config.samples_per_batch,
     )
 
 
