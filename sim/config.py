@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
 import sys
 from pathlib import Path
 from typing import Annotated, Literal
@@ -143,7 +144,7 @@ class RouteConfig(Section):
     def _at_least_two(cls, v: list[Vec2]) -> list[Vec2]:
         if len(v) < 2:
             raise ValueError(f"a route needs at least 2 waypoints, got {len(v)}")
-        for a, b in zip(v[:-1], v[1:]):
+        for a, b in zip(v[:-1], v[1:], strict=True):
             if math.dist(a, b) < 1e-6:
                 raise ValueError(f"repeated consecutive waypoint {list(a)}")
         return v
@@ -289,13 +290,21 @@ class Scenario(Section):
 
     @model_validator(mode="after")
     def _inside_world(self) -> Scenario:
+        # Messages start with "<field>: " so that parse_scenario reports the field by name.
         hx, hy = self.world.extent_m[0] / 2, self.world.extent_m[1] / 2
         for i, (x, y) in enumerate(self.route.waypoints):
             if abs(x) > hx or abs(y) > hy:
-                raise ValueError(f"route.waypoints[{i}] {[x, y]} is outside the world extent")
-        for i, c in enumerate(self.changes):
+                raise ValueError(f"route.waypoints[{i}]: {[x, y]} is outside the world extent")
+        wp = self.route.waypoints
+        polyline_m = sum(math.dist(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
+        placed = [(f"changes[{i}]", c) for i, c in enumerate(self.changes)]
+        placed += [(f"world.objects[{i}]", o) for i, o in enumerate(self.world.objects)]
+        for where, c in placed:
             if c.position is not None and (abs(c.position[0]) > hx or abs(c.position[1]) > hy):
-                raise ValueError(f"changes[{i}].position {list(c.position)} is outside the world")
+                raise ValueError(f"{where}.position: {list(c.position)} is outside the world")
+            if c.along is not None and not 0.0 <= c.along[0] <= polyline_m:
+                raise ValueError(f"{where}.along: s = {c.along[0]} m is outside the route "
+                                 f"[0, {polyline_m:.1f}] m")
         return self
 
     def teach_hash(self) -> str:
@@ -320,6 +329,9 @@ def parse_scenario(data: dict, path: str | Path = "<scenario>") -> Scenario:
         err = exc.errors()[0]
         loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
         msg = err["msg"].removeprefix("Value error, ")
+        named = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
+        if not loc and named:  # a root-level check that names its field in the message
+            loc, msg = (named.group(1),), named.group(2)
         extra = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
         raise ScenarioError(path, _format_loc(loc) or "<root>", msg + extra) from None
 

@@ -152,7 +152,9 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
             if travelled_since_kf >= tc.keyframe_spacing_m:
                 poses.append(vehicle.base_pose())
                 scans.append(_scan_arrays(scan_fn(sim)))
-                travelled_since_kf = 0.0
+                # keep the overshoot so that the mean spacing is the configured one
+                travelled_since_kf = (0.0 if not np.isfinite(travelled_since_kf)
+                                      else travelled_since_kf - tc.keyframe_spacing_m)
             if tracker.at_goal(x, y, tol):
                 reached = True
                 break
