@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
+import warnings
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
-from sim.config import ChangeConfig, RouteConfig, Scenario
+from sim.config import ChangeConfig, RouteConfig, Scenario, parse_scenario
 from sim.env import (
     MAX_OMEGA_RADPS,
     MAX_SPEED_MPS,
@@ -199,3 +203,228 @@ def test_renderer_rejects_mismatched_objects():
             np.zeros(2, bool),
             2.5,
         )
+
+
+# --------------------------------------------------------------------------- the env, end to end
+# These run the real runner (MuJoCo physics, Embree LiDAR, GICP, LaserSAM, OMPL) on the tiny
+# scenario of tests/conftest.py with a jittered change; the teach is cached once per session.
+
+
+@pytest.fixture(scope="module")
+def env_scenario() -> Scenario:
+    from conftest import tiny_scenario_dict
+
+    d = tiny_scenario_dict()
+    d["changes"][0]["jitter_m"] = 0.2
+    return parse_scenario(d, "<tiny-env>")
+
+
+@pytest.fixture(scope="module")
+def cache_dir(tmp_path_factory, env_scenario) -> str:
+    from sim.teach_cache import load_or_teach
+
+    d = str(tmp_path_factory.mktemp("teach_cache"))
+    load_or_teach(env_scenario, cache_dir=d)  # teach once, before any env or subprocess needs it
+    return d
+
+
+@pytest.fixture
+def make_env(env_scenario, cache_dir):
+    made: list[gym.Env] = []
+
+    def make(**kw):
+        kw.setdefault("scenario", env_scenario)
+        kw.setdefault("cache_dir", cache_dir)
+        env = gym.make("lasersam/Repeat-v0", **kw)
+        made.append(env)
+        return env
+
+    yield make
+    for e in made:
+        e.close()
+
+
+def test_check_env_passes(make_env):
+    from gymnasium.utils.env_checker import check_env
+
+    env = make_env(render_mode="rgb_array", max_episode_steps=50)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env.unwrapped)
+    # check_env reports inexact determinism ("... not equal although similar") as a warning only
+    inexact = [str(w.message) for w in caught if "not equal" in str(w.message)]
+    assert not inexact, inexact
+
+
+def test_observation_layout_and_reward_terms(make_env, env_scenario):
+    env = make_env()
+    obs, info = env.reset(seed=1)
+    assert obs["lidar_range"].shape == (16, 64) and obs["lidar_range"].dtype == np.float32
+    assert obs["path_ahead"].shape == (20, 2) and obs["changes"].shape == (64, 3)
+    assert obs in env.observation_space
+    # at the start the robot sits on the path facing along it: the path ahead runs along +x
+    np.testing.assert_allclose(obs["path_ahead"][:, 1], 0.0, atol=0.2)
+    np.testing.assert_allclose(np.diff(obs["path_ahead"][:8, 0]), 0.5, atol=0.05)
+    p0 = float(obs["state"][0])
+    total = 0.0
+    for _ in range(10):
+        obs, reward, terminated, truncated, info = env.step(np.array([0.6, 0.0], np.float32))
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        total += info["reward_terms"]["progress"]
+        assert not (terminated or truncated)
+    # progress terms sum to the arc length gained (weight 1)
+    assert total == pytest.approx(float(obs["state"][0]) - p0, abs=1e-5)
+    assert float(obs["state"][0]) - p0 > 0.3  # 1 s at 0.9 m/s command, after spin-up
+    assert obs["lidar_range"].max() > 0 and obs["lidar_intensity"].max() > 0
+    assert info["sim_time"] == pytest.approx(1.0)
+    assert set(info) >= {
+        "reward_terms",
+        "collisions",
+        "changes_passed",
+        "perception",
+        "end_reason",
+        "sim_time",
+    }
+    assert set(info["perception"]) == {"frames", "iou", "precision", "recall"}
+    assert info["perception"]["frames"] >= 4  # perception at 5 Hz over 1 s
+
+
+def test_same_seed_same_actions_same_observations_and_rewards(make_env):
+    env_a, env_b = make_env(), make_env()
+    rng = np.random.default_rng(0)
+    actions = rng.uniform(-0.3, 1.0, (25, 2)).astype(np.float32)
+    runs = []
+    for env in (env_a, env_b):
+        obs, _ = env.reset(seed=11)
+        traj = [obs]
+        rewards = []
+        for a in actions:
+            obs, r, term, trunc, _ = env.step(a)
+            traj.append(obs)
+            rewards.append(r)
+            if term or trunc:
+                break
+        runs.append((traj, rewards))
+    (ta, ra), (tb, rb) = runs
+    assert ra == rb and len(ta) == len(tb)
+    for oa, ob in zip(ta, tb, strict=True):
+        for k in oa:
+            np.testing.assert_array_equal(oa[k], ob[k], err_msg=k)
+    # a different seed moves the jittered change and changes the noise
+    obs_c, _ = env_a.reset(seed=12)
+    assert not np.array_equal(obs_c["lidar_range"], ta[0]["lidar_range"])
+
+
+def test_reset_jitters_the_change_within_its_disc(make_env, env_scenario):
+    env = make_env()
+    base = env.unwrapped
+    from sim.route import Route
+
+    route = Route.from_config(env_scenario.route)
+    nominal = route.point_at(*env_scenario.changes[0].along)
+    seen = []
+    for seed in (0, 1, 2):
+        base.reset(seed=seed)
+        (cone,) = [i for i in base.session.world.info.instances if i.changed]
+        seen.append(cone.xy)
+        assert math.dist(cone.xy, nominal) <= 0.2 + 1e-6
+    assert len({tuple(np.round(s, 6)) for s in seen}) == 3
+
+
+def test_reference_policy_reaches_goal_without_collision(make_env):
+    from sim.reference_policy import ReferencePolicy
+
+    env = make_env()
+    policy = ReferencePolicy(env)
+    obs, info = env.reset(seed=0)
+    for _ in range(300):
+        obs, reward, terminated, truncated, info = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    assert info["end_reason"] == "goal", info
+    assert info["collisions"] == 0
+    assert info["changes_passed"] == 1
+
+
+def test_render_rgb_array_shows_robot(make_env):
+    from sim.render_topdown import ROBOT
+
+    env = make_env(render_mode="rgb_array", render_size=256)
+    env.reset(seed=0)
+    img = env.render()
+    assert img.shape == (256, 256, 3) and img.dtype == np.uint8
+    base = env.unwrapped
+    x, y, _ = base.last_step_info.pose2d
+    u, v = base._renderer[1].view.to_pixels(np.array([[x, y]]))[0].round().astype(int)
+    assert tuple(img[v, u]) == ROBOT
+
+
+@pytest.mark.parametrize("mode", ["sync", "async"])
+def test_make_vec_steps(mode, env_scenario, cache_dir):
+    envs = gym.make_vec(
+        "lasersam/Repeat-v0",
+        num_envs=2,
+        vectorization_mode=mode,
+        scenario=env_scenario,
+        cache_dir=cache_dir,
+    )
+    try:
+        obs, infos = envs.reset(seed=[3, 4])
+        assert obs["lidar_range"].shape == (2, 16, 64)
+        for _ in range(3):
+            obs, rewards, term, trunc, infos = envs.step(
+                np.array([[0.5, 0.0], [0.5, 0.1]], np.float32)
+            )
+        assert rewards.shape == (2,) and np.all(np.isfinite(rewards))
+        assert obs["state"].shape == (2, 4) and np.all(obs["state"][:, 0] > 0)
+        assert not np.array_equal(obs["lidar_range"][0], obs["lidar_range"][1])
+    finally:
+        envs.close()
+
+
+def test_bad_input_errors(make_env, env_scenario):
+    env = make_env()
+    with pytest.raises(gym.error.ResetNeeded):
+        env.unwrapped.step(np.zeros(2, np.float32))
+    env.reset(seed=0)
+    with pytest.raises(EnvConfigError, match="shape"):
+        env.unwrapped.step(np.zeros(3, np.float32))
+    with pytest.raises(EnvConfigError, match="reset option"):
+        env.reset(options={"scenari": "flat_lot"})
+    bigger = env_scenario.model_copy(
+        update={"lidar": env_scenario.lidar.model_copy(update={"beams": 32})}
+    )
+    with pytest.raises(EnvConfigError, match="observation space"):
+        env.reset(options={"scenario": bigger})
+    with pytest.raises(EnvConfigError, match="reward weight"):
+        make_env(reward_weights={"colision": 1.0})
+    with pytest.raises(EnvConfigError, match="render_mode"):
+        make_env(render_mode="human_video")
+    with pytest.raises(EnvConfigError, match="path_points"):
+        make_env(path_points=0)
+    from sim.config import ScenarioError
+
+    with pytest.raises(ScenarioError, match="no such scenario"):
+        make_env(scenario="no_such_scenario_name")
+
+
+def test_registration_is_cheap_and_module_prefixed_ids_work(tmp_path, cache_dir):
+    code = (
+        "import sys, gymnasium as gym\n"
+        "import sim\n"
+        "assert 'mujoco' not in sys.modules, 'import sim must not import mujoco'\n"
+        "assert 'lasersam/Repeat-v0' in gym.registry\n"
+        "print(gym.spec('lasersam/Repeat-v0').entry_point)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "sim.env:RepeatEnv"
+    # without `import sim`: gymnasium's "module:id" form imports the registering module
+    code2 = (
+        "import sys, gymnasium as gym\n"
+        "env = gym.make('sim:lasersam/Repeat-v0')\n"
+        "print(type(env.unwrapped).__name__, env.spec.max_episode_steps)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.split()[-2:] == ["RepeatEnv", "1500"]
