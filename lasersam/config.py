@@ -2,13 +2,46 @@
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, Field
+
+PosFloat = Annotated[float, Field(gt=0)]
+Fraction = Annotated[float, Field(ge=0, le=1)]
+
+
+class CameraConfig(BaseModel):
+    """Virtual pinhole camera: image size [px] and fields of view [deg] (width, height)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    width: Annotated[int, Field(ge=8)] = 256
+    height: Annotated[int, Field(ge=8)] = 128
+    fov_u_deg: Annotated[float, Field(gt=0, lt=180)] = 90.0
+    fov_v_deg: Annotated[float, Field(gt=0, lt=180)] = 45.0
+
+
+class GeometricConfig(BaseModel):
+    """Thresholds of the ``geometric`` segmenter (see lasersam.segmenters.geometric)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    beta_deg: Annotated[float, Field(gt=0, lt=90)] = 10.0
+    ground_max_slope_deg: Annotated[float, Field(gt=0, lt=90)] = 20.0
+    ground_step_m: PosFloat = 0.3
+    ground_min_fraction: Fraction = 0.02
+    intensity_edge: Annotated[float, Field(ge=0, le=255)] = 50.0
 
 
 class LaserSAMConfig(BaseModel):
-    """Change-detection settings. Owned by the perception library; extended there."""
+    """Change-detection settings. Owned by the perception library; extended there.
+
+    ``method``: ``lasersam`` (render -> prompt -> segment -> compare), or one of the baselines
+    ``pixel_baseline`` (live-minus-map RGB difference > ``pixel_threshold``) and
+    ``3d_baseline`` (live point farther than ``diff_threshold_m`` from the map).
+    ``segmenter``: a registry name (``geometric``, ``sam_vit_b``, ``sam_vit_l``, ``sam_vit_h``).
+    ``checkpoint``: SAM state-dict path (else ``$LASERSAM_SAM_CHECKPOINT``).
+    """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
@@ -16,3 +49,18 @@ class LaserSAMConfig(BaseModel):
     segmenter: str = "geometric"
     prompts: Literal["3d", "pixel"] = "3d"
     checkpoint: str | None = None
+    device: str | None = None
+    camera: CameraConfig = CameraConfig()
+    geometric: GeometricConfig = GeometricConfig()
+    min_depth_m: PosFloat = 0.1
+    num_prompts: Annotated[int, Field(ge=1, le=64)] = 5
+    prompt_window_px: Annotated[int, Field(ge=1)] = 7
+    diff_threshold_m: PosFloat = 0.3
+    cluster_radius_m: PosFloat = 0.5
+    min_cluster_points: Annotated[int, Field(ge=1)] = 5
+    iou_threshold: Fraction = 0.5
+    max_mask_area_fraction: Fraction = 0.2
+    check_3d: bool = True
+    min_off_map_fraction: Fraction = 0.3
+    depth_tolerance_m: PosFloat = 0.5
+    pixel_threshold: Annotated[float, Field(gt=0)] = 60.0

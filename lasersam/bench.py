@@ -1,0 +1,89 @@
+"""``lasersam bench perception``: median per-stage times of one LaserSAM detection.
+
+A deterministic synthetic forest (ground, trees, a wall, an enclosing ring so every ray
+returns) is scanned by a 128 x 1024 LiDAR: the live scan has 131072 points, the map is the
+teach scans accumulated and subsampled to 300000 points; the live scene holds 3 new objects.
+The map index is built once (a warm-up call, as in a repeat run that reuses a submap), then
+``repeats`` detections are timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+from typing import Any
+
+import numpy as np
+
+from lasersam.change import LaserSAM
+from lasersam.config import LaserSAMConfig
+from lasersam.detection import STAGES
+from lasersam.metrics import pointwise_metrics
+from lasersam.synthetic import (
+    Box,
+    Cylinder,
+    camera_poses,
+    forest_scene,
+    perturb_pose,
+    sensor_pose,
+    teach_map,
+)
+from lasersam.types import PointCloud, T_cam_vehicle
+
+LIVE_POINTS = 128 * 1024
+MAP_POINTS = 300_000
+
+
+def bench_scene(seed: int = 0) -> dict[str, Any]:
+    """The benchmark's map, live scan, camera poses and ground truth (deterministic)."""
+    rng = np.random.default_rng(seed)
+    scene = forest_scene(rng, n_trees=40, ring_radius=60.0)
+    teach = [sensor_pose(x, 0.0) for x in np.arange(-6.0, 20.0, 2.0)]
+    map_cloud = teach_map(scene, teach, rng, max_points=MAP_POINTS)
+    live_scene = scene.with_new(
+        Box((9.0, -0.6, 0.0), (9.6, 0.4, 0.9), 200, 70.0),
+        Cylinder(13.0, 1.2, 0.25, 1.8, 201, 50.0),
+        Box((16.0, -3.0, 0.0), (16.5, -2.4, 0.7), 202, 90.0),
+    )
+    T_ws = sensor_pose(4.0, 0.0)
+    live = live_scene.scan(perturb_pose(T_ws, rng, 0.02, 0.1), rng)
+    T_cam_map, T_cam_live = camera_poses(T_ws, T_cam_vehicle())
+    return {
+        "map": map_cloud,
+        "live": live,
+        "T_cam_map": T_cam_map,
+        "T_cam_live": T_cam_live,
+        "truth": live_scene.changed_mask(live),
+    }
+
+
+def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
+    """Time LaserSAM on the bench scene; medians per stage [ms] and the point IoU."""
+    seed = int(getattr(args, "seed", 0) or 0)
+    repeats = getattr(args, "repeats", None) or 30
+    segmenter = getattr(args, "segmenter", None) or "geometric"
+    checkpoint = getattr(args, "checkpoint", None) or os.environ.get("LASERSAM_SAM_CHECKPOINT")
+    scene = bench_scene(seed)
+    map_cloud: PointCloud = scene["map"]
+    live: PointCloud = scene["live"]
+    det = LaserSAM(LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint))
+    first = det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"])  # warm-up
+    t_first = first.timings["total"]
+    runs = []
+    for _ in range(repeats):
+        runs.append(det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"]).timings)
+        time.sleep(0)
+    med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 3) for k in STAGES}
+    m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
+    return {
+        "live_points": len(live),
+        "map_points": len(map_cloud),
+        **med,
+        "total_min_ms": round(float(min(r["total"] for r in runs)), 3),
+        "first_call_ms": round(t_first, 3),
+        "segmenter": segmenter,
+        "repeats": repeats,
+        "instances": len(first.instances),
+        "point_iou": round(m["iou"], 4),
+    }

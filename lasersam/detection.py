@@ -1,0 +1,105 @@
+"""The detection result shared by LaserSAM and the baselines, and back-projection."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lasersam.views import VirtualView
+
+STAGES = ("render", "prompts", "segment", "compare", "total")
+
+
+@dataclass(frozen=True, eq=False)
+class ChangeInstance:
+    """One changed object.
+
+    Attributes:
+        points: (M,) int64 indices of its live points.
+        mask: (H, W) bool image mask (live view) or None.
+        prompt: (2,) int64 (x, y) prompt pixel, or None (baselines).
+        iou: live/map mask IoU at the prompt (NaN for baselines).
+        area_fraction: live mask area / image area.
+        off_map_fraction: fraction of ``points`` farther than the threshold from the map
+            (NaN when not computed).
+    """
+
+    points: NDArray[np.int64]
+    mask: NDArray[np.bool_] | None = None
+    prompt: NDArray[np.int64] | None = None
+    iou: float = float("nan")
+    area_fraction: float = float("nan")
+    off_map_fraction: float = float("nan")
+
+
+@dataclass(eq=False)
+class Detection:
+    """Output of one ``detect`` call.
+
+    Attributes:
+        method: ``lasersam``, ``pixel_baseline`` or ``3d_baseline``.
+        changed: (N_live,) bool, live point detected as changed.
+        in_view: (N_live,) bool, live point projects into the virtual camera.
+        instances: changed objects.
+        live_view, map_view: the rendered views (``live_image`` / ``map_image`` are their RGB).
+        prompts: (k, 2) int64 (x, y) prompts.
+        live_masks, map_masks: (k, H, W) bool masks at the prompts.
+        ious: (k,) float mask IoUs; mask_changed: (k,) bool decision per prompt.
+        timings: per-stage wall time [ms]: render, prompts, segment, compare, total.
+        reason: why the result is empty (empty cloud, nothing in view), else None.
+    """
+
+    method: str
+    changed: NDArray[np.bool_]
+    in_view: NDArray[np.bool_]
+    instances: list[ChangeInstance] = field(default_factory=list)
+    live_view: VirtualView | None = None
+    map_view: VirtualView | None = None
+    prompts: NDArray[np.int64] = field(default_factory=lambda: np.zeros((0, 2), np.int64))
+    live_masks: NDArray[np.bool_] | None = None
+    map_masks: NDArray[np.bool_] | None = None
+    ious: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    mask_changed: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
+    timings: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
+    reason: str | None = None
+
+    @property
+    def live_image(self) -> NDArray[np.uint8] | None:
+        """(H, W, 3) uint8 RGB live image (None if not rendered)."""
+        return None if self.live_view is None else self.live_view.rgb
+
+    @property
+    def map_image(self) -> NDArray[np.uint8] | None:
+        """(H, W, 3) uint8 RGB map image (None if not rendered)."""
+        return None if self.map_view is None else self.map_view.rgb
+
+    @property
+    def changed_indices(self) -> NDArray[np.int64]:
+        """(M,) int64 indices of changed live points."""
+        return np.flatnonzero(self.changed)
+
+
+def empty_detection(method: str, n_live: int, reason: str, **kw: object) -> Detection:
+    """A defined empty result: nothing changed, with the reason."""
+    return Detection(method, np.zeros(n_live, bool), np.zeros(n_live, bool), reason=reason,
+                     **kw)  # type: ignore[arg-type]
+
+
+def backproject_mask(
+    mask: NDArray[np.bool_], view: VirtualView, depth_tolerance_m: float
+) -> NDArray[np.int64]:
+    """Live points of an image mask: (M,) int64 indices, ascending.
+
+    A point counts when its pixel is in ``mask`` and holds a real measurement (interpolated
+    pixels never count) and its camera z is within ``depth_tolerance_m`` [m] of that pixel's
+    nearest point, so points of the same surface sharing the pixel count but the background
+    hidden behind it does not.
+    """
+    pix = view.point_pixel
+    ok = (mask & view.valid).reshape(-1)
+    sel = np.flatnonzero(pix >= 0)
+    sel = sel[ok[pix[sel]]]
+    z_near = view.xyz_cam[..., 2].reshape(-1)[pix[sel]]
+    return sel[view.point_depth[sel] <= z_near + depth_tolerance_m]

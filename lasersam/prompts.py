@@ -1,0 +1,213 @@
+"""Point prompts for the segmenter: where to look for changes.
+
+Prompt coordinates are integer pixels in (x, y) = (column, row) order, shape (k, 2) int64,
+the order SAM's predictor expects.
+
+Two strategies (paper, "Segmenting Regions of Interest"):
+
+* pixel difference: the top-k local maxima of || rgb_live - rgb_map || at pixels holding a real
+  live measurement, greedily, each pick suppressing a ``window x window`` square around it;
+* 3D difference: live points whose nearest map point lies farther than a threshold, grouped
+  into connected components (radius graph), the k largest components' centroids projected into
+  the live view (snapped to the component's visible point nearest the centroid in the image).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
+
+from lasersam.types import transform_points
+from lasersam.views import VirtualView
+
+
+def pixel_difference(live: VirtualView, map_view: VirtualView) -> NDArray[np.float32]:
+    """(H, W) float32 norm of the RGB difference; 0 where the live pixel holds no measurement."""
+    d = live.rgb.astype(np.float32) - map_view.rgb.astype(np.float32)
+    diff = np.sqrt((d * d).sum(axis=2))
+    diff[~live.valid] = 0.0
+    return diff
+
+
+def pixel_difference_prompts(
+    live: VirtualView, map_view: VirtualView, k: int = 5, window: int = 7
+) -> NDArray[np.int64]:
+    """Top-k maxima of the live-minus-map difference with a minimum spacing.
+
+    Args:
+        live, map_view: views rendered with the same camera and pose.
+        k: number of prompts (fewer if the difference runs out of positive pixels).
+        window: odd suppression window [px]; two prompts differ by > window // 2 in x or y.
+
+    Returns:
+        (k', 2) int64 prompts (x = column, y = row), k' <= k, strongest first.
+    """
+    if window < 1 or window % 2 == 0:
+        raise ValueError(f"window must be a positive odd pixel count, got {window}")
+    diff = pixel_difference(live, map_view)
+    H, W = diff.shape
+    h = window // 2
+    out = []
+    for _ in range(k):  # k is tiny: a loop over prompts, not over pixels
+        flat = int(np.argmax(diff))
+        if diff.flat[flat] <= 0.0:
+            break
+        r, c = divmod(flat, W)
+        out.append((c, r))
+        diff[max(r - h, 0) : r + h + 1, max(c - h, 0) : c + h + 1] = -1.0
+    return np.array(out, np.int64).reshape(-1, 2)
+
+
+@dataclass(frozen=True)
+class Diff3D:
+    """3D difference of the live scan's in-view points against the map.
+
+    Attributes:
+        candidates: (M,) int64 live point indices that are in the live view (queried points).
+        distance: (M,) float64 nearest-map-point distance [m] of each candidate; ``inf`` means
+            farther than the query bound (> threshold).
+        changed: (M,) bool, distance > threshold.
+        components: list of int64 arrays of live point indices, one per connected component of
+            changed points, largest first (components below ``min_points`` dropped).
+    """
+
+    candidates: NDArray[np.int64]
+    distance: NDArray[np.float64]
+    changed: NDArray[np.bool_]
+    components: list[NDArray[np.int64]]
+
+    def off_map(self, n_live: int) -> NDArray[np.bool_]:
+        """(n_live,) bool, live point was queried and lies off the map."""
+        out = np.zeros(n_live, bool)
+        out[self.candidates[self.changed]] = True
+        return out
+
+
+class MapIndex:
+    """Nearest-neighbour index of a map cloud (map frame), built once per map.
+
+    Holds a ``cKDTree`` over the map points plus a voxel occupancy set at cell size
+    ``threshold / sqrt(3)``: a query point whose voxel holds a map point is provably within
+    ``threshold`` of the map, so only the rest go to the tree (exact, and most static points
+    take the cheap path).
+    """
+
+    def __init__(self, map_xyz: NDArray, threshold_m: float) -> None:
+        """Build from (N, 3) float64 map-frame points [m] for a fixed distance threshold [m]."""
+        if threshold_m <= 0:
+            raise ValueError(f"threshold_m must be > 0, got {threshold_m}")
+        self.threshold_m = float(threshold_m)
+        self.cell_m = self.threshold_m / np.sqrt(3.0) * (1.0 - 1e-9)
+        self.n = len(map_xyz)
+        self.tree = cKDTree(map_xyz) if self.n else None
+        self._keys = np.unique(self._voxel_keys(map_xyz)) if self.n else np.zeros(0, np.int64)
+
+    def _voxel_keys(self, xyz: NDArray) -> NDArray[np.int64]:
+        v = np.floor(xyz / self.cell_m).astype(np.int64) + (1 << 20)
+        v = np.clip(v, 0, (1 << 21) - 1)
+        return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
+
+    def distance(self, xyz: NDArray) -> NDArray[np.float64]:
+        """(M,) float64 distance [m] from each (M, 3) map-frame point to the map, capped.
+
+        Exact for distances <= threshold; ``inf`` for points farther than the threshold (or
+        all points when the map is empty). Points in an occupied voxel report a value <=
+        threshold (the voxel diagonal bound, not the exact distance).
+        """
+        out = np.full(len(xyz), np.inf)
+        if self.tree is None or not len(xyz):
+            return out
+        keys = self._voxel_keys(xyz)
+        pos = np.searchsorted(self._keys, keys)
+        pos[pos >= len(self._keys)] = 0
+        near = self._keys[pos] == keys
+        out[near] = self.cell_m * np.sqrt(3.0)
+        rest = np.flatnonzero(~near)
+        if len(rest):
+            d, _ = self.tree.query(xyz[rest], distance_upper_bound=self.threshold_m)
+            out[rest] = d
+        return out
+
+
+def connected_point_components(
+    xyz: NDArray, radius_m: float, min_points: int
+) -> list[NDArray[np.int64]]:
+    """Connected components of a radius graph over (M, 3) points, largest first.
+
+    Two points are linked when closer than ``radius_m`` [m]. Returns index arrays into ``xyz``
+    for components with at least ``min_points`` points (ties broken by lowest index).
+    """
+    m = len(xyz)
+    if m == 0:
+        return []
+    pairs = cKDTree(xyz).query_pairs(radius_m, output_type="ndarray")
+    g = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    n_comp, lab = connected_components(g, directed=False)
+    sizes = np.bincount(lab, minlength=n_comp)
+    order = np.lexsort((np.arange(n_comp), -sizes))
+    idx_sorted = np.argsort(lab, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(sizes)])
+    return [
+        idx_sorted[starts[c] : starts[c + 1]] for c in order if sizes[c] >= max(min_points, 1)
+    ]
+
+
+def diff_3d(
+    live_xyz: NDArray,
+    T_map_live: NDArray,
+    live_view: VirtualView,
+    index: MapIndex,
+    cluster_radius_m: float = 0.5,
+    min_points: int = 5,
+) -> Diff3D:
+    """3D difference of the in-view live points against the map index.
+
+    Args:
+        live_xyz: (N, 3) float64 live points in the sensor frame [m].
+        T_map_live: (4, 4) sensor -> map pose (only in-view points are transformed).
+        live_view: the live view (its ``point_pixel`` selects the in-view points).
+        index: the map's :class:`MapIndex` (its threshold decides "changed").
+        cluster_radius_m: link distance of the component graph [m].
+        min_points: smallest component kept.
+    """
+    cand = np.flatnonzero(live_view.point_pixel >= 0)
+    xyz_map = transform_points(T_map_live, live_xyz[cand])
+    dist = index.distance(xyz_map)
+    changed = dist > index.threshold_m
+    comps = [cand[changed][c] for c in connected_point_components(
+        xyz_map[changed], cluster_radius_m, min_points)]
+    return Diff3D(cand, dist, changed, comps)
+
+
+def component_prompts(
+    components: list[NDArray[np.int64]], live_view: VirtualView, k: int = 5
+) -> NDArray[np.int64]:
+    """Prompts at the k largest components: the visible point nearest the centroid's pixel.
+
+    A component's centroid is taken in the image (mean of its points' pixel coordinates,
+    weighted as points); the prompt is the pixel of the component point that wins its pixel
+    (is visible in the live view) nearest that centroid. Components with no visible point
+    are skipped. Returns (k', 2) int64 (x, y).
+    """
+    W = live_view.camera.width
+    out: list[tuple[int, int]] = []
+    for comp in components:
+        if len(out) >= k:
+            break
+        pix = live_view.point_pixel[comp]
+        visible = live_view.index.reshape(-1)[pix] == comp
+        if not visible.any():
+            continue
+        rows, cols = np.divmod(pix, W)
+        cr, cc = rows.mean(), cols.mean()
+        vr, vc = rows[visible], cols[visible]
+        j = int(np.argmin((vr - cr) ** 2 + (vc - cc) ** 2))
+        p = (int(vc[j]), int(vr[j]))
+        if p not in out:
+            out.append(p)
+    return np.array(out, np.int64).reshape(-1, 2)

@@ -1,0 +1,213 @@
+"""Virtual camera views: project a cloud into the pinhole camera, colour it, fill the gaps.
+
+Colour model (paper, DESIGN.md "colour"): HSV with H = z_cam * 255 / 30 m clipped to 255,
+S = 255, V = min(sqrt(intensity) * 15.5, 255). Hue is stored on the full 0-255 byte scale
+(not OpenCV's 0-179 half scale), so RGB conversion uses ``cv2.COLOR_HSV2RGB_FULL``, which
+reads hue as 0-255 for 0-360 deg.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from lasersam.types import PinholeCamera, PointCloud
+
+HUE_RANGE_M = 30.0  # camera z mapped over the full hue range
+VALUE_GAIN = 15.5  # V = sqrt(intensity) * gain
+SATURATION = 255
+_KEY_BITS = 26  # low bits of the z-buffer key hold the point index (up to 67M points)
+
+
+@dataclass(frozen=True, eq=False)
+class VirtualView:
+    """One rendered virtual camera image and its per-pixel geometry.
+
+    Attributes (H, W from the camera):
+        camera: the pinhole camera used.
+        index: (H, W) int64 index of the nearest cloud point in each pixel, -1 if empty.
+        valid: (H, W) bool, pixel holds a real measurement (``index >= 0``).
+        filled: (H, W) bool, pixel is non-empty after the 3x3 fill (``valid`` or interpolated).
+        range_m: (H, W) float32 Euclidean range [m] of the pixel's point (filled; 0 where empty).
+        xyz_cam: (H, W, 3) float32 camera-frame point [m] (filled; 0 where empty).
+        intensity: (H, W) float32 intensity of the pixel's point (real pixels only; 0 elsewhere).
+        hsv: (H, W, 3) uint8 HSV image, hue on the 0-255 scale (filled).
+        rgb: (H, W, 3) uint8 RGB image for the segmenter (filled; black where empty).
+        point_pixel: (N,) int64 flat pixel (row * W + col) of every cloud point, -1 if outside
+            the view (behind the camera, nearer than the minimum depth or off the image).
+        point_depth: (N,) float32 camera z [m] of every cloud point (0 outside the view).
+    """
+
+    camera: PinholeCamera
+    index: NDArray[np.int64]
+    valid: NDArray[np.bool_]
+    filled: NDArray[np.bool_]
+    range_m: NDArray[np.float32]
+    xyz_cam: NDArray[np.float32]
+    intensity: NDArray[np.float32]
+    hsv: NDArray[np.uint8]
+    rgb: NDArray[np.uint8]
+    point_pixel: NDArray[np.int64]
+    point_depth: NDArray[np.float32]
+
+    @property
+    def in_view(self) -> NDArray[np.bool_]:
+        """(N,) bool, the cloud point projects into the image."""
+        return self.point_pixel >= 0
+
+    @property
+    def is_empty(self) -> bool:
+        """True when no point projects into the image."""
+        return not bool(self.valid.any())
+
+
+def hsv_colour(z_cam: NDArray, intensity: NDArray) -> NDArray[np.uint8]:
+    """HSV bytes for points: (N,) camera z [m] and intensity -> (N, 3) uint8 (H, S, V).
+
+    H = min(z * 255 / 30, 255) (0-255 hue scale), S = 255, V = min(sqrt(I) * 15.5, 255).
+    Values are truncated toward zero to bytes.
+    """
+    z = np.asarray(z_cam, dtype=np.float32)
+    i = np.asarray(intensity, dtype=np.float32)
+    out = np.empty((len(z), 3), np.uint8)
+    out[:, 0] = np.clip(z * (255.0 / HUE_RANGE_M), 0.0, 255.0).astype(np.uint8)
+    out[:, 1] = SATURATION
+    out[:, 2] = np.minimum(np.sqrt(np.maximum(i, 0.0)) * VALUE_GAIN, 255.0).astype(np.uint8)
+    return out
+
+
+def fill_empty(image: NDArray, occupied: NDArray[np.bool_]) -> tuple[NDArray, NDArray[np.bool_]]:
+    """3x3 normalised fill of empty pixels from their non-empty neighbours only.
+
+    Args:
+        image: (H, W) or (H, W, C) array (any numeric dtype).
+        occupied: (H, W) bool, pixels holding a value.
+
+    Returns:
+        (filled image of the input dtype, (H, W) bool non-empty after filling). Occupied pixels
+        are returned unchanged; an empty pixel with k >= 1 occupied 8-neighbours gets their mean
+        (rounded for integer dtypes); an empty pixel with no occupied neighbour stays 0.
+    """
+    occ = occupied.astype(np.float32)
+    img = image.astype(np.float32)
+    if img.ndim == 3:
+        weighted = img * occ[..., None]
+    else:
+        weighted = img * occ
+    sums = cv2.boxFilter(weighted, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    counts = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    take = (~occupied) & (counts > 0.5)
+    out = image.copy()
+    if np.issubdtype(image.dtype, np.integer):
+        vals = np.rint(sums[take] / (counts[take][:, None] if img.ndim == 3 else counts[take]))
+        out[take] = vals.astype(image.dtype)
+    else:
+        out[take] = sums[take] / (counts[take][:, None] if img.ndim == 3 else counts[take])
+    return out, occupied | take
+
+
+def hsv_to_rgb(hsv: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    """(H, W, 3) uint8 HSV (hue 0-255 scale) -> (H, W, 3) uint8 RGB via OpenCV's FULL mode."""
+    return cv2.cvtColor(np.ascontiguousarray(hsv), cv2.COLOR_HSV2RGB_FULL)
+
+
+def render_virtual_view(
+    cloud: PointCloud,
+    T_cam_cloud: NDArray,
+    camera: PinholeCamera | None = None,
+    min_depth_m: float = 0.1,
+    fill: bool = True,
+) -> VirtualView:
+    """Render a cloud into the virtual camera; the nearest point wins each pixel.
+
+    Args:
+        cloud: N points in their own frame (map frame or sensor frame).
+        T_cam_cloud: (4, 4) pose mapping the cloud's frame to the camera frame.
+        camera: the pinhole camera (default 256 x 128, 90 x 45 deg).
+        min_depth_m: points with camera z below this [m] are dropped (behind / at the lens).
+        fill: apply the 3x3 fill of empty pixels to the range, xyz and colour images.
+
+    Returns:
+        A :class:`VirtualView`. "Nearest" is by Euclidean range, quantised to 1 mm; ties go to
+        the lower point index. Fully vectorised (a z-buffer via ``np.minimum.at`` on packed
+        range/index keys).
+    """
+    cam = camera or PinholeCamera()
+    H, W = cam.shape
+    n = len(cloud)
+    if n >= 1 << _KEY_BITS:
+        raise ValueError(f"cloud has {n} points; at most {1 << _KEY_BITS} supported")
+    point_pixel = np.full(n, -1, np.int64)
+    point_depth = np.zeros(n, np.float32)
+    index = np.full(H * W, -1, np.int64)
+    xyz_img = np.zeros((H * W, 3), np.float32)
+    rng_img = np.zeros(H * W, np.float32)
+    inten_img = np.zeros(H * W, np.float32)
+    hsv = np.zeros((H * W, 3), np.uint8)
+    if n:
+        T = np.asarray(T_cam_cloud, dtype=np.float64)
+        R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
+        xyz = cloud.xyz32
+        # Frustum test on per-axis matrix-vector products (cheap), full transform only inside.
+        z = xyz @ R[2]
+        z += t[2]
+        x = xyz @ R[0]
+        x += t[0]
+        fx = x * np.float32(cam.f_u)
+        inside = z >= np.float32(min_depth_m)
+        inside &= fx >= np.float32(-cam.c_u) * z
+        inside &= fx < np.float32(W - cam.c_u) * z
+        sel = np.flatnonzero(inside)
+        y = xyz[sel] @ R[1]
+        y += t[1]
+        zs = z[sel]
+        fy = y * np.float32(cam.f_v)
+        keep = (fy >= np.float32(-cam.c_v) * zs) & (fy < np.float32(H - cam.c_v) * zs)
+        sel, zs = sel[keep], zs[keep]
+        p = np.stack([x[sel], y[keep], zs], axis=1)
+        u, v = cam.project(p)
+        # guard the float edge cases of the inequality test above
+        col = np.clip(u.astype(np.int64), 0, W - 1)
+        row = np.clip(v.astype(np.int64), 0, H - 1)
+        pix = row * W + col
+        point_pixel[sel] = pix
+        point_depth[sel] = zs
+        if len(sel):
+            rng = np.sqrt((p * p).sum(axis=1))
+            key = (np.rint(rng * 1000.0).astype(np.int64) << _KEY_BITS) | sel
+            zbuf = np.full(H * W, np.iinfo(np.int64).max, np.int64)
+            np.minimum.at(zbuf, pix, key)
+            hit = np.flatnonzero(zbuf != np.iinfo(np.int64).max)
+            win = zbuf[hit] & ((1 << _KEY_BITS) - 1)
+            pos = np.searchsorted(sel, win)  # sel is ascending
+            index[hit] = win
+            xyz_img[hit] = p[pos]
+            rng_img[hit] = rng[pos]
+            inten_img[hit] = cloud.intensity[win]
+            hsv[hit] = hsv_colour(zs[pos], cloud.intensity[win])
+    valid = (index >= 0).reshape(H, W)
+    hsv = hsv.reshape(H, W, 3)
+    xyz_img = xyz_img.reshape(H, W, 3)
+    rng_img = rng_img.reshape(H, W)
+    if fill and valid.any():
+        hsv, filled = fill_empty(hsv, valid)
+        xyz_img, _ = fill_empty(xyz_img, valid)
+        rng_img, _ = fill_empty(rng_img, valid)
+    else:
+        filled = valid.copy()
+    return VirtualView(
+        camera=cam,
+        index=index.reshape(H, W),
+        valid=valid,
+        filled=filled,
+        range_m=rng_img,
+        xyz_cam=xyz_img,
+        intensity=inten_img.reshape(H, W),
+        hsv=hsv,
+        rgb=hsv_to_rgb(hsv) if filled.any() else np.zeros((H, W, 3), np.uint8),
+        point_pixel=point_pixel,
+        point_depth=point_depth,
+    )
