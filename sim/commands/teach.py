@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from sim.config import load_scenario
+from sim.commands.check import check_file
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -20,10 +20,10 @@ def run(args: argparse.Namespace) -> int:
     from sim.cli import UsageError
     from sim.teach import run_teach
 
-    sc = load_scenario(args.scenario)
+    if args.seed is not None and args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, got {args.seed}")
+    sc = check_file(args.scenario)  # validates the file and that its worlds build
     if args.seed is not None:
-        if args.seed < 0:
-            raise UsageError(f"--seed must be >= 0, got {args.seed}")
         sc = sc.model_copy(update={"seed": args.seed})
     rec = run_teach(sc, progress=not args.no_progress)
     out = rec.save(args.out)
