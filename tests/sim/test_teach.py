@@ -20,7 +20,8 @@ def test_voxel_downsample_means_by_hand() -> None:
     inten = np.array([1.0, 3.0, 5.0, 7.0])
     p, i = voxel_downsample(xyz, inten, 0.1)
     assert p.dtype == np.float32 and i.dtype == np.float32
-    got = {tuple(np.round(a.astype(float), 4).tolist()): float(b) for a, b in zip(p, i, strict=True)}
+    got = {tuple(np.round(a.astype(float), 4).tolist()): float(b)
+           for a, b in zip(p, i, strict=True)}
     assert got == {(0.05, 0.0, 0.0): 2.0, (0.15, 0.05, 0.05): 5.0, (-0.05, 0.0, 0.0): 7.0}
     with pytest.raises(ValueError, match="voxel_m"):
         voxel_downsample(xyz, inten, 0.0)
