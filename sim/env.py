@@ -304,6 +304,7 @@ class RepeatEnv(gym.Env):
         self.dt = 1.0 / self.scenario.lidar.rate_hz
         self._teach: dict[str, Any] = {}  # teach_hash -> TeachRecord, loaded once per env
         self._session: Any = None
+        self._reset_scan: Any = None  # scan taken at rest for the reset observation
         self._renderer: tuple[Any, Any] | None = None  # (session it was built for, renderer)
         self._episode_scenario: Scenario | None = None
         self._last_info: Any = None
@@ -369,6 +370,7 @@ class RepeatEnv(gym.Env):
         self._session = self._new_session(episode_sc, session_seed)
         self._episode_scenario = episode_sc
         info = self._session.reset()
+        self._reset_scan = _scan_at_rest(self._session)
         self._last_info = info
         self._changes_xy = np.zeros((0, 2))
         self._update_changes(info)
@@ -477,6 +479,8 @@ class RepeatEnv(gym.Env):
             reach,
         )
         scan = self._session.last_scan
+        if scan is None:  # just reset: the runner has not scanned yet
+            scan = self._reset_scan
         img = (sc.lidar.beams, sc.lidar.columns)
         if scan is None:
             rng_img = np.zeros(img, np.float32)
@@ -520,6 +524,20 @@ class RepeatEnv(gym.Env):
             v = perc.get(k)
             out[k] = float(v) if v is not None and math.isfinite(float(v)) else None
         return out
+
+
+def _scan_at_rest(session: Any) -> Any:
+    """A scan from the vehicle's start pose for the reset observation.
+
+    The LiDAR's noise generator is restored afterwards, so the episode that follows draws the
+    same noise as ``run_episode`` with the same seed would.
+    """
+    lidar = session.lidar
+    state = lidar.rng.bit_generator.state
+    try:
+        return lidar.scan_now(session.time)
+    finally:
+        lidar.rng.bit_generator.state = state
 
 
 def _wrap(a: float) -> float:
