@@ -16,17 +16,19 @@ planner's corridor half-width ``planner.q_max_m`` of the taught route and at mos
 frames before the ratios; a frame without any changed point still counts (its false positives).
 Run time is the wall time of ``LaserSAM.detect`` per frame (mean and standard deviation).
 
-Frames: ``frames_per_scenario`` poses at arc lengths ``s_i = L (i + 1/2) / n`` along the
-vertex chain (length L), each interpolated between its two neighbouring vertices (translation
-lerp, rotation slerp), so frames lie between teach vertices as repeat poses do. ``n = 0``
-takes frames at the LiDAR rate of a repeat driven at the target speed (every 0.1 m at 1 m/s).
+Frames: the candidates are the poses of a repeat driven along the teach path at the target
+speed, one per LiDAR period (every 0.1 m at 1 m/s), each interpolated between its two
+neighbouring teach vertices (translation lerp, rotation slerp), so frames lie between vertices
+as repeat poses do. Candidates where the vehicle would overlap a change are dropped (driving the
+teach path open-loop goes through the changes that the closed loop avoids), and
+``frames_per_scenario`` frames are taken evenly among the rest (0: all of them).
 """
 
 from __future__ import annotations
 
 import time
 import zlib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -35,12 +37,15 @@ import mujoco
 import numpy as np
 
 from lasersam.config import LaserSAMConfig
+from lasersam.crop import project_onto_polyline
 from lasersam.metrics import corridor_mask, pointwise_metrics
 from lasersam.types import PinholeCamera, PointCloud, T_cam_vehicle, invert_pose
 from sim.config import Scenario, ScenarioError, load_scenario
 
 CORRIDOR_HORIZON_M = 15.0  # planning window ahead of the vehicle (DESIGN: 12-15 m)
-DEFAULT_FRAMES_PER_SCENARIO = 30
+DEFAULT_FRAMES_PER_SCENARIO = 20
+CLEARANCE_M = 0.3  # frames closer than this to a change (footprint to footprint) are skipped
+PEDESTRIAN_RADIUS_M = 0.35
 
 
 class EvaluationError(ValueError):
@@ -97,11 +102,16 @@ def sam_methods(segmenter: str) -> tuple[MethodSpec, MethodSpec]:
 
 
 # --------------------------------------------------------------------------- frames
-def frame_arc_lengths(path_length_m: float, n_frames: int) -> np.ndarray:
-    """(n,) float64 arc lengths ``L (i + 1/2) / n`` [m], i = 0..n-1 (midpoints of n bins)."""
-    if n_frames < 1:
-        raise EvaluationError(f"need at least one frame, got {n_frames}")
-    return path_length_m * (np.arange(n_frames) + 0.5) / n_frames
+def select_evenly(m: int, n: int) -> np.ndarray:
+    """Indices of ``n`` items spread evenly over ``m``: ``floor(m (i + 1/2) / n)``, i < n.
+
+    The midpoints of n equal bins; all ``m`` indices when ``n >= m``.
+    """
+    if n < 1:
+        raise EvaluationError(f"need at least one frame, got {n}")
+    if n >= m:
+        return np.arange(m)
+    return np.floor(m * (np.arange(n) + 0.5) / n).astype(np.int64)
 
 
 def poses_along(vertex_poses: np.ndarray, s: np.ndarray) -> np.ndarray:
@@ -146,26 +156,75 @@ class EvalFrame:
     vertex: int
 
 
-def make_frames(teach: Any, scenario: Scenario, frames_per_scenario: int) -> list[EvalFrame]:
+ClearFn = Callable[[np.ndarray, float], bool]
+
+
+def make_frames(
+    teach: Any,
+    scenario: Scenario,
+    frames_per_scenario: int,
+    is_clear: ClearFn | None = None,
+) -> list[EvalFrame]:
     """Frames along the teach path of ``teach`` (a :class:`~sim.teach_record.TeachRecord`).
 
-    See the module docstring for the spacing; ``frames_per_scenario = 0`` means the LiDAR rate.
+    Candidates are the poses of a repeat driven along the teach path at the target speed, one
+    per LiDAR period (``s = step (j + 1/2)``, ``step = speed / rate``). Candidates for which
+    ``is_clear(T_world_vehicle, t)`` is False (the open-loop pass would drive through a change
+    that the closed loop avoids) are dropped; ``frames_per_scenario`` frames are then taken
+    evenly among the rest (all of them if 0).
     """
     V = teach.vertex_poses
     if len(V) < 2:
         raise EvaluationError(f"teach record of {scenario.name} has {len(V)} vertices (need 2)")
     length = float(np.linalg.norm(np.diff(V[:, :2, 3], axis=0), axis=1).sum())
     speed = float(scenario.planner.target_speed_mps)
-    if frames_per_scenario == 0:
-        frames_per_scenario = max(1, int(length / (speed / scenario.lidar.rate_hz)))
-    s = frame_arc_lengths(length, frames_per_scenario)
+    step = speed / float(scenario.lidar.rate_hz)
+    s = np.arange(0.5 * step, length, step)
     poses = poses_along(V, s)
+    times = s / speed
+    ok = np.array(
+        [is_clear is None or is_clear(P, float(t)) for P, t in zip(poses, times, strict=True)]
+    )
+    cand = np.flatnonzero(ok)
+    if not len(cand):
+        raise EvaluationError(f"{scenario.name}: no frame along the teach path is clear")
+    if frames_per_scenario:
+        cand = cand[select_evenly(len(cand), frames_per_scenario)]
     return [
-        EvalFrame(
-            i, float(s[i]), float(s[i] / speed), poses[i], teach.nearest_vertex(poses[i][:2, 3])
-        )
-        for i in range(len(s))
+        EvalFrame(n, float(s[j]), float(times[j]), poses[j], teach.nearest_vertex(poses[j][:2, 3]))
+        for n, j in enumerate(cand)
     ]
+
+
+def simplify_polyline(xy: np.ndarray, tolerance_m: float) -> np.ndarray:
+    """Ramer-Douglas-Peucker: a sub-polyline of ``xy`` (M,2) within ``tolerance_m`` of it.
+
+    The end points are kept; every removed vertex lies within ``tolerance_m`` [m] of the kept
+    segment that spans it.
+    """
+    pts = np.asarray(xy, np.float64)
+    if len(pts) <= 2:
+        return pts.copy()
+    keep = np.zeros(len(pts), bool)
+    keep[[0, -1]] = True
+    stack = [(0, len(pts) - 1)]
+    while stack:
+        a, b = stack.pop()
+        if b - a < 2:
+            continue
+        ab = pts[b] - pts[a]
+        rel = pts[a + 1 : b] - pts[a]
+        L = float(np.hypot(*ab))
+        if L > 1e-12:
+            d = np.abs(ab[0] * rel[:, 1] - ab[1] * rel[:, 0]) / L
+        else:
+            d = np.hypot(rel[:, 0], rel[:, 1])
+        i = int(np.argmax(d))
+        if d[i] > tolerance_m:
+            m = a + 1 + i
+            keep[m] = True
+            stack += [(a, m), (m, b)]
+    return pts[keep]
 
 
 # --------------------------------------------------------------------------- accumulation
@@ -248,6 +307,7 @@ class ScenarioEvaluator:
         methods: the table rows to run.
         seed: LiDAR noise seed (default ``scenario.seed``).
         checkpoint: SAM checkpoint for rows with a SAM segmenter.
+        segmenters: already built segmenters by name (a SAM model is loaded once per run).
     """
 
     def __init__(
@@ -258,6 +318,7 @@ class ScenarioEvaluator:
         *,
         seed: int | None = None,
         checkpoint: str | None = None,
+        segmenters: dict[str, Any] | None = None,
     ) -> None:
         from lasersam import LaserSAM
         from sim import constants as C
@@ -274,15 +335,46 @@ class ScenarioEvaluator:
         rng = np.random.default_rng([rng_seed, zlib.crc32(scenario.name.encode())])
         self.lidar = Lidar(self.world, scenario.lidar, rng)
         self.configs = {m.key: m.config(scenario.perception, checkpoint) for m in self.methods}
-        self.detectors = {k: LaserSAM(cfg) for k, cfg in self.configs.items()}
+        shared = segmenters or {}
+        self.detectors = {
+            k: LaserSAM(cfg, segmenter=shared.get(cfg.segmenter)) for k, cfg in self.configs.items()
+        }
         cam = scenario.perception.camera
         self.camera = PinholeCamera(cam.width, cam.height, cam.fov_u_deg, cam.fov_v_deg)
         self.T_cam_sensor = T_cam_vehicle()  # camera at the LiDAR, looking along its x axis
-        self.route_xy = np.asarray(teach.route_xy, np.float64)
+        # The route polyline simplified to within 1 cm: scoring against it is the same test,
+        # far cheaper on straight stretches (the projection is O(points x segments)).
+        self.route_xy = simplify_polyline(np.asarray(teach.route_xy, np.float64), 0.01)
+        seg = np.linalg.norm(np.diff(self.route_xy, axis=0), axis=1)
+        self._route_s = np.concatenate([[0.0], np.cumsum(seg)])
         self.tallies = {m.key: MethodTally() for m in self.methods}
-        # Each method keeps its own map clouds (as a detector would in the loop), so one
-        # method's cached map index never speeds up another's timing.
-        self._maps: dict[tuple[str, int], PointCloud] = {}
+        self._map: tuple[int, PointCloud] | None = None
+        moving_ids = set()
+        for mover in self.world.info.movers:
+            labels = self.world.info.labels
+            moving_ids |= {int(labels.instance[g]) for g in mover.geom_ids}
+        self._changes = [
+            i for i in self.world.info.instances if i.changed and i.id not in moving_ids
+        ]
+        vc = scenario.vehicle
+        self._vehicle_radius = 0.5 * float(np.hypot(vc.length_m, vc.width_m))
+
+    def is_clear(self, T_world_vehicle: np.ndarray, t: float) -> bool:
+        """False when the vehicle at this pose would overlap a change (static or walking).
+
+        Overlap: the vehicle's centre closer than its half-diagonal + :data:`CLEARANCE_M` to a
+        change's footprint circle (pedestrians at their position at time ``t`` [s]).
+        """
+        xy = T_world_vehicle[:2, 3]
+        reach = self._vehicle_radius + CLEARANCE_M
+        for inst in self._changes:
+            if np.hypot(*(xy - np.asarray(inst.xy))) < inst.radius_m + reach:
+                return False
+        for mover in self.world.info.movers:
+            p = mover.pose_at(np.array([t]))[0][:2, 3]
+            if np.hypot(*(xy - p)) < PEDESTRIAN_RADIUS_M + reach:
+                return False
+        return True
 
     def place_vehicle(self, T_world_vehicle: np.ndarray, t: float) -> np.ndarray:
         """Put the vehicle at rest at the pose (kinematically), movers at time ``t`` [s].
@@ -301,14 +393,16 @@ class ScenarioEvaluator:
         mujoco.mj_forward(self.model, self.data)
         return self.lidar.T_world_sensor_now()
 
-    def _map_cloud(self, key: str, k: int) -> PointCloud:
-        cloud = self._maps.get((key, k))
-        if cloud is None:
+    def _map_cloud(self, k: int) -> PointCloud:
+        """The submap of vertex ``k`` as a map cloud (vertex frame), kept while k repeats.
+
+        Each detector caches its own map index on the cloud's identity, so keeping the object
+        lets consecutive frames at the same vertex reuse it, as in the closed loop.
+        """
+        if self._map is None or self._map[0] != k:
             xyz, inten = self.teach.submap(k)
-            cloud = PointCloud(xyz.astype(np.float64), inten)
-            self._maps = {kk: v for kk, v in self._maps.items() if kk[0] != key}  # one per method
-            self._maps[(key, k)] = cloud
-        return cloud
+            self._map = (k, PointCloud(xyz.astype(np.float64), inten))
+        return self._map[1]
 
     def run_frame(self, frame: EvalFrame) -> dict[str, dict[str, Any]]:
         """Scan at ``frame`` and score every method; returns per-method frame metrics."""
@@ -319,37 +413,72 @@ class ScenarioEvaluator:
         T_cam_live = self.T_cam_sensor
         T_world_vertex = self.teach.vertex_poses[frame.vertex]
         T_cam_map = self.T_cam_sensor @ invert_pose(T_ws) @ T_world_vertex
-        in_view = self._in_view(live)
-        xy_world = (scan.xyz.astype(np.float64) @ T_ws[:3, :3].T + T_ws[:3, 3])[:, :2]
-        corridor = in_view & corridor_mask(
-            xy_world,
-            self.route_xy,
-            self.scenario.planner.q_max_m,
-            CORRIDOR_HORIZON_M,
-            robot_xy=frame.T_world_vehicle[:2, 3],
-        )
+        dets = {}
+        for spec in self.methods:
+            map_cloud = self._map_cloud(frame.vertex)
+            t0 = time.perf_counter()
+            dets[spec.key] = self.detectors[spec.key].detect(map_cloud, live, T_cam_map, T_cam_live)
+            self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
+        # Live points in the virtual camera's view: the same for every method (same live cloud,
+        # same camera); taken from the library's own projection.
+        in_view = np.asarray(dets[self.methods[0].key].in_view, bool)
+        corridor = self._corridor(scan.xyz, in_view, T_ws, frame.T_world_vehicle[:2, 3])
         out: dict[str, dict[str, Any]] = {}
         for spec in self.methods:
-            map_cloud = self._map_cloud(spec.key, frame.vertex)
-            t0 = time.perf_counter()
-            det = self.detectors[spec.key].detect(map_cloud, live, T_cam_map, T_cam_live)
-            ms = 1000.0 * (time.perf_counter() - t0)
-            pred = np.asarray(det.changed, bool)
+            pred = np.asarray(dets[spec.key].changed, bool)
             full_m = pointwise_metrics(pred, truth, in_view)
             corr_m = pointwise_metrics(pred, truth, corridor)
             tally = self.tallies[spec.key]
             tally.add("full", full_m)
             tally.add("corridor", corr_m)
-            tally.runtimes_ms.append(ms)
-            out[spec.key] = {"full": full_m, "corridor": corr_m, "ms": ms}
+            out[spec.key] = {"full": full_m, "corridor": corr_m, "ms": tally.runtimes_ms[-1]}
         return out
 
-    def _in_view(self, live: PointCloud) -> np.ndarray:
-        """(N,) bool: live points that project into the virtual image (as rendering does)."""
-        p = live.xyz @ self.T_cam_sensor[:3, :3].T + self.T_cam_sensor[:3, 3]
-        front = p[:, 2] >= self.scenario.perception.min_depth_m
-        u, v = self.camera.project(np.where(front[:, None], p, 1.0))
-        return front & (u >= 0) & (u < self.camera.width) & (v >= 0) & (v < self.camera.height)
+    def _corridor(
+        self, xyz_sensor: np.ndarray, in_view: np.ndarray, T_ws: np.ndarray, robot_xy: np.ndarray
+    ) -> np.ndarray:
+        """(N,) bool: in-view points inside the corridor (``lasersam.metrics.corridor_mask``).
+
+        Candidates are first found with a KD-tree on the route window sampled every 0.1 m
+        (exact test only for points within half-width + 0.1 m of a sample), because the exact
+        point-to-polyline projection is O(points x segments).
+        """
+        from scipy.spatial import cKDTree
+
+        out = np.zeros(len(xyz_sensor), bool)
+        near = np.flatnonzero(in_view)
+        if not len(near):
+            return out
+        half = self.scenario.planner.q_max_m
+        path = self._route_window(robot_xy)
+        seg = np.linalg.norm(np.diff(path, axis=0), axis=1)
+        s_p = np.concatenate([[0.0], np.cumsum(seg)])
+        s_dense = np.arange(0.0, s_p[-1] + 0.1, 0.1)
+        dense = np.stack(
+            [np.interp(s_dense, s_p, path[:, 0]), np.interp(s_dense, s_p, path[:, 1])], 1
+        )
+        xy = xyz_sensor[near].astype(np.float64) @ T_ws[:3, :3].T[:, :2] + T_ws[:2, 3]
+        d, _ = cKDTree(dense).query(xy, distance_upper_bound=half + 0.1)
+        cand = np.isfinite(d)
+        if cand.any():
+            out[near[cand]] = corridor_mask(
+                xy[cand], path, half, CORRIDOR_HORIZON_M, robot_xy=robot_xy
+            )
+        return out
+
+    def _route_window(self, robot_xy: np.ndarray) -> np.ndarray:
+        """The taught route from 1 m behind the robot to 1 m past the horizon, (M,2) world.
+
+        Points are only scored against the route near the robot (cheaper than the whole route,
+        and a route that passes near itself is not scored against its other pass).
+        """
+        s_robot = float(project_onto_polyline(robot_xy[None], self.route_xy)[0][0])
+        s = self._route_s
+        lo = max(int(np.searchsorted(s, s_robot - 1.0, side="right")) - 1, 0)
+        hi = min(
+            int(np.searchsorted(s, s_robot + CORRIDOR_HORIZON_M + 1.0, side="left")) + 1, len(s)
+        )
+        return self.route_xy[lo:hi] if hi - lo >= 2 else self.route_xy[-2:]
 
 
 # --------------------------------------------------------------------------- the table
@@ -397,11 +526,12 @@ def evaluate(
     names = [s.name for s in scenarios]
     if len(set(names)) != len(names):
         raise ScenarioError(scenario_paths[0], "name", f"duplicate scenario names in {names}")
-    if segmenter:  # fail before any teach: unknown segmenter / missing checkpoint
+    shared: dict[str, Any] = {}
+    if segmenter:  # built once, before any teach: an unknown name or bad checkpoint fails now
         from lasersam import LaserSAM
 
-        for spec in sam_methods(segmenter):
-            LaserSAM(spec.config(scenarios[0].perception, checkpoint))
+        spec = sam_methods(segmenter)[0]
+        shared[segmenter] = LaserSAM(spec.config(scenarios[0].perception, checkpoint)).segmenter
 
     bar = None
     if progress:
@@ -418,12 +548,14 @@ def evaluate(
             if bar is not None:
                 bar.set_description(f"eval {sc.name}: teach")
             teach, _ = load_or_teach(sc, cache_dir=cache_dir, progress=False)
-            frames = make_frames(teach, sc, frames_per_scenario)
+            ev = ScenarioEvaluator(
+                sc, teach, methods, seed=seed, checkpoint=checkpoint, segmenters=shared
+            )
+            frames = make_frames(teach, sc, frames_per_scenario, ev.is_clear)
             if bar is not None:
                 bar.total += len(frames) - 1
                 bar.set_description(f"eval {sc.name}")
                 bar.refresh()
-            ev = ScenarioEvaluator(sc, teach, methods, seed=seed, checkpoint=checkpoint)
             for fr in frames:
                 ev.run_frame(fr)
                 if bar is not None:
@@ -479,9 +611,10 @@ __all__ = [
     "ScenarioEvaluator",
     "TABLE_METHODS",
     "evaluate",
-    "frame_arc_lengths",
+    "select_evenly",
     "frames_note",
     "make_frames",
     "poses_along",
     "sam_methods",
+    "simplify_polyline",
 ]

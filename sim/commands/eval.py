@@ -34,6 +34,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Evaluate, write the tables and print the pooled table."""
+    from lasersam.types import LaserSAMError
     from sim.cli import UsageError
     from sim.table import format_rows_markdown, write_tables
 
@@ -51,10 +52,8 @@ def run(args: argparse.Namespace) -> int:
         )
     except EvaluationError as exc:
         raise UsageError(str(exc)) from None
-    except ValueError as exc:  # a segmenter/checkpoint problem reported by lasersam
-        if type(exc).__module__.startswith("lasersam"):
-            raise UsageError(str(exc).splitlines()[0]) from None
-        raise
+    except LaserSAMError as exc:  # unknown segmenter, missing or bad checkpoint
+        raise UsageError(" ".join(str(exc).split())) from None
     md, js = write_tables(result, args.out)
     print(format_rows_markdown(result["rows"]))
     print(

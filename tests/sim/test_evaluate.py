@@ -13,9 +13,10 @@ from sim.evaluate import (
     TABLE_METHODS,
     EvaluationError,
     MethodTally,
-    frame_arc_lengths,
     poses_along,
     sam_methods,
+    select_evenly,
+    simplify_polyline,
 )
 from sim.table import PAPER_TABLE_I, format_markdown, paper_figures, write_tables
 
@@ -29,10 +30,26 @@ def _pose(x: float, y: float, yaw: float) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- frames
-def test_frame_arc_lengths_are_bin_midpoints() -> None:
-    assert frame_arc_lengths(10.0, 4) == pytest.approx([1.25, 3.75, 6.25, 8.75])
+def test_select_evenly_takes_bin_midpoints() -> None:
+    assert select_evenly(100, 4).tolist() == [12, 37, 62, 87]
+    assert select_evenly(3, 10).tolist() == [0, 1, 2]
     with pytest.raises(EvaluationError):
-        frame_arc_lengths(10.0, 0)
+        select_evenly(10, 0)
+
+
+def test_simplify_polyline_keeps_corners_only() -> None:
+    x = np.arange(0.0, 10.25, 0.25)
+    line = np.stack([x, np.zeros_like(x)], 1)
+    assert simplify_polyline(line, 0.01).tolist() == [[0.0, 0.0], [10.0, 0.0]]
+    ell = np.concatenate([line, np.stack([np.full(20, 10.0), 0.25 * np.arange(1, 21)], 1)])
+    assert simplify_polyline(ell, 0.01).tolist() == [[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]]
+    arc = np.stack([np.cos(np.linspace(0, 1, 50)), np.sin(np.linspace(0, 1, 50))], 1)
+    simple = simplify_polyline(arc, 0.01)
+    assert 2 < len(simple) < 50
+    # every dropped vertex lies within the tolerance of the simplified polyline
+    from lasersam.crop import project_onto_polyline
+
+    assert project_onto_polyline(arc, simple)[1].max() <= 0.01
 
 
 def test_poses_along_interpolates_between_vertices() -> None:
@@ -138,3 +155,185 @@ def test_write_tables(tmp_path: Path) -> None:
     assert data["rows"][2]["paper"]["full"]["precision"] == 0.955
     assert data["rows"][0]["corridor"]["iou"] == 1.0
     assert format_markdown(_fake_result()).count("| Pixel Difference Baseline |") == 2
+
+
+# --------------------------------------------------------------------------- end to end
+TINY_EVAL = """
+name = "{name}"
+seed = 5
+[world]
+extent_m = [40.0, 20.0]
+[[world.objects]]
+type = "box"
+along = [9.0, 4.0]
+[route]
+waypoints = [[-6.0, 0.0], [6.0, 0.0]]
+[lidar]
+beams = 64
+columns = 512
+[teach]
+keyframe_spacing_m = 1.0
+submap_neighbours = 1
+submap_voxel_m = 0.2
+{changes}
+"""
+BOX_CHANGE = '[[changes]]\ntype = "box"\nscale = 2.0\nalong = [10.0, 0.0]\n'
+
+
+@pytest.fixture(scope="module")
+def tiny_eval(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, list[Path], Path]:
+    from sim.evaluate import evaluate
+
+    d = tmp_path_factory.mktemp("eval")
+    changed = d / "boxes.toml"
+    changed.write_text(TINY_EVAL.format(name="boxes", changes=BOX_CHANGE))
+    unchanged = d / "same.toml"
+    unchanged.write_text(TINY_EVAL.format(name="same", changes=""))
+    result = evaluate(
+        [changed, unchanged], frames_per_scenario=3, cache_dir=d / "cache", progress=False
+    )
+    return result, [changed, unchanged], d
+
+
+def test_eval_end_to_end_counts(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    result, _, _ = tiny_eval
+    assert result["frames"] == 6
+    assert [r["key"] for r in result["rows"]] == [m.key for m in TABLE_METHODS]
+    boxes = {r["key"]: r for r in result["scenarios"]["boxes"]["rows"]}
+    same = {r["key"]: r for r in result["scenarios"]["same"]["rows"]}
+    positives = {r["full"]["tp"] + r["full"]["fn"] for r in boxes.values()}
+    assert len(positives) == 1 and positives.pop() > 0  # same truth for every method, box seen
+    for key, r in boxes.items():
+        assert r["frames"] == 3 and r["runtime_ms"]["n"] == 3
+        c, f = r["corridor"], r["full"]
+        assert c["tp"] <= f["tp"] and c["fp"] <= f["fp"] and c["fn"] <= f["fn"]
+        assert same[key]["full"]["tp"] == same[key]["full"]["fn"] == 0  # nothing changed
+        pooled = next(p for p in result["rows"] if p["key"] == key)
+        for view in ("full", "corridor"):
+            for n in ("tp", "fp", "fn"):
+                assert pooled[view][n] == r[view][n] + same[key][view][n]
+    # the new box is 3 m+ from any map point: the 3D detectors find it
+    assert boxes["3d_baseline"]["full"]["tp"] > 0
+    assert boxes["lasersam_3d"]["full"]["recall"] > 0.5
+
+
+def test_eval_cli_writes_tables(
+    tiny_eval: tuple[dict, list[Path], Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from sim.cli import main
+
+    _, paths, d = tiny_eval
+    out = d / "out"
+    rc = main(
+        [
+            "eval",
+            str(paths[0]),
+            "--out",
+            str(out),
+            "--frames-per-scenario",
+            "2",
+            "--cache-dir",
+            str(d / "cache"),
+            "--no-progress",
+        ]
+    )
+    assert rc == 0
+    text = (out / "table.md").read_text()
+    for m in TABLE_METHODS:
+        assert f"| {m.label} |" in text
+    data = json.loads((out / "table.json").read_text())
+    assert data["frames"] == 2 and data["rows"][3]["paper"]["full"]["iou"] == 0.733
+    assert "wrote" in capsys.readouterr().out
+
+
+def test_eval_cli_bad_input(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from sim.cli import main
+
+    rc = main(["eval", str(tmp_path / "missing.toml"), "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "missing.toml" in err and len(err.strip().splitlines()) == 1
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[route]\nwaypoints = [[0.0, 0.0]]\n')
+    rc = main(["eval", str(bad), "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "route.waypoints" in err and len(err.strip().splitlines()) == 1
+    rc = main(["eval", str(bad), "--out", str(tmp_path), "--frames-per-scenario", "-1"])
+    assert rc == 2
+    rc = main(["eval", str(bad), "--checkpoint", "x.pth", "--out", str(tmp_path)])
+    assert rc == 2 and "--segmenter" in capsys.readouterr().err
+
+
+def test_frames_never_stand_inside_a_change(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    from sim.config import load_scenario
+    from sim.evaluate import ScenarioEvaluator, make_frames
+    from sim.teach_cache import load_or_teach
+
+    _, paths, d = tiny_eval
+    sc = load_scenario(paths[0])
+    teach, cached = load_or_teach(sc, cache_dir=d / "cache")
+    assert cached
+    ev = ScenarioEvaluator(sc, teach, TABLE_METHODS[:1])
+    # box change at (4, 0), radius 0.86 (scale 2); vehicle half-diagonal hypot(1.52, 1.38) / 2
+    # = 1.026, clearance 0.3: blocked while the centre is within 2.186 m of (4, 0)
+    assert not ev.is_clear(_pose(4.0, 0.0, 0.0), 0.0)
+    assert not ev.is_clear(_pose(1.9, 0.0, 0.0), 0.0)
+    assert ev.is_clear(_pose(1.7, 0.0, 0.0), 0.0)
+    assert ev.is_clear(_pose(4.0, 2.3, 0.0), 0.0)
+    frames = make_frames(teach, sc, 0, ev.is_clear)
+    xs = np.array([f.T_world_vehicle[0, 3] for f in frames])
+    assert len(frames) > 50 and not np.any(np.abs(xs - 4.0) < 2.186 - 0.05)
+    assert all(f.vertex == teach.nearest_vertex(f.T_world_vehicle[:2, 3]) for f in frames)
+    assert np.diff([f.s for f in frames]).min() == pytest.approx(0.1)  # LiDAR rate at 1 m/s
+
+
+def test_eval_with_sam_rows(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("segment_anything")
+    from lasersam.segmenters.sam import build_tiny_sam
+    from sim.evaluate import evaluate
+
+    _, paths, d = tiny_eval
+    ckpt = d / "tiny_sam.pth"
+    torch.manual_seed(0)
+    torch.save(build_tiny_sam().state_dict(), ckpt)
+    result = evaluate(
+        [paths[0]],
+        frames_per_scenario=1,
+        segmenter="sam_tiny",
+        checkpoint=str(ckpt),
+        cache_dir=d / "cache",
+        progress=False,
+    )
+    keys = [r["key"] for r in result["rows"]]
+    assert keys[-2:] == ["lasersam_sam_pixel", "lasersam_sam_3d"]
+    sam_rows = result["rows"][-2:]
+    assert all(r["segmenter"] == "sam_tiny" and r["frames"] == 1 for r in sam_rows)
+    truth = result["rows"][0]["full"]["tp"] + result["rows"][0]["full"]["fn"]
+    assert all(r["full"]["tp"] + r["full"]["fn"] == truth for r in sam_rows)
+
+
+def test_eval_missing_checkpoint_fails_before_teach(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("segment_anything")
+    from sim.cli import main
+
+    sc = tmp_path / "s.toml"
+    sc.write_text(TINY_EVAL.format(name="s", changes=""))
+    rc = main(
+        [
+            "eval",
+            str(sc),
+            "--segmenter",
+            "sam_vit_b",
+            "--checkpoint",
+            str(tmp_path / "nope.pth"),
+            "--out",
+            str(tmp_path),
+            "--cache-dir",
+            str(tmp_path / "cache"),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and "nope.pth" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
