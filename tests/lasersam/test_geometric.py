@@ -1,0 +1,75 @@
+import numpy as np
+import pytest
+
+from lasersam import LaserSAMError, T_cam_vehicle, make_segmenter, render_virtual_view
+from lasersam.segmenters.geometric import GeometricSegmenter
+from lasersam.synthetic import Box, SyntheticScene, sensor_pose
+
+
+@pytest.fixture(scope="module")
+def box_view():
+    scene = SyntheticScene(boxes=(Box((6.0, -0.5, 0.0), (6.6, 0.5, 1.0), 100, 60.0),))
+    cloud = scene.scan(sensor_pose(0.0, 0.0), np.random.default_rng(0), beams=128,
+                       columns=1024)
+    view = render_virtual_view(cloud, T_cam_vehicle())
+    labels = np.full(view.index.shape, -1)
+    labels[view.valid] = cloud.labels[view.index[view.valid]]
+    return view, labels
+
+
+def _pixel_of(labels, instance):
+    rows, cols = np.nonzero(labels == instance)
+    j = len(rows) // 2
+    return int(cols[j]), int(rows[j])
+
+
+def test_object_on_ground_is_cut_from_ground(box_view):
+    view, labels = box_view
+    seg = GeometricSegmenter()
+    seg.set_view(view)
+    box_px = _pixel_of(labels, 100)
+    ground_px = (128, 120)  # bottom centre of the image: ground in front of the box
+    assert labels[ground_px[1], ground_px[0]] == 0
+    masks = seg.predict(np.array([box_px, ground_px]))
+    assert masks.shape == (2, *view.valid.shape) and masks.dtype == bool
+    box_truth = (labels == 100) & view.valid
+    inter = (masks[0] & box_truth).sum()
+    iou = inter / (masks[0] | box_truth).sum()
+    assert iou > 0.9
+    # the ground prompt gives the ground region, disjoint from the box
+    ground_truth = (labels == 0) & view.valid
+    assert (masks[1] & ground_truth).sum() > 0.9 * ground_truth.sum()
+    assert not (masks[1] & box_truth).any()
+
+
+def test_rgb_only_path_also_separates_box(box_view):
+    view, labels = box_view
+    seg = make_segmenter("geometric")
+    seg.set_image(view.rgb)  # geometry recovered from hue (camera z)
+    m = seg.predict(np.array([_pixel_of(labels, 100)]))[0]
+    box_truth = (labels == 100) & view.valid
+    assert (m & box_truth).sum() > 0.8 * box_truth.sum()
+    assert (m & (labels == 0)).sum() < 0.1 * box_truth.sum()
+
+
+def test_empty_prompt_pixel_gives_empty_mask(box_view):
+    view, _ = box_view
+    seg = GeometricSegmenter()
+    seg.set_view(view)
+    rows, cols = np.nonzero(~view.filled)
+    assert len(rows)  # the sky above the box
+    m = seg.predict(np.array([[cols[0], rows[0]]]))
+    assert not m.any()
+
+
+def test_segmenter_errors():
+    seg = GeometricSegmenter()
+    with pytest.raises(LaserSAMError, match="before"):
+        seg.predict(np.array([[1, 1]]))
+    seg.set_image(np.zeros((128, 256, 3), np.uint8))
+    with pytest.raises(LaserSAMError, match="inside"):
+        seg.predict(np.array([[256, 1]]))
+    with pytest.raises(LaserSAMError, match="uint8"):
+        seg.set_image(np.zeros((128, 256), np.uint8))
+    with pytest.raises(LaserSAMError, match="unknown segmenter"):
+        make_segmenter("nope")
