@@ -201,6 +201,21 @@ def densify(pq: np.ndarray, step_m: float) -> np.ndarray:
     return np.concatenate(out, axis=0)
 
 
+def resample(pq: np.ndarray, step_m: float) -> np.ndarray:
+    """Resample an ``(L, 2)`` polyline at uniform arc length ``<= step_m`` (end points kept)."""
+    if pq.shape[0] < 2:
+        return pq
+    seg = np.linalg.norm(np.diff(pq, axis=0), axis=1)
+    keep = np.concatenate([[True], seg > 1e-9])
+    pq = pq[keep]
+    if pq.shape[0] < 2:
+        return pq
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pq, axis=0), axis=1))])
+    n = max(int(np.ceil(s[-1] / step_m)), 1)
+    t = np.linspace(0.0, s[-1], n + 1)
+    return np.stack([np.interp(t, s, pq[:, 0]), np.interp(t, s, pq[:, 1])], axis=1)
+
+
 def lateral_cost(pq: np.ndarray, alpha: float) -> float:
     """Closed-form ``integral (1 + alpha q^2) ds`` [m] along an ``(L, 2)`` (p, q) polyline.
 

@@ -10,7 +10,7 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
    (``scipy.ndimage.label``), no path exists inside the corridor. The plan is a straight stop
    path to ``stop_p``, ``stop_buffer_m`` before the first blocked node ahead; no planning time.
-5. Reuse: the previous avoidance path, trimmed at the robot and extended along ``q = 0``, is
+5. Reuse: the previous avoidance path, trimmed at the robot and extended to the new goal, is
    kept if it is still collision-free.
 6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable) plans from the robot to
    the goal at the window's end on ``q = 0`` (or the reachable free ``q`` nearest to 0).
@@ -26,7 +26,8 @@ and the solve ends by a counted termination condition (``refine_iterations`` aft
 exact solution, at most ``max_iterations``), not by wall time, so the same inputs give the
 same plan. ``time_budget_ms`` is only enforced when ``deterministic=False``.
 
-The raw OMPL path is smoothed by Chaikin corner cutting in (p, q), re-checked on the grid
+The raw OMPL path is shortcut (a chord replaces a stretch when free and no more costly), then
+smoothed by Chaikin corner cutting in (p, q), re-checked on the grid
 (falling back to fewer smoothing passes, then the raw path), mapped to the map frame and
 spliced into the teach path after the window.
 """
@@ -40,7 +41,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost
+from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost, resample
 from planner.curvilinear import CurvilinearFrame
 from planner.errors import OutsideCorridorError, PlannerInputError
 
@@ -114,16 +115,26 @@ def _make_objective_class(ob: Any) -> type:
     return LateralCostObjective
 
 
-def shortcut(grid: ClearanceGrid, pq: np.ndarray) -> np.ndarray:
-    """Greedy shortcutting of an ``(L, 2)`` (p, q) polyline: keep the farthest free chord."""
+def shortcut(grid: ClearanceGrid, pq: np.ndarray, alpha: float) -> np.ndarray:
+    """Greedy, deterministic shortcutting of an ``(L, 2)`` (p, q) polyline.
+
+    From each kept vertex, jump to the farthest later vertex whose chord is collision-free and
+    no more costly (lateral cost) than the stretch of path it replaces.
+    """
+    n = pq.shape[0]
+    if n < 3:
+        return pq
+    seg_cost = np.array([lateral_cost(pq[k : k + 2], alpha) for k in range(n - 1)])
+    cum = np.concatenate([[0.0], np.cumsum(seg_cost)])
     out = [pq[0]]
-    i, n = 0, pq.shape[0]
+    i = 0
     while i < n - 1:
         j = i + 1
-        k = j + 1
-        while k < n and grid.polyline_free(pq[[i, k]]):
-            j = k
-            k += 1
+        for k in range(n - 1, i + 1, -1):
+            chord = pq[[i, k]]
+            if lateral_cost(chord, alpha) <= cum[k] - cum[i] + 1e-9 and grid.polyline_free(chord):
+                j = k
+                break
         out.append(pq[j])
         i = j
     return np.asarray(out)
@@ -331,7 +342,8 @@ class CorridorPlanner:
                     "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
                 )
             nodes[0] = (p0, q0)
-            raw = shortcut(grid, nodes)
+            raw = nodes
+        raw = shortcut(grid, raw, self.alpha)
         pq = raw
         for passes in (3, 2, 1):
             cand = chaikin(raw, passes)
@@ -387,8 +399,6 @@ class CorridorPlanner:
             return None
         cand = np.vstack([[p0, q0], ahead])
         if cand[-1, 0] < p_hi - 1e-6:
-            if abs(cand[-1, 1] - q_goal) > 1e-6:
-                return None
             cand = np.vstack([cand, [p_hi, q_goal]])
         return cand if grid.polyline_free(cand) else None
 
@@ -468,7 +478,7 @@ class CorridorPlanner:
 
     def _splice(self, pq: np.ndarray) -> np.ndarray:
         """Window (p, q) path -> map frame, followed by the teach path after the window."""
-        xy = self.frame.to_xy(densify(pq, self.splice_step_m))
+        xy = self.frame.to_xy(resample(pq, self.splice_step_m))
         p_end = float(pq[-1, 0])
         rest = self.frame.points[self.frame.s > p_end + 0.5 * self.splice_step_m]
         if rest.shape[0] and abs(pq[-1, 1]) > 1e-6:

@@ -158,7 +158,7 @@ class PathTracker:
             return 0.0, 0.0
 
         # speed: target, curvature ahead, braking to the path end, heading alignment
-        ks = self.frame.curvature_at(np.linspace(p, p + self.preview_m, 9))
+        ks = self._curvature(np.linspace(p, p + self.preview_m, 9))
         kmax = float(np.max(np.abs(ks)))
         v = min(self.target_speed, self.max_speed)
         if kmax > 1e-6:
@@ -171,7 +171,7 @@ class PathTracker:
         v *= max(math.cos(e), 0.0) ** 2  # turn towards the path first when badly misaligned
         v_fb = max(abs(v_measured), 0.5 * v)
 
-        kappa = float(self.frame.curvature_at(p))
+        kappa = float(self._curvature(np.array([p]))[0])
         denom = max(1.0 - kappa * q, 0.2)
         sinc = math.sin(e) / e if abs(e) > 1e-6 else 1.0
         omega = (
@@ -189,6 +189,19 @@ class PathTracker:
         if t is not None:
             self._last = (float(t), float(yaw), float(omega))
         return v, float(omega)
+
+    def _curvature(self, p: np.ndarray) -> np.ndarray:
+        """Curvature [1/m] at arc lengths p, from the heading change over +-0.5 m.
+
+        Robust to short segments and polyline corners (a planned path's vertices), which a
+        per-vertex estimate turns into spikes.
+        """
+        half = min(0.5, 0.5 * self.frame.length)
+        lo = np.clip(p - half, 0.0, self.frame.length)
+        hi = np.clip(p + half, 0.0, self.frame.length)
+        dh = np.asarray(self.frame.heading_at(hi)) - np.asarray(self.frame.heading_at(lo))
+        dh = (dh + np.pi) % (2.0 * np.pi) - np.pi
+        return dh / np.maximum(hi - lo, 1e-6)
 
     def _update_slip(self, yaw: float, t: float | None) -> None:
         """Low-pass estimate of realised / commanded yaw rate from consecutive calls."""

@@ -1,0 +1,65 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.errors import PlannerInputError
+from planner.obstacles import ObstacleMemory
+from tests.planner.conftest import disc
+
+CONE = disc((10.0, 0.0), radius=0.2, n=8)  # 8 points, all within 0.4 m of each other
+
+
+def test_one_frame_does_not_survive_two_do() -> None:
+    mem = ObstacleMemory()
+    mem.add(CONE, 0.0, (0.0, 0.0))
+    assert mem.points(0.0, (0.0, 0.0)).shape == (0, 2)
+    mem.add(CONE + 0.01, 0.1, (0.0, 0.0))
+    pts = mem.points(0.1, (0.0, 0.0))
+    assert pts.shape[0] >= 4
+    assert np.all(np.linalg.norm(pts - [10.0, 0.0], axis=1) <= 0.22)
+
+
+def test_stray_points_of_one_frame_are_filtered() -> None:
+    mem = ObstacleMemory()
+    stray = disc((20.0, 5.0), radius=0.2, n=8)
+    mem.add(CONE, 0.0, (0.0, 0.0))
+    mem.add(np.vstack([CONE, stray]), 0.1, (0.0, 0.0))
+    pts = mem.points(0.1, (0.0, 0.0))
+    assert pts.shape[0] > 0 and np.all(pts[:, 0] < 11.0)
+    # 5 supporting points are not enough: "more than 5"
+    mem2 = ObstacleMemory()
+    mem2.add(CONE[:5], 0.0, (0.0, 0.0))
+    mem2.add(CONE[:5], 0.1, (0.0, 0.0))
+    assert mem2.points(0.1, (0.0, 0.0)).shape == (0, 2)
+
+
+def test_expiry_and_blind_spot() -> None:
+    mem = ObstacleMemory(n_frames=6, max_age_s=3.0, blind_radius_m=3.0, blind_max_age_s=10.0)
+    for k in range(3):
+        mem.add(CONE, 0.1 * k, (5.0, 0.0))
+    assert mem.points(0.2, (5.0, 0.0)).shape[0] > 0
+    # the vehicle drives next to the cone, the LiDAR no longer sees it: empty frames
+    for k in range(6):
+        mem.add(np.zeros((0, 2)), 1.0 + 0.1 * k, (9.0, 1.0))
+    assert mem.points(1.5, (9.0, 1.0)).shape[0] > 0  # blind-spot persistence
+    # far from the vehicle the queue no longer supports it: expired
+    assert mem.points(1.6, (20.0, 0.0)).shape == (0, 2)
+    # near the vehicle but too old
+    mem2 = ObstacleMemory(blind_max_age_s=10.0)
+    for k in range(3):
+        mem2.add(CONE, 0.1 * k, (9.0, 1.0))
+    mem2.points(0.2, (9.0, 1.0))
+    assert mem2.points(5.0, (9.0, 1.0)).shape[0] > 0
+    assert mem2.points(10.5, (9.0, 1.0)).shape == (0, 2)
+
+
+def test_bad_input() -> None:
+    mem = ObstacleMemory()
+    with pytest.raises(PlannerInputError, match="NaN"):
+        mem.add(np.array([[1.0, np.nan]]), 0.0, (0.0, 0.0))
+    with pytest.raises(PlannerInputError, match="shape"):
+        mem.add(np.zeros((2, 3)), 0.0, (0.0, 0.0))
+    mem.add(CONE, 1.0, (0.0, 0.0))
+    with pytest.raises(PlannerInputError, match="backwards"):
+        mem.add(CONE, 0.5, (0.0, 0.0))

@@ -1,0 +1,68 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.curvilinear import CurvilinearFrame
+from planner.errors import PlannerInputError
+from planner.tracker import PathTracker
+from planner.unicycle import Unicycle, drive
+from tests.planner.conftest import s_curve
+
+
+def test_unicycle_hand_computed() -> None:
+    r = Unicycle()
+    for _ in range(10):
+        r.step(1.0, 0.0, 0.1)
+    assert r.x == pytest.approx(1.0) and r.y == pytest.approx(0.0)
+    # a quarter circle of radius 2: v = 1, omega = 0.5 for pi s
+    r = Unicycle()
+    for _ in range(100):
+        r.step(1.0, 0.5, np.pi / 100)
+    assert (r.x, r.y, r.yaw) == pytest.approx((2.0, 2.0, np.pi / 2), abs=1e-9)
+
+
+@pytest.mark.parametrize("yaw_rate_ratio", [1.0, 0.35])
+def test_follows_curved_path_at_1mps(yaw_rate_ratio: float) -> None:
+    path = s_curve()
+    tracker = PathTracker(path, target_speed=1.0)
+    robot = Unicycle(0.0, 0.0, 0.0, yaw_rate_ratio=yaw_rate_ratio)
+    vs, oms = [], []
+    for _ in range(1200):
+        v, om = tracker.command(robot.x, robot.y, robot.yaw, robot.v, t=robot.t)
+        vs.append(v)
+        oms.append(om)
+        if v == 0.0 and om == 0.0:
+            break
+        robot.step(v, om, 0.05)
+    traj = robot.trajectory()
+    q = CurvilinearFrame(path).to_pq(traj[:, :2])[:, 1]
+    assert np.max(np.abs(q)) <= 0.15
+    assert tracker.at_goal(robot.x, robot.y, tol=0.2)
+    assert max(vs) <= 1.5 and max(abs(o) for o in oms) <= 0.85
+    # 33.85 m of path at ~1 m/s (braking at the end adds a few seconds)
+    assert 33.0 <= robot.t <= 40.0
+    assert np.median(vs) == pytest.approx(1.0, abs=0.02)
+
+
+def test_stops_at_path_end_and_follows_new_path() -> None:
+    tracker = PathTracker(np.array([[0.0, 0.0], [5.0, 0.0]]))
+    robot = Unicycle()
+    drive(tracker, robot, dt=0.05, t_max=30.0)
+    assert robot.x == pytest.approx(5.0, abs=0.1) and abs(robot.y) < 0.01
+    assert tracker.command(robot.x, robot.y, robot.yaw, 0.0) == (0.0, 0.0)
+    assert tracker.progress_s == pytest.approx(robot.x, abs=1e-6)
+    # a new plan: 3 m to the left of the current position, parallel
+    tracker.set_path(np.array([[robot.x, 3.0], [robot.x + 20.0, 3.0]]))
+    drive(tracker, robot, dt=0.05, t_max=60.0)
+    assert robot.y == pytest.approx(3.0, abs=0.05) and robot.x == pytest.approx(25.0, abs=0.3)
+
+
+def test_bad_input() -> None:
+    with pytest.raises(PlannerInputError):
+        PathTracker(np.array([[0.0, 0.0]]))
+    with pytest.raises(PlannerInputError, match="max_speed"):
+        PathTracker(np.array([[0.0, 0.0], [1.0, 0.0]]), max_speed=-1.0)
+    tracker = PathTracker(np.array([[0.0, 0.0], [1.0, 0.0]]))
+    with pytest.raises(PlannerInputError, match="finite"):
+        tracker.command(np.nan, 0.0, 0.0, 0.0)
