@@ -70,8 +70,8 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     scan_ms, scan_cpu_ms = _median_ms(lambda: lidar.cast_rays(T, T, t_start), repeats, 3)
     full_ms, full_cpu_ms = _median_ms(lambda: lidar.scan(T, T, t_start), repeats, 1)
     reference_ms, reference_cpu_ms = _median_ms(lambda: ref.cast_rays(T, T, t_start), 3, 0)
-    hits, _ = lidar.cast_rays(T, T, t_start)
-    ref_hits, _ = ref.cast_rays(T, T, t_start)
+    hits = lidar.cast_rays(T, T, t_start)
+    ref_hits = ref.cast_rays(T, T, t_start)
     n_points = len(lidar.scan(T, T, t_start))
     rays = sc.lidar.beams * sc.lidar.columns
     return {

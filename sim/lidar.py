@@ -243,9 +243,12 @@ class Lidar:
         self.caster = make_caster(config.backend, self.model, self.data, labels,
                                   self.info.movers, world_ids)
         self._strut_dist, self._strut_geom = self._cast_attached(np.flatnonzero(attached))
-        self._free = ~np.isfinite(self._strut_dist.reshape(-1))
-        self._all_free = bool(self._free.all())
-        self._col_flat = np.tile(np.arange(self.pattern.columns), self.pattern.beams)
+        # rays the struts leave free, precomputed once: flat ring-major ids, sensor dirs, columns
+        blocked = np.isfinite(self._strut_dist.reshape(-1))
+        self._free_idx = np.flatnonzero(~blocked)
+        self._strut_idx = np.flatnonzero(blocked)
+        self._d_free_s = self.pattern.dirs.reshape(-1, 3)[self._free_idx].astype(np.float32)
+        self._col_free = self._free_idx % self.pattern.columns
 
     # ------------------------------------------------------------------ setup
     def T_world_sensor_now(self) -> np.ndarray:
@@ -269,37 +272,59 @@ class Lidar:
         return hits.distance.reshape(b, w), hits.geom.reshape(b, w)
 
     # ------------------------------------------------------------------ scanning
-    def cast_rays(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
-                  t_start: float) -> tuple[RayHits, np.ndarray]:
-        """True hits of all B*W rays (ring-major order) and their world directions (B*W,3)."""
+    def _cast_free(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                   t_start: float) -> tuple[RayHits, np.ndarray]:
+        """Hits of the rays the struts leave free (``_free_idx`` order) and their world dirs.
+
+        Column c fires from the pose a fraction c / W of the way from start to end: origin
+        lerp, direction rotated by R_start then by the fraction of the relative rotation about
+        its fixed axis (Rodrigues; exactly the slerp of :func:`interpolate_poses`).
+        """
         p = self.pattern
         T0 = _check_pose(T_world_sensor_start, "T_world_sensor_start")
         T1 = _check_pose(T_world_sensor_end, "T_world_sensor_end")
         frac = np.arange(p.columns) / p.columns
-        T_cols = interpolate_poses(T0, T1, frac)
-        times = float(t_start) + p.column_dt
-        # (W,B,3) @ (W,3,3) per column, back to (B,W,3)
-        dirs = np.matmul(p.dirs.transpose(1, 0, 2),
-                         T_cols[:, :3, :3].transpose(0, 2, 1)).transpose(1, 0, 2)
-        free = self._free  # rays the struts do not block, flat (B*W,)
-        d_flat = dirs.reshape(-1, 3)
-        o_flat = np.broadcast_to(T_cols[None, :, :3, 3], dirs.shape).reshape(-1, 3)
-        col = self._col_flat
-        if self._all_free:
-            o_c, d_c, col_c = o_flat.astype(np.float32), d_flat.astype(np.float32), col
+        col = self._col_free
+        d = self._d_free_s @ T0[:3, :3].T.astype(np.float32)
+        rotvec = (Rotation.from_matrix(T1[:3, :3])
+                  * Rotation.from_matrix(T0[:3, :3]).inv()).as_rotvec()
+        theta = float(np.linalg.norm(rotvec))
+        if theta > 1e-12:
+            k = (rotvec / theta).astype(np.float32)
+            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]], np.float32)
+            c = np.cos(frac * theta).astype(np.float32)[col]
+            s = np.sin(frac * theta).astype(np.float32)[col]
+            kd = d @ k
+            d = (d * c[:, None] + (d @ K.T) * s[:, None]
+                 + np.outer(kd * (1 - c), k)).astype(np.float32)
+        step = (T1[:3, 3] - T0[:3, 3]).astype(np.float32)
+        if np.any(step != 0):
+            o = T0[:3, 3].astype(np.float32) + frac.astype(np.float32)[col, None] * step
         else:
-            o_c, d_c, col_c = (o_flat[free].astype(np.float32), d_flat[free].astype(np.float32),
-                               col[free])
-        hits = self.caster.cast(o_c, d_c, self.config.max_range_m + 1.0,
-                                groups=TimeGroups(times, col_c), unit_dirs=True)
-        if self._all_free:
-            return hits, d_flat
+            o = np.empty_like(d)
+            o[:] = T0[:3, 3]
+        hits = self.caster.cast(o, d, self.config.max_range_m + 1.0,
+                                groups=TimeGroups(float(t_start) + p.column_dt, col,
+                                                  origins=None if np.any(step != 0)
+                                                  else np.broadcast_to(T0[:3, 3],
+                                                                       (p.columns, 3))),
+                                unit_dirs=True)
+        return hits, d
+
+    def cast_rays(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                  t_start: float) -> RayHits:
+        """True hits of all B*W rays, ring-major (index = ring * W + column), struts included.
+
+        Rays blocked by the sensor's own struts report the strut (normal zero).
+        """
+        hits, _ = self._cast_free(T_world_sensor_start, T_world_sensor_end, t_start)
+        n = self.pattern.beams * self.pattern.columns
         dist = self._strut_dist.reshape(-1).copy()
         geom = self._strut_geom.reshape(-1).copy()
-        normal = np.zeros((len(dist), 3), np.float32)
-        normal[~free] = -d_flat[~free]  # strut normals face the ray (used for intensity only)
-        dist[free], geom[free], normal[free] = hits.distance, hits.geom, hits.normal
-        return RayHits(dist, geom, normal), d_flat
+        normal = np.zeros((n, 3), np.float32)
+        dist[self._free_idx], geom[self._free_idx] = hits.distance, hits.geom
+        normal[self._free_idx] = hits.normal
+        return RayHits(dist, geom, normal)
 
     def scan(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
              t_start: float) -> Scan:
@@ -309,17 +334,22 @@ class Lidar:
         ``1 / rate_hz`` seconds; returns only the valid points (see the module docstring).
         """
         cfg, p, rng = self.config, self.pattern, self.rng
-        hits, dirs_world = self.cast_rays(T_world_sensor_start, T_world_sensor_end, t_start)
-        idx = np.flatnonzero(hits.geom >= 0)
-        r_true = hits.distance[idx]
-        g = hits.geom[idx]
+        hits, d_world_free = self._cast_free(T_world_sensor_start, T_world_sensor_end, t_start)
+        hit = np.flatnonzero(hits.geom >= 0)
+        # points: world returns in ring-major order, then the struts' returns
+        idx = np.concatenate([self._free_idx[hit], self._strut_idx])  # flat ring * W + column
+        r_true = np.concatenate([hits.distance[hit],
+                                 self._strut_dist.reshape(-1)[self._strut_idx]])
+        g = np.concatenate([hits.geom[hit], self._strut_geom.reshape(-1)[self._strut_idx]])
         ring, column = np.divmod(idx, p.columns)
         d_sensor = p.dirs.reshape(-1, 3)[idx]
-        d_world = dirs_world[idx]
-        n = hits.normal[idx].astype(np.float64)
-        cos_inc = np.einsum("ij,ij->i", n, d_world)
-        n = np.where((cos_inc > 0)[:, None], -n, n)  # face the sensor
-        cos_inc = np.abs(cos_inc)
+        n_free = hits.normal[hit]
+        dot = np.einsum("ij,ij->i", n_free, d_world_free[hit])
+        n_z = np.where(dot > 0, -n_free[:, 2], n_free[:, 2])  # normal turned to face the sensor
+        # struts: normal taken as facing the beam (|cos| = 1), n_z = 0 for ambient
+        n_strut = len(self._strut_idx)
+        cos_inc = np.concatenate([np.abs(dot), np.ones(n_strut, np.float32)])
+        n_z = np.concatenate([n_z, np.zeros(n_strut, np.float32)])
         rho = self.labels.reflectivity[g].astype(np.float64)
 
         r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, len(idx)) \
@@ -335,7 +365,7 @@ class Lidar:
         if self.time_of_day == "night":
             ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(idx)))
         else:
-            ambient = (AMBIENT_DAY * np.minimum(rho, 1.0) * (0.3 + 0.7 * np.maximum(n[:, 2], 0))
+            ambient = (AMBIENT_DAY * np.minimum(rho, 1.0) * (0.3 + 0.7 * np.maximum(n_z, 0))
                        + rng.normal(0.0, AMBIENT_DAY_NOISE, len(idx)))
         keep = (u < p_keep) & (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
         r_k = r_meas[keep]

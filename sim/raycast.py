@@ -58,10 +58,13 @@ class TimeGroups:
     """Rays grouped by firing time: ``times`` (K,) float64 [s] and ``index`` (N,) int in [0, K).
 
     Lets a caster evaluate each mover's pose K times instead of N times (a LiDAR has K = columns).
+    ``origins`` (K,3), if given, promises that every ray of group k starts at ``origins[k]``
+    (a LiDAR column), which makes culling rays against movers cheaper.
     """
 
     times: np.ndarray
     index: np.ndarray
+    origins: np.ndarray | None = None
 
     @classmethod
     def from_times(cls, times: np.ndarray | float, n: int) -> TimeGroups:
@@ -394,9 +397,20 @@ class EmbreeCaster:
                     mesh: _Mesh, centre: np.ndarray, radius: float) -> None:
         """Intersect the rays with one mover (in place: keeps the nearer hit)."""
         T = mover.pose_at(groups.times)  # (K,4,4)
-        c_world = (T[:, :3, :3] @ centre + T[:, :3, 3]).astype(np.float32)  # (K,3)
+        c_world = T[:, :3, :3] @ centre + T[:, :3, 3]  # (K,3)
         limit = np.minimum(dist, np.float32(max_range))
-        cand = np.flatnonzero(_sphere_hit(o, d, c_world[groups.index], radius, limit))
+        if groups.origins is not None:  # cone test: angle to the centre vs angular radius
+            u = c_world - groups.origins
+            dist_c = np.linalg.norm(u, axis=1)
+            inside = dist_c <= radius
+            u = (u / np.maximum(dist_c, 1e-9)[:, None]).astype(np.float32)
+            cos_a = np.where(inside, -2.0, np.sqrt(np.clip(1 - (radius / np.maximum(
+                dist_c, 1e-9)) ** 2, 0, 1))).astype(np.float32)
+            cand = np.flatnonzero(np.einsum("ij,ij->i", d, u[groups.index])
+                                  >= cos_a[groups.index])
+        else:
+            cand = np.flatnonzero(_sphere_hit(o, d, c_world.astype(np.float32)[groups.index],
+                                              radius, limit))
         if not len(cand):
             return
         k = groups.index[cand]

@@ -288,3 +288,18 @@ def test_bad_pose_is_a_clear_error() -> None:
         lidar.scan(np.eye(4), bad, 0.0)
     with pytest.raises(LidarError, match="Generator"):
         Lidar(_world(WALL_X), LidarConfig(**SMALL), 0)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize("backend", ["embree", "mujoco"])
+def test_sensor_rotation_during_scan_is_slerped(backend: str) -> None:
+    # the sensor yaws by 0.3 rad during the scan: column c looks along az_c + 0.3 c / W
+    cfg = LidarConfig(beams=4, columns=128, elevation_min_deg=-5.0, elevation_max_deg=5.0,
+                      range_noise_std_m=0.0, dropout_intensity=0.0, backend=backend)
+    lidar = Lidar(_world(WALL_X), cfg, np.random.default_rng(0))
+    scan = lidar.scan(np.eye(4), _pose(yaw=0.3), 0.0)
+    p = lidar.pattern
+    heading = p.azimuth[scan.column] + 0.3 * scan.column / p.columns
+    front = np.abs(heading) < np.deg2rad(40)
+    expected = 10.0 / (np.cos(heading) * np.cos(p.elevation[scan.ring]))
+    np.testing.assert_allclose(scan.range[front], expected[front], atol=1e-3)
+    assert front.sum() > 20
