@@ -46,7 +46,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from sim.config import LidarConfig
-from sim.raycast import RayHits, TimeGroups, make_caster
+from sim.raycast import EmbreeCaster, MujocoCaster, RayHits, TimeGroups, make_caster
 from sim.world_types import GeomLabels, WorldInfo
 
 R_REF_M = 6.0
@@ -54,6 +54,7 @@ AMBIENT_DAY = 600.0
 AMBIENT_DAY_NOISE = 8.0
 AMBIENT_NIGHT_NOISE = 2.0
 LIDAR_SITE = "lidar"
+STRUT_SAGITTA_M = 5e-5  # struts sit ~0.15 m from the sensor: 0.05 mm ~ 0.3 mrad
 
 
 class LidarError(ValueError):
@@ -266,7 +267,11 @@ class Lidar:
         if not len(ids):
             return np.full((b, w), np.inf), np.full((b, w), -1, np.int32)
         T = self.T_world_sensor_now()
-        caster = make_caster(self.config.backend, self.model, self.data, self.labels, (), ids)
+        if self.config.backend == "embree":  # struts are close: fine facets (angular error)
+            caster: EmbreeCaster | MujocoCaster = EmbreeCaster(
+                self.model, self.data, self.labels, (), ids, sagitta_m=STRUT_SAGITTA_M)
+        else:
+            caster = make_caster(self.config.backend, self.model, self.data, self.labels, (), ids)
         d = self.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
         hits = caster.cast(np.broadcast_to(T[:3, 3], d.shape), d, self.config.max_range_m)
         return hits.distance.reshape(b, w), hits.geom.reshape(b, w)
