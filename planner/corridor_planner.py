@@ -15,11 +15,12 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable) plans from the robot to
    the goal at the window's end on ``q = 0`` (or the reachable free ``q`` nearest to 0).
 
-Cost: ``integral (1 + alpha q^2) ds`` in (p, q), a Python ``OptimizationObjective`` whose
-``motionCost`` is the closed form per straight motion ``L (1 + alpha (q0^2 + q0 q1 + q1^2)/3)``
-(measured here: with the grid lookup validity checker a BIT* replan takes ~15-30 ms; a
-``stateCost``-integral objective was ~4x slower). The motion heuristic is the Euclidean length
-(admissible, since ``1 + alpha q^2 >= 1``).
+Cost: ``integral (1 + alpha q^2) ds`` in (p, q), the closed form per straight motion
+``L (1 + alpha (q0^2 + q0 q1 + q1^2) / 3)``: OMPL's C++ path-length objective (the ``L`` part,
+which also gives BIT* its admissible heuristics) plus a Python ``OptimizationObjective`` whose
+``motionCost`` is the ``alpha`` part, combined in a ``MultiOptimizationObjective``. Measured on
+this machine (2 loaded cores): ~35% faster than one Python objective with a Python heuristic;
+a Python ``stateCost`` integral is ~4x slower (DESIGN).
 
 Determinism: OMPL's global seed is reset before each solve (``seed`` plus a solve counter),
 and the solve ends by a counted termination condition (``refine_iterations`` after the first
@@ -36,6 +37,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -91,28 +93,39 @@ def _import_ompl() -> tuple[Any, Any, Any]:
     return ob, og, ou
 
 
-def _make_objective_class(ob: Any) -> type:
-    """Build the lateral-cost objective class (needs the imported ``ompl.base``)."""
+def _make_objective_builder(ob: Any) -> Callable[[Any, float], tuple[Any, list[Any]]]:
+    """Builder of the lateral-cost objective (needs the imported ``ompl.base``).
 
-    class LateralCostObjective(ob.OptimizationObjective):  # type: ignore[misc, name-defined]
-        """``integral (1 + alpha q^2) ds`` over straight motions in (p, q), closed form."""
+    The objective is OMPL's C++ path length (weight 1) plus a Python term with the closed-form
+    ``alpha`` part of each motion. BIT*'s heuristics then come from the C++ path length (the
+    Python term keeps the default zero heuristic, still admissible), which measured ~35%
+    faster than one Python objective that also implements ``motionCostHeuristic``.
+    """
+
+    class LateralTermObjective(ob.OptimizationObjective):  # type: ignore[misc, name-defined]
+        """``integral alpha q^2 ds`` over straight motions in (p, q), closed form."""
 
         def __init__(self, si: Any, alpha: float) -> None:
             super().__init__(si)
             self.alpha = alpha
 
         def stateCost(self, s: Any) -> Any:  # noqa: N802 - OMPL API name
-            return ob.Cost(1.0)
+            return ob.Cost(0.0)
 
         def motionCost(self, s1: Any, s2: Any) -> Any:  # noqa: N802
             p0, q0, p1, q1 = s1[0], s1[1], s2[0], s2[1]
             length = math.sqrt((p1 - p0) ** 2 + (q1 - q0) ** 2)
-            return ob.Cost(length * (1.0 + self.alpha * (q0 * q0 + q0 * q1 + q1 * q1) / 3.0))
+            return ob.Cost(length * self.alpha * (q0 * q0 + q0 * q1 + q1 * q1) / 3.0)
 
-        def motionCostHeuristic(self, s1: Any, s2: Any) -> Any:  # noqa: N802
-            return ob.Cost(math.sqrt((s2[0] - s1[0]) ** 2 + (s2[1] - s1[1]) ** 2))
+    def build(si: Any, alpha: float) -> tuple[Any, list[Any]]:
+        length = ob.PathLengthOptimizationObjective(si)
+        lateral = LateralTermObjective(si, alpha)
+        total = ob.MultiOptimizationObjective(si)
+        total.addObjective(length, 1.0)
+        total.addObjective(lateral, 1.0)
+        return total, [length, lateral]  # the parts are kept alive by the caller
 
-    return LateralCostObjective
+    return build
 
 
 def shortcut(grid: ClearanceGrid, pq: np.ndarray, alpha: float) -> np.ndarray:
@@ -221,7 +234,8 @@ class CorridorPlanner:
         self.splice_step_m = float(splice_step_m)
         self.samples_per_batch = int(samples_per_batch)
         self._ob, self._og, self._ou = _import_ompl()
-        self._objective_cls = _make_objective_class(self._ob)
+        self._build_objective = _make_objective_builder(self._ob)
+        self._objective_parts: list[Any] = []
         self._last_p: float | None = None
         self._prev_pq: np.ndarray | None = None
         self._n_solves = 0
@@ -431,7 +445,7 @@ class CorridorPlanner:
             goal[0], goal[1] = p_hi, q_goal
             pdef = ob.ProblemDefinition(si)
             pdef.setStartAndGoalStates(start, goal, 0.5 * grid.res)
-            objective = self._objective_cls(si, self.alpha)
+            objective, self._objective_parts = self._build_objective(si, self.alpha)
             pdef.setOptimizationObjective(objective)
             planner = {
                 "bitstar": og.BITstar,
