@@ -24,20 +24,11 @@ import numpy as np
 
 from sim.config import load_scenario
 from sim.lidar import Lidar
+from sim.raycast import agreement_mask
 from sim.world import build_world
 
 FOREST = Path(__file__).resolve().parent.parent / "scenarios" / "forest.toml"
 AGREE_TOL_M = 0.01
-
-
-def agreement(d_a: np.ndarray, g_a: np.ndarray, d_b: np.ndarray, g_b: np.ndarray,
-              tol_m: float = AGREE_TOL_M) -> float:
-    """Fraction of rays where both casters miss (geom -1) or both hit within ``tol_m`` [m]."""
-    both_miss = (g_a < 0) & (g_b < 0)
-    both_hit = (g_a >= 0) & (g_b >= 0)
-    close = np.zeros(len(d_a), bool)
-    close[both_hit] = np.abs(d_a[both_hit] - d_b[both_hit]) <= tol_m
-    return float(np.mean(both_miss | close))
 
 
 def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
@@ -80,8 +71,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         "scan_ms": round(scan_ms, 2),
         "reference_scan_ms": round(reference_ms, 2),
         "speedup": round(reference_ms / scan_ms, 1),
-        "agreement": round(agreement(hits.distance, hits.geom, ref_hits.distance,
-                                     ref_hits.geom), 5),
+        "agreement": round(float(agreement_mask(hits, ref_hits, AGREE_TOL_M).mean()), 5),
         "scan_cpu_ms": round(scan_cpu_ms, 2),
         "reference_cpu_ms": round(reference_cpu_ms, 2),
         "lidar_scan_ms": round(full_ms, 2),

@@ -518,6 +518,14 @@ class MujocoCaster:
         normal[sel[hit]] = nn.reshape(k, 3)[hit]
 
 
+def agreement_mask(a: RayHits, b: RayHits, tol_m: float = 0.01) -> np.ndarray:
+    """(N,) bool: both casters miss, or both hit within ``tol_m`` [m] of each other."""
+    both_hit = (a.geom >= 0) & (b.geom >= 0)
+    ok = (a.geom < 0) & (b.geom < 0)
+    ok[both_hit] = np.abs(a.distance[both_hit] - b.distance[both_hit]) <= tol_m
+    return ok
+
+
 def make_caster(
     backend: str, model: mujoco.MjModel, data: mujoco.MjData, labels: GeomLabels,
     movers: Sequence[Mover] = (), geom_ids: Sequence[int] | np.ndarray | None = None,

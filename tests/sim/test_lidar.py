@@ -8,6 +8,7 @@ import pytest
 
 from sim.config import LidarConfig, WeatherConfig
 from sim.lidar import R_REF_M, BeamPattern, Lidar, LidarError, Scan, SimpleLidarWorld
+from sim.raycast import agreement_mask
 from sim.world_types import CLASS_ID, GeomLabels, WorldInfo
 
 SMALL = dict(beams=16, columns=256, elevation_min_deg=-15.0, elevation_max_deg=15.0)
@@ -303,3 +304,37 @@ def test_sensor_rotation_during_scan_is_slerped(backend: str) -> None:
     expected = 10.0 / (np.cos(heading) * np.cos(p.elevation[scan.ring]))
     np.testing.assert_allclose(scan.range[front], expected[front], atol=1e-3)
     assert front.sum() > 20
+
+
+def _forest():
+    from pathlib import Path
+
+    from sim.config import load_scenario
+    from sim.world import build_world
+
+    root = Path(__file__).resolve().parents[2]
+    sc = load_scenario(root / "scenarios" / "forest.toml")
+    return sc, build_world(sc, "repeat")
+
+
+def test_forest_embree_agrees_with_mujoco_and_labels_are_consistent() -> None:
+    sc, world = _forest()
+    cfg = sc.lidar.model_copy(update={"beams": 32, "columns": 256})
+    lidar = Lidar(world, cfg, np.random.default_rng(0))
+    ref = Lidar(world, cfg.model_copy(update={"backend": "mujoco"}), np.random.default_rng(0))
+    T = lidar.T_world_sensor_now()
+    a, b = lidar.cast_rays(T, T, 0.0), ref.cast_rays(T, T, 0.0)
+    assert agreement_mask(a, b, 0.01).mean() >= 0.995
+    assert np.mean((a.geom >= 0) & (b.geom >= 0)) > 0.3
+    # scan labels are the labels of the geom each ray hit, and the same seed repeats exactly
+    s1 = lidar.scan(T, T, 0.0)
+    s2 = Lidar(world, cfg, np.random.default_rng(0)).scan(T, T, 0.0)
+    np.testing.assert_array_equal(s1.xyz, s2.xyz)
+    np.testing.assert_array_equal(s1.intensity, s2.intensity)
+    labels = world.info.labels
+    g = a.geom.reshape(32, 256)[s1.ring, s1.column]
+    np.testing.assert_array_equal(s1.instance, labels.instance[g])
+    np.testing.assert_array_equal(s1.changed, labels.changed[g])
+    assert not np.any(s1.cls == 0)  # every return has a class
+    changed_ids = {i.id for i in world.info.instances if i.changed}
+    assert set(np.unique(s1.instance[s1.changed]).tolist()) <= changed_ids

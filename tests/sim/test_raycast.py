@@ -13,7 +13,9 @@ from sim.raycast import (
     EmbreeCaster,
     MujocoCaster,
     RaycastError,
+    RayHits,
     TimeGroups,
+    agreement_mask,
     make_caster,
     mirror_geoms,
     segments_for_radius,
@@ -124,11 +126,13 @@ def test_embree_agrees_with_mujoco_on_generated_scene() -> None:
     origins, dirs = np.vstack(origins), np.vstack(dirs)
     e = EmbreeCaster(model, data, labels).cast(origins, dirs, 60.0)
     m = MujocoCaster(model, data, labels).cast(origins, dirs, 60.0)
-    both_miss = (e.geom < 0) & (m.geom < 0)
-    both_hit = (e.geom >= 0) & (m.geom >= 0)
-    close = both_hit & (np.abs(np.where(both_hit, e.distance - m.distance, 0.0)) <= 0.01)
-    agree = both_miss | close
+    agree = agreement_mask(e, m, 0.01)
+    close = agree & (e.geom >= 0)
     assert agree.mean() >= 0.995
+    # hand-made disagreement: 1.5 cm off fails, 0.5 cm off passes
+    shifted = RayHits(m.distance + 0.015, m.geom, m.normal)
+    assert not agreement_mask(shifted, m)[m.geom >= 0].any()
+    assert agreement_mask(RayHits(m.distance + 0.005, m.geom, m.normal), m).all()
     # every primitive type is actually hit by the test rays
     assert set(model.geom_type[m.geom[m.geom >= 0]]) >= {1, 2, 3, 4, 5, 6, 7}
     same = close & (e.geom == m.geom)
