@@ -34,8 +34,10 @@ def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPl
     )
 
 
-def make_tracker(config: PlannerConfig, path_xy: np.ndarray) -> PathTracker:
-    """Path tracker over ``path_xy`` ``(N, 2)`` map frame [m]."""
+def make_tracker(
+    config: PlannerConfig, path_xy: np.ndarray, control_dt: float | None = None
+) -> PathTracker:
+    """Path tracker over ``path_xy`` ``(N, 2)`` map frame [m]; ``control_dt`` [s] call period."""
     return PathTracker(
         path_xy,
         target_speed=config.target_speed_mps,
@@ -46,6 +48,7 @@ def make_tracker(config: PlannerConfig, path_xy: np.ndarray) -> PathTracker:
         max_accel=config.max_accel_mps2,
         yaw_rate_ratio=config.yaw_rate_ratio,
         adapt_slip=config.adapt_slip,
+        control_dt=control_dt,
     )
 
 

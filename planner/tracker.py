@@ -56,6 +56,8 @@ class PathTracker:
         yaw_rate_ratio: initial realised / commanded yaw rate ratio (1 = no slip).
         adapt_slip: estimate the ratio online when ``command`` receives ``t``.
         v_turn: speed floor [m/s] in the heading term so that the robot can turn when slow.
+        control_dt: fixed call period [s]; when ``command`` gets no ``t``, an internal clock
+            advancing by this much per call stands in for it (so the slip estimate still runs).
     """
 
     def __init__(
@@ -74,6 +76,7 @@ class PathTracker:
         yaw_rate_ratio: float = 1.0,
         adapt_slip: bool = True,
         v_turn: float = 0.3,
+        control_dt: float | None = None,
     ) -> None:
         for name, val in (
             ("target_speed", target_speed),
@@ -99,6 +102,10 @@ class PathTracker:
         self.adapt_slip = bool(adapt_slip)
         self.v_turn = float(v_turn)
         self.yaw_rate_ratio = float(yaw_rate_ratio)
+        if control_dt is not None and not (math.isfinite(control_dt) and control_dt > 0):
+            raise PlannerInputError(f"control_dt must be a positive number, got {control_dt}")
+        self.control_dt = control_dt
+        self._clock = 0.0
         self._last: tuple[float, float, float] | None = None  # (t, yaw, omega_commanded)
         self.lateral_error: float = 0.0  # [m] last q
         self.heading_error: float = 0.0  # [rad] last e
@@ -133,7 +140,8 @@ class PathTracker:
             y: robot position y, map frame [m].
             yaw: robot heading, map frame [rad].
             v_measured: measured forward speed [m/s] (used for the curvature terms).
-            t: time stamp [s]; optional, enables the online yaw-slip estimate.
+            t: time stamp [s]; optional, enables the online yaw-slip estimate (see also
+                ``control_dt``).
 
         Returns:
             ``(v, omega)``: forward speed [m/s] and yaw rate [rad/s] commands, within
@@ -142,6 +150,9 @@ class PathTracker:
         vals = (x, y, yaw, v_measured)
         if not all(math.isfinite(float(a)) for a in vals):
             raise PlannerInputError(f"robot state must be finite, got {vals}")
+        if t is None and self.control_dt is not None:
+            self._clock += self.control_dt
+            t = self._clock
         hint = self.progress_s if self._have_progress else None
         p, q = self.frame.to_pq(
             np.array([[x, y]]), p_hint=hint, search_back_m=2.0, search_ahead_m=5.0

@@ -22,19 +22,23 @@ def test_unicycle_hand_computed() -> None:
     assert (r.x, r.y, r.yaw) == pytest.approx((2.0, 2.0, np.pi / 2), abs=1e-9)
 
 
-@pytest.mark.parametrize("yaw_rate_ratio", [1.0, 0.35])
-def test_follows_curved_path_at_1mps(yaw_rate_ratio: float) -> None:
+@pytest.mark.parametrize(
+    ("yaw_rate_ratio", "clock"), [(1.0, "t"), (0.35, "t"), (0.35, "control_dt")]
+)
+def test_follows_curved_path_at_1mps(yaw_rate_ratio: float, clock: str) -> None:
     path = s_curve()
-    tracker = PathTracker(path, target_speed=1.0)
+    dt = 0.05
+    tracker = PathTracker(path, target_speed=1.0, control_dt=dt if clock == "control_dt" else None)
     robot = Unicycle(0.0, 0.0, 0.0, yaw_rate_ratio=yaw_rate_ratio)
     vs, oms = [], []
     for _ in range(1200):
-        v, om = tracker.command(robot.x, robot.y, robot.yaw, robot.v, t=robot.t)
+        t = robot.t if clock == "t" else None
+        v, om = tracker.command(robot.x, robot.y, robot.yaw, robot.v, t=t)
         vs.append(v)
         oms.append(om)
         if v == 0.0 and om == 0.0:
             break
-        robot.step(v, om, 0.05)
+        robot.step(v, om, dt)
     traj = robot.trajectory()
     q = CurvilinearFrame(path).to_pq(traj[:, :2])[:, 1]
     assert np.max(np.abs(q)) <= 0.15
@@ -43,6 +47,7 @@ def test_follows_curved_path_at_1mps(yaw_rate_ratio: float) -> None:
     # 33.85 m of path at ~1 m/s (braking at the end adds a few seconds)
     assert 33.0 <= robot.t <= 40.0
     assert np.median(vs) == pytest.approx(1.0, abs=0.02)
+    assert tracker.yaw_rate_ratio == pytest.approx(yaw_rate_ratio, abs=0.02)  # slip estimate
 
 
 def test_stops_at_path_end_and_follows_new_path() -> None:
