@@ -16,9 +16,14 @@ Changed live points are those back-projected from changed masks (pixels holding 
 measurement; see :func:`lasersam.detection.backproject_mask`); each changed mask is one
 instance (a mask repeating an earlier instance's mask, IoU > 0.9, is merged into it).
 
+The 3D difference (3D prompts, 3D check, 3D baseline) covers live points in the view up to
+``max_diff_depth_m`` camera depth (default 30 m, the hue range and beyond the planning
+horizon); farther points are never changed.
+
 Cached across calls: the map's nearest-neighbour index (KD-tree + voxel set), keyed on the
-identity of the map ``PointCloud`` object (the cache holds a reference to it); pass the same
-object for the same submap.
+identity of the map ``PointCloud`` object (the cache holds a reference to it), and the map's
+frustum-culling cell grid (:func:`lasersam.views.render_virtual_view`, ``cull=True``); pass
+the same object for the same submap.
 """
 
 from __future__ import annotations
@@ -133,7 +138,7 @@ class LaserSAM:
         if live.is_empty:
             return empty_detection(cfg.method, n, "no live point in the camera view",
                                    live_view=live)
-        mview = render_virtual_view(map_cloud, T_cam_map, self.camera, cfg.min_depth_m)
+        mview = render_virtual_view(map_cloud, T_cam_map, self.camera, cfg.min_depth_m, cull=True)
         t1 = time.perf_counter()
         timings = {"render": (t1 - t0) * 1e3}
         T_map_live = invert_pose(T_cam_map) @ T_cam_live
@@ -154,7 +159,7 @@ class LaserSAM:
         diff = None
         if cfg.method == "3d_baseline" or cfg.prompts == "3d":
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
-                           cfg.min_cluster_points)
+                           cfg.min_cluster_points, cfg.max_diff_depth_m)
         if cfg.method == "3d_baseline":
             assert diff is not None
             changed, inst = diff3d_baseline(diff, n)

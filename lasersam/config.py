@@ -56,6 +56,7 @@ class LaserSAMConfig(BaseModel):
     num_prompts: Annotated[int, Field(ge=1, le=64)] = 5
     prompt_window_px: Annotated[int, Field(ge=1)] = 7
     diff_threshold_m: PosFloat = 0.3
+    max_diff_depth_m: PosFloat = 30.0
     cluster_radius_m: PosFloat = 0.5
     min_cluster_points: Annotated[int, Field(ge=1)] = 5
     iou_threshold: Fraction = 0.5

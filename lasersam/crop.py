@@ -46,14 +46,15 @@ def crop_to_path(
     vertical_m: float = 0.75,
     ahead_m: float = 20.0,
 ) -> NDArray[np.bool_]:
-    """Points near the taught path (vtr3 crop): within ``lateral_m`` laterally and
-    ``vertical_m`` vertically of the path and at most ``ahead_m`` of arc length ahead of the
-    robot.
+    """Points near the taught path (the vtr3 crop).
 
     Args:
         xyz: (N, 3) points [m], same frame as the path (z up).
         path_xyz: (M, 3) path vertices [m].
         robot_xy: (2,) robot position [m]; default the path's first vertex.
+        lateral_m: largest horizontal distance from the path [m].
+        vertical_m: largest height difference to the path at the projection [m].
+        ahead_m: largest arc length ahead of the robot's projection onto the path [m].
 
     Returns:
         (N,) bool mask.

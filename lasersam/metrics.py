@@ -56,8 +56,11 @@ def corridor_mask(
     horizon_m: float,
     robot_xy: NDArray | None = None,
 ) -> NDArray[np.bool_]:
-    """(N,) bool: points within ``half_width_m`` of the path and within ``horizon_m`` of arc
-    length ahead of the robot (its projection onto the path; default the path start).
+    """(N,) bool: points in the corridor, up to the horizon ahead of the robot.
+
+    A point counts when it lies within ``half_width_m`` [m] of the path and its projection
+    is within ``horizon_m`` [m] of arc length ahead of the robot's projection (default: the
+    path start).
 
     ``points_xy`` (N, 2) and ``path_xy`` (M, 2) [m] must be in the same frame.
     """

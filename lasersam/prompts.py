@@ -40,7 +40,8 @@ def pixel_difference_prompts(
     """Top-k maxima of the live-minus-map difference with a minimum spacing.
 
     Args:
-        live, map_view: views rendered with the same camera and pose.
+        live: the live view.
+        map_view: the map view, same camera and pose.
         k: number of prompts (fewer if the difference runs out of positive pixels).
         window: odd suppression window [px]; two prompts differ by > window // 2 in x or y.
 
@@ -164,6 +165,7 @@ def diff_3d(
     index: MapIndex,
     cluster_radius_m: float = 0.5,
     min_points: int = 5,
+    max_depth_m: float = np.inf,
 ) -> Diff3D:
     """3D difference of the in-view live points against the map index.
 
@@ -174,8 +176,9 @@ def diff_3d(
         index: the map's :class:`MapIndex` (its threshold decides "changed").
         cluster_radius_m: link distance of the component graph [m].
         min_points: smallest component kept.
+        max_depth_m: only in-view points up to this camera depth [m] are compared.
     """
-    cand = np.flatnonzero(live_view.point_pixel >= 0)
+    cand = np.flatnonzero((live_view.point_pixel >= 0) & (live_view.point_depth <= max_depth_m))
     xyz_map = transform_points(T_map_live, live_xyz[cand])
     dist = index.distance(xyz_map)
     changed = dist > index.threshold_m

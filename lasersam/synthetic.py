@@ -122,7 +122,8 @@ class SyntheticScene:
         Args:
             T_world_sensor: (4, 4) sensor pose in the world (map) frame.
             rng: random generator for range and intensity noise.
-            beams, columns: rays per column and columns per revolution.
+            beams: rays per column (elevations).
+            columns: columns per revolution (azimuths).
             vfov_deg: lowest and highest beam elevation [deg].
             max_range: returns beyond this [m] are dropped.
             range_noise_m: Gaussian range noise sigma [m].

@@ -8,6 +8,7 @@ reads hue as 0-255 for 0-360 deg.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import cv2
@@ -20,6 +21,56 @@ HUE_RANGE_M = 30.0  # camera z mapped over the full hue range
 VALUE_GAIN = 15.5  # V = sqrt(intensity) * gain
 SATURATION = 255
 _KEY_BITS = 26  # low bits of the z-buffer key hold the point index (up to 67M points)
+CULL_CELL_M = 4.0  # cell size of the frustum-culling grid of large (map) clouds
+
+
+class _CellGrid:
+    """Points of a cloud bucketed into cubic cells (built once per cloud, for culling)."""
+
+    def __init__(self, xyz: NDArray, cell_m: float) -> None:
+        key = np.floor(xyz / cell_m).astype(np.int64)
+        key -= key.min(axis=0)
+        dims = key.max(axis=0) + 1
+        flat = (key[:, 0] * dims[1] + key[:, 1]) * dims[2] + key[:, 2]
+        self.order = np.argsort(flat, kind="stable")
+        cells, self.starts, counts = np.unique(flat[self.order], return_index=True,
+                                               return_counts=True)
+        self.ends = self.starts + counts
+        # cell centre = mean of its points; radius = farthest point from it
+        sums = np.add.reduceat(xyz[self.order], self.starts, axis=0)
+        self.centres = sums / counts[:, None]
+        d = np.linalg.norm(xyz[self.order] - np.repeat(self.centres, counts, axis=0), axis=1)
+        self.radius = np.maximum.reduceat(d, self.starts)
+
+    def candidates(self, T: NDArray, cam: PinholeCamera, min_depth_m: float) -> NDArray:
+        """Indices of points in cells whose bounding sphere meets the view frustum."""
+        c = self.centres @ T[:3, :3].T + T[:3, 3]
+        r = self.radius
+        W, H = cam.width, cam.height
+        planes = np.array([
+            [cam.f_u, 0.0, cam.c_u], [-cam.f_u, 0.0, W - cam.c_u],
+            [0.0, cam.f_v, cam.c_v], [0.0, -cam.f_v, H - cam.c_v],
+        ])
+        planes /= np.linalg.norm(planes, axis=1, keepdims=True)
+        ok = c[:, 2] >= min_depth_m - r
+        ok &= ((c @ planes.T) >= -r[:, None]).all(axis=1)
+        sel = np.flatnonzero(ok)
+        if not len(sel):
+            return np.zeros(0, np.int64)
+        lens = self.ends[sel] - self.starts[sel]
+        offs = np.repeat(self.starts[sel] - np.cumsum(lens) + lens, lens)
+        return self.order[offs + np.arange(int(lens.sum()))]  # cell order, not sorted
+
+
+_GRIDS: weakref.WeakKeyDictionary[PointCloud, _CellGrid] = weakref.WeakKeyDictionary()
+
+
+def _grid_of(cloud: PointCloud) -> _CellGrid:
+    """The culling grid of a cloud, cached per cloud object (weakly; dropped with the cloud)."""
+    g = _GRIDS.get(cloud)
+    if g is None:
+        g = _GRIDS[cloud] = _CellGrid(cloud.xyz, CULL_CELL_M)
+    return g
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,6 +171,7 @@ def render_virtual_view(
     camera: PinholeCamera | None = None,
     min_depth_m: float = 0.1,
     fill: bool = True,
+    cull: bool = False,
 ) -> VirtualView:
     """Render a cloud into the virtual camera; the nearest point wins each pixel.
 
@@ -129,6 +181,9 @@ def render_virtual_view(
         camera: the pinhole camera (default 256 x 128, 90 x 45 deg).
         min_depth_m: points with camera z below this [m] are dropped (behind / at the lens).
         fill: apply the 3x3 fill of empty pixels to the range, xyz and colour images.
+        cull: first keep only points in 4 m cells that meet the view frustum, using a cell
+            grid built on the first call and cached per cloud object (worth it for a map
+            rendered many times; results are identical).
 
     Returns:
         A :class:`VirtualView`. "Nearest" is by Euclidean range, quantised to 1 mm; ties go to
@@ -151,6 +206,9 @@ def render_virtual_view(
         T = np.asarray(T_cam_cloud, dtype=np.float64)
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
         xyz = cloud.xyz32
+        base = _grid_of(cloud).candidates(T, cam, min_depth_m) if cull else None
+        if base is not None:
+            xyz = xyz[base]
         # Frustum test on per-axis matrix-vector products (cheap), full transform only inside.
         z = xyz @ R[2]
         z += t[2]
@@ -168,6 +226,8 @@ def render_virtual_view(
         keep = (fy >= np.float32(-cam.c_v) * zs) & (fy < np.float32(H - cam.c_v) * zs)
         sel, zs = sel[keep], zs[keep]
         p = np.stack([x[sel], y[keep], zs], axis=1)
+        if base is not None:
+            sel = base[sel]  # back to cloud indices
         u, v = cam.project(p)
         # guard the float edge cases of the inequality test above
         col = np.clip(u.astype(np.int64), 0, W - 1)
@@ -182,7 +242,9 @@ def render_virtual_view(
             np.minimum.at(zbuf, pix, key)
             hit = np.flatnonzero(zbuf != np.iinfo(np.int64).max)
             win = zbuf[hit] & ((1 << _KEY_BITS) - 1)
-            pos = np.searchsorted(sel, win)  # sel is ascending
+            local = np.empty(n, np.int64)
+            local[sel] = np.arange(len(sel))
+            pos = local[win]
             index[hit] = win
             xyz_img[hit] = p[pos]
             rng_img[hit] = rng[pos]

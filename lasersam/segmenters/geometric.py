@@ -12,10 +12,10 @@ In the style of Bogoslavskyi & Stachniss (2016), on the rendered virtual view:
    beta = atan2(d2 sin a, d1 - d2 cos a) (d1 >= d2 the two ranges, a the angle between the
    pixel rays) exceeds ``beta_deg`` (no depth discontinuity) and their intensity (HSV value)
    differs by at most ``intensity_edge`` (no intensity edge).
-4. Labels are the connected components of these links, computed
-   once per image (OpenCV labelling on a doubled grid); a prompt's mask is the component holding the prompt pixel (empty if that
-   pixel is empty). A prompt on the ground returns the ground region, and an object standing
-   on the ground is cut from it because ground and non-ground pixels are never linked.
+4. Labels are the connected components of these links, computed once per image (OpenCV
+   labelling on a doubled grid); a prompt's mask is the component holding the prompt pixel
+   (empty if that pixel is empty). A prompt on the ground returns the ground region, and an
+   object standing on the ground is cut from it: ground and non-ground pixels never link.
 """
 
 from __future__ import annotations
