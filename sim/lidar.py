@@ -32,7 +32,9 @@ Return model (per ray that hits at true range ``r`` [m] with incidence angle ``t
 - rays that hit nothing (sky) return nothing.
 
 Vehicle geoms the world marks LiDAR-visible (the mast struts) move with the sensor: they are
-cast once, in the sensor frame, and block the rays they cover on every scan.
+cast once, in the sensor frame, and block the rays they cover on every scan (their returns use
+``|cos theta| = 1`` and, for ambient, a horizontal normal). They sit ~0.15 m from the optical
+centre, inside the blind zone, so on the default vehicle they only remove rays.
 """
 
 from __future__ import annotations
@@ -108,7 +110,9 @@ class Scan:
     xyz (N,3) float32 [m] sensor frame at each point's own time (not de-skewed); range (N,)
     float32 [m]; intensity (N,) float32 [counts]; ambient (N,) float32 [counts]; ring (N,) int16
     (0 = top beam); column (N,) int16; time (N,) float64 [s, absolute sim time]; instance (N,)
-    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. stamp: scan start [s];
+    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. Point order: world returns
+    ring-major (ring, then column), then returns from the sensor's own struts, then weather
+    clutter; use ``ring``/``column`` (or :meth:`range_image`) for the grid. stamp: scan start [s];
     T_world_sensor_start / _end (4,4) float64 ground-truth poses at the scan's start and end.
     """
 
@@ -355,36 +359,37 @@ class Lidar:
         n_strut = len(self._strut_idx)
         cos_inc = np.concatenate([np.abs(dot), np.ones(n_strut, np.float32)])
         n_z = np.concatenate([n_z, np.zeros(n_strut, np.float32)])
-        rho = self.labels.reflectivity[g].astype(np.float64)
+        rho = self.labels.reflectivity[g]
 
-        r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, len(idx)) \
+        n = len(idx)
+        r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, n) \
             if cfg.range_noise_std_m > 0 else r_true.copy()
         intensity = np.clip(cfg.intensity_scale * rho * cos_inc
                             * (R_REF_M / np.maximum(r_true, R_REF_M)) ** 2,
                             0.0, cfg.intensity_max)
-        u = rng.random(len(idx))
+        u = rng.random(n)
+        keep = (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
         if cfg.dropout_intensity > 0:
-            p_keep = 1.0 - 1.0 / (1.0 + (intensity / cfg.dropout_intensity) ** 4)
-        else:
-            p_keep = np.ones(len(idx))
+            keep &= u * (1.0 + (intensity / cfg.dropout_intensity) ** 4) < (
+                (intensity / cfg.dropout_intensity) ** 4)  # u < 1 - 1 / (1 + x^4)
+        k = np.flatnonzero(keep)
+        r_k, g_k, col_k = r_meas[k], g[k], column[k]
         if self.time_of_day == "night":
-            ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(idx)))
+            ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(k)))
         else:
-            ambient = (AMBIENT_DAY * np.minimum(rho, 1.0) * (0.3 + 0.7 * np.maximum(n_z, 0))
-                       + rng.normal(0.0, AMBIENT_DAY_NOISE, len(idx)))
-        keep = (u < p_keep) & (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
-        r_k = r_meas[keep]
+            ambient = (AMBIENT_DAY * np.minimum(rho[k], 1.0) * (0.3 + 0.7 * np.maximum(n_z[k], 0))
+                       + rng.normal(0.0, AMBIENT_DAY_NOISE, len(k)))
         scan = Scan(
-            xyz=(d_sensor[keep] * r_k[:, None]).astype(np.float32),
+            xyz=(d_sensor[k] * r_k[:, None]).astype(np.float32),
             range=r_k.astype(np.float32),
-            intensity=intensity[keep].astype(np.float32),
-            ambient=np.maximum(ambient[keep], 0.0).astype(np.float32),
-            ring=ring[keep].astype(np.int16),
-            column=column[keep].astype(np.int16),
-            time=float(t_start) + p.column_dt[column[keep]],
-            instance=self.labels.instance[g[keep]].astype(np.int32),
-            cls=self.labels.cls[g[keep]].astype(np.int16),
-            changed=self.labels.changed[g[keep]].astype(bool),
+            intensity=intensity[k].astype(np.float32),
+            ambient=np.maximum(ambient, 0.0).astype(np.float32),
+            ring=ring[k].astype(np.int16),
+            column=col_k.astype(np.int16),
+            time=float(t_start) + p.column_dt[col_k],
+            instance=self.labels.instance[g_k].astype(np.int32),
+            cls=self.labels.cls[g_k].astype(np.int16),
+            changed=self.labels.changed[g_k].astype(bool),
             stamp=float(t_start),
             T_world_sensor_start=np.asarray(T_world_sensor_start, np.float64).copy(),
             T_world_sensor_end=np.asarray(T_world_sensor_end, np.float64).copy(),
