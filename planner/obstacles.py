@@ -142,12 +142,20 @@ class ObstacleMemory:
         allpts = np.vstack(frames) if any(f.shape[0] for f in frames) else np.zeros((0, 2))
         if allpts.shape[0] == 0:
             return allpts
-        owner = np.concatenate([np.full(f.shape[0], k) for k, f in enumerate(frames)])
-        tree = cKDTree(allpts)
-        neigh = tree.query_ball_point(allpts, r=self.support_radius_m)
-        support = np.fromiter(
-            (int(np.count_nonzero(owner[n] != owner[i])) for i, n in enumerate(neigh)),
-            dtype=np.int64,
-            count=allpts.shape[0],
-        )
-        return allpts[support > self.min_support]
+        # a point survives if its (min_support + 1)-th nearest point of the other frames lies
+        # within the radius: a k-NN query, cheap even inside dense clusters
+        k_need = self.min_support + 1
+        keep = []
+        for k, f in enumerate(frames):
+            if f.shape[0] == 0:
+                continue
+            others = [g for j, g in enumerate(frames) if j != k and g.shape[0]]
+            if not others:
+                continue
+            other = np.vstack(others)
+            if other.shape[0] < k_need:
+                continue
+            d, _ = cKDTree(other).query(f, k=k_need, distance_upper_bound=self.support_radius_m)
+            d = d.reshape(f.shape[0], k_need)
+            keep.append(f[np.isfinite(d[:, -1])])
+        return np.vstack(keep) if keep else np.zeros((0, 2))
