@@ -57,3 +57,39 @@ def test_config_and_memory_factory() -> None:
         PlannerConfig(algorithm="prm")  # type: ignore[arg-type]
     mem = make_obstacle_memory(PlannerConfig(memory_frames=2))
     assert mem.n_frames == 2
+
+
+def test_curved_route_with_memory_noise_and_slip() -> None:
+    """Arc of radius 20 m, two cones seen through the obstacle memory, yaw slip 0.4."""
+    from planner.bench import teach_path
+    from planner.curvilinear import CurvilinearFrame
+
+    teach = teach_path("arc")
+    frame = CurvilinearFrame(teach)
+    c1, c2 = frame.to_xy(np.array([[12.0, 0.3], [22.0, -1.0]]))
+    cones = np.vstack([disc(tuple(c1)), disc(tuple(c2))])
+    cfg = PlannerConfig()
+    planner = make_planner(cfg, teach)
+    tracker = make_tracker(cfg, teach, control_dt=0.05)
+    memory = make_obstacle_memory(cfg)
+    robot = Unicycle(*teach[0], 0.0, yaw_rate_ratio=0.4)
+    rng = np.random.default_rng(0)
+    statuses = []
+    for k in range(1200):
+        if k % 2 == 0:  # LiDAR at 10 Hz sees the cones within 15 m, 2 cm noise
+            seen = cones[np.linalg.norm(cones - [robot.x, robot.y], axis=1) < 15.0]
+            memory.add(seen + rng.normal(0.0, 0.02, seen.shape), robot.t, (robot.x, robot.y))
+        if k % 10 == 0:
+            obstacles = memory.points(robot.t, (robot.x, robot.y))
+            res = planner.plan(robot.pose, obstacles, robot.t)
+            statuses.append(res.status)
+            tracker.set_path(res.path_xy)
+        v, om = tracker.command(robot.x, robot.y, robot.yaw, robot.v)
+        if res.status != "blocked" and v == 0.0 and tracker.at_goal(robot.x, robot.y, 0.3):
+            break
+        robot.step(v, om, 0.05)
+    traj = robot.trajectory()
+    assert cKDTree(cones).query(traj[:, :2])[0].min() >= 1.03
+    assert np.abs(frame.to_pq(traj[:, :2])[:, 1]).max() <= 2.5
+    assert np.linalg.norm(traj[-1, :2] - teach[-1]) <= 0.5
+    assert "avoid" in statuses and "blocked" not in statuses
