@@ -75,17 +75,19 @@ def build_submaps(vertex_poses: np.ndarray, T_vehicle_sensor: np.ndarray,
     intensity (n,), instance (n,)). Returns per vertex ((m,3) float32, (m,) float32).
     """
     K = len(vertex_poses)
-    # every scan in the world frame once
-    world_pts = []
+    # Each scan is voxel-filtered once in its own frame (as VT&R preprocesses scans), then
+    # moved to the world frame; the merged neighbours are filtered again in the vertex frame.
+    world_pts, world_int = [], []
     for k in range(K):
         T = vertex_poses[k] @ T_vehicle_sensor
-        p = np.asarray(scans[k][0], dtype=np.float64)
-        world_pts.append(p @ T[:3, :3].T + T[:3, 3])
+        p, i = voxel_downsample(scans[k][0], scans[k][1], voxel_m)
+        world_pts.append(p.astype(np.float64) @ T[:3, :3].T + T[:3, 3])
+        world_int.append(i.astype(np.float64))
     out = []
     for k in range(K):
         lo, hi = max(0, k - neighbours), min(K, k + neighbours + 1)
         pts = np.concatenate([world_pts[j] for j in range(lo, hi)])
-        inten = np.concatenate([np.asarray(scans[j][1], np.float64) for j in range(lo, hi)])
+        inten = np.concatenate([world_int[j] for j in range(lo, hi)])
         T_inv = np.linalg.inv(vertex_poses[k])
         local = pts @ T_inv[:3, :3].T + T_inv[:3, 3]
         out.append(voxel_downsample(local, inten, voxel_m))
