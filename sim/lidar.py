@@ -244,6 +244,11 @@ class Lidar:
             site_weld = weld[self.model.site_bodyid[self._site]]
             if site_weld != 0:
                 attached = visible & (weld[self.model.geom_bodyid] == site_weld)
+        loose = np.flatnonzero(visible & ~attached
+                               & (self.model.body_weldid[self.model.geom_bodyid] != 0))
+        if len(loose):  # would be mirrored where they stand now, then never move
+            raise LidarError(f"LiDAR-visible geoms {loose.tolist()} sit on jointed bodies that "
+                             f"are neither the sensor's body (site {sensor_site!r}) nor movers")
         world_ids = np.flatnonzero(labels.lidar_visible & ~attached)
         self.caster = make_caster(config.backend, self.model, self.data, labels,
                                   self.info.movers, world_ids)

@@ -279,6 +279,12 @@ def test_weather_adds_near_clutter() -> None:
     assert len(np.unique(cells)) == len(cells)  # one return per beam and column
 
 
+def test_visible_geom_on_a_foreign_jointed_body_is_rejected() -> None:
+    world = _world('<body><freejoint/><geom type="box" size="1 1 1" mass="1"/></body>')
+    with pytest.raises(LidarError, match="jointed"):
+        Lidar(world, LidarConfig(**SMALL), np.random.default_rng(0))
+
+
 def test_bad_pose_is_a_clear_error() -> None:
     lidar = Lidar(_world(WALL_X), LidarConfig(**SMALL), np.random.default_rng(0))
     with pytest.raises(LidarError, match="T_world_sensor_start"):
