@@ -113,3 +113,23 @@ def test_bad_input(straight_frame: CurvilinearFrame) -> None:
     # slightly outside (within the 0.5 m tolerance): clamped into the corridor, then rejoins
     res = pl.plan((5.0, 2.8, 0.0), np.zeros((0, 2)))
     assert res.status == "free" and np.max(np.abs(res.path_pq[:, 1])) <= 2.5
+
+
+def test_grid_fallback_when_sampler_runs_out(straight_frame: CurvilinearFrame) -> None:
+    obstacles = disc((12.0, 0.0))
+    pl = CorridorPlanner(straight_frame, max_iterations=1)  # OMPL cannot finish in 1 iteration
+    res = pl.plan((5.0, 0.0, 0.0), obstacles)
+    assert res.status == "avoid" and res.fallback and res.planner_called
+    assert min_clearance(pl, res.path_pq, obstacles) >= FP.inflation_m - GRID_TOL
+    assert res.path_pq[-1, 1] == 0.0
+
+
+def test_planner_package_does_not_import_mujoco() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, planner.factory, planner.bench, planner.unicycle; "
+        "assert 'mujoco' not in sys.modules and 'sim' not in sys.modules"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
