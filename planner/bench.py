@@ -5,6 +5,10 @@ Each layout is a teach path (straight or a 20 m radius arc), the robot on it, an
 passable), a wall across the corridor (usually blocked), or nothing in the corridor. Ground
 truth of passability is the same connectivity test on a 4x finer clearance grid (0.025 m).
 
+Times: ``replan_ms_*`` are wall times (``PlanResult.solve_ms``) over all layouts, ``ompl_*``
+over the layouts where OMPL ran, ``replan_cpu_ms_*`` process CPU time (robust to other load on
+the machine).
+
 Success: passable -> status "free"/"avoid" with a window path inside ``|q| <= q_max`` whose
 map-frame clearance to every obstacle point is at least the footprint's circumscribed radius;
 blocked -> status "blocked" with the stop point at least that radius from every obstacle.
@@ -13,6 +17,7 @@ blocked -> status "blocked" with the stop point at least that radius from every 
 from __future__ import annotations
 
 import argparse
+import time
 from typing import Any
 
 import numpy as np
@@ -130,6 +135,7 @@ def run_layouts(
     frames = {k: CurvilinearFrame(teach_path(k)) for k in ("straight", "arc")}
     times, ompl_times, ok = [], [], []
     n_fallback = 0
+    cpu_times: list[float] = []
     counts = {"free": 0, "avoid": 0, "blocked": 0, "gt_blocked": 0}
     for k in range(n_layouts):
         path_kind = "straight" if k % 2 == 0 else "arc"
@@ -147,7 +153,9 @@ def run_layouts(
             footprint=footprint,
             seed=seed * 1000 + k,
         )
+        cpu0 = time.process_time()
         res = planner.plan((x, y, yaw), obstacles, t=0.0)
+        cpu_times.append(1e3 * (time.process_time() - cpu0))
         passable = passable_ground_truth(
             frame, p0, q0, window_m, q_max, obstacles, footprint.inflation_m
         )
@@ -166,6 +174,8 @@ def run_layouts(
         "replan_ms_median": round(float(np.median(t)), 2),
         "replan_ms_p90": round(float(np.percentile(t, 90)), 2),
         "success_rate": round(float(np.mean(ok)), 4),
+        "replan_cpu_ms_median": round(float(np.median(cpu_times)), 2),
+        "replan_cpu_ms_p90": round(float(np.percentile(cpu_times, 90)), 2),
         "ompl_replans": len(ompl_times),
         "ompl_replan_ms_median": round(float(np.median(to)), 2),
         "ompl_replan_ms_p90": round(float(np.percentile(to, 90)), 2),

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -123,6 +124,16 @@ class ClearanceGrid:
         if i < 0 or i >= self.n_p:
             return False
         return self._free_list[i][j]
+
+    def is_state_free(self, state: Any) -> bool:
+        """:meth:`is_free` for an OMPL state ``(p, q)`` (the validity checker, one call deep)."""
+        p, q = state[0], state[1]
+        if q > self.q_max or q < -self.q_max:
+            return False
+        i = int((p - self.p_lo) * self.inv_res + 0.5)
+        if i < 0 or i >= self.n_p:
+            return False
+        return self._free_list[i][int((q + self.q_max) * self.inv_res + 0.5)]
 
     def polyline_free(self, pq: np.ndarray, step_m: float | None = None) -> bool:
         """True if every point of the ``(L, 2)`` (p, q) polyline, sampled at ``step_m``, is free."""

@@ -434,8 +434,7 @@ class CorridorPlanner:
             bounds.setHigh(1, self.q_max)
             space.setBounds(bounds)
             si = ob.SpaceInformation(space)
-            is_free = grid.is_free
-            si.setStateValidityChecker(lambda s: is_free(s[0], s[1]))
+            si.setStateValidityChecker(grid.is_state_free)
             extent = math.hypot(p_hi - p0, 2.0 * self.q_max)
             si.setStateValidityCheckingResolution(grid.res / extent)
             si.setup()
