@@ -38,6 +38,7 @@ import sys
 import time
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from multiprocessing import get_context
 from pathlib import Path
@@ -130,7 +131,10 @@ def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int]) -> lis
         raise SweepError("no seeds given")
     jobs: list[EpisodeJob] = []
     names: dict[str, str] = {}
-    for path in scenario_paths:
+    from sim.scenarios_index import find_scenario
+
+    for arg in scenario_paths:
+        path = find_scenario(arg)  # a file, or the name of a shipped scenario
         sc = load_scenario(path)
         if sc.name in names and names[sc.name] != str(path):
             raise SweepError(
@@ -302,13 +306,40 @@ def _thread_env() -> Iterator[None]:
                 os.environ[k] = v
 
 
+MAX_POOL_RESTARTS = 2  # a worker that dies (segfault, OOM kill) breaks the pool: retry its jobs
+
+
 def _run_process_backend(
     jobs: Sequence[EpisodeJob],
     workers: int,
     job_args: tuple[str, str | None, str | None],
     on_done: Callable[[EpisodeJob, dict[str, Any] | None, str | None], None],
 ) -> None:
-    """Run ``jobs`` on a spawn process pool; call ``on_done(job, result, error)`` as each ends."""
+    """Run ``jobs`` on a spawn process pool; call ``on_done(job, result, error)`` as each ends.
+
+    A worker process that dies mid-episode breaks the whole pool (every unfinished future
+    fails with ``BrokenProcessPool``, guilty or not); those jobs are run again on a fresh pool,
+    up to :data:`MAX_POOL_RESTARTS` times, and finally each on a pool of its own, so that only
+    the job that really kills its worker is reported failed.
+    """
+    todo = list(jobs)
+    for _ in range(MAX_POOL_RESTARTS):
+        todo = _run_pool_once(todo, workers, job_args, on_done, last=False)
+        if not todo:
+            return
+    for job in todo:
+        _run_pool_once([job], 1, job_args, on_done, last=True)
+
+
+def _run_pool_once(
+    jobs: Sequence[EpisodeJob],
+    workers: int,
+    job_args: tuple[str, str | None, str | None],
+    on_done: Callable[[EpisodeJob, dict[str, Any] | None, str | None], None],
+    last: bool,
+) -> list[EpisodeJob]:
+    """One pool over ``jobs``; returns the jobs lost to a broken pool (if not ``last``)."""
+    broken: list[EpisodeJob] = []
     with _thread_env():
         pool = ProcessPoolExecutor(
             max_workers=workers, mp_context=get_context("spawn"), initializer=_init_worker
@@ -323,6 +354,8 @@ def _run_process_backend(
                     exc = fut.exception()
                     if exc is None:
                         on_done(futures[fut], fut.result(), None)
+                    elif isinstance(exc, BrokenProcessPool) and not last:
+                        broken.append(futures[fut])
                     else:
                         on_done(futures[fut], None, f"{type(exc).__name__}: {exc}")
         except BaseException:
@@ -338,6 +371,7 @@ def _run_process_backend(
                 p.join(timeout=5)
             raise
         pool.shutdown(wait=True)
+    return sorted(broken)
 
 
 def _import_ray() -> Any:

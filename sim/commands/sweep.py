@@ -16,7 +16,7 @@ from sim.sweep import DEFAULT_EPISODE_FN, SweepError, format_aggregate, parse_se
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
-    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario TOML files")
+    p.add_argument("scenarios", nargs="+", metavar="SCENARIO", help="scenario files or names")
     p.add_argument("--seeds", required=True, help="A:B runs seeds A..B-1; also N or a list 1,4,9")
     p.add_argument("--workers", type=int, default=1, help="episodes run at once (default 1)")
     p.add_argument("--out", default="sweep_out", help="output folder (default sweep_out)")

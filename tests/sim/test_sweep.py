@@ -92,7 +92,18 @@ def failing_episode(scenario: Scenario, *, seed: int | None, **_: Any) -> dict[s
     return fake_episode(scenario, seed=seed, progress=False, frame_panels=False)
 
 
+def dying_episode(scenario: Scenario, *, seed: int | None, **_: Any) -> dict[str, Any]:
+    """Seed 1 kills its worker process (like a segfault) the first time, or always if
+    $DIE_ALWAYS is set; a marker file in $DIE_MARKER_DIR remembers the first death."""
+    marker = Path(os.environ["DIE_MARKER_DIR"]) / f"died_{scenario.name}_{seed}"
+    if seed == 1 and (os.environ.get("DIE_ALWAYS") or not marker.exists()):
+        marker.touch()
+        os._exit(1)
+    return fake_episode(scenario, seed=seed, progress=False, frame_panels=False)
+
+
 FAKE = f"{__name__}:fake_episode"
+DYING = f"{__name__}:dying_episode"
 FAILING = f"{__name__}:failing_episode"
 
 
@@ -322,6 +333,34 @@ def test_failed_episodes_leave_no_result(scenarios: list[str], tmp_path: Path) -
     assert "physics exploded at seed 1" in res.failed[0][1]
     assert not EpisodeJob("alpha", 1, scenarios[0]).result_path(out).exists()
     assert res.aggregate["missing"] == [{"scenario": "alpha", "seed": 1}]
+
+
+def test_dead_worker_is_retried_on_a_fresh_pool(
+    scenarios: list[str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("DIE_MARKER_DIR", str(tmp_path))
+    res = run_sweep(
+        scenarios[:1],
+        [0, 1, 2],
+        tmp_path / "o",
+        workers=2,
+        episode_fn=DYING,
+        progress=False,
+        prefetch_teach=False,
+    )
+    assert not res.failed and sorted(j.seed for j in res.ran) == [0, 1, 2]
+    monkeypatch.setenv("DIE_ALWAYS", "1")
+    res = run_sweep(
+        scenarios[:1],
+        [1],
+        tmp_path / "o2",
+        workers=1,
+        episode_fn=DYING,
+        progress=False,
+        prefetch_teach=False,
+    )
+    assert [j.seed for j, _ in res.failed] == [1] and "BrokenProcessPool" in res.failed[0][1]
+    assert res.ran == [] and not (tmp_path / "o2" / "episodes" / "alpha" / "seed_1.json").exists()
 
 
 def test_interrupted_sweep_resumes_to_same_aggregate(scenarios: list[str], tmp_path: Path) -> None:

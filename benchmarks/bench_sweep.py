@@ -1,0 +1,113 @@
+"""Sweep speedup: the same episodes with ``--workers 1`` and ``--workers 2``, same results.
+
+Usage::
+
+    python benchmarks/bench_sweep.py [SCENARIO] [--seeds 0:8] [--ray] [--json]
+
+Runs the episodes (default: 8 seeds of the shortest shipped scenario) once on one worker and
+once on two (process backend, fresh output folders), after computing the teach once so that
+neither run pays for it. Prints both wall times and their ratio, measured in this one run, and
+checks that every episode's result is identical in both runs (wall-clock fields aside).
+``--ray`` also runs the Ray backend on two workers and checks it gives the same results.
+Exit status 1 if any result differs or an episode failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from sim.config import load_scenario
+from sim.scenarios_index import find_scenario, list_scenarios
+from sim.sweep import (
+    DEFAULT_EPISODE_FN,
+    make_jobs,
+    parse_seeds,
+    prepare_teach,
+    run_sweep,
+    strip_wall_time,
+)
+
+
+def _shortest_scenario() -> Path:
+    from sim.route import Route
+
+    files = list_scenarios()
+    if not files:
+        raise SystemExit("no scenario files in scenarios/")
+    return min(files, key=lambda f: Route.from_config(load_scenario(f).route).length)
+
+
+def _results(out: Path, jobs: list[Any]) -> dict[tuple[str, int], Any]:
+    return {
+        (j.scenario_name, j.seed): strip_wall_time(json.loads(j.result_path(out).read_text()))
+        for j in jobs
+        if j.result_path(out).exists()
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmark; print the figures (or one JSON object with ``--json``)."""
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("scenario", nargs="?", default=None, help="default: the shortest shipped one")
+    p.add_argument("--seeds", default="0:8", help="episodes: seeds A..B-1 (default 0:8)")
+    p.add_argument("--ray", action="store_true", help="also check the Ray backend")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--cache-dir", default=None, help="teach cache (default: the runner's)")
+    p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN, help=argparse.SUPPRESS)
+    args = p.parse_args(argv)
+
+    scenario = find_scenario(args.scenario) if args.scenario else _shortest_scenario()
+    seeds = parse_seeds(args.seeds)
+    jobs = make_jobs([scenario], seeds)
+    if args.episode_fn == DEFAULT_EPISODE_FN:
+        prepare_teach(str(scenario), args.cache_dir)  # not part of either timing
+    common = dict(
+        episode_fn=args.episode_fn, cache_dir=args.cache_dir, progress=False, prefetch_teach=False
+    )
+    runs: dict[str, dict[str, Any]] = {}
+    with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
+        configs = [("workers_1", 1, "process"), ("workers_2", 2, "process")]
+        if args.ray:
+            configs.append(("ray_2", 2, "ray"))
+        for name, workers, backend in configs:
+            out = Path(tmp) / name
+            t0 = time.perf_counter()
+            outcome = run_sweep([scenario], seeds, out, workers=workers, backend=backend, **common)  # type: ignore[arg-type]
+            wall = time.perf_counter() - t0
+            runs[name] = {
+                "wall_s": wall,
+                "failed": len(outcome.failed),
+                "results": _results(out, jobs),
+            }
+        ref = runs["workers_1"]["results"]
+        same = {name: r["results"] == ref and len(ref) == len(jobs) for name, r in runs.items()}
+    figures: dict[str, Any] = {
+        "scenario": load_scenario(scenario).name,
+        "episodes": len(jobs),
+        "workers_1_s": round(runs["workers_1"]["wall_s"], 2),
+        "workers_2_s": round(runs["workers_2"]["wall_s"], 2),
+        "speedup": round(runs["workers_1"]["wall_s"] / runs["workers_2"]["wall_s"], 3),
+        "identical_results": bool(same["workers_2"]),
+        "failed": sum(r["failed"] for r in runs.values()),
+    }
+    if args.ray:
+        figures["ray_2_s"] = round(runs["ray_2"]["wall_s"], 2)
+        figures["ray_identical_results"] = bool(same["ray_2"])
+    if args.json:
+        print(json.dumps(figures))
+    else:
+        width = max(len(k) for k in figures)
+        for k, v in figures.items():
+            print(f"{k:<{width}}  {v}")
+    ok = all(same.values()) and figures["failed"] == 0
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
