@@ -39,7 +39,7 @@ def bench_scene(seed: int = 0) -> dict[str, Any]:
     """The benchmark's map, live scan, camera poses and ground truth (deterministic)."""
     rng = np.random.default_rng(seed)
     scene = forest_scene(rng, n_trees=40, ring_radius=60.0)
-    teach = [sensor_pose(x, 0.0) for x in np.arange(-6.0, 20.0, 2.0)]
+    teach = [sensor_pose(x, 0.0) for x in np.arange(-3.0, 14.0, 3.5)]
     map_cloud = teach_map(scene, teach, rng, max_points=MAP_POINTS)
     live_scene = scene.with_new(
         Box((9.0, -0.6, 0.0), (9.6, 0.4, 0.9), 200, 70.0),

@@ -8,7 +8,7 @@ Two strategies (paper, "Segmenting Regions of Interest"):
 * pixel difference: the top-k local maxima of || rgb_live - rgb_map || at pixels holding a real
   live measurement, greedily, each pick suppressing a ``window x window`` square around it;
 * 3D difference: live points whose nearest map point lies farther than a threshold, grouped
-  into connected components (radius graph), the k largest components' centroids projected into
+  into connected components (26-connected voxels of edge ``cluster_radius_m``), the k largest components' centroids projected into
   the live view (snapped to the component's visible point nearest the centroid in the image).
 """
 
@@ -135,22 +135,50 @@ class MapIndex:
         return out
 
 
-def connected_point_components(
-    xyz: NDArray, radius_m: float, min_points: int
-) -> list[NDArray[np.int64]]:
-    """Connected components of a radius graph over (M, 3) points, largest first.
+_FORWARD_OFFSETS = np.array(
+    [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)],
+    np.int64,
+)
 
-    Two points are linked when closer than ``radius_m`` [m]. Returns index arrays into ``xyz``
-    for components with at least ``min_points`` points (ties broken by lowest index).
+
+def connected_point_components(
+    xyz: NDArray, cell_m: float, min_points: int
+) -> list[NDArray[np.int64]]:
+    """Connected components of (M, 3) points on a voxel grid, largest first.
+
+    Points are binned into cubic voxels of edge ``cell_m`` [m]; points in the same or in
+    26-neighbouring occupied voxels are connected (so points closer than ``cell_m`` always
+    are, and no two points farther apart than 2 sqrt(3) ``cell_m`` are linked directly).
+    Returns index arrays into ``xyz`` for components with at least ``min_points`` points,
+    ties in size broken by the component's lowest point index.
     """
     m = len(xyz)
     if m == 0:
         return []
-    pairs = cKDTree(xyz).query_pairs(radius_m, output_type="ndarray")
-    g = coo_matrix((np.ones(len(pairs), np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
-    n_comp, lab = connected_components(g, directed=False)
+    v = np.floor(np.asarray(xyz) / cell_m).astype(np.int64)
+    v -= v.min(axis=0) - 1  # keep neighbour coordinates >= 0
+    dims = v.max(axis=0) + 2
+    key = (v[:, 0] * dims[1] + v[:, 1]) * dims[2] + v[:, 2]
+    vox, point_vox = np.unique(key, return_inverse=True)
+    vx = np.stack(np.unravel_index(vox, tuple(dims)), axis=1)
+    src, dst = [], []
+    for off in _FORWARD_OFFSETS:  # 13 offsets: a loop over directions, not over points
+        nb = vx + off
+        nkey = (nb[:, 0] * dims[1] + nb[:, 1]) * dims[2] + nb[:, 2]
+        pos = np.clip(np.searchsorted(vox, nkey), 0, len(vox) - 1)
+        hit = vox[pos] == nkey
+        src.append(np.flatnonzero(hit))
+        dst.append(pos[hit])
+    a, b = np.concatenate(src), np.concatenate(dst)
+    nv = len(vox)
+    g = coo_matrix((np.ones(len(a), np.int8), (a, b)), shape=(nv, nv))
+    _, vlab = connected_components(g, directed=False)
+    lab = vlab[point_vox]
+    n_comp = int(lab.max()) + 1
     sizes = np.bincount(lab, minlength=n_comp)
-    order = np.lexsort((np.arange(n_comp), -sizes))
+    first = np.full(n_comp, m, np.int64)
+    np.minimum.at(first, lab, np.arange(m))
+    order = np.lexsort((first, -sizes))
     idx_sorted = np.argsort(lab, kind="stable")
     starts = np.concatenate([[0], np.cumsum(sizes)])
     return [
@@ -174,7 +202,8 @@ def diff_3d(
         T_map_live: (4, 4) sensor -> map pose (only in-view points are transformed).
         live_view: the live view (its ``point_pixel`` selects the in-view points).
         index: the map's :class:`MapIndex` (its threshold decides "changed").
-        cluster_radius_m: link distance of the component graph [m].
+        cluster_radius_m: voxel edge of the component grid [m]
+            (:func:`connected_point_components`).
         min_points: smallest component kept.
         max_depth_m: only in-view points up to this camera depth [m] are compared.
     """

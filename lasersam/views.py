@@ -255,9 +255,12 @@ def render_virtual_view(
     xyz_img = xyz_img.reshape(H, W, 3)
     rng_img = rng_img.reshape(H, W)
     if fill and valid.any():
-        hsv, filled = fill_empty(hsv, valid)
-        xyz_img, _ = fill_empty(xyz_img, valid)
-        rng_img, _ = fill_empty(rng_img, valid)
+        # one 7-channel fill (HSV, xyz, range) shares the neighbour counts
+        stack = np.concatenate([hsv.astype(np.float32), xyz_img, rng_img[..., None]], axis=2)
+        stack, filled = fill_empty(stack, valid)
+        new = filled & ~valid
+        hsv[new] = np.rint(stack[new, :3]).astype(np.uint8)
+        xyz_img, rng_img = stack[..., 3:6], stack[..., 6]
     else:
         filled = valid.copy()
     return VirtualView(

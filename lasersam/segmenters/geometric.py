@@ -47,22 +47,22 @@ def _one_sided_tangent(
         pair_ok = ok[:, :-1] & ok[:, 1:]
     n = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     n[~pair_ok] = np.inf
-    H, W = ok.shape
-    n_fwd = np.full((H, W), np.inf, np.float32)
-    n_bwd = np.full((H, W), np.inf, np.float32)
-    t = np.zeros((3, H, W), np.float32)
+    # pad so that index i holds the step i -> i+1 (forward) or i-1 -> i (backward)
     if axis == 0:
-        n_fwd[:-1], n_bwd[1:] = n, n
-        use_fwd = (n_fwd <= n_bwd) & np.isfinite(n_fwd)
-        use_bwd = ~use_fwd & np.isfinite(n_bwd)
-        t[:, :-1][:, use_fwd[:-1]] = d[:, use_fwd[:-1]]
-        t[:, 1:][:, use_bwd[1:]] = d[:, use_bwd[1:]]
+        pad_n = np.full((1, n.shape[1]), np.inf, np.float32)
+        pad_d = np.zeros((3, 1, n.shape[1]), np.float32)
+        n_fwd, n_bwd = np.vstack([n, pad_n]), np.vstack([pad_n, n])
+        d_fwd, d_bwd = np.concatenate([d, pad_d], 1), np.concatenate([pad_d, d], 1)
     else:
-        n_fwd[:, :-1], n_bwd[:, 1:] = n, n
-        use_fwd = (n_fwd <= n_bwd) & np.isfinite(n_fwd)
-        use_bwd = ~use_fwd & np.isfinite(n_bwd)
-        t[:, :, :-1][:, use_fwd[:, :-1]] = d[:, use_fwd[:, :-1]]
-        t[:, :, 1:][:, use_bwd[:, 1:]] = d[:, use_bwd[:, 1:]]
+        pad_n = np.full((n.shape[0], 1), np.inf, np.float32)
+        pad_d = np.zeros((3, n.shape[0], 1), np.float32)
+        n_fwd, n_bwd = np.hstack([n, pad_n]), np.hstack([pad_n, n])
+        d_fwd, d_bwd = np.concatenate([d, pad_d], 2), np.concatenate([pad_d, d], 2)
+    # where both are inf, d_bwd is taken; its entries there are zeros or an invalid pair's
+    # difference, so zero them via the finiteness of the chosen length
+    use_fwd = n_fwd <= n_bwd
+    t = np.where(use_fwd, d_fwd, d_bwd)
+    t *= np.isfinite(np.where(use_fwd, n_fwd, n_bwd))
     return t, n
 
 
