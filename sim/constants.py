@@ -46,8 +46,8 @@ CHASSIS_BOTTOM_M = 0.25  # ground clearance
 SUSPENSION_STIFFNESS_NPM = 30000.0  # per wheel, ~2 cm static sag
 SUSPENSION_DAMPING_RATIO = 0.7
 WHEEL_KV = 2000.0  # velocity-actuator gain [N m / (rad/s)]; the torque limit dominates
-STRUT_RADIUS_M = 0.02
-STRUT_OFFSETS_XY = ((-0.12, 0.10), (-0.12, -0.10))  # strut positions relative to the LiDAR
+STRUT_RADIUS_M = 0.015
+STRUT_OFFSETS_XY = ((-0.18, 0.12), (-0.18, -0.12))  # behind the LiDAR, ~8 deg shadow each
 LIDAR_HOUSING_RADIUS_M = 0.043
 LIDAR_HOUSING_HALF_M = 0.037
 

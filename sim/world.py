@@ -6,6 +6,11 @@ that keeps out of the route corridor), the vehicle, and, in the repeat phase onl
 (static objects and kinematic pedestrians). Geom order is: terrain and static scene, vehicle,
 then changes, so the teach world's geoms are a prefix of the repeat world's and share ids.
 
+Contacts (values in :mod:`sim.constants`): condim 3 (sliding friction only), friction 1.0
+tire/ground, solref (0.02 s, 1.0), implicitfast integration at ``repeat.physics_hz``; each wheel
+hangs on a sprung slide joint so the load is shared on uneven ground. Pedestrians use their
+own collision bit, so they touch the vehicle but never the static scene.
+
 Object yaw: ``yaw_deg`` is a world yaw for objects placed by ``position`` and relative to the
 route heading for objects placed by ``along`` (a sign with yaw 180 faces an approaching vehicle).
 """
