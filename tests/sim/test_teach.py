@@ -151,3 +151,13 @@ def test_teach_command_bad_scenario_exits_2(tmp_path: Path, capsys) -> None:
     f.write_text('name = "x"\n')
     assert main(["teach", str(f), "--out", str(tmp_path / "o")]) == 2
     assert "route" in capsys.readouterr().err
+
+
+def test_teach_command_seed_override(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    f = tmp_path / "tiny.toml"
+    f.write_text(TINY_TOML)
+    assert main(["teach", str(f), "--out", str(tmp_path / "o"), "--seed", "9",
+                 "--no-progress"]) == 0
+    assert TeachRecord.load(tmp_path / "o").manifest["seed"] == 9
+    assert main(["teach", str(f), "--out", str(tmp_path / "o2"), "--seed", "-1"]) == 2
+    assert "--seed" in capsys.readouterr().err
