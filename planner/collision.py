@@ -146,6 +146,24 @@ class ClearanceGrid:
             return False
         return bool(np.all(self.free[i, np.clip(j, 0, self.n_q - 1)]))
 
+    def relax_around(self, p: float, q: float, radius_m: float, hard_clearance_m: float) -> None:
+        """Mark nodes within ``radius_m`` of (p, q) free if their clearance > ``hard_clearance_m``.
+
+        Used at the robot's position: a tracking error that puts the robot a few centimetres
+        into the margin must not freeze it; only the bare footprint is a hard limit there.
+        """
+        i0, j0 = self.node(p, q)
+        n = int(math.ceil(radius_m * self.inv_res))
+        i_lo, i_hi = max(i0 - n, 0), min(i0 + n + 1, self.n_p)
+        j_lo, j_hi = max(j0 - n, 0), min(j0 + n + 1, self.n_q)
+        pp = self.ps[i_lo:i_hi, None] - p
+        qq = self.qs[None, j_lo:j_hi] - q
+        near = pp * pp + qq * qq <= radius_m * radius_m
+        ok = near & (self.clearance[i_lo:i_hi, j_lo:j_hi] > hard_clearance_m)
+        if np.any(ok & ~self.free[i_lo:i_hi, j_lo:j_hi]):
+            self.free[i_lo:i_hi, j_lo:j_hi] |= ok
+            self._free_list = self.free.tolist()
+
     def components(self, connectivity: int = 8) -> np.ndarray:
         """``(n_p, n_q)`` int labels of 8- (or 4-) connected free regions (0 = occupied)."""
         structure = np.ones((3, 3), bool) if connectivity == 8 else None

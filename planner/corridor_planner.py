@@ -5,6 +5,9 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 1. Project the robot onto the teach path; ``|q| > q_max + outside_tol_m`` raises
    :class:`~planner.errors.OutsideCorridorError`, a smaller excess is clamped into the corridor.
 2. Build a :class:`~planner.collision.ClearanceGrid` over the window ``[p0, p0 + window_m]``.
+   Near the robot (within margin + one cell) only the bare footprint counts, so a tracking
+   error into the safety margin does not freeze the robot; inside the bare footprint's
+   radius of an obstacle the result is "blocked" with ``stop_p = p0`` (stop now).
 3. "free": if the smooth rejoin curve from the robot back to ``q = 0`` (then the teach path)
    is collision-free, it is the plan.
 4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
@@ -297,6 +300,8 @@ class CorridorPlanner:
         )
         self.last_grid = grid
         p_hi = grid.p_hi
+        # inside the margin (a tracking error) is not a collision: relax the start's neighbourhood
+        grid.relax_around(p0, q0, self.footprint.margin_m + grid.res, self.footprint.radius_m)
 
         def done(
             status: Status, pq: np.ndarray, stop_p: float | None = None, **kw: Any

@@ -133,3 +133,16 @@ def test_planner_package_does_not_import_mujoco() -> None:
         "assert 'mujoco' not in sys.modules and 'sim' not in sys.modules"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_robot_inside_the_margin_is_not_frozen(straight_frame: CurvilinearFrame) -> None:
+    # clearance 1.4 - 0.2 = 1.2 m: inside the inflation (1.227 m), outside the footprint (1.027)
+    obstacles = disc((5.0, 1.4))
+    res = CorridorPlanner(straight_frame).plan((5.0, 0.0, 0.0), obstacles)
+    assert res.status in ("free", "avoid")
+    # outside the relaxed start neighbourhood (margin + 1 cell) the full inflation holds again
+    xy = densify(res.path_pq, 0.02)
+    xy = straight_frame.to_xy(xy)
+    away = np.linalg.norm(xy - [5.0, 0.0], axis=1) > FP.margin_m + 0.1 + GRID_TOL
+    assert away.any()
+    assert cKDTree(obstacles).query(xy[away])[0].min() >= FP.inflation_m - GRID_TOL
