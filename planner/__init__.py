@@ -1,8 +1,20 @@
 """Corridor-constrained sampling planner, obstacle memory and path tracker (no mujoco).
 
+All positions are map-frame ``(x, y)`` [m] float64 arrays; (p, q) are the teach path's
+curvilinear coordinates (arc length [m], lateral offset [m], left positive).
+
 Public API (lazy: importing the package imports neither OMPL nor scipy):
-``CurvilinearFrame``, ``ObstacleMemory``, ``CorridorPlanner``, ``PlanResult``, ``PathTracker``,
-``Footprint``, ``make_planner``, ``make_tracker``, ``make_obstacle_memory``, ``PlannerConfig``.
+
+* ``CurvilinearFrame(path_xy (N, 2))``: ``.length``, ``.to_pq(xy, p_hint=None)``,
+  ``.to_xy(pq)``, ``.heading_at(p)``, ``.curvature_at(p)``.
+* ``ObstacleMemory(...)``: ``.add(points_xy (M, 2), t, robot_xy)``, ``.points(t, robot_xy)``.
+* ``CorridorPlanner(frame, ...)``: ``.plan((x, y, yaw), obstacles_xy (K, 2), t) -> PlanResult``
+  (``status`` in free/avoid/blocked, ``path_xy``, ``stop_p``, ``solve_ms``, ``cost``).
+* ``PathTracker(path_xy, target_speed, max_speed, max_omega, ...)``: ``.set_path``,
+  ``.command(x, y, yaw, v_measured, t=None) -> (v, omega)``, ``.progress_s``, ``.at_goal``.
+* ``make_planner(config, teach_path_xy)``, ``make_tracker(config, path_xy, control_dt=None)``,
+  ``make_obstacle_memory(config)``; ``PlannerConfig`` is the ``[planner]`` section.
+* ``planner.unicycle``: the kinematic test harness; ``planner.bench``: ``lasersam bench planner``.
 """
 
 from __future__ import annotations

@@ -174,7 +174,7 @@ class CorridorPlanner:
     """Replan a collision-free path inside the corridor of a teach path.
 
     Args:
-        frame: curvilinear frame of the teach path.
+        frame: curvilinear frame of the teach path (or the ``(N, 2)`` teach path itself).
         q_max: corridor half-width [m]; the robot centre stays within ``|q| <= q_max``.
         window_m: planning window length ahead of the robot [m].
         alpha: lateral cost weight [1/m^2].
@@ -196,7 +196,7 @@ class CorridorPlanner:
 
     def __init__(
         self,
-        frame: CurvilinearFrame,
+        frame: CurvilinearFrame | np.ndarray,
         q_max: float = 2.5,
         window_m: float = 14.0,
         alpha: float = 0.3,
@@ -219,6 +219,8 @@ class CorridorPlanner:
         for name, val in (("q_max", q_max), ("window_m", window_m), ("resolution_m", resolution_m)):
             if not (math.isfinite(val) and val > 0):
                 raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
+        if not isinstance(frame, CurvilinearFrame):
+            frame = CurvilinearFrame(np.asarray(frame))  # a teach path (N, 2) is accepted too
         self.frame = frame
         self.q_max = float(q_max)
         self.window_m = float(window_m)
