@@ -203,6 +203,18 @@ def interpolate_poses(T0: np.ndarray, T1: np.ndarray, fraction: np.ndarray) -> n
     return T
 
 
+def _put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
+    """``dst[idx] = src`` for (n,3) float32 rows, via a 12-byte void view (fast scatter)."""
+    row = np.dtype((np.void, dst.dtype.itemsize * 3))
+    dst.view(row).reshape(-1)[idx] = np.ascontiguousarray(src, dst.dtype).view(row).reshape(-1)
+
+
+def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Rotate vectors given as (3, N) float32 components by R (3,3): x, y, z (N,) float32."""
+    Rf = R.astype(np.float32)
+    return tuple(vT[0] * Rf[i, 0] + vT[1] * Rf[i, 1] + vT[2] * Rf[i, 2] for i in range(3))
+
+
 def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
     T = np.asarray(T, dtype=np.float64)
     if T.shape != (4, 4) or not np.all(np.isfinite(T)):
@@ -257,8 +269,10 @@ class Lidar:
         blocked = np.isfinite(self._strut_dist.reshape(-1))
         self._free_idx = np.flatnonzero(~blocked)
         self._strut_idx = np.flatnonzero(blocked)
-        self._d_free_s = self.pattern.dirs.reshape(-1, 3)[self._free_idx].astype(np.float32)
+        self._d_free_sT = np.ascontiguousarray(
+            self.pattern.dirs.reshape(-1, 3)[self._free_idx].T, dtype=np.float32)  # (3, N)
         self._col_free = self._free_idx % self.pattern.columns
+        self._dirs_flat32 = self.pattern.dirs.reshape(-1, 3).astype(np.float32)
 
     # ------------------------------------------------------------------ setup
     def T_world_sensor_now(self) -> np.ndarray:
@@ -299,18 +313,22 @@ class Lidar:
         T1 = _check_pose(T_world_sensor_end, "T_world_sensor_end")
         frac = np.arange(p.columns) / p.columns
         col = self._col_free
-        d = self._d_free_s @ T0[:3, :3].T.astype(np.float32)
+        # rotate with elementwise float32 ops on (3, N) components: a BLAS matmul here would
+        # spawn threads (and spin) on a shared machine
+        x, y, z = _rotate_components(self._d_free_sT, T0[:3, :3])
         rotvec = (Rotation.from_matrix(T1[:3, :3])
                   * Rotation.from_matrix(T0[:3, :3]).inv()).as_rotvec()
         theta = float(np.linalg.norm(rotvec))
         if theta > 1e-12:
-            k = (rotvec / theta).astype(np.float32)
-            K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]], np.float32)
+            k0, k1, k2 = (rotvec / theta).astype(np.float32)
             c = np.cos(frac * theta).astype(np.float32)[col]
             s = np.sin(frac * theta).astype(np.float32)[col]
-            kd = d @ k
-            d = (d * c[:, None] + (d @ K.T) * s[:, None]
-                 + np.outer(kd * (1 - c), k)).astype(np.float32)
+            kd1c = (k0 * x + k1 * y + k2 * z) * (1 - c)
+            x, y, z = (x * c + (k1 * z - k2 * y) * s + k0 * kd1c,
+                       y * c + (k2 * x - k0 * z) * s + k1 * kd1c,
+                       z * c + (k0 * y - k1 * x) * s + k2 * kd1c)
+        d = np.empty((len(col), 3), np.float32)
+        d[:, 0], d[:, 1], d[:, 2] = x, y, z
         step = (T1[:3, 3] - T0[:3, 3]).astype(np.float32)
         if np.any(step != 0):
             o = T0[:3, 3].astype(np.float32) + frac.astype(np.float32)[col, None] * step
@@ -337,7 +355,7 @@ class Lidar:
         geom = self._strut_geom.reshape(-1).copy()
         normal = np.zeros((n, 3), np.float32)
         dist[self._free_idx], geom[self._free_idx] = hits.distance, hits.geom
-        normal[self._free_idx] = hits.normal
+        _put_rows(normal, self._free_idx, hits.normal)
         return RayHits(dist, geom, normal)
 
     def scan(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
@@ -356,9 +374,10 @@ class Lidar:
                                  self._strut_dist.reshape(-1)[self._strut_idx]])
         g = np.concatenate([hits.geom[hit], self._strut_geom.reshape(-1)[self._strut_idx]])
         ring, column = np.divmod(idx, p.columns)
-        d_sensor = p.dirs.reshape(-1, 3)[idx]
-        n_free = hits.normal[hit]
-        dot = np.einsum("ij,ij->i", n_free, d_world_free[hit])
+        d_sensor = np.take(self._dirs_flat32, idx, axis=0)
+        n_free = np.take(hits.normal, hit, axis=0)
+        dw = np.take(d_world_free, hit, axis=0)
+        dot = n_free[:, 0] * dw[:, 0] + n_free[:, 1] * dw[:, 1] + n_free[:, 2] * dw[:, 2]
         n_z = np.where(dot > 0, -n_free[:, 2], n_free[:, 2])  # normal turned to face the sensor
         # struts: normal taken as facing the beam (|cos| = 1), n_z = 0 for ambient
         n_strut = len(self._strut_idx)
@@ -385,7 +404,7 @@ class Lidar:
             ambient = (AMBIENT_DAY * np.minimum(rho[k], 1.0) * (0.3 + 0.7 * np.maximum(n_z[k], 0))
                        + rng.normal(0.0, AMBIENT_DAY_NOISE, len(k)))
         scan = Scan(
-            xyz=(d_sensor[k] * r_k[:, None]).astype(np.float32),
+            xyz=np.take(d_sensor, k, axis=0) * r_k[:, None].astype(np.float32),
             range=r_k.astype(np.float32),
             intensity=intensity[k].astype(np.float32),
             ambient=np.maximum(ambient, 0.0).astype(np.float32),

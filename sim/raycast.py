@@ -247,6 +247,14 @@ def mirror_geoms(
             np.concatenate(owner))
 
 
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (n,3) arrays (elementwise on columns: faster than einsum)."""
+    r = a[:, 0] * b[:, 0]
+    r += a[:, 1] * b[:, 1]
+    r += a[:, 2] * b[:, 2]
+    return r
+
+
 @dataclass
 class _Mesh:
     """An Embree scene plus per-triangle data to finish hits in numpy.
@@ -256,9 +264,9 @@ class _Mesh:
     """
 
     scene: object
-    geom: np.ndarray  # (T,) int32 geom id
-    normal: np.ndarray  # (T,3) float32 unit normal
-    offset: np.ndarray  # (T,) float32 plane offset w = n . v0
+    geom: np.ndarray  # (T+1,) int32 geom id; the last entry (-1) serves primID -1 (miss)
+    normal: np.ndarray  # (T+1,3) float32 unit normal; last row zero
+    offset: np.ndarray  # (T+1,) float32 plane offset w = n . v0; last entry zero
 
     @classmethod
     def build(cls, v: np.ndarray, f: np.ndarray, g: np.ndarray) -> _Mesh | None:
@@ -272,7 +280,14 @@ class _Mesh:
         scene = rtcs.EmbreeScene()
         TriangleMesh(scene, np.ascontiguousarray(v, np.float32), np.ascontiguousarray(f, np.int32))
         w = np.einsum("ij,ij->i", n, v[f[:, 0]].astype(np.float64))
-        return cls(scene, g.astype(np.int32), n.astype(np.float32), w.astype(np.float32))
+        return cls(scene, np.append(g, -1).astype(np.int32),
+                   np.vstack([n, np.zeros((1, 3))]).astype(np.float32),
+                   np.append(w, 0.0).astype(np.float32))
+
+    @property
+    def triangles(self) -> int:
+        """Number of triangles in the scene."""
+        return len(self.geom) - 1
 
     def intersect(self, o: np.ndarray, d: np.ndarray, limit: np.ndarray
                   ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -287,6 +302,19 @@ class _Mesh:
         t = (self.offset[tri] - np.einsum("ij,ij->i", o[hit], nrm)) / np.einsum(
             "ij,ij->i", d[hit], nrm)
         return hit, t, tri
+
+    def intersect_all(self, o: np.ndarray, d: np.ndarray, limit: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Dense :meth:`intersect`: triangle id (n,) int32 (-1 miss), t (n,) (inf), normal (n,3).
+
+        Row gathers use ``np.take`` (several times faster than fancy indexing on (n,3) arrays).
+        """
+        prim = self.scene.run(o, d, dists=limit)
+        nrm = np.take(self.normal, prim, axis=0)
+        num = np.take(self.offset, prim) - _dot3(o, nrm)
+        t = np.full(len(prim), np.inf, np.float32)
+        np.divide(num, _dot3(d, nrm), out=t, where=prim >= 0)
+        return prim, t, nrm
 
 
 # --------------------------------------------------------------------------- casters
@@ -348,7 +376,7 @@ class EmbreeCaster:
         self.model, self.data = model, data
         static_ids, mover_sets = _split_geoms(model, labels, movers, geom_ids)
         self._static = _Mesh.build(*mirror_geoms(model, data, static_ids, sagitta_m=sagitta_m))
-        self.triangles = 0 if self._static is None else len(self._static.geom)
+        self.triangles = 0 if self._static is None else self._static.triangles
         self._movers: list[tuple[Mover, _Mesh, np.ndarray, float]] = []
         for m, ids in zip(movers, mover_sets, strict=True):
             T_body_world = np.linalg.inv(_body_pose(data, int(m.body_id)))
@@ -359,7 +387,7 @@ class EmbreeCaster:
             centre = 0.5 * (mv.min(0) + mv.max(0)).astype(np.float64)
             radius = float(np.linalg.norm(mv - centre, axis=1).max())
             self._movers.append((m, mesh, centre, radius))
-            self.triangles += len(mesh.geom)
+            self.triangles += mesh.triangles
 
     def cast(
         self, origins: np.ndarray, dirs: np.ndarray, max_range: float,
@@ -376,16 +404,14 @@ class EmbreeCaster:
         n = len(o)
         if groups is None:
             groups = TimeGroups.from_times(self.data.time if times is None else times, n)
-        dist = np.full(n, np.inf, np.float32)
-        geom = np.full(n, -1, np.int32)
-        tri = np.full(n, -1, np.int64)
         if self._static is not None:
-            hit, t, prim = self._static.intersect(o, d, np.full(n, max_range, np.float32))
-            dist[hit], geom[hit], tri[hit] = t, self._static.geom[prim], prim
-        normal = np.zeros((n, 3), np.float32)
-        static_hit = tri >= 0
-        if self._static is not None:
-            normal[static_hit] = self._static.normal[tri[static_hit]]
+            prim, dist, normal = self._static.intersect_all(o, d,
+                                                            np.full(n, max_range, np.float32))
+            geom = np.take(self._static.geom, prim)
+        else:
+            dist = np.full(n, np.inf, np.float32)
+            geom = np.full(n, -1, np.int32)
+            normal = np.zeros((n, 3), np.float32)
         for mover, mesh, centre, radius in self._movers:
             self._cast_mover(o, d, dist, geom, normal, groups, max_range, mover, mesh, centre,
                              radius)
@@ -406,8 +432,8 @@ class EmbreeCaster:
             u = (u / np.maximum(dist_c, 1e-9)[:, None]).astype(np.float32)
             cos_a = np.where(inside, -2.0, np.sqrt(np.clip(1 - (radius / np.maximum(
                 dist_c, 1e-9)) ** 2, 0, 1))).astype(np.float32)
-            cand = np.flatnonzero(np.einsum("ij,ij->i", d, u[groups.index])
-                                  >= cos_a[groups.index])
+            cand = np.flatnonzero(_dot3(d, np.take(u, groups.index, axis=0))
+                                  >= np.take(cos_a, groups.index))
         else:
             cand = np.flatnonzero(_sphere_hit(o, d, c_world.astype(np.float32)[groups.index],
                                               radius, limit))
