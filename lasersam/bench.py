@@ -3,8 +3,10 @@
 A deterministic synthetic forest (ground, trees, a wall, an enclosing ring so every ray
 returns) is scanned by a 128 x 1024 LiDAR: the live scan has 131072 points, the map is the
 teach scans accumulated and subsampled to 300000 points; the live scene holds 3 new objects.
-The map index is built once (a warm-up call, as in a repeat run that reuses a submap), then
-``repeats`` detections are timed.
+The map index and culling grid are built once (a warm-up call, as in a repeat run that
+reuses a submap), then ``repeats`` detections are timed (wall clock per stage, medians; plus
+the median process CPU time per detection). Pin to one core for the one-core figure:
+``taskset -c 0 lasersam bench perception --json``.
 """
 
 from __future__ import annotations
@@ -70,10 +72,11 @@ def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
     det = LaserSAM(LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint))
     first = det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"])  # warm-up
     t_first = first.timings["total"]
-    runs = []
+    runs, cpu = [], []
     for _ in range(repeats):
+        c0 = time.process_time()
         runs.append(det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"]).timings)
-        time.sleep(0)
+        cpu.append((time.process_time() - c0) * 1e3)
     med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 3) for k in STAGES}
     m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
     return {
@@ -81,6 +84,9 @@ def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
         "map_points": len(map_cloud),
         **med,
         "total_min_ms": round(float(min(r["total"] for r in runs)), 3),
+        # CPU time of this process per detection: on a shared, oversubscribed machine the
+        # wall-clock figures above include waiting for a core
+        "total_cpu_ms": round(float(np.median(cpu)), 3),
         "first_call_ms": round(t_first, 3),
         "segmenter": segmenter,
         "repeats": repeats,

@@ -79,12 +79,13 @@ class PointCloud:
         return len(self.xyz)
 
     @cached_property
-    def xyz32(self) -> NDArray[np.float32]:
-        """(N, 3) float32 copy of ``xyz``, made once per cloud (rendering runs in float32).
+    def xyz32_t(self) -> NDArray[np.float32]:
+        """(3, N) float32 transposed copy of ``xyz``, made once per cloud.
 
-        Clouds are treated as immutable: do not modify ``xyz`` in place after construction.
+        Rendering runs in float32 on this planar layout (row-vector products are ~30x faster
+        than on (N, 3)). Clouds are treated as immutable: do not edit ``xyz`` in place.
         """
-        return np.ascontiguousarray(self.xyz, dtype=np.float32)
+        return np.ascontiguousarray(self.xyz.T, dtype=np.float32)
 
     def select(self, mask_or_index: NDArray) -> PointCloud:
         """Return the sub-cloud at a boolean mask (N,) or an index array."""

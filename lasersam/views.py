@@ -144,19 +144,19 @@ def fill_empty(image: NDArray, occupied: NDArray[np.bool_]) -> tuple[NDArray, ND
     """
     occ = occupied.astype(np.float32)
     img = image.astype(np.float32)
-    if img.ndim == 3:
-        weighted = img * occ[..., None]
-    else:
-        weighted = img * occ
-    sums = cv2.boxFilter(weighted, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    occ_b = occ[..., None] if img.ndim == 3 else occ
+    sums = cv2.boxFilter(img * occ_b, -1, (3, 3), normalize=False,
+                         borderType=cv2.BORDER_CONSTANT)
     counts = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
     take = (~occupied) & (counts > 0.5)
-    out = image.copy()
+    if img.ndim == 3:
+        sums = sums.reshape(img.shape)  # OpenCV drops a trailing axis of length 1
+    mean = sums / np.maximum(counts, 1.0)[..., None] if img.ndim == 3 else sums / np.maximum(
+        counts, 1.0)
     if np.issubdtype(image.dtype, np.integer):
-        vals = np.rint(sums[take] / (counts[take][:, None] if img.ndim == 3 else counts[take]))
-        out[take] = vals.astype(image.dtype)
-    else:
-        out[take] = sums[take] / (counts[take][:, None] if img.ndim == 3 else counts[take])
+        mean = np.rint(mean)
+    take_b = take[..., None] if img.ndim == 3 else take
+    out = np.where(take_b, mean, img).astype(image.dtype, copy=False)
     return out, occupied | take
 
 
@@ -205,21 +205,21 @@ def render_virtual_view(
     if n:
         T = np.asarray(T_cam_cloud, dtype=np.float64)
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
-        xyz = cloud.xyz32
+        xyz_t = cloud.xyz32_t
         base = _grid_of(cloud).candidates(T, cam, min_depth_m) if cull else None
         if base is not None:
-            xyz = xyz[base]
-        # Frustum test on per-axis matrix-vector products (cheap), full transform only inside.
-        z = xyz @ R[2]
+            xyz_t = xyz_t[:, base]
+        # Frustum test on per-axis row-vector products (cheap), full transform only inside.
+        z = R[2] @ xyz_t
         z += t[2]
-        x = xyz @ R[0]
+        x = R[0] @ xyz_t
         x += t[0]
         fx = x * np.float32(cam.f_u)
         inside = z >= np.float32(min_depth_m)
         inside &= fx >= np.float32(-cam.c_u) * z
         inside &= fx < np.float32(W - cam.c_u) * z
         sel = np.flatnonzero(inside)
-        y = xyz[sel] @ R[1]
+        y = R[1] @ xyz_t[:, sel]
         y += t[1]
         zs = z[sel]
         fy = y * np.float32(cam.f_v)
