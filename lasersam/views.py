@@ -224,20 +224,21 @@ def render_virtual_view(
         zs = z[sel]
         fy = y * np.float32(cam.f_v)
         keep = (fy >= np.float32(-cam.c_v) * zs) & (fy < np.float32(H - cam.c_v) * zs)
-        sel, zs = sel[keep], zs[keep]
-        p = np.stack([x[sel], y[keep], zs], axis=1)
+        sel, xs, ys, zs = sel[keep], x[sel[keep]], y[keep], zs[keep]
         if base is not None:
             sel = base[sel]  # back to cloud indices
-        u, v = cam.project(p)
-        # guard the float edge cases of the inequality test above
-        col = np.clip(u.astype(np.int64), 0, W - 1)
-        row = np.clip(v.astype(np.int64), 0, H - 1)
+        inv_z = np.float32(1.0) / zs
+        # clip guards the float edge cases of the inequality tests above
+        col = np.clip((xs * inv_z * np.float32(cam.f_u) + np.float32(cam.c_u)).astype(np.int64),
+                      0, W - 1)
+        row = np.clip((ys * inv_z * np.float32(cam.f_v) + np.float32(cam.c_v)).astype(np.int64),
+                      0, H - 1)
         pix = row * W + col
         point_pixel[sel] = pix
         point_depth[sel] = zs
         if len(sel):
-            rng = np.sqrt((p * p).sum(axis=1))
-            key = (np.rint(rng * 1000.0).astype(np.int64) << _KEY_BITS) | sel
+            rng = np.sqrt(xs * xs + ys * ys + zs * zs)
+            key = (np.rint(rng * np.float32(1000.0)).astype(np.int64) << _KEY_BITS) | sel
             zbuf = np.full(H * W, np.iinfo(np.int64).max, np.int64)
             np.minimum.at(zbuf, pix, key)
             hit = np.flatnonzero(zbuf != np.iinfo(np.int64).max)
@@ -246,7 +247,9 @@ def render_virtual_view(
             local[sel] = np.arange(len(sel))
             pos = local[win]
             index[hit] = win
-            xyz_img[hit] = p[pos]
+            xyz_img[hit, 0] = xs[pos]
+            xyz_img[hit, 1] = ys[pos]
+            xyz_img[hit, 2] = zs[pos]
             rng_img[hit] = rng[pos]
             inten_img[hit] = cloud.intensity[win]
             hsv[hit] = hsv_colour(zs[pos], cloud.intensity[win])
