@@ -142,8 +142,7 @@ class LaserSAM:
         t1 = time.perf_counter()
         timings = {"render": (t1 - t0) * 1e3}
         T_map_live = invert_pose(T_cam_map) @ T_cam_live
-        index = self.map_index(map_cloud) if cfg.method != "pixel_baseline" or cfg.check_3d \
-            else None
+        index = None if cfg.method == "pixel_baseline" else self.map_index(map_cloud)
 
         base = dict(live_view=live, map_view=mview)
         if cfg.method == "pixel_baseline":

@@ -8,8 +8,9 @@ Two strategies (paper, "Segmenting Regions of Interest"):
 * pixel difference: the top-k local maxima of || rgb_live - rgb_map || at pixels holding a real
   live measurement, greedily, each pick suppressing a ``window x window`` square around it;
 * 3D difference: live points whose nearest map point lies farther than a threshold, grouped
-  into connected components (26-connected voxels of edge ``cluster_radius_m``), the k largest components' centroids projected into
-  the live view (snapped to the component's visible point nearest the centroid in the image).
+  into connected components (26-connected voxels of edge ``cluster_radius_m``); the k
+  largest components' centroids in the live image, snapped to the component's visible point
+  nearest the centroid.
 """
 
 from __future__ import annotations
@@ -143,7 +144,8 @@ class MapIndex:
 
 
 _FORWARD_OFFSETS = np.array(
-    [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1) if (i, j, k) > (0, 0, 0)],
+    [(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+     if (i, j, k) > (0, 0, 0)],
     np.int64,
 )
 

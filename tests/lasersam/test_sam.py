@@ -87,3 +87,10 @@ def test_lasersam_runs_with_sam_backend(tiny_ckpt, forest, new_box):
     assert len(det.prompts) >= 1
     assert det.live_masks.shape == (len(det.prompts), 128, 256)
     assert det.changed.shape == (len(live),)
+
+
+def test_device_is_chosen_automatically():
+    from lasersam.segmenters.sam import auto_device
+
+    assert auto_device(None) == ("cuda" if torch.cuda.is_available() else "cpu")
+    assert auto_device("cpu") == "cpu"

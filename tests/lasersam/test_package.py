@@ -1,0 +1,23 @@
+import argparse
+import subprocess
+import sys
+
+from lasersam.bench import LIVE_POINTS, MAP_POINTS, run_benchmark
+
+
+def test_import_is_light():
+    code = (
+        "import sys, lasersam; from lasersam import LaserSAM, PointCloud; "
+        "bad = [m for m in ('torch', 'mujoco', 'ompl', 'sim') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_bench_reports_all_stages():
+    r = run_benchmark(argparse.Namespace(json=True, repeats=1, seed=0))
+    assert (r["live_points"], r["map_points"]) == (LIVE_POINTS, MAP_POINTS) == (131072, 300000)
+    for k in ("render_ms", "prompts_ms", "segment_ms", "compare_ms", "total_ms"):
+        assert r[k] > 0
+    assert r["segmenter"] == "geometric" and r["repeats"] == 1
+    assert r["instances"] == 3 and r["point_iou"] >= 0.9  # the 3 new objects are found
