@@ -13,6 +13,13 @@ bodies are intersected where they are when the ray fires. :class:`MujocoCaster` 
 ``mujoco.mj_multiRay`` and is the reference the Embree mirror is tested against.
 
 Frames: everything is world frame unless stated. Distances in metres along unit directions.
+
+Known differences from ``mj_ray`` (none matter for a sensor inside the world): the hfield mirror
+is its top surface only (no side walls or base, which a ray from inside the terrain extent
+cannot reach before the top); planes and all triangles are two-sided (``mj_ray`` hits a plane
+only from its front); curved primitives differ by up to about ``SAGITTA_M / 2`` radially, more
+along the ray at grazing incidence. On the forest scenario >= 99.9% of a scan's rays agree
+within 1 cm.
 """
 
 from __future__ import annotations
