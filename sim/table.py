@@ -102,13 +102,20 @@ def _cell(ours: str, paper: str | None) -> str:
     return ours if paper is None else f"{ours} ({paper})"
 
 
-def format_rows_markdown(rows: Sequence[dict[str, Any]], *, with_paper: bool = True) -> str:
-    """A Markdown table of ``rows``: each cell "ours (paper)" where the paper has the figure."""
+def format_rows_markdown(
+    rows: Sequence[dict[str, Any]], *, with_paper: bool = True, counts: bool = False
+) -> str:
+    """A Markdown table of ``rows``: each cell "ours (paper)" where the paper has the figure.
+
+    ``counts`` adds a column with the pooled point counts TP / FP / FN of the full view.
+    """
     head = (
         "| Method | Segmenter | Frames | IoU | Precision | Recall "
         "| Corridor IoU | Corridor precision | Corridor recall | Run time (ms) |"
     )
-    lines = [head, "|" + "---|" * 10]
+    if counts:
+        head += " TP / FP / FN |"
+    lines = [head, "|" + "---|" * (11 if counts else 10)]
     for row in rows:
         paper = paper_figures(row["key"]) if with_paper else None
         cells = [row["label"], row.get("segmenter", "-"), str(row.get("frames", "-"))]
@@ -117,6 +124,9 @@ def format_rows_markdown(rows: Sequence[dict[str, Any]], *, with_paper: bool = T
                 ref = _pct(paper[view][fig]) if paper else None
                 cells.append(_cell(_pct(row[view][fig]), ref))
         cells.append(_cell(_ms(row.get("runtime_ms")), _ms(paper["runtime_ms"]) if paper else None))
+        if counts:
+            f = row["full"]
+            cells.append(f"{f['tp']} / {f['fp']} / {f['fn']}")
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -136,7 +146,7 @@ def format_markdown(result: dict[str, Any]) -> str:
     ]
     for name, sc in result.get("scenarios", {}).items():
         parts += ["", f"## {name} ({sc.get('frames', 0)} frames)", ""]
-        parts.append(format_rows_markdown(sc["rows"], with_paper=False))
+        parts.append(format_rows_markdown(sc["rows"], with_paper=False, counts=True))
     if settings:
         parts += ["", "## Settings", ""]
         parts += [f"- {k}: {v}" for k, v in settings.items()]

@@ -150,6 +150,7 @@ def test_write_tables(tmp_path: Path) -> None:
     assert "| LaserSAM with 3D Difference Prompts | geometric | 2 | 75.0% (73.3%) |" in text
     assert "6.0 ± 1.4 (356.2 ± 30.9)" in text
     assert "## demo (2 frames)" in text and "a note" in text
+    assert text.count("| 3 / 1 / 0 |") == 4  # per-scenario rows carry the pooled counts
     data = json.loads(js.read_text())
     assert [r["key"] for r in data["rows"]] == [m.key for m in TABLE_METHODS]
     assert data["rows"][2]["paper"]["full"]["precision"] == 0.955
