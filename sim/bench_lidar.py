@@ -73,6 +73,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         "speedup": round(reference_ms / scan_ms, 1),
         "agreement": round(float(agreement_mask(hits, ref_hits, AGREE_TOL_M).mean()), 5),
         "scan_cpu_ms": round(scan_cpu_ms, 2),
+        "speedup_cpu": round(reference_cpu_ms / scan_cpu_ms, 1),
         "reference_cpu_ms": round(reference_cpu_ms, 2),
         "lidar_scan_ms": round(full_ms, 2),
         "lidar_scan_cpu_ms": round(full_cpu_ms, 2),
