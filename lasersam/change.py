@@ -167,7 +167,8 @@ class LaserSAM:
                            total=(t2 - t0) * 1e3)
             return Detection(cfg.method, changed, live.in_view, inst, timings=timings, **base)
         if diff is not None:
-            prompts = component_prompts(diff.components, live, cfg.num_prompts)
+            prompts = component_prompts(diff.components, live, cfg.num_prompts,
+                                        live_cloud.xyz, T_cam_live)
         else:
             prompts = pixel_difference_prompts(live, mview, cfg.num_prompts,
                                                cfg.prompt_window_px)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 PosFloat = Annotated[float, Field(gt=0)]
 Fraction = Annotated[float, Field(ge=0, le=1)]
@@ -65,3 +65,12 @@ class LaserSAMConfig(BaseModel):
     min_off_map_fraction: Fraction = 0.3
     depth_tolerance_m: PosFloat = 0.5
     pixel_threshold: Annotated[float, Field(gt=0)] = 60.0
+
+    @field_validator("segmenter")
+    @classmethod
+    def _known_segmenter(cls, name: str) -> str:
+        from lasersam.segmenters import SEGMENTERS  # lazy: no torch, registry only
+
+        if name not in SEGMENTERS:
+            raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
+        return name

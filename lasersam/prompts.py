@@ -226,18 +226,24 @@ def diff_3d(
 
 
 def component_prompts(
-    components: list[NDArray[np.int64]], live_view: VirtualView, k: int = 5
+    components: list[NDArray[np.int64]],
+    live_view: VirtualView,
+    k: int = 5,
+    live_xyz: NDArray | None = None,
+    T_cam_live: NDArray | None = None,
 ) -> NDArray[np.int64]:
     """Prompts at the k largest components: the visible point nearest the centroid's pixel.
 
-    A component's centroid is taken in the image (mean of its points' pixel coordinates,
-    weighted as points); the prompt is the pixel of the component point that wins its pixel
-    (is visible in the live view) nearest that centroid. Components with no visible point
-    are skipped. Returns (k', 2) int64 (x, y).
+    The centroid is the mean of the component's points, projected into the image when the
+    live points ``live_xyz`` (N, 3, sensor frame) and ``T_cam_live`` (4, 4) are given, else
+    the mean of the points' pixel coordinates. The prompt is the pixel of the component point
+    that wins its pixel (is visible in the live view) nearest that centroid, so it lands on
+    the object. Components with no visible point are skipped. Returns (k', 2) int64 (x, y).
     """
     W = live_view.camera.width
+    cam = live_view.camera
     out: list[tuple[int, int]] = []
-    for comp in components:
+    for comp in components:  # a loop over the few components, not over points
         if len(out) >= k:
             break
         pix = live_view.point_pixel[comp]
@@ -245,7 +251,12 @@ def component_prompts(
         if not visible.any():
             continue
         rows, cols = np.divmod(pix, W)
-        cr, cc = rows.mean(), cols.mean()
+        if live_xyz is not None and T_cam_live is not None:
+            c = transform_points(T_cam_live, live_xyz[comp].mean(axis=0, keepdims=True))
+            cu, cv = cam.project(c)
+            cc, cr = float(cu[0]) - 0.5, float(cv[0]) - 0.5  # pixel-centre coordinates
+        else:
+            cr, cc = rows.mean(), cols.mean()
         vr, vc = rows[visible], cols[visible]
         j = int(np.argmin((vr - cr) ** 2 + (vc - cc) ** 2))
         p = (int(vc[j]), int(vr[j]))

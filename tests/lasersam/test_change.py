@@ -132,3 +132,8 @@ def test_config_rejects_unknown_fields():
         LaserSAMConfig(iou_treshold=0.5)
     with pytest.raises(ValueError, match="iou_threshold"):
         LaserSAMConfig(iou_threshold=1.5)
+
+
+def test_config_rejects_unknown_segmenter():
+    with pytest.raises(ValueError, match="segmenter"):
+        LaserSAMConfig(segmenter="sam_vit_x")

@@ -79,3 +79,11 @@ def test_component_prompt_lands_on_visible_object_point():
     assert p.shape == (1, 2)
     x, y = p[0]
     assert v.index[y, x] in comp
+
+
+def test_3d_centroid_projection_prompt():
+    # a vertical bar of points at x = 0.5 m, z = 10 m: centroid projects to column 134
+    pts = np.c_[np.full(20, 0.5), np.linspace(-0.5, 0.5, 20), np.full(20, 10.0)]
+    v = render_virtual_view(PointCloud(pts), I4)
+    p = component_prompts([np.arange(20)], v, k=5, live_xyz=pts, T_cam_live=I4)
+    assert p[0, 0] == 134 and v.index[p[0, 1], p[0, 0]] >= 0
