@@ -10,6 +10,7 @@ thread; ``*_cpu_ms`` is process CPU time, less inflated than wall time on a shar
 - ``reference_scan_ms``: the same call with the MuJoCo backend (``mj_multiRay``), median of 3;
 - ``lidar_scan_ms``: the complete :meth:`sim.lidar.Lidar.scan` (noise, intensity, dropouts,
   ambient, labels) with Embree;
+- ``embree_traversal_cpu_ms``: Embree alone on all B x W rays of the static scene (the floor);
 - ``agreement``: fraction of rays where both backends miss or agree within 1 cm.
 """
 
@@ -60,6 +61,11 @@ def run_benchmark(args: argparse.Namespace) -> dict:
 
     scan_ms, scan_cpu_ms = _median_ms(lambda: lidar.cast_rays(T, T, t_start), repeats, 3)
     full_ms, full_cpu_ms = _median_ms(lambda: lidar.scan(T, T, t_start), repeats, 1)
+    d_world = lidar.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
+    d32 = np.ascontiguousarray(d_world, np.float32)
+    o32 = np.ascontiguousarray(np.broadcast_to(T[:3, 3], d32.shape), np.float32)
+    _, traverse_cpu_ms = _median_ms(lambda: lidar.caster.trace_static(o32, d32, 121.0),
+                                    repeats, 1)
     reference_ms, reference_cpu_ms = _median_ms(lambda: ref.cast_rays(T, T, t_start), 3, 0)
     hits = lidar.cast_rays(T, T, t_start)
     ref_hits = ref.cast_rays(T, T, t_start)
@@ -75,6 +81,7 @@ def run_benchmark(args: argparse.Namespace) -> dict:
         "scan_cpu_ms": round(scan_cpu_ms, 2),
         "speedup_cpu": round(reference_cpu_ms / scan_cpu_ms, 1),
         "reference_cpu_ms": round(reference_cpu_ms, 2),
+        "embree_traversal_cpu_ms": round(traverse_cpu_ms, 2),
         "lidar_scan_ms": round(full_ms, 2),
         "lidar_scan_cpu_ms": round(full_cpu_ms, 2),
         "points": n_points,

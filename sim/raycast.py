@@ -424,6 +424,17 @@ class EmbreeCaster:
                              radius)
         return RayHits(dist.astype(np.float64), geom, normal)
 
+    def trace_static(self, origins: np.ndarray, dirs: np.ndarray, max_range: float) -> np.ndarray:
+        """Embree traversal of the static scene only: triangle id per ray (N,) int32, -1 miss.
+
+        For benchmarks: the floor under :meth:`cast` (no distances, normals or movers).
+        ``origins``/``dirs`` (N,3) float32 C-contiguous, world frame, unit dirs.
+        """
+        if self._static is None:
+            return np.full(len(origins), -1, np.int32)
+        return self._static.scene.run(origins, dirs,
+                                      dists=np.full(len(origins), max_range, np.float32))
+
     @staticmethod
     def _cast_mover(o: np.ndarray, d: np.ndarray, dist: np.ndarray, geom: np.ndarray,
                     normal: np.ndarray, groups: TimeGroups, max_range: float, mover: Mover,
