@@ -49,22 +49,26 @@ class LaserSAMConfig(BaseModel):
     segmenter: str = "geometric"
     prompts: Literal["3d", "pixel"] = "3d"
     checkpoint: str | None = None
-    device: str | None = None
+    device: str | None = None  # torch device for SAM; None = CUDA when available, else CPU
     camera: CameraConfig = CameraConfig()
     geometric: GeometricConfig = GeometricConfig()
-    min_depth_m: PosFloat = 0.1
+    min_depth_m: PosFloat = 0.1  # points nearer than this camera z [m] are not rendered
     num_prompts: Annotated[int, Field(ge=1, le=64)] = 5
-    prompt_window_px: Annotated[int, Field(ge=1)] = 7
+    prompt_window_px: Annotated[int, Field(ge=1)] = 7  # pixel prompts: odd suppression window
+    # 3D difference: a live point is off the map when its nearest map point is > this [m]
+    # (above localisation/range noise, below the smallest inserted object)
     diff_threshold_m: PosFloat = 0.3
-    max_diff_depth_m: PosFloat = 30.0
-    cluster_radius_m: PosFloat = 0.5
+    max_diff_depth_m: PosFloat = 30.0  # 3D difference only up to this camera depth [m]
+    cluster_radius_m: PosFloat = 0.5  # voxel edge of the 3D-difference components [m]
     min_cluster_points: Annotated[int, Field(ge=1)] = 5
-    iou_threshold: Fraction = 0.5
-    max_mask_area_fraction: Fraction = 0.2
-    check_3d: bool = True
+    iou_threshold: Fraction = 0.5  # live/map mask IoU below this -> candidate change (paper)
+    max_mask_area_fraction: Fraction = 0.2  # live masks this large are background, not objects
+    check_3d: bool = True  # secondary 3D check on candidate changes
+    # 3D check: at least this fraction of a mask's live points must be off the map (objects
+    # on the ground keep their lowest ~0.3 m within the threshold of the map's ground)
     min_off_map_fraction: Fraction = 0.3
-    depth_tolerance_m: PosFloat = 0.5
-    pixel_threshold: Annotated[float, Field(gt=0)] = 60.0
+    depth_tolerance_m: PosFloat = 0.5  # back-projection: same-pixel points this near count
+    pixel_threshold: Annotated[float, Field(gt=0)] = 60.0  # pixel baseline: RGB distance
 
     @field_validator("segmenter")
     @classmethod

@@ -15,7 +15,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from lasersam.types import PointCloud, invert_pose, make_pose, rotation_rpy, transform_points
+from lasersam.types import PointCloud, invert_pose, make_pose, rotation_rpy
 
 GROUND_ID = 0
 RING_ID = 1
@@ -221,5 +221,4 @@ __all__ = [
     "perturb_pose",
     "sensor_pose",
     "teach_map",
-    "transform_points",
 ]
