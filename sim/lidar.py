@@ -188,6 +188,7 @@ class SimpleLidarWorld:
     info: WorldInfo
     time_of_day: str = "day"
     weather: Any = None
+    phase: str = "repeat"
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -230,8 +231,9 @@ class Lidar:
 
     ``world``: a :class:`LidarWorld` (``model``, ``data`` at the current state, ``info``), with
     the day/night setting in ``world.scenario.world.time_of_day`` (or ``world.time_of_day``) and
-    optional weather in ``world.scenario.weather`` (or ``world.weather``). ``rng`` drives all
-    noise. The caster backend comes from ``config.backend``.
+    optional weather in ``world.scenario.weather`` (or ``world.weather``; ignored when
+    ``world.phase == "teach"``: clutter is a repeat-only change). ``rng`` drives all noise.
+    The caster backend comes from ``config.backend``.
     """
 
     def __init__(self, world: LidarWorld, config: LidarConfig, rng: np.random.Generator,
@@ -245,6 +247,8 @@ class Lidar:
                             else getattr(world, "time_of_day", "day"))
         self.weather = scenario.weather if scenario is not None else getattr(world, "weather",
                                                                               None)
+        if getattr(world, "phase", "repeat") == "teach":  # weather clutter is a repeat change
+            self.weather = None
         self.pattern = BeamPattern.from_config(config)
         labels: GeomLabels = self.info.labels
         self.labels = labels

@@ -277,6 +277,10 @@ def test_weather_adds_near_clutter() -> None:
     assert np.all(scan.instance[clutter] == 0) and not scan.changed[clutter].any()
     cells = scan.ring.astype(int) * 256 + scan.column
     assert len(np.unique(cells)) == len(cells)  # one return per beam and column
+    teach = _world(WALL_X, weather=weather)
+    teach.phase = "teach"
+    clean = Lidar(teach, cfg, np.random.default_rng(0)).scan(np.eye(4), np.eye(4), 0.0)
+    assert not np.any(clean.cls == CLASS_ID["clutter"])
 
 
 def test_visible_geom_on_a_foreign_jointed_body_is_rejected() -> None:
