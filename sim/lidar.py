@@ -230,7 +230,8 @@ class Lidar:
     """The simulated LiDAR of one world.
 
     ``world``: a :class:`LidarWorld` (``model``, ``data`` at the current state, ``info``), with
-    the day/night setting in ``world.scenario.world.time_of_day`` (or ``world.time_of_day``) and
+    the day/night setting in ``world.scenario.world.time_of_day``, overridden in the repeat phase
+    by ``world.scenario.repeat.time_of_day`` when set (or ``world.time_of_day``), and
     optional weather in ``world.scenario.weather`` (or ``world.weather``; ignored when
     ``world.phase == "teach"``: clutter is a repeat-only change). ``rng`` drives all noise.
     The caster backend comes from ``config.backend``.
@@ -243,11 +244,16 @@ class Lidar:
         self.config, self.rng = config, rng
         self.model, self.data, self.info = world.model, world.data, world.info
         scenario = getattr(world, "scenario", None)
-        self.time_of_day = (scenario.world.time_of_day if scenario is not None
-                            else getattr(world, "time_of_day", "day"))
+        phase = getattr(world, "phase", "repeat")
+        if scenario is not None:
+            repeat_light = getattr(getattr(scenario, "repeat", None), "time_of_day", None)
+            self.time_of_day = (repeat_light if phase == "repeat" and repeat_light is not None
+                                else scenario.world.time_of_day)
+        else:
+            self.time_of_day = getattr(world, "time_of_day", "day")
         self.weather = scenario.weather if scenario is not None else getattr(world, "weather",
                                                                               None)
-        if getattr(world, "phase", "repeat") == "teach":  # weather clutter is a repeat change
+        if phase == "teach":  # weather clutter is a repeat change
             self.weather = None
         self.pattern = BeamPattern.from_config(config)
         labels: GeomLabels = self.info.labels

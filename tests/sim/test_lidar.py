@@ -348,3 +348,19 @@ def test_forest_embree_agrees_with_mujoco_and_labels_are_consistent() -> None:
     assert not np.any(s1.cls == 0)  # every return has a class
     changed_ids = {i.id for i in world.info.instances if i.changed}
     assert set(np.unique(s1.instance[s1.changed]).tolist()) <= changed_ids
+
+
+def test_night_scenario_repeat_is_dark_and_teach_is_lit() -> None:
+    from pathlib import Path
+
+    from sim.config import load_scenario
+    from sim.world import build_world
+
+    sc = load_scenario(Path(__file__).resolve().parents[2] / "scenarios" / "night.toml")
+    assert sc.world.time_of_day == "day" and sc.repeat.time_of_day == "night"
+    cfg = sc.lidar.model_copy(update={"beams": 16, "columns": 128})
+    amb = {}
+    for phase in ("teach", "repeat"):
+        lidar = Lidar(build_world(sc, phase), cfg, np.random.default_rng(0))
+        amb[phase] = float(np.median(lidar.scan_now(0.0).ambient))
+    assert amb["repeat"] < 0.1 * amb["teach"]
