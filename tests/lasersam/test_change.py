@@ -102,6 +102,20 @@ def test_empty_map_everything_in_view_is_new(changed_scan, forest):
     det = LaserSAM().detect(PointCloud(np.zeros((0, 3))), live, forest.T_cam_map,
                             forest.T_cam_live)
     assert det.reason is None and det.changed.shape == (len(live),)
+    assert det.map_view.is_empty and not det.map_masks.any()
+    # nothing in the map at any prompt: every mask IoU is 0; the ground-sized masks are not
+    # changes (area limit)
+    assert len(det.prompts) and (det.ious == 0.0).all()
+    big = det.live_masks.reshape(len(det.prompts), -1).mean(axis=1) >= 0.2
+    assert big.any() and not det.mask_changed[big].any()
+
+
+def test_same_input_same_result(forest, changed_scan):
+    _, live = changed_scan
+    a = LaserSAM().detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    b = LaserSAM().detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    assert (a.changed == b.changed).all() and (a.prompts == b.prompts).all()
+    assert (a.live_image == b.live_image).all() and (a.map_image == b.map_image).all()
 
 
 def test_bad_input_errors(forest):
