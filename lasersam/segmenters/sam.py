@@ -195,7 +195,12 @@ class SamSegmenter(Segmenter):
         self._shape = img.shape[:2]
 
     def predict(self, points: NDArray[np.int64]) -> NDArray[np.bool_]:
-        """(k, H, W) bool masks for (k, 2) (x, y) prompts, one batched decoder call."""
+        """(k, H, W) bool masks for (k, 2) (x, y) prompts, one batched decoder call.
+
+        Prompts are passed as SAM point coordinates in original-image pixels (x = column
+        first, as SAM expects), scaled by the predictor's ``ResizeLongestSide`` to the model
+        input size; each is one foreground point (label 1).
+        """
         import torch
 
         if self._shape is None:
