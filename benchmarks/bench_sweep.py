@@ -4,10 +4,11 @@ Usage::
 
     python benchmarks/bench_sweep.py [SCENARIO] [--seeds 0:8] [--ray] [--json]
 
-Runs the episodes (default: 8 seeds of the shortest shipped scenario) once on one worker and
-once on two (process backend, fresh output folders), after computing the teach once so that
-neither run pays for it. Prints both wall times and their ratio, measured in this one run, and
-checks that every episode's result is identical in both runs (wall-clock fields aside).
+Runs the episodes (default: 8 seeds of ``cones_lot``, a 30 m avoidance run) once on one worker and
+once on two (process backend, fresh output folders), after computing every episode's teach
+(one per seed: the seed also seeds the world) so that neither timed run pays for it. Prints
+both wall times and their ratio, measured in this one run, and checks that every episode's
+result is identical in both runs (wall-clock fields aside).
 ``--ray`` also runs the Ray backend on two workers and checks it gives the same results.
 Exit status 1 if any result differs or an episode failed.
 """
@@ -23,7 +24,7 @@ from pathlib import Path
 from typing import Any
 
 from sim.config import load_scenario
-from sim.scenarios_index import find_scenario, list_scenarios
+from sim.scenarios_index import find_scenario
 from sim.sweep import (
     DEFAULT_EPISODE_FN,
     make_jobs,
@@ -33,14 +34,7 @@ from sim.sweep import (
     strip_wall_time,
 )
 
-
-def _shortest_scenario() -> Path:
-    from sim.route import Route
-
-    files = list_scenarios()
-    if not files:
-        raise SystemExit("no scenario files in scenarios/")
-    return min(files, key=lambda f: Route.from_config(load_scenario(f).route).length)
+DEFAULT_SCENARIO = "cones_lot"
 
 
 def _results(out: Path, jobs: list[Any]) -> dict[tuple[str, int], Any]:
@@ -54,7 +48,7 @@ def _results(out: Path, jobs: list[Any]) -> dict[tuple[str, int], Any]:
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; print the figures (or one JSON object with ``--json``)."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("scenario", nargs="?", default=None, help="default: the shortest shipped one")
+    p.add_argument("scenario", nargs="?", default=None, help=f"default: {DEFAULT_SCENARIO}")
     p.add_argument("--seeds", default="0:8", help="episodes: seeds A..B-1 (default 0:8)")
     p.add_argument("--ray", action="store_true", help="also check the Ray backend")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -62,11 +56,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episode-fn", default=DEFAULT_EPISODE_FN, help=argparse.SUPPRESS)
     args = p.parse_args(argv)
 
-    scenario = find_scenario(args.scenario) if args.scenario else _shortest_scenario()
+    scenario = find_scenario(args.scenario or DEFAULT_SCENARIO)
     seeds = parse_seeds(args.seeds)
     jobs = make_jobs([scenario], seeds)
     if args.episode_fn == DEFAULT_EPISODE_FN:
-        prepare_teach(str(scenario), args.cache_dir)  # not part of either timing
+        for job in jobs:  # each seed has its own world and teach: not part of either timing
+            prepare_teach(job, args.cache_dir)
     common = dict(
         episode_fn=args.episode_fn, cache_dir=args.cache_dir, progress=False, prefetch_teach=False
     )

@@ -63,9 +63,17 @@ THREAD_ENV: dict[str, str] = {
     "VECLIB_MAXIMUM_THREADS": "1",
 }
 
-# metrics.json keys that hold wall-clock figures: excluded from determinism comparisons.
+# metrics.json keys that hold wall-clock or host facts: excluded from determinism comparisons.
 WALL_TIME_KEYS: frozenset[str] = frozenset(
-    {"timing_ms", "timing", "realtime_factor", "wall_time_s", "wall_s", "worker_pid"}
+    {
+        "timing_ms",
+        "timing",
+        "realtime_factor",
+        "wall_time_s",
+        "wall_s",
+        "worker_pid",
+        "teach_from_cache",  # whether this run found the teach cached: a host fact
+    }
 )
 
 
@@ -256,21 +264,29 @@ def run_job(
 
 
 # --------------------------------------------------------------------------- teach prefetch
-def prepare_teach(scenario_path: str, cache_dir: str | None) -> None:
-    """Compute (or find) the teach of a scenario in the teach cache before workers start.
+def episode_scenario(job: EpisodeJob) -> Scenario:
+    """The scenario the episode of ``job`` runs: ``run_episode(seed=n)`` sets ``seed = n``."""
+    return load_scenario(job.scenario_path).model_copy(update={"seed": job.seed})
 
-    Workers then all read the cached teach instead of racing to compute it. Uses
-    ``sim.teach_cache`` (the episode runner's cache); does nothing if that module is absent.
+
+def prepare_teach(job: EpisodeJob, cache_dir: str | None) -> None:
+    """Compute (or find) the teach of ``job``'s episode in the teach cache, in this process."""
+    from sim.teach_cache import load_or_teach
+
+    load_or_teach(episode_scenario(job), cache_dir=cache_dir, progress=False)
+
+
+def shared_teaches(jobs: Sequence[EpisodeJob]) -> list[EpisodeJob]:
+    """One job per teach that two or more of ``jobs`` need (same ``teach_hash``).
+
+    Those teaches are computed once before dispatch so that workers do not wait on each
+    other's teach (the cache's lock would make them). A teach needed by one job only is left to
+    its worker, where it runs in parallel with the others.
     """
-    try:
-        teach_cache = importlib.import_module("sim.teach_cache")
-    except ImportError:
-        return
-    for name in ("get_or_run_teach", "load_or_teach"):
-        get = getattr(teach_cache, name, None)
-        if callable(get):
-            get(load_scenario(scenario_path), cache_dir=cache_dir, progress=False)
-            return
+    by_hash: dict[str, list[EpisodeJob]] = {}
+    for job in jobs:
+        by_hash.setdefault(episode_scenario(job).teach_hash(), []).append(job)
+    return [group[0] for group in by_hash.values() if len(group) > 1]
 
 
 # --------------------------------------------------------------------------- sweep driver
@@ -457,7 +473,9 @@ def run_sweep(
     Each result is written atomically as it arrives; at the end (also after a partial run that
     ends normally) ``<out_dir>/aggregate.json`` is rewritten from all results on disk. On
     Ctrl-C the finished results stay on disk and ``KeyboardInterrupt`` propagates (the CLI
-    exits 130). See the module docstring for the backends and ``run_job`` for the arguments.
+    exits 130). See the module docstring for the backends and ``run_job`` for the arguments;
+    ``prefetch_teach`` computes the teaches that several jobs share before dispatch
+    (:func:`shared_teaches`).
     """
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
@@ -498,8 +516,8 @@ def run_sweep(
     try:
         if todo:
             if prefetch_teach:
-                for path in dict.fromkeys(j.scenario_path for j in todo):
-                    prepare_teach(path, cache)
+                for job in shared_teaches(todo):
+                    prepare_teach(job, cache)
             job_args = (episode_fn, cache, runs)
             if backend == "process":
                 _run_process_backend(todo, workers, job_args, on_done)
@@ -610,7 +628,8 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     bootstrap over episodes): ``collisions`` per episode, perception ``iou``, ``precision``,
     ``recall``, ``corridor_iou``, ``min_clearance_m``, ``max_lateral_deviation_m``,
     ``false_evasions``. Perception means skip episodes whose figure is undefined (None).
-    Also ``end_reasons``: count per reason.
+    Also ``perception_pooled`` (point counts TP/FP/FN summed over episodes, then the ratios)
+    and ``end_reasons`` (count per reason).
     """
     n = len(metrics)
     collisions = [int(_get(m, "collisions") or 0) for m in metrics]
@@ -639,6 +658,17 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     }
     for i, (k, v) in enumerate(means.items()):
         out[k] = _mean(v, seed=i)  # fixed seeds: the aggregate is reproducible
+    tp, fp, fn = (
+        sum(int(_get(m, "perception", k) or 0) for m in metrics) for k in ("tp", "fp", "fn")
+    )
+    out["perception_pooled"] = {
+        "tp": tp,
+        "fp": fp,
+        "fn": fn,
+        "iou": tp / (tp + fp + fn) if tp + fp + fn else None,
+        "precision": tp / (tp + fp) if tp + fp else None,
+        "recall": tp / (tp + fn) if tp + fn else None,
+    }
     out["end_reasons"] = dict(sorted(reasons.items()))
     return out
 

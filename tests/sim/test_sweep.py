@@ -153,6 +153,20 @@ def test_duplicate_scenario_names_rejected(tmp_path: Path) -> None:
         make_jobs([a, b], [0])
 
 
+def test_shared_teaches_are_prefetched_once(scenarios: list[str], tmp_path: Path) -> None:
+    # gamma = alpha plus a change: same world, route, vehicle, lidar and teach settings, so the
+    # same teach for the same seed; beta has a different route
+    gamma = tmp_path / "gamma.toml"
+    gamma.write_text(
+        SCENARIO_TOML.format(name="gamma", length=10.0)
+        + '[[changes]]\ntype = "cone"\nalong = [5.0, 0.0]\n'
+    )
+    shared = sweep.shared_teaches(make_jobs([scenarios[0], gamma], [0, 1]))
+    assert sorted(j.seed for j in shared) == [0, 1]
+    assert sweep.shared_teaches(make_jobs(scenarios, [0, 1])) == []
+    assert sweep.episode_scenario(make_jobs(scenarios[:1], [7])[0]).seed == 7
+
+
 def test_run_job_record(scenarios: list[str]) -> None:
     job = make_jobs(scenarios[:1], [5])[0]
     rec = run_job(job, FAKE)
@@ -248,6 +262,14 @@ def test_summarize_hand_computed() -> None:
     assert s["collisions"]["mean"] == pytest.approx(0.75)
     assert s["iou"]["n"] == 3 and s["iou"]["mean"] == pytest.approx(0.7)  # None skipped
     assert s["end_reasons"] == {"collision": 1, "goal": 3}
+    assert s["perception_pooled"]["iou"] is None  # no episode reported point counts
+
+
+def test_summarize_pools_perception_counts() -> None:
+    ms = [{"perception": {"tp": 3, "fp": 1, "fn": 0}}, {"perception": {"tp": 1, "fp": 0, "fn": 5}}]
+    p = summarize(ms)["perception_pooled"]
+    assert (p["tp"], p["fp"], p["fn"]) == (4, 1, 5)
+    assert p["iou"] == pytest.approx(0.4) and p["recall"] == pytest.approx(4 / 9)
 
 
 def test_aggregate_order_independent() -> None:
