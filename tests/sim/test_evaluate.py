@@ -338,3 +338,15 @@ def test_eval_missing_checkpoint_fails_before_teach(
     err = capsys.readouterr().err
     assert rc == 2 and "nope.pth" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "cache").exists() or not any((tmp_path / "cache").iterdir())
+
+
+def test_eval_is_deterministic(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    from sim.evaluate import evaluate
+
+    result, paths, d = tiny_eval
+    again = evaluate(paths, frames_per_scenario=3, cache_dir=d / "cache", progress=False)
+
+    def figures(res: dict) -> list:
+        return [{k: v for k, v in r.items() if k != "runtime_ms"} for r in res["rows"]]
+
+    assert figures(again) == figures(result)
