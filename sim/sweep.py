@@ -439,7 +439,7 @@ def _run_ray_backend(
             for ref in done:
                 try:
                     result = ray.get(ref)
-                except ray.exceptions.RayTaskError as exc:
+                except ray.exceptions.RayError as exc:  # task raised, or its worker died
                     cause = exc.cause if getattr(exc, "cause", None) is not None else exc
                     on_done(refs[ref], None, f"{type(cause).__name__}: {cause}")
                 else:

@@ -441,7 +441,7 @@ def test_interrupted_sweep_resumes_to_same_aggregate(scenarios: list[str], tmp_p
 
 
 def test_ray_backend_matches_process_backend(scenarios: list[str], tmp_path: Path) -> None:
-    pytest.importorskip("ray")
+    ray = pytest.importorskip("ray")
     seeds = [0, 1, 2]
     proc = run_sweep(
         scenarios,
@@ -452,22 +452,45 @@ def test_ray_backend_matches_process_backend(scenarios: list[str], tmp_path: Pat
         progress=False,
         prefetch_teach=False,
     )
-    ray_ = run_sweep(
-        scenarios,
-        seeds,
-        tmp_path / "r",
-        workers=2,
-        backend="ray",
-        episode_fn=FAKE,
-        progress=False,
-        prefetch_teach=False,
+    # single-node Ray, started here (run_sweep then leaves it running)
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        runtime_env={"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}},
     )
+    try:
+        ray_ = run_sweep(
+            scenarios,
+            seeds,
+            tmp_path / "r",
+            workers=2,
+            backend="ray",
+            episode_fn=FAKE,
+            progress=False,
+            prefetch_teach=False,
+        )
+        failing = run_sweep(
+            scenarios[:1],
+            [0, 1],
+            tmp_path / "f",
+            workers=2,
+            backend="ray",
+            episode_fn=FAILING,
+            progress=False,
+            prefetch_teach=False,
+        )
+    finally:
+        ray.shutdown()
     assert len(ray_.ran) == 6 and not ray_.failed
     for job in make_jobs(scenarios, seeds):
         a = json.loads(job.result_path(tmp_path / "p").read_text())
         b = json.loads(job.result_path(tmp_path / "r").read_text())
         assert strip_wall_time(a) == strip_wall_time(b)
     assert strip_wall_time(proc.aggregate) == strip_wall_time(ray_.aggregate)
+    assert [j.seed for j in failing.ran] == [0]
+    assert [j.seed for j, _ in failing.failed] == [1]
+    assert "physics exploded at seed 1" in failing.failed[0][1]
 
 
 # --------------------------------------------------------------------------- CLI
