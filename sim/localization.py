@@ -89,6 +89,8 @@ class Localizer:
         max_source_points: cap of the source subset (fixed stride, deterministic).
         max_range_m: source points farther than this from the sensor are ignored [m].
         min_inlier_ratio, max_correction_m, max_correction_deg: acceptance gates.
+        switch_margin_m: the current vertex is kept until another is this much nearer [m]
+            (each switch preprocesses a new target, ~40-60 ms here).
     """
 
     def __init__(
@@ -100,7 +102,7 @@ class Localizer:
         voxel_m: float = 0.3,
         max_correspondence_m: float = 1.0,
         registration_type: str = "GICP",
-        max_source_points: int = 3000,
+        max_source_points: int = 2000,
         max_range_m: float = 40.0,
         max_iterations: int = 20,
         num_neighbors: int = 10,
@@ -108,6 +110,7 @@ class Localizer:
         max_correction_m: float = 1.0,
         max_correction_deg: float = 10.0,
         cache_size: int = 6,
+        switch_margin_m: float = 1.0,
     ) -> None:
         poses = np.asarray(vertex_poses, dtype=np.float64)
         if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) == 0:
@@ -133,6 +136,7 @@ class Localizer:
             OrderedDict()
         )
         self._cache_size = int(cache_size)
+        self.switch_margin_m = float(switch_margin_m)
         self._last_vertex: int | None = None
         self.failures = 0
 
@@ -140,15 +144,19 @@ class Localizer:
         """Teach vertex nearest to world ``xy``, searched near the previous one when known.
 
         The local search (5 back, 10 ahead) keeps a route that passes near itself from jumping
-        to the wrong pass.
+        to the wrong pass; the previous vertex is kept unless another is ``switch_margin_m``
+        nearer.
         """
         d2 = np.sum((self._vertex_xy - np.asarray(xy, dtype=np.float64)) ** 2, axis=1)
-        if self._last_vertex is not None:
-            lo = max(0, self._last_vertex - 5)
-            hi = min(len(d2), self._last_vertex + 11)
+        last = self._last_vertex
+        if last is not None:
+            lo = max(0, last - 5)
+            hi = min(len(d2), last + 11)
             k = lo + int(np.argmin(d2[lo:hi]))
             if d2[k] > 25.0:  # lost (> 5 m): global search
                 k = int(np.argmin(d2))
+            elif np.sqrt(d2[last]) <= np.sqrt(d2[k]) + self.switch_margin_m:
+                k = last  # hysteresis: keep the cached submap until another is clearly nearer
         else:
             k = int(np.argmin(d2))
         self._last_vertex = k
@@ -173,17 +181,13 @@ class Localizer:
         xyz = scan_xyz[np.einsum("ij,ij->i", scan_xyz, scan_xyz) < self.max_range_m**2]
         if len(xyz) < 50:
             return None
-        # Fixed stride before voxelising: deterministic and ~10x cheaper than voxelising 131k.
-        stride = max(1, len(xyz) // (2 * self.max_source_points))
+        # Fixed stride before voxelising: deterministic and ~10x cheaper than voxelising 131k;
+        # the voxel grid then evens out the near-range density, leaving <= max_source_points.
+        stride = max(1, len(xyz) // self.max_source_points)
         sub = np.ascontiguousarray(xyz[::stride], dtype=np.float64)
         source, _ = small_gicp.preprocess_points(
             sub, downsampling_resolution=self.voxel_m, num_neighbors=self.num_neighbors
         )
-        if source.size() > self.max_source_points:
-            pts = source.points()
-            idx = np.linspace(0, len(pts) - 1, self.max_source_points).astype(np.int64)
-            source = small_gicp.PointCloud(np.ascontiguousarray(pts[idx, :3]))
-            small_gicp.estimate_covariances(source, num_neighbors=self.num_neighbors)
         return source
 
     def localize(

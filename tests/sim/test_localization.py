@@ -92,3 +92,7 @@ def test_nearest_vertex_prefers_local_search():
     loc = Localizer(poses, lambda k: np.zeros((100, 3)), np.eye(4))
     assert loc.nearest_vertex((0.1, 0.0)) == 0
     assert loc.nearest_vertex((0.4, 0.4)) == 0  # global nearest would be vertex 20
+    # hysteresis: vertex 2 is 2 m nearer than 0 -> switch; then 3 is only 0.8 m nearer -> keep 2
+    assert loc.nearest_vertex((2.2, 0.0)) == 2
+    assert loc.nearest_vertex((2.9, 0.0)) == 2
+    assert loc.nearest_vertex((3.6, 0.0)) == 4

@@ -1,0 +1,98 @@
+"""``lasersam run [SCENARIO]``: teach (cached) and repeat one scenario in closed loop.
+
+Writes into ``--out`` (default ``runs/<scenario>-seed<N>``): ``config.json`` (the resolved
+scenario), ``frames.jsonl``, ``metrics.json``, ``trajectory.png`` and ``panels/*.png``, and prints
+a summary table. Bad input exits with status 2 and one line: a malformed scenario, an unknown
+segmenter or a missing checkpoint (checked before the teach starts). Ctrl-C leaves readable
+partial files (``metrics.json`` with ``complete: false``) and exits with status 130.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sim.cli import UsageError
+from sim.config import Scenario, load_scenario
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """Add this command's arguments."""
+    p.add_argument("scenario", nargs="?", default=None,
+                   help="scenario file or name in scenarios/ (default: the default scenario)")
+    p.add_argument("--out", type=Path, default=None, help="output folder")
+    p.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
+    p.add_argument("--segmenter", default=None, help="segmenter name (geometric, sam_vit_b, ...)")
+    p.add_argument("--checkpoint", default=None, help="SAM checkpoint file")
+    p.add_argument("--prompts", choices=("3d", "pixel"), default=None, help="prompt kind")
+    p.add_argument("--localization", choices=("icp", "truth", "truth_noisy"), default=None,
+                   help="localization mode")
+    p.add_argument("--cache", type=Path, default=None,
+                   help="teach cache folder (default $LASERSAM_CACHE or ./.lasersam_cache)")
+    p.add_argument("--no-panels", action="store_true", help="skip the frame panel figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def resolve(args: argparse.Namespace) -> Scenario:
+    """Load the scenario and apply the command-line overrides."""
+    from sim.scenarios_index import DEFAULT_SCENARIO, find_scenario
+
+    sc = load_scenario(find_scenario(args.scenario or DEFAULT_SCENARIO))
+    perception = {k: v for k, v in (("segmenter", args.segmenter), ("checkpoint", args.checkpoint),
+                                    ("prompts", args.prompts)) if v is not None}
+    if perception:
+        sc = sc.model_copy(update={"perception": sc.perception.model_copy(update=perception)})
+    if args.localization is not None:
+        loc = sc.localization.model_copy(update={"mode": args.localization})
+        sc = sc.model_copy(update={"localization": loc})
+    if args.seed is not None:
+        if args.seed < 0:
+            raise UsageError(f"--seed must be >= 0, got {args.seed}")
+        sc = sc.model_copy(update={"seed": args.seed})
+    return sc
+
+
+def summary_table(m: dict) -> str:
+    """The run's summary as an aligned two-column table."""
+    def f(v: object, nd: int = 3) -> str:
+        return "-" if v is None else (f"{v:.{nd}f}" if isinstance(v, float) else str(v))
+
+    p, c, t = m["perception"], m["perception"]["corridor"], m["timing_ms"]
+    rows = [
+        ("scenario", m["scenario"]), ("seed", m["seed"]), ("end reason", m["end_reason"]),
+        ("success", m["success"]), ("reached goal", m["reached_goal"]),
+        ("collisions", m["collisions"]),
+        ("changes avoided", f"{m['changes']['avoided']} / {m['changes']['total']}"),
+        ("min clearance [m]", f(m["min_clearance_m"], 2)),
+        ("max lateral dev. [m]", f(m["max_lateral_deviation_m"], 2)),
+        ("false evasions", m["false_evasions"]), ("stops", m["stops"]),
+        ("perception frames", p["frames"]),
+        ("IoU / P / R", f"{f(p['iou'])} / {f(p['precision'])} / {f(p['recall'])}"),
+        ("corridor IoU / P / R", f"{f(c['iou'])} / {f(c['precision'])} / {f(c['recall'])}"),
+        ("timing [ms] lidar/loc/perc/plan",
+         " / ".join(f(t.get(k), 1) for k in ("lidar", "localization", "perception", "planner"))),
+        ("sim time [s]", f(m["sim_time_s"], 1)), ("realtime factor", f(m["realtime_factor"], 2)),
+    ]
+    w = max(len(k) for k, _ in rows)
+    return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
+    from sim.episode import EpisodeError, run_episode
+
+    sc = resolve(args)
+    out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {out} exists and is not a folder")
+    print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
+          f"localization {sc.localization.mode}) -> {out}", file=sys.stderr)
+    try:
+        metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
+                              frame_panels=not args.no_panels, cache_dir=args.cache)
+    except EpisodeError as exc:
+        raise UsageError(str(exc)) from None
+    print(summary_table(metrics))
+    print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png", file=sys.stderr)
+    return 0
