@@ -17,20 +17,28 @@ import numpy as np
 STEPS = 200  # timed steps per policy
 
 
-def _time_steps(env: Any, policy: Any, steps: int, seed: int) -> tuple[float, int]:
-    """Steps per second over ``steps`` steps (resets on episode end, not timed)."""
+def _time_steps(env: Any, policy: Any, steps: int, seed: int) -> tuple[float, float, float]:
+    """Time ``steps`` env steps (resets on episode end are not timed).
+
+    Returns (steps per second, median env step [ms], median of the runner's own step [ms]).
+    """
     env.reset(seed=seed)
     elapsed, done_steps, episodes = 0.0, 0, 0
+    step_ms: list[float] = []
+    runner_ms: list[float] = []
     while done_steps < steps:
         action = policy()
         t0 = time.perf_counter()
         _, _, terminated, truncated, _ = env.step(action)
-        elapsed += time.perf_counter() - t0
+        dt = time.perf_counter() - t0
+        elapsed += dt
+        step_ms.append(dt * 1e3)
+        runner_ms.append(float(env.unwrapped.last_step_info.timings.get("step", np.nan)))
         done_steps += 1
         if terminated or truncated:
             episodes += 1
             env.reset(seed=seed + episodes)
-    return done_steps / elapsed, done_steps
+    return done_steps / elapsed, float(np.median(step_ms)), float(np.nanmedian(runner_ms))
 
 
 def run_episode_with(env: Any, policy: Any, seed: int) -> dict[str, Any]:
@@ -66,9 +74,9 @@ def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
     env.reset(seed=seed)  # the first reset may run the teach pass (then cached)
     first_reset_s = time.perf_counter() - t0
     env.action_space.seed(seed)
-    random_sps, _ = _time_steps(env, env.action_space.sample, STEPS, seed)
+    random_sps, random_ms, random_runner_ms = _time_steps(env, env.action_space.sample, STEPS, seed)
     ref = ReferencePolicy(env)
-    ref_sps, _ = _time_steps(env, ref, STEPS, seed)
+    ref_sps, ref_ms, ref_runner_ms = _time_steps(env, ref, STEPS, seed)
     base = env.unwrapped
     out: dict[str, Any] = {
         "scenario": base.scenario.name,
@@ -77,6 +85,12 @@ def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
         "steps_per_s_random": round(random_sps, 2),
         "steps_per_s_reference": round(ref_sps, 2),
         "sim_seconds_per_wall_second_reference": round(ref_sps * base.dt, 2),
+        "step_ms_median_random": round(random_ms, 2),
+        "step_ms_median_reference": round(ref_ms, 2),
+        # wall time the env adds around the runner's step (observation, reward, info, wrappers)
+        "env_overhead_ms_median": round(
+            float(np.median([random_ms - random_runner_ms, ref_ms - ref_runner_ms])), 2
+        ),
         "first_reset_s": round(first_reset_s, 2),
     }
     repeats = getattr(args, "repeats", None)

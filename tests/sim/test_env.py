@@ -398,8 +398,8 @@ def test_bad_input_errors(make_env, env_scenario):
         env.reset(options={"scenario": bigger})
     with pytest.raises(EnvConfigError, match="reward weight"):
         make_env(reward_weights={"colision": 1.0})
-    with pytest.raises(EnvConfigError, match="render_mode"):
-        make_env(render_mode="human_video")
+    with pytest.raises(EnvConfigError, match="render_mode"), pytest.warns(UserWarning):
+        make_env(render_mode="human_video")  # gymnasium warns first, the env then refuses
     with pytest.raises(EnvConfigError, match="path_points"):
         make_env(path_points=0)
     from sim.config import ScenarioError
