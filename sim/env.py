@@ -305,6 +305,7 @@ class RepeatEnv(gym.Env):
         self._teach: dict[str, Any] = {}  # teach_hash -> TeachRecord, loaded once per env
         self._session: Any = None
         self._reset_scan: Any = None  # scan taken at rest for the reset observation
+        self._trail: list[tuple[float, float]] = []  # true xy per step, for render()
         self._renderer: tuple[Any, Any] | None = None  # (session it was built for, renderer)
         self._episode_scenario: Scenario | None = None
         self._last_info: Any = None
@@ -372,6 +373,7 @@ class RepeatEnv(gym.Env):
         info = self._session.reset()
         self._reset_scan = _scan_at_rest(self._session)
         self._last_info = info
+        self._trail = [info.pose2d[:2]]
         self._changes_xy = np.zeros((0, 2))
         self._update_changes(info)
         self._p_prev = float(info.p)
@@ -386,6 +388,7 @@ class RepeatEnv(gym.Env):
         v, omega = scale_action(action)
         info = self._session.step((v, omega))
         self._last_info = info
+        self._trail.append(info.pose2d[:2])
         self._steps += 1
         self._update_changes(info)
         end = info.end_reason
@@ -418,7 +421,13 @@ class RepeatEnv(gym.Env):
 
         if self._renderer is None or self._renderer[0] is not self._session:
             self._renderer = (self._session, renderer_for_session(self._session, self.render_size))
-        return draw_session(self._renderer[1], self._session, self._last_info, self._changes_xy)
+        return draw_session(
+            self._renderer[1],
+            self._session,
+            self._last_info,
+            self._changes_xy,
+            np.asarray(self._trail, dtype=np.float64).reshape(-1, 2),
+        )
 
     def close(self) -> None:
         """Release the simulator (safe to call twice)."""

@@ -1,8 +1,9 @@
 """Top-down RGB picture of a repeat run (numpy + OpenCV, no matplotlib): the env's rgb_array.
 
-World frame, x right and y up in the picture. The static layer (objects, teach path, corridor
-edges) is drawn once per world; each frame adds pedestrians, LiDAR returns, detected changes,
-the vehicle footprint and a text line. Colours are RGB.
+World frame, x right and y up in the picture. The static layer (the footprint of every static
+geom, the teach path, the corridor edges) is drawn once per world; each frame adds the driven
+trail, the current plan, pedestrians, LiDAR returns, detected changes, the vehicle footprint and
+a text line. Colours are RGB.
 """
 
 from __future__ import annotations
@@ -23,6 +24,8 @@ CORRIDOR = (60, 90, 140)
 SCAN = (200, 200, 200)
 DETECTED = (255, 40, 200)  # LaserSAM's changed points
 ROBOT = (255, 230, 60)
+TRAIL = (250, 250, 140)  # where the vehicle has driven
+PLAN = (90, 230, 120)  # the planner's current path
 TEXT = (240, 240, 240)
 
 
@@ -85,8 +88,10 @@ class TopDownRenderer:
 
     Args:
         route_xy: (N,2) teach path, world [m].
-        objects_xy: (I,2) object centres [m]; objects_r: (I,) radii [m];
-        objects_changed: (I,) bool (repeat-only); objects_is_tree: (I,) bool (drawn green).
+        polygons: footprints of static objects, each (M,2) world xy [m] (filled).
+        polygon_colours: one RGB colour per polygon.
+        discs: (K,3) round footprints ``[x, y, r]`` [m] (filled).
+        disc_colours: one RGB colour per disc.
         corridor_half_width_m: corridor edges drawn at this lateral offset (0: none).
         size: picture side [px].
     """
@@ -94,34 +99,31 @@ class TopDownRenderer:
     def __init__(
         self,
         route_xy: np.ndarray,
-        objects_xy: np.ndarray,
-        objects_r: np.ndarray,
-        objects_changed: np.ndarray,
-        objects_is_tree: np.ndarray,
+        polygons: list[np.ndarray],
+        polygon_colours: list[tuple[int, int, int]],
+        discs: np.ndarray,
+        disc_colours: list[tuple[int, int, int]],
         corridor_half_width_m: float,
         size: int = 512,
     ) -> None:
         route_xy = np.asarray(route_xy, dtype=np.float64)
         if route_xy.ndim != 2 or route_xy.shape[1] != 2 or len(route_xy) < 2:
             raise ValueError(f"route_xy must have shape (N>=2, 2), got {route_xy.shape}")
-        objects_xy = np.asarray(objects_xy, dtype=np.float64).reshape(-1, 2)
-        lengths = {len(objects_xy), len(objects_r), len(objects_changed), len(objects_is_tree)}
-        if len(lengths) != 1:
+        discs = np.asarray(discs, dtype=np.float64).reshape(-1, 3)
+        if len(polygons) != len(polygon_colours) or len(discs) != len(disc_colours):
             raise ValueError(
-                "objects_xy, objects_r, objects_changed and objects_is_tree must have equal "
-                f"lengths, got {len(objects_xy)}, {len(objects_r)}, {len(objects_changed)}, "
-                f"{len(objects_is_tree)}"
+                "need one colour per shape: got "
+                f"{len(polygons)} polygons / {len(polygon_colours)} colours, "
+                f"{len(discs)} discs / {len(disc_colours)} colours"
             )
         self.view = ViewBox.around(route_xy, size)
         img = np.empty((size, size, 3), np.uint8)
         img[:] = BACKGROUND
-        px = self.view.scale
-        for xy, r, changed, tree in zip(
-            objects_xy, objects_r, objects_changed, objects_is_tree, strict=True
-        ):
-            colour = CHANGE if changed else (TREE if tree else STATIC_OBJECT)
-            c = tuple(int(v) for v in _ipx(self.view, xy)[0])
-            cv2.circle(img, c, max(1, int(round(r * px))), colour, -1, cv2.LINE_AA)
+        for poly, colour in zip(polygons, polygon_colours, strict=True):
+            cv2.fillPoly(img, [_ipx(self.view, poly)], colour, cv2.LINE_AA)
+        for (x, y, r), colour in zip(discs, disc_colours, strict=True):
+            c = tuple(int(v) for v in _ipx(self.view, np.array([x, y]))[0])
+            cv2.circle(img, c, max(1, int(round(r * self.view.scale))), colour, -1, cv2.LINE_AA)
         if corridor_half_width_m > 0:
             for q in (-corridor_half_width_m, corridor_half_width_m):
                 edge = _ipx(self.view, offset_polyline(route_xy, q))
@@ -137,6 +139,8 @@ class TopDownRenderer:
         detected_xy: np.ndarray | None = None,
         movers_xy: np.ndarray | None = None,
         text: str = "",
+        trail_xy: np.ndarray | None = None,
+        plan_xy: np.ndarray | None = None,
     ) -> np.ndarray:
         """One frame: (size, size, 3) uint8 RGB, a fresh array.
 
@@ -147,9 +151,14 @@ class TopDownRenderer:
             detected_xy: (K,2) detected changed points, world xy [m].
             movers_xy: (P,2) pedestrian positions, world xy [m].
             text: one status line drawn top left.
+            trail_xy: (T,2) positions driven so far, world xy [m].
+            plan_xy: (L,2) the planner's current path, world xy [m].
         """
         img = self.background.copy()
         size = self.view.size
+        for line, colour in ((plan_xy, PLAN), (trail_xy, TRAIL)):
+            if line is not None and len(line) >= 2:
+                cv2.polylines(img, [_ipx(self.view, line)], False, colour, 1, cv2.LINE_AA)
         if movers_xy is not None and len(movers_xy):
             r = max(2, int(round(0.3 * self.view.scale)))
             for c in _ipx(self.view, movers_xy):
@@ -181,17 +190,65 @@ class TopDownRenderer:
 
 
 # --------------------------------------------------------------------------- session glue
+def static_footprints(
+    model: Any,
+    data: Any,
+    labels: Any,
+    skip_classes: tuple[str, ...] = ("none", "ground", "vehicle", "pedestrian"),
+) -> tuple[list[np.ndarray], list[tuple[int, int, int]], np.ndarray, list[tuple[int, int, int]]]:
+    """Top-down footprints of a MuJoCo world's static, labelled geoms.
+
+    Boxes give the convex hull of their 8 corners projected on xy (exact for any rotation);
+    spheres, cylinders, capsules and ellipsoids a disc of radius ``size[0]`` (exact for upright
+    ones). Moving geoms and the classes in ``skip_classes`` are left out.
+
+    Returns:
+        (polygons, polygon_colours, discs (K,3) ``[x, y, r]``, disc_colours), world frame [m].
+    """
+    import mujoco
+
+    from sim.world_types import CLASS_NAMES
+
+    polys: list[np.ndarray] = []
+    poly_c: list[tuple[int, int, int]] = []
+    discs: list[tuple[float, float, float]] = []
+    disc_c: list[tuple[int, int, int]] = []
+    signs = np.array([[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], float)
+    box, plane, hfield = (
+        int(mujoco.mjtGeom.mjGEOM_BOX),
+        int(mujoco.mjtGeom.mjGEOM_PLANE),
+        int(mujoco.mjtGeom.mjGEOM_HFIELD),
+    )
+    for g in range(model.ngeom):
+        cls = CLASS_NAMES[int(labels.cls[g])] if labels.cls[g] < len(CLASS_NAMES) else "none"
+        gtype = int(model.geom_type[g])
+        if cls in skip_classes or labels.moving[g] or gtype in (plane, hfield):
+            continue
+        colour = CHANGE if labels.changed[g] else (TREE if cls == "tree" else STATIC_OBJECT)
+        pos = np.array(data.geom_xpos[g], dtype=np.float64)
+        size = np.array(model.geom_size[g], dtype=np.float64)
+        if gtype == box:
+            R = np.array(data.geom_xmat[g], dtype=np.float64).reshape(3, 3)
+            corners = (signs * size) @ R.T + pos
+            hull = cv2.convexHull(corners[:, :2].astype(np.float32)).reshape(-1, 2)
+            polys.append(hull.astype(np.float64))
+            poly_c.append(colour)
+        else:
+            discs.append((float(pos[0]), float(pos[1]), float(size[0])))
+            disc_c.append(colour)
+    return polys, poly_c, np.array(discs, dtype=np.float64).reshape(-1, 3), disc_c
+
+
 def renderer_for_session(session: Any, size: int) -> TopDownRenderer:
     """Build the static layer for a :class:`sim.episode.RepeatSession`'s world."""
     world = session.world
-    inst = [i for i in world.info.instances if i.cls not in ("ground", "vehicle", "pedestrian")]
-    xy = np.array([i.xy for i in inst], dtype=np.float64).reshape(-1, 2)
+    polys, poly_c, discs, disc_c = static_footprints(world.model, world.data, world.info.labels)
     return TopDownRenderer(
         route_xy=session.frame.points,
-        objects_xy=xy,
-        objects_r=np.array([i.radius_m for i in inst], dtype=np.float64),
-        objects_changed=np.array([i.changed for i in inst], dtype=bool),
-        objects_is_tree=np.array([i.cls == "tree" for i in inst], dtype=bool),
+        polygons=polys,
+        polygon_colours=poly_c,
+        discs=discs,
+        disc_colours=disc_c,
         corridor_half_width_m=float(session.scenario.planner.q_max_m),
         size=size,
     )
@@ -220,9 +277,13 @@ def _mount_height(scan: Any) -> float:
 
 
 def draw_session(
-    renderer: TopDownRenderer, session: Any, info: Any, detected_xy: np.ndarray
+    renderer: TopDownRenderer,
+    session: Any,
+    info: Any,
+    detected_xy: np.ndarray,
+    trail_xy: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One frame of a running session: (size, size, 3) uint8."""
+    """One frame of a running session: (size, size, 3) uint8. ``trail_xy``: (T,2) driven."""
     veh = session.scenario.vehicle
     t = float(info.time)
     movers = session.world.info.movers
@@ -239,4 +300,6 @@ def draw_session(
         detected_xy,
         movers_xy,
         text,
+        trail_xy=trail_xy,
+        plan_xy=None if session.plan is None else np.asarray(session.plan.path_xy),
     )
