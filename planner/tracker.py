@@ -175,7 +175,8 @@ class PathTracker:
         if kmax > 1e-6:
             v = min(
                 v,
-                self.max_omega_share * self.max_omega / kmax,
+                # the realised yaw-rate limit: commands are divided by the slip ratio
+                self.max_omega_share * self.max_omega * min(self.yaw_rate_ratio, 1.0) / kmax,
                 math.sqrt(self.max_lat_accel / kmax),
             )
         v = min(v, math.sqrt(2.0 * self.max_accel * max(remaining - self.stop_tol_m, 0.0)))
