@@ -36,7 +36,8 @@ from sim.config import Scenario
 from sim.episode_metrics import EpisodeMetrics
 from sim.localization import Localizer, Odometry, matrix_to_pose2d, pose2d_to_matrix
 
-BLOCKED_STOP_S = 3.0  # standing still this long with a blocked plan ends the episode
+BLOCKED_STOP_S = 10.0  # standing still this long with a blocked plan ends the episode
+# (long enough for a crossing pedestrian to clear the corridor and the obstacle memory)
 CORRIDOR_TOLERANCE_M = 0.5  # true |q| beyond q_max + this ends the episode ("left_corridor")
 FRUSTUM_MOTION_MARGIN = 0.15  # > the yaw a scan can turn (0.1 s at <= 1 rad/s), in tan units
 CONTACT_CHECK_STEPS = 5  # contacts are sampled every 5 physics steps (100 Hz at 500 Hz)
@@ -127,6 +128,56 @@ def deskew_to_end(
     out[:, 1] = s * x + c * y + w * dy
     out[:, 2] = xyz[:, 2]
     return out
+
+
+def isolated_returns(
+    ring: np.ndarray,
+    column: np.ndarray,
+    range_m: np.ndarray,
+    beams: int,
+    columns: int,
+    *,
+    max_range_m: float = 10.0,
+    abs_tol_m: float = 0.25,
+    rel_tol: float = 0.05,
+) -> np.ndarray:
+    """Near-range returns with no consistent neighbour in the range image (snow, rain).
+
+    A return at range r (< ``max_range_m``) is isolated when none of its 8 neighbours in the
+    (ring, column) image (columns wrap around) holds a return within ``max(abs_tol_m,
+    rel_tol * r)`` of r. Surfaces and objects, even one column wide, have neighbours along the
+    ring or the column; a flake does not.
+
+    Args:
+        ring: (N,) int ring per return.
+        column: (N,) int column per return.
+        range_m: (N,) range per return [m].
+        beams: image rows.
+        columns: image columns.
+        max_range_m: returns farther than this are never flagged [m].
+        abs_tol_m: absolute range tolerance [m].
+        rel_tol: relative range tolerance.
+
+    Returns:
+        (N,) bool, True for isolated near-range returns.
+    """
+    ring = np.asarray(ring, np.int64)
+    column = np.asarray(column, np.int64)
+    r = np.asarray(range_m, np.float32)
+    img = np.zeros((beams + 2, columns), np.float32)  # one empty row above and below
+    img[ring + 1, column] = r
+    centre = img[1:-1]
+    tol = np.maximum(abs_tol_m, rel_tol * centre)
+    support = np.zeros((beams, columns), bool)
+    for dr in (-1, 0, 1):
+        rows = img[1 + dr:beams + 1 + dr]
+        for dc in (-1, 0, 1):
+            if dr == 0 and dc == 0:
+                continue
+            nb = np.roll(rows, dc, axis=1) if dc else rows
+            support |= (nb > 0) & (np.abs(nb - centre) <= tol)
+    near = r < max_range_m
+    return near & ~support[ring, column]
 
 
 def make_detector(perception: Any) -> Any:
@@ -451,7 +502,9 @@ class RepeatSession:
             self.teach.vertex_poses[k]
         # Only points inside the camera frustum can be in view: deskew and hand only those to
         # the detector (the same result, ~4x fewer points), then scatter its answers back.
+        clutter = isolated_returns(scan.ring, scan.column, scan.range, scan.beams, scan.columns)
         cand = self._frustum(scan.xyz, margin=FRUSTUM_MOTION_MARGIN)
+        cand = cand[~clutter[cand]]  # isolated near-range returns (snow, rain) are not objects
         xyz_c = self._deskew(scan, cand)
         keep = self._frustum(xyz_c)
         sub, xyz = cand[keep], xyz_c[keep]

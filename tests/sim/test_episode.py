@@ -102,3 +102,173 @@ def test_jsonl_and_atomic_json(tmp_path):
     write_json_atomic(tmp_path / "m.json", {"x": np.int64(4), "ok": np.bool_(True)})
     assert json.loads((tmp_path / "m.json").read_text()) == {"x": 4, "ok": True}
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+# ----------------------------------------------------------------- deskew, hand-computed
+def test_deskew_moves_points_into_the_end_frame():
+    from sim.episode import deskew_to_end
+    from sim.localization import pose2d_to_matrix
+
+    # the sensor drove 1 m forward during the scan: the start pose is 1 m behind the end pose
+    T_end_start = pose2d_to_matrix(-1.0, 0.0, 0.0)
+    xyz = np.array([[5.0, 0.0, 0.3], [5.0, 0.0, 0.3], [5.0, 0.0, 0.3]])
+    out = deskew_to_end(xyz, np.array([0.0, 0.05, 0.1]), 0.0, 0.1, T_end_start)
+    np.testing.assert_allclose(out, [[4.0, 0.0, 0.3], [4.5, 0.0, 0.3], [5.0, 0.0, 0.3]], atol=1e-6)
+    # turned left by 0.1 rad in place: a point seen straight ahead at the start lies at -0.1 rad
+    out = deskew_to_end(np.array([[10.0, 0.0, 0.0]]), np.array([0.0]), 0.0, 0.1,
+                        pose2d_to_matrix(0.0, 0.0, -0.1))
+    np.testing.assert_allclose(out[0, :2], [10 * np.cos(0.1), -10 * np.sin(0.1)], atol=1e-5)
+
+
+# ----------------------------------------------------------------- closed loop on a small scenario
+def small_scenario_dict() -> dict:
+    """A 10 m straight in a small walled lot, a cone on the path, a 32 x 512 LiDAR."""
+    return {
+        "name": "small",
+        "seed": 5,
+        "world": {"extent_m": [40.0, 24.0],
+                  "buildings": [{"center": [0.0, 7.0], "size_m": [24.0, 4.0, 4.0]},
+                                {"center": [2.0, -7.5], "size_m": [16.0, 4.0, 5.0]}],
+                  "walls": [{"start": [13.0, -5.0], "end": [13.0, 5.0]}]},
+        "route": {"waypoints": [[-6.0, 0.0], [4.0, 0.0]]},
+        "lidar": {"beams": 32, "columns": 512},
+        "changes": [{"type": "cone", "along": [6.5, 0.2]}],
+        "repeat": {"timeout_s": 40.0, "perception_hz": 3.0},
+        "planner": {"yaw_rate_ratio": 0.25, "adapt_slip": False, "max_omega_radps": 3.4},
+    }
+
+
+@pytest.fixture(scope="module")
+def small_scenario():
+    from sim.config import parse_scenario
+
+    return parse_scenario(small_scenario_dict(), "<small>")
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+def _strip_frames(path):
+    rows = read_jsonl(path)
+    for r in rows:
+        r.pop("timing_ms", None)
+    return rows
+
+
+@pytest.mark.slow
+def test_same_seed_gives_same_metrics(small_scenario, cache, tmp_path):
+    from sim.episode import run_episode
+    from sim.episode_metrics import strip_wall_time
+
+    a = run_episode(small_scenario, out_dir=tmp_path / "a", progress=False, frame_panels=False,
+                    cache_dir=cache)
+    b = run_episode(small_scenario, out_dir=tmp_path / "b", progress=False, frame_panels=False,
+                    cache_dir=cache)
+    assert a["end_reason"] == "goal" and a["frames"] > 50
+    assert b["teach_from_cache"]
+    a.pop("teach_from_cache"), b.pop("teach_from_cache")
+    assert strip_wall_time(a) == strip_wall_time(b)
+    assert _strip_frames(tmp_path / "a" / "frames.jsonl") == \
+        _strip_frames(tmp_path / "b" / "frames.jsonl")
+    ma = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert ma["complete"] is True and set(ma["timing_ms"]) >= {"lidar", "localization",
+                                                                "perception", "planner"}
+    # a different seed changes the noise, hence the trajectory
+    c = run_episode(small_scenario, seed=6, out_dir=tmp_path / "c", progress=False,
+                    frame_panels=False, cache_dir=cache)
+    assert c["seed"] == 6
+    assert _strip_frames(tmp_path / "c" / "frames.jsonl") != \
+        _strip_frames(tmp_path / "a" / "frames.jsonl")
+
+
+def test_session_command_override_holds_the_vehicle(small_scenario, cache):
+    from sim.episode import EpisodeError, RepeatSession
+
+    s = RepeatSession(small_scenario, cache_dir=cache)
+    info = s.reset()
+    assert info.p == pytest.approx(0.0, abs=0.1) and info.end_reason is None
+    for _ in range(5):
+        info = s.step((0.0, 0.0))
+    assert abs(info.p) < 0.05 and info.time == pytest.approx(0.5)
+    assert info.changed_points_xy.shape[1] == 2
+    with pytest.raises(EpisodeError, match="finite"):
+        s.step((float("nan"), 0.0))
+    m = s.metrics(complete=False)
+    assert m["complete"] is False and m["frames"] == 5
+
+
+@pytest.mark.slow
+def test_ctrl_c_leaves_readable_partial_results(small_scenario, cache, tmp_path, monkeypatch):
+    from sim import episode
+
+    real_step = episode.RepeatSession.step
+    calls = {"n": 0}
+
+    def step(self, command=None):
+        calls["n"] += 1
+        if calls["n"] == 25:
+            raise KeyboardInterrupt
+        return real_step(self, command)
+
+    monkeypatch.setattr(episode.RepeatSession, "step", step)
+    with pytest.raises(KeyboardInterrupt):
+        episode.run_episode(small_scenario, out_dir=tmp_path, progress=False, cache_dir=cache)
+    m = json.loads((tmp_path / "metrics.json").read_text())
+    assert m["complete"] is False and m["end_reason"] == "interrupted" and m["frames"] == 24
+    assert len(read_jsonl(tmp_path / "frames.jsonl")) == 24
+
+
+# ----------------------------------------------------------------- CLI: bad input
+def _cli(args, capsys):
+    from sim.cli import main
+
+    code = main(args)
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, err
+
+
+def test_cli_malformed_scenario_exits_2_with_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "x"\n[route]\nwaypoints = [[0.0, 0.0]]\n')
+    code, err = _cli(["run", str(bad), "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and len(err) == 1 and "route.waypoints" in err[0]
+    code, err = _cli(["run", "no_such_scenario"], capsys)
+    assert code == 2 and len(err) == 1 and "known names" in err[0]
+
+
+def test_cli_unknown_segmenter_and_missing_checkpoint_fail_before_teach(tmp_path, capsys,
+                                                                       monkeypatch):
+    import sim.teach
+
+    def no_teach(*a, **k):
+        raise AssertionError("the teach must not start")
+
+    monkeypatch.setattr(sim.teach, "run_teach", no_teach)
+    cache = tmp_path / "cache"
+    code, err = _cli(["run", "cones_lot", "--segmenter", "nope", "--cache", str(cache),
+                      "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and "nope" in err[-1] and err[-1].startswith("error:")
+    code, err = _cli(["run", "cones_lot", "--segmenter", "sam_vit_b", "--checkpoint",
+                      str(tmp_path / "missing.pth"), "--cache", str(cache),
+                      "--out", str(tmp_path / "o")], capsys)
+    assert code == 2 and err[-1].startswith("error:")
+    assert not cache.exists() or not any(cache.glob("teach-*[0-9a-f]"))
+
+
+def test_isolated_returns_flags_flakes_not_thin_objects():
+    from sim.episode import isolated_returns
+
+    beams, cols = 4, 8
+    rr, cc = np.meshgrid(np.arange(beams), np.arange(cols), indexing="ij")
+    rng = np.full((beams, cols), 5.0)
+    rng[1, 3] = 2.0  # a flake in front of the wall
+    rng[:, 6] = 3.0  # a one-column pole: neighbours above and below
+    ring, col, r = rr.ravel(), cc.ravel(), rng.ravel()
+    flagged = isolated_returns(ring, col, r, beams, cols)
+    assert np.flatnonzero(flagged).tolist() == [1 * cols + 3]
+    # a lone far return is never flagged; an empty neighbourhood at near range is
+    far = isolated_returns(np.array([0]), np.array([0]), np.array([50.0]), beams, cols)
+    near = isolated_returns(np.array([0]), np.array([0]), np.array([4.0]), beams, cols)
+    assert not far[0] and near[0]
