@@ -45,6 +45,16 @@ def _results(out: Path, jobs: list[Any]) -> dict[tuple[str, int], Any]:
     }
 
 
+def _diff_paths(a: Any, b: Any, prefix: str = "") -> list[str]:
+    """Leaf paths where two JSON structures differ (for the report of a mismatch)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out: list[str] = []
+        for k in sorted(set(a) | set(b)):
+            out += _diff_paths(a.get(k), b.get(k), f"{prefix}.{k}" if prefix else str(k))
+        return out
+    return [] if a == b else [f"{prefix}: {a!r} != {b!r}"]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Run the benchmark; print the figures (or one JSON object with ``--json``)."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -82,6 +92,13 @@ def main(argv: list[str] | None = None) -> int:
             }
         ref = runs["workers_1"]["results"]
         same = {name: r["results"] == ref and len(ref) == len(jobs) for name, r in runs.items()}
+        for name, r in runs.items():
+            for key in sorted(set(ref) | set(r["results"])):
+                for line in _diff_paths(ref.get(key), r["results"].get(key))[:5]:
+                    print(
+                        f"differs ({name} vs workers_1, {key[0]} seed {key[1]}): {line}",
+                        file=sys.stderr,
+                    )
     figures: dict[str, Any] = {
         "scenario": load_scenario(scenario).name,
         "episodes": len(jobs),
