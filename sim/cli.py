@@ -68,4 +68,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    # run the package module's main, so that `python -m sim.cli` catches the same UsageError
+    # class the command modules raise (they import it from sim.cli, not from __main__)
+    from sim.cli import main as _main
+
+    sys.exit(_main())
