@@ -303,6 +303,7 @@ class RepeatSession:
         self._next_perception = self.time
         self._next_plan = self.time
         self._p_hint: float | None = None
+        self._pq_cache: tuple[float, tuple[float, float]] | None = None
         self._blocked_since: float | None = None
         changes = [i for i in self.world.info.instances if i.changed]
         self._change_ids = [c.id for c in changes]
@@ -418,9 +419,14 @@ class RepeatSession:
         return xy
 
     def _true_pq(self) -> tuple[float, float]:
+        """(p, q) of the true pose, computed once per sim time."""
+        t = self.sim.time
+        if self._pq_cache is not None and self._pq_cache[0] == t:
+            return self._pq_cache[1]
         x, y, _ = matrix_to_pose2d(self.T_truth)
         p, q = self.frame.to_pq(np.array([[x, y]]), p_hint=self._p_hint)[0]
         self._p_hint = float(p)
+        self._pq_cache = (t, (float(p), float(q)))
         return float(p), float(q)
 
     def _record_state(self) -> None:
@@ -531,6 +537,14 @@ class RepeatSession:
                            sub, n)
         self.metrics_acc.record_perception(det.changed, scan.changed, det.in_view, in_corr)
         idx = np.flatnonzero(changed_sub)
+        if len(idx):
+            # Obstacle gate: a changed point that lies on the taught map (within the detector's
+            # 3D threshold, e.g. ground a mask leaked into) is not an obstacle for the planner.
+            # The perception metrics above score the detector's own output, ungated.
+            T_map_live = np.linalg.inv(T_cam_map) @ self.T_cam_sensor
+            xyz_map = xyz[idx] @ T_map_live[:3, :3].T + T_map_live[:3, 3]
+            index = self.detector.map_index(map_cloud)
+            idx = idx[index.distance(xyz_map) > index.threshold_m]
         # obstacles go to the map through the estimated pose, as on the robot
         pts = xyz[idx, :2] @ T_world_sensor_est[:2, :2].T + T_world_sensor_est[:2, 3]
         lat = self.scenario.repeat.perception_latency_s
@@ -749,7 +763,7 @@ def run_episode(
         write_json_atomic(out / "config.json", scenario.model_dump(mode="json"))
         writer = JsonlWriter(out / "frames.jsonl")
     bar = None
-    panels: list[Path] = []
+    panels: list[dict[str, Any]] = []
     last_panel_t = -1e9
     try:
         session.reset()
@@ -766,7 +780,7 @@ def run_episode(
                     write_json_atomic(out / "metrics.json", session.metrics(complete=False))
                 if frame_panels and info.perception_ran and len(panels) < MAX_PANELS and \
                         info.time - last_panel_t >= PANEL_SPACING_S and _panel_worthy(session):
-                    panels.append(_write_panel(session, out / "panels"))
+                    panels.append(_panel_data(session))  # drawn after the loop
                     last_panel_t = info.time
             if bar is not None:
                 bar.n = round(min(max(info.p, 0.0), session.frame.length), 1)
@@ -788,6 +802,8 @@ def run_episode(
     if out is not None:
         write_json_atomic(out / "metrics.json", metrics)
         _write_trajectory(session, out / "trajectory.png", metrics)
+        for data in panels:
+            _write_panel(data, out / "panels")
     return metrics
 
 
@@ -798,9 +814,8 @@ def _panel_worthy(session: RepeatSession) -> bool:
     return bool(len(det.instances) or np.count_nonzero(scan.changed & det.in_view) > 20)
 
 
-def _write_panel(session: RepeatSession, folder: Path) -> Path:
-    from sim.report import plot_frame_panel
-
+def _panel_data(session: RepeatSession) -> dict[str, Any]:
+    """Copy what a frame panel needs from the current detection (drawn after the loop)."""
     det, scan = session.last_detection, session.last_scan
     view = det.live_view
     h, w = view.valid.shape
@@ -816,17 +831,24 @@ def _write_panel(session: RepeatSession, folder: Path) -> Path:
     if k and det.map_masks is not None and det.live_masks is not None:
         masks[:, 0], masks[:, 1] = det.map_masks, det.live_masks
     map_rgb = det.map_image if det.map_image is not None else np.zeros((h, w, 3), np.uint8)
-    return plot_frame_panel(
-        folder / f"frame_{session.frame_index:05d}.png",
-        map_rgb=map_rgb,
-        live_rgb=det.live_image,
-        prompts_uv=det.prompts,
-        masks=masks,
-        mask_changed=det.mask_changed,
-        truth_image=truth.reshape(h, w),
-        detected_image=found.reshape(h, w),
-        title=f"{session.scenario.name}  t={session.time:.1f} s  frame {session.frame_index}",
-    )
+    return {
+        "name": f"frame_{session.frame_index:05d}.png",
+        "map_rgb": map_rgb.copy(),
+        "live_rgb": det.live_image.copy(),
+        "prompts_uv": det.prompts.copy(),
+        "masks": masks,
+        "mask_changed": det.mask_changed.copy(),
+        "truth_image": truth.reshape(h, w),
+        "detected_image": found.reshape(h, w),
+        "title": f"{session.scenario.name}  t={session.time:.1f} s  frame {session.frame_index}",
+    }
+
+
+def _write_panel(data: dict[str, Any], folder: Path) -> Path:
+    from sim.report import plot_frame_panel
+
+    data = dict(data)
+    return plot_frame_panel(folder / data.pop("name"), **data)
 
 
 def _write_trajectory(session: RepeatSession, path: Path, metrics: dict) -> None:

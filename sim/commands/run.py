@@ -87,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
     print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
-          f"localization {sc.localization.mode}) -> {out}", file=sys.stderr)
+          f"localization {sc.localization.mode}) -> {out}", flush=True)
     try:
         metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
                               frame_panels=not args.no_panels, cache_dir=args.cache)

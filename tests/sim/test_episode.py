@@ -249,11 +249,11 @@ def test_cli_unknown_segmenter_and_missing_checkpoint_fail_before_teach(tmp_path
     cache = tmp_path / "cache"
     code, err = _cli(["run", "cones_lot", "--segmenter", "nope", "--cache", str(cache),
                       "--out", str(tmp_path / "o")], capsys)
-    assert code == 2 and "nope" in err[-1] and err[-1].startswith("error:")
+    assert code == 2 and len(err) == 1 and "nope" in err[0] and err[0].startswith("error:")
     code, err = _cli(["run", "cones_lot", "--segmenter", "sam_vit_b", "--checkpoint",
                       str(tmp_path / "missing.pth"), "--cache", str(cache),
                       "--out", str(tmp_path / "o")], capsys)
-    assert code == 2 and err[-1].startswith("error:")
+    assert code == 2 and len(err) == 1 and "missing.pth" in err[0]
     assert not cache.exists() or not any(cache.glob("teach-*[0-9a-f]"))
 
 
@@ -272,3 +272,14 @@ def test_isolated_returns_flags_flakes_not_thin_objects():
     far = isolated_returns(np.array([0]), np.array([0]), np.array([50.0]), beams, cols)
     near = isolated_returns(np.array([0]), np.array([0]), np.array([4.0]), beams, cols)
     assert not far[0] and near[0]
+
+
+def test_cli_ctrl_c_exits_130(tmp_path, capsys, monkeypatch):
+    import sim.episode
+
+    def interrupted(*a, **k):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(sim.episode, "run_episode", interrupted)
+    code, err = _cli(["run", "cones_lot", "--out", str(tmp_path / "o")], capsys)
+    assert code == 130 and err == ["interrupted"]
