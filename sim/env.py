@@ -10,8 +10,11 @@ Spaces (world = map frame; robot frame: x forward, y left). ``state`` and ``path
 from the true vehicle pose, as the runner reports ``p, q`` (privileged but exact); ``changes``
 are placed with the localization estimate, as the robot would see them:
 
-- action: ``Box(-1, 1, (2,), float32)``: ``v = a[0] * MAX_SPEED_MPS``, ``omega = a[1] *
-  MAX_OMEGA_RADPS``; out-of-range values are clipped, a wrong shape or NaN is an error.
+- action: ``Box(-1, 1, (2,), float32)``: ``v = a[0] * max_speed``, ``omega = a[1] * max_omega``
+  with the scenario's commanded limits ``[planner] max_speed_mps`` / ``max_omega_radps``
+  (defaults 1.5 m/s and 0.85 rad/s). ``omega`` is the commanded (wheel-level) yaw rate, the one
+  the built-in tracker sends; the skid-steer realises only a fraction of it (wheel scrub).
+  Out-of-range values are clipped; a wrong shape or NaN is an error.
 - observation ``Dict``:
   ``state`` (4,) float32 ``[p m, q m, heading error rad, speed m/s]`` relative to the teach path;
   ``path_ahead`` (path_points, 2) float32 robot frame [m], the teach path resampled every
@@ -39,8 +42,8 @@ from gymnasium import spaces
 
 from sim.config import ChangeConfig, Scenario, load_scenario
 
-MAX_SPEED_MPS = 1.5  # action a[0] = 1 -> 1.5 m/s (DESIGN: tracker max speed)
-MAX_OMEGA_RADPS = 0.85  # action a[1] = 1 -> 0.85 rad/s
+MAX_SPEED_MPS = 1.5  # default action scale: a[0] = 1 -> 1.5 m/s (DESIGN: tracker max speed)
+MAX_OMEGA_RADPS = 0.85  # default action scale: a[1] = 1 -> 0.85 rad/s
 # Episode end reasons of the runner that terminate (the MDP really ends there); "timeout" (the
 # scenario's own time limit) truncates instead, like max_episode_steps.
 TERMINAL_REASONS = frozenset({"goal", "collision", "left_corridor", "non_finite", "blocked"})
@@ -76,11 +79,13 @@ class RewardWeights:
 
 
 # --------------------------------------------------------------------------- pure helpers
-def scale_action(action: Any) -> tuple[float, float]:
+def scale_action(
+    action: Any, max_speed: float = MAX_SPEED_MPS, max_omega: float = MAX_OMEGA_RADPS
+) -> tuple[float, float]:
     """Map a normalised action (2,) in [-1, 1] to ``(v [m/s], omega [rad/s])``.
 
-    Values outside [-1, 1] are clipped. Raises :class:`EnvConfigError` on a wrong shape or
-    NaN/inf.
+    ``v = a[0] * max_speed``, ``omega = a[1] * max_omega``; values outside [-1, 1] are clipped.
+    Raises :class:`EnvConfigError` on a wrong shape or NaN/inf.
     """
     a = np.asarray(action, dtype=np.float64)
     if a.shape != (2,):
@@ -88,12 +93,14 @@ def scale_action(action: Any) -> tuple[float, float]:
     if not np.all(np.isfinite(a)):
         raise EnvConfigError(f"action contains NaN or inf: {a.tolist()}")
     a = np.clip(a, -1.0, 1.0)
-    return float(a[0] * MAX_SPEED_MPS), float(a[1] * MAX_OMEGA_RADPS)
+    return float(a[0] * max_speed), float(a[1] * max_omega)
 
 
-def normalise_command(v: float, omega: float) -> np.ndarray:
+def normalise_command(
+    v: float, omega: float, max_speed: float = MAX_SPEED_MPS, max_omega: float = MAX_OMEGA_RADPS
+) -> np.ndarray:
     """Inverse of :func:`scale_action`: ``(v, omega)`` -> (2,) float32 action in [-1, 1]."""
-    a = np.array([v / MAX_SPEED_MPS, omega / MAX_OMEGA_RADPS], dtype=np.float64)
+    a = np.array([v / max_speed, omega / max_omega], dtype=np.float64)
     return np.clip(np.nan_to_num(a), -1.0, 1.0).astype(np.float32)
 
 
@@ -385,7 +392,7 @@ class RepeatEnv(gym.Env):
         """Advance one LiDAR period with ``action`` held; see the module docstring."""
         if self._session is None or self._done:
             raise gym.error.ResetNeeded("call reset() before step() (the episode has ended)")
-        v, omega = scale_action(action)
+        v, omega = scale_action(action, self.max_speed, self.max_omega)
         info = self._session.step((v, omega))
         self._last_info = info
         self._trail.append(info.pose2d[:2])
@@ -440,6 +447,16 @@ class RepeatEnv(gym.Env):
     def session(self) -> Any:
         """The running :class:`sim.episode.RepeatSession` (None before the first reset)."""
         return self._session
+
+    @property
+    def max_speed(self) -> float:
+        """Action scale of ``v`` [m/s]: the scenario's ``planner.max_speed_mps``."""
+        return float(self.scenario.planner.max_speed_mps)
+
+    @property
+    def max_omega(self) -> float:
+        """Action scale of ``omega`` [rad/s]: the scenario's ``planner.max_omega_radps``."""
+        return float(self.scenario.planner.max_omega_radps)
 
     @property
     def last_step_info(self) -> Any:

@@ -25,7 +25,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sim.env import MAX_OMEGA_RADPS, MAX_SPEED_MPS, RepeatEnv, normalise_command
+from sim.env import RepeatEnv, normalise_command
 
 
 class ReferencePolicy:
@@ -50,7 +50,7 @@ class ReferencePolicy:
     def __call__(self, obs: Any = None) -> np.ndarray:
         """The action the built-in stack commands now (``obs`` is not needed: it reads the env)."""
         v, omega = self.command()
-        return normalise_command(v, omega)
+        return normalise_command(v, omega, self.env.max_speed, self.env.max_omega)
 
     def command(self) -> tuple[float, float]:
         """``(v [m/s], omega [rad/s])``: the built-in tracker on the runner's current plan."""
@@ -59,7 +59,5 @@ class ReferencePolicy:
             raise gym.error.ResetNeeded("reset the env before asking the policy for an action")
         x, y, yaw = (float(a) for a in info.estimated_pose2d)
         v, omega = session.tracker.command(x, y, yaw, float(info.speed), t=float(info.time))
-        return (
-            float(np.clip(v, -MAX_SPEED_MPS, MAX_SPEED_MPS)),
-            float(np.clip(omega, -MAX_OMEGA_RADPS, MAX_OMEGA_RADPS)),
-        )
+        vmax, wmax = self.env.max_speed, self.env.max_omega
+        return float(np.clip(v, -vmax, vmax)), float(np.clip(omega, -wmax, wmax))

@@ -46,6 +46,12 @@ def test_scale_action_maps_unit_box_to_limits():
     assert (MAX_SPEED_MPS, MAX_OMEGA_RADPS) == (1.5, 0.85)
 
 
+def test_scale_action_uses_the_scenario_limits():
+    # a scenario commanding up to 1.9 rad/s (skid-steer slip compensation) scales omega by 1.9
+    assert scale_action([0.5, -0.5], max_speed=2.0, max_omega=1.9) == pytest.approx((1.0, -0.95))
+    np.testing.assert_allclose(normalise_command(1.0, -0.95, 2.0, 1.9), [0.5, -0.5])
+
+
 def test_scale_action_clips_out_of_range():
     assert scale_action([3.0, -2.0]) == pytest.approx((1.5, -0.85))
 
@@ -368,13 +374,39 @@ def test_reset_jitters_the_change_within_its_disc(make_env, env_scenario):
     assert len({tuple(np.round(s, 6)) for s in seen}) == 3
 
 
-def test_reference_policy_reaches_goal_without_collision(make_env):
+def small_scenario_dict() -> dict:
+    """10 m straight in a walled lot, a cone 0.2 m off the path, a 32 x 512 LiDAR.
+
+    The tracker settings are the suite's skid-steer ones (commanded yaw rate up to 3.4 rad/s,
+    a quarter of it realised), as in tests/sim/test_episode.py.
+    """
+    return {
+        "name": "small_env",
+        "seed": 5,
+        "world": {
+            "extent_m": [40.0, 24.0],
+            "buildings": [
+                {"center": [0.0, 7.0], "size_m": [24.0, 4.0, 4.0]},
+                {"center": [2.0, -7.5], "size_m": [16.0, 4.0, 5.0]},
+            ],
+            "walls": [{"start": [13.0, -5.0], "end": [13.0, 5.0]}],
+        },
+        "route": {"waypoints": [[-6.0, 0.0], [4.0, 0.0]]},
+        "lidar": {"beams": 32, "columns": 512},
+        "changes": [{"type": "cone", "along": [6.5, 0.2], "jitter_m": 0.15}],
+        "repeat": {"timeout_s": 40.0, "perception_hz": 3.0},
+        "planner": {"yaw_rate_ratio": 0.25, "adapt_slip": False, "max_omega_radps": 3.4},
+    }
+
+
+def test_reference_policy_reaches_goal_without_collision(cache_dir):
     from sim.reference_policy import ReferencePolicy
 
-    env = make_env()
+    sc = parse_scenario(small_scenario_dict(), "<small-env>")
+    env = gym.make("lasersam/Repeat-v0", scenario=sc, cache_dir=cache_dir)
     policy = ReferencePolicy(env)
     obs, info = env.reset(seed=0)
-    for _ in range(300):
+    for _ in range(400):
         obs, reward, terminated, truncated, info = env.step(policy(obs))
         if terminated or truncated:
             break
