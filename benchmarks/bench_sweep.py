@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import tempfile
 import time
@@ -76,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
         episode_fn=args.episode_fn, cache_dir=args.cache_dir, progress=False, prefetch_teach=False
     )
     runs: dict[str, dict[str, Any]] = {}
+    load_start = os.getloadavg()[0]  # the speedup needs 2 idle cores: say how busy they were
     with tempfile.TemporaryDirectory(prefix="bench_sweep_") as tmp:
         configs = [("workers_1", 1, "process"), ("workers_2", 2, "process")]
         if args.ray:
@@ -106,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
         "workers_2_s": round(runs["workers_2"]["wall_s"], 2),
         "speedup": round(runs["workers_1"]["wall_s"] / runs["workers_2"]["wall_s"], 3),
         "identical_results": bool(same["workers_2"]),
+        "cpu_count": os.cpu_count(),
+        "load_avg_1min_start": round(load_start, 2),
+        "load_avg_1min_end": round(os.getloadavg()[0], 2),
         "failed": sum(r["failed"] for r in runs.values()),
     }
     if args.ray:
