@@ -20,6 +20,9 @@ Backends:
 The episode function is named by an import spec ``"module:function"`` (resolved inside the
 worker, so nothing heavy is pickled) with the signature of ``run_episode``:
 ``fn(scenario, *, seed, out_dir, progress, frame_panels, cache_dir) -> dict`` (metrics.json).
+``run_episode(seed=n)`` runs the scenario with ``seed = n``, which also seeds the procedural
+world, so every seed has its own world and teach (taught by its worker, cached by
+``teach_hash``); teaches that several jobs share are computed once before dispatch.
 Per-episode results must be deterministic; fields that hold wall-clock measurements are listed
 in :data:`WALL_TIME_KEYS` and are left out of comparisons and of the aggregate's figures.
 """
