@@ -482,6 +482,36 @@ class ScenarioEvaluator:
 
 
 # --------------------------------------------------------------------------- the table
+def _teach_one(scenario_json: str, cache_dir: str | None) -> None:
+    from sim.teach_cache import load_or_teach
+
+    load_or_teach(Scenario.model_validate_json(scenario_json), cache_dir=cache_dir)
+
+
+def teach_in_parallel(
+    scenarios: Sequence[Scenario], workers: int, cache_dir: str | Path | None = None
+) -> int:
+    """Teach the scenarios missing from the teach cache on ``workers`` spawned processes.
+
+    Returns how many were taught. The cache's lock and atomic rename make concurrent teaches
+    of different scenarios safe (and of the same one: the second waits for the first).
+    """
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import get_context
+
+    from sim.teach_cache import cached_teach_dir
+
+    todo = {s.teach_hash(): s for s in scenarios if not cached_teach_dir(s, cache_dir).is_dir()}
+    if not todo:
+        return 0
+    cache = None if cache_dir is None else str(cache_dir)
+    ctx = get_context("spawn")  # MuJoCo state is never forked
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        for fut in [pool.submit(_teach_one, s.model_dump_json(), cache) for s in todo.values()]:
+            fut.result()
+    return len(todo)
+
+
 def _resolve(path: str | Path) -> Path:
     from sim.scenarios_index import find_scenario
 
@@ -497,6 +527,7 @@ def evaluate(
     seed: int | None = None,
     cache_dir: str | Path | None = None,
     progress: bool = True,
+    teach_workers: int = 1,
 ) -> dict[str, Any]:
     """Table I over the repeat frames of each scenario (see the module docstring).
 
@@ -508,6 +539,9 @@ def evaluate(
         seed: LiDAR noise seed for every scenario (default: each scenario's seed).
         cache_dir: teach cache folder (default: the runner's).
         progress: show a progress bar (stderr).
+        teach_workers: teach the scenarios that are not cached yet in this many processes
+            first (the evaluation itself then runs in this process, so run times are not
+            measured beside other work of ours).
 
     Returns:
         The evaluation result dict described in :mod:`sim.table` (pooled rows, per-scenario
@@ -532,6 +566,8 @@ def evaluate(
 
         spec = sam_methods(segmenter)[0]
         shared[segmenter] = LaserSAM(spec.config(scenarios[0].perception, checkpoint)).segmenter
+    if teach_workers > 1:
+        teach_in_parallel(scenarios, teach_workers, cache_dir)
 
     bar = None
     if progress:
@@ -617,4 +653,5 @@ __all__ = [
     "poses_along",
     "sam_methods",
     "simplify_polyline",
+    "teach_in_parallel",
 ]

@@ -9,6 +9,7 @@ baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from sim.evaluate import DEFAULT_FRAMES_PER_SCENARIO, EvaluationError, evaluate, frames_note
@@ -29,6 +30,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--checkpoint", default=None, help="checkpoint file for --segmenter")
     p.add_argument("--seed", type=int, default=None, help="LiDAR noise seed (default: scenario)")
     p.add_argument("--cache-dir", default=None, help="teach cache folder (default: runner's)")
+    p.add_argument(
+        "--teach-workers",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="processes that teach uncached scenarios first (default: CPU count)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -38,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
     from sim.cli import UsageError
     from sim.table import format_rows_markdown, write_tables
 
+    if args.teach_workers < 1:
+        raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
     try:
@@ -49,6 +58,7 @@ def run(args: argparse.Namespace) -> int:
             seed=args.seed,
             cache_dir=args.cache_dir,
             progress=not args.no_progress,
+            teach_workers=args.teach_workers,
         )
     except EvaluationError as exc:
         raise UsageError(str(exc)) from None

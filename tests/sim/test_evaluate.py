@@ -350,3 +350,20 @@ def test_eval_is_deterministic(tiny_eval: tuple[dict, list[Path], Path]) -> None
         return [{k: v for k, v in r.items() if k != "runtime_ms"} for r in res["rows"]]
 
     assert figures(again) == figures(result)
+
+
+def test_teach_in_parallel_fills_the_cache(tmp_path: Path) -> None:
+    from sim.config import load_scenario
+    from sim.evaluate import teach_in_parallel
+    from sim.teach_cache import cached_teach_dir, load_or_teach
+
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(TINY_EVAL.format(name="a", changes=""))
+    b.write_text(TINY_EVAL.format(name="b", changes="").replace("[-6.0, 0.0]", "[-5.0, 0.0]"))
+    scs = [load_scenario(a), load_scenario(b), load_scenario(a)]
+    cache = tmp_path / "cache"
+    assert teach_in_parallel(scs, 2, cache) == 2  # two distinct teaches
+    assert all(cached_teach_dir(s, cache).is_dir() for s in scs)
+    assert teach_in_parallel(scs, 2, cache) == 0
+    record, cached = load_or_teach(scs[1], cache_dir=cache)
+    assert cached and record.num_vertices >= 10
