@@ -119,13 +119,14 @@ def deskew_to_end(
         (N, 3) float32 points in the end-of-scan sensor frame.
     """
     dx, dy, dyaw = matrix_to_pose2d(T_end_start)
-    w = 1.0 - np.clip((np.asarray(times) - t_start) / period, 0.0, 1.0)  # 1 at start, 0 at end
-    a = w * dyaw
+    # 1 at the scan start, 0 at its end (float32: the motion within a scan is small)
+    w = (1.0 - np.clip((np.asarray(times) - t_start) / period, 0.0, 1.0)).astype(np.float32)
+    a = w * np.float32(dyaw)
     c, s = np.cos(a), np.sin(a)
     x, y = xyz[:, 0], xyz[:, 1]
     out = np.empty((len(xyz), 3), np.float32)
-    out[:, 0] = c * x - s * y + w * dx
-    out[:, 1] = s * x + c * y + w * dy
+    out[:, 0] = c * x - s * y + w * np.float32(dx)
+    out[:, 1] = s * x + c * y + w * np.float32(dy)
     out[:, 2] = xyz[:, 2]
     return out
 
@@ -164,20 +165,20 @@ def isolated_returns(
     ring = np.asarray(ring, np.int64)
     column = np.asarray(column, np.int64)
     r = np.asarray(range_m, np.float32)
-    img = np.zeros((beams + 2, columns), np.float32)  # one empty row above and below
-    img[ring + 1, column] = r
-    centre = img[1:-1]
-    tol = np.maximum(abs_tol_m, rel_tol * centre)
+    # image padded by one empty row above and below and one wrapped column on each side
+    img = np.zeros((beams + 2, columns + 2), np.float32)
+    img[ring + 1, column + 1] = r
+    img[:, 0], img[:, -1] = img[:, -2], img[:, 1]
+    centre = img[1:-1, 1:-1]
+    tol = np.maximum(np.float32(abs_tol_m), np.float32(rel_tol) * centre)
+    lo, hi = centre - tol, centre + tol
     support = np.zeros((beams, columns), bool)
     for dr in (-1, 0, 1):
-        rows = img[1 + dr:beams + 1 + dr]
         for dc in (-1, 0, 1):
-            if dr == 0 and dc == 0:
-                continue
-            nb = np.roll(rows, dc, axis=1) if dc else rows
-            support |= (nb > 0) & (np.abs(nb - centre) <= tol)
-    near = r < max_range_m
-    return near & ~support[ring, column]
+            if dr or dc:
+                nb = img[1 + dr:beams + 1 + dr, 1 + dc:columns + 1 + dc]  # a view, no copy
+                support |= (nb >= lo) & (nb <= hi)  # empty cells (0) fail: lo > 0 for r > tol
+    return (r < max_range_m) & ~support[ring, column]
 
 
 def make_detector(perception: Any) -> Any:
