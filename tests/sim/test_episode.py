@@ -162,11 +162,14 @@ def test_same_seed_gives_same_metrics(small_scenario, cache, tmp_path):
     from sim.episode import run_episode
     from sim.episode_metrics import strip_wall_time
 
-    a = run_episode(small_scenario, out_dir=tmp_path / "a", progress=False, frame_panels=False,
+    a = run_episode(small_scenario, out_dir=tmp_path / "a", progress=False, frame_panels=True,
                     cache_dir=cache)
     b = run_episode(small_scenario, out_dir=tmp_path / "b", progress=False, frame_panels=False,
                     cache_dir=cache)
     assert a["end_reason"] == "goal" and a["frames"] > 50
+    assert a["changes"] == {"total": 1, "avoided": 1, "passed": 1} and a["collisions"] == 0
+    assert list((tmp_path / "a" / "panels").glob("frame_*.png"))  # the qualitative figure
+    assert (tmp_path / "a" / "trajectory.png").stat().st_size > 0
     assert b["teach_from_cache"]
     a.pop("teach_from_cache"), b.pop("teach_from_cache")
     assert strip_wall_time(a) == strip_wall_time(b)
