@@ -286,3 +286,71 @@ def test_cli_ctrl_c_exits_130(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(sim.episode, "run_episode", interrupted)
     code, err = _cli(["run", "cones_lot", "--out", str(tmp_path / "o")], capsys)
     assert code == 130 and err == ["interrupted"]
+
+
+SMALL_TOML = """
+name = "small"
+seed = 5
+[world]
+extent_m = [40.0, 24.0]
+[[world.buildings]]
+center = [0.0, 7.0]
+size_m = [24.0, 4.0, 4.0]
+[[world.buildings]]
+center = [2.0, -7.5]
+size_m = [16.0, 4.0, 5.0]
+[[world.walls]]
+start = [13.0, -5.0]
+end = [13.0, 5.0]
+[route]
+waypoints = [[-6.0, 0.0], [4.0, 0.0]]
+[lidar]
+beams = 32
+columns = 512
+[[changes]]
+type = "cone"
+along = [6.5, 0.2]
+[repeat]
+timeout_s = 40.0
+perception_hz = 3.0
+[planner]
+yaw_rate_ratio = 0.25
+adapt_slip = false
+max_omega_radps = 3.4
+"""
+
+
+@pytest.mark.slow
+def test_sigint_mid_run_leaves_partial_results(tmp_path, cache, small_scenario):
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from sim.config import load_scenario
+
+    path = tmp_path / "small.toml"
+    path.write_text(SMALL_TOML)
+    assert load_scenario(path) == small_scenario  # the same scenario as the fixtures use
+    out = tmp_path / "out"
+    env = dict(os.environ, LASERSAM_CACHE=str(cache))
+    proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(out),
+                             "--quiet", "--no-panels"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    frames = out / "frames.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if frames.exists() and len(frames.read_text().splitlines()) >= 25:
+            break
+        if proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "interrupted"
+    m = json.loads((out / "metrics.json").read_text())
+    rows = read_jsonl(frames)
+    assert m["complete"] is False and m["end_reason"] == "interrupted"
+    assert len(rows) >= 25 and m["frames"] in (len(rows), len(rows) + 1)
