@@ -8,6 +8,16 @@ Each :meth:`RepeatSession.step` advances ``1 / lidar.rate_hz`` seconds and reads
     -> update obstacles (memory of changed points, world frame)
     -> plan (corridor planner at planner_hz) -> (the tracker follows the plan next period)
 
+Details of the perception stage: the scan is deskewed to the end-of-scan sensor frame with the
+estimated motion (planar, linear in time); isolated near-range returns (precipitation) are
+dropped (:func:`isolated_returns`); only points inside the virtual camera's frustum go to the
+detector (the others cannot be in view; its answers are scattered back to the whole scan). The
+map cloud is the submap of the localizer's current vertex (in the vertex frame), with
+``T_cam_map = T_cam_sensor @ inv(T_world_sensor_est) @ T_world_vertex``. Metrics score the
+detector's output against ground truth; the points handed to the obstacle memory are the
+changed points that also lie off the map (farther than the detector's 3D threshold): a mask
+that leaked into the ground does not become an obstacle.
+
 Determinism: one seed (``scenario.seed`` unless overridden) feeds a ``numpy.random.SeedSequence``
 whose children drive the LiDAR noise, the odometry noise, the injected localization noise and the
 planner's OMPL seed. With a fixed ``repeat.perception_latency_s`` (default) nothing depends on
