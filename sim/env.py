@@ -48,6 +48,8 @@ MAX_OMEGA_RADPS = 0.85  # default action scale: a[1] = 1 -> 0.85 rad/s
 # scenario's own time limit) truncates instead, like max_episode_steps.
 TERMINAL_REASONS = frozenset({"goal", "collision", "left_corridor", "non_finite", "blocked"})
 _STATE_SPEED_LIMIT = 5.0  # |speed| bound of the state box [m/s]
+_ARC_LENGTH_LIMIT_M = 10_000.0  # p bound of the state box [m]
+_LATERAL_LIMIT_M = 1_000.0  # |q| and |path_ahead| bound [m]
 
 
 class EnvConfigError(ValueError):
@@ -325,11 +327,11 @@ class RepeatEnv(gym.Env):
 
     # ----------------------------------------------------------------- spaces
     def _make_observation_space(self, sc: Scenario) -> spaces.Dict:
+        # Only the LiDAR shapes the space, so reset(options={"scenario": ...}) may switch to any
+        # scenario with the same LiDAR; p, q and the path have fixed generous bounds.
         lid = sc.lidar
-        hx, hy = sc.world.extent_m[0] / 2, sc.world.extent_m[1] / 2
-        reach = float(math.hypot(2 * hx, 2 * hy))  # no two world points are farther apart
-        length = _route_length(sc)
-        state_hi = np.array([length, reach, math.pi, _STATE_SPEED_LIMIT], np.float32)
+        reach = _LATERAL_LIMIT_M
+        state_hi = np.array([_ARC_LENGTH_LIMIT_M, reach, math.pi, _STATE_SPEED_LIMIT], np.float32)
         state_lo = np.array([0.0, -reach, -math.pi, -_STATE_SPEED_LIMIT], np.float32)
         change_lo = np.tile(
             np.array([-lid.max_range_m, -lid.max_range_m, 0.0], np.float32), (self.change_points, 1)
@@ -355,9 +357,9 @@ class RepeatEnv(gym.Env):
         """Start a repeat. ``options={"scenario": name | path | Scenario}`` switches scenario.
 
         The scenario's changes are moved within their ``jitter_m`` with ``self.np_random``, and
-        the runner is seeded from it, so ``reset(seed=s)`` is reproducible. A scenario whose
-        LiDAR image shape or world extent differs from the constructor's would not fit the
-        observation space and is an :class:`EnvConfigError`.
+        the runner is seeded from it, so ``reset(seed=s)`` is reproducible. The new scenario stays
+        for later resets. One whose LiDAR (beams, columns, max range, intensity range) differs
+        from the constructor's would not fit the observation space: :class:`EnvConfigError`.
         """
         super().reset(seed=seed)
         options = dict(options or {})
@@ -369,7 +371,7 @@ class RepeatEnv(gym.Env):
             if self._make_observation_space(sc) != self.observation_space:
                 raise EnvConfigError(
                     f"scenario {sc.name!r} does not fit this env's observation space "
-                    "(LiDAR beams/columns/range, world extent or route length differ): "
+                    "(its LiDAR beams, columns, max range or intensity range differ): "
                     "make a new env for it"
                 )
             self.scenario = sc
@@ -569,13 +571,6 @@ def _scan_at_rest(session: Any) -> Any:
 def _wrap(a: float) -> float:
     """Angle wrapped to [-pi, pi]."""
     return float((a + math.pi) % (2 * math.pi) - math.pi)
-
-
-def _route_length(sc: Scenario) -> float:
-    """Length [m] of the scenario's smoothed route, rounded up to a whole metre plus one."""
-    from sim.route import Route
-
-    return float(math.ceil(Route.from_config(sc.route).length) + 1.0)
 
 
 __all__ = [

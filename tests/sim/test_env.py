@@ -399,6 +399,25 @@ def small_scenario_dict() -> dict:
     }
 
 
+def test_reset_option_switches_scenario_and_keeps_it(make_env, env_scenario):
+    env = make_env()
+    env.reset(seed=0)
+    assert env.unwrapped.session.frame.length == pytest.approx(6.0, abs=0.01)
+    longer = env_scenario.model_copy(
+        update={
+            "name": "tiny_long",
+            "route": env_scenario.route.model_copy(
+                update={"waypoints": [(-4.0, 0.0), (2.0, 0.0), (2.0, 5.0)]}
+            ),
+        }
+    )
+    obs, info = env.reset(seed=0, options={"scenario": longer})
+    assert info["scenario"] == "tiny_long" and obs in env.observation_space
+    assert env.unwrapped.session.frame.length > 9.0
+    _, info = env.reset(seed=1)  # later resets stay on the new scenario
+    assert info["scenario"] == "tiny_long"
+
+
 def test_reference_policy_reaches_goal_without_collision(cache_dir):
     from sim.reference_policy import ReferencePolicy
 
