@@ -451,6 +451,11 @@ class RepeatEnv(gym.Env):
         return self._session
 
     @property
+    def episode_scenario(self) -> Scenario | None:
+        """The scenario of the current episode, changes as placed by the last reset."""
+        return self._episode_scenario
+
+    @property
     def max_speed(self) -> float:
         """Action scale of ``v`` [m/s]: the scenario's ``planner.max_speed_mps``."""
         return float(self.scenario.planner.max_speed_mps)

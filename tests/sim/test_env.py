@@ -370,6 +370,8 @@ def test_reset_jitters_the_change_within_its_disc(make_env, env_scenario):
         base.reset(seed=seed)
         (cone,) = [i for i in base.session.world.info.instances if i.changed]
         seen.append(cone.xy)
+        placed = route.point_at(*base.episode_scenario.changes[0].along)
+        np.testing.assert_allclose(cone.xy, placed, atol=1e-6)
         assert math.dist(cone.xy, nominal) <= 0.2 + 1e-6
     assert len({tuple(np.round(s, 6)) for s in seen}) == 3
 
