@@ -354,3 +354,40 @@ def test_sigint_mid_run_leaves_partial_results(tmp_path, cache, small_scenario):
     rows = read_jsonl(frames)
     assert m["complete"] is False and m["end_reason"] == "interrupted"
     assert len(rows) >= 25 and m["frames"] in (len(rows), len(rows) + 1)
+
+
+# ----------------------------------------------------------------- teach cache
+def test_teach_cache_reuses_and_serialises_teaches(tiny_scenario, tmp_path):
+    import threading
+
+    from sim.teach import run_teach
+    from sim.teach_cache import cached_teach_dir, load_or_teach
+
+    calls = []
+
+    def counting_teach(sc, progress=False):
+        calls.append(sc.name)
+        assert sc.weather.kind == "clear"  # the teach never sees the repeat's weather
+        return run_teach(sc, progress=False)
+
+    snowy = tiny_scenario.model_copy(update={"weather": tiny_scenario.weather.model_copy(
+        update={"kind": "snow", "returns_per_scan": 10})})
+    results = []
+    threads = [threading.Thread(target=lambda: results.append(
+        load_or_teach(snowy, cache_dir=tmp_path, teach_fn=counting_teach))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(calls) == 1  # the second waited for the first instead of teaching again
+    assert sorted(r[1] for r in results) == [False, True]
+    a, b = (r[0] for r in results)
+    np.testing.assert_array_equal(a.vertex_poses, b.vertex_poses)
+    np.testing.assert_array_equal(a.submap_xyz, b.submap_xyz)
+    # weather is not part of the key; an unreadable record is taught again
+    d = cached_teach_dir(tiny_scenario, tmp_path)
+    assert d == cached_teach_dir(snowy, tmp_path) and d.is_dir()
+    (d / "teach.npz").unlink()
+    _, from_cache = load_or_teach(tiny_scenario, cache_dir=tmp_path, teach_fn=counting_teach)
+    assert not from_cache and len(calls) == 2
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
