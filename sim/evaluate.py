@@ -11,9 +11,11 @@ frame), live cloud = the scan (sensor frame), camera at the live sensor pose loo
 
 Scores are point-wise against the scan's ground-truth ``changed`` flags, over the live points
 inside the virtual camera's view ("full") and over those also inside the corridor (within the
-planner's corridor half-width ``planner.q_max_m`` of the taught route and at most
-:data:`CORRIDOR_HORIZON_M` of arc length ahead of the vehicle). TP/FP/FN are pooled over all
-frames before the ratios; a frame without any changed point still counts (its false positives).
+corridor half-width ``planner.q_max_m`` of the taught route and at most the planning window
+``planner.window_m`` of arc length ahead of the vehicle, as the loop scores). TP/FP/FN are pooled
+over all frames before the ratios; a frame without any changed point still counts (its false
+positives). As in the loop, isolated near-range returns (precipitation) are dropped before
+detection (``clutter_filter``; they count as unchanged).
 Run time is the wall time of ``LaserSAM.detect`` per frame (mean and standard deviation).
 
 Frames: the candidates are the poses of a repeat driven along the teach path at the target
@@ -42,7 +44,6 @@ from lasersam.metrics import corridor_mask, pointwise_metrics
 from lasersam.types import PinholeCamera, PointCloud, T_cam_vehicle, invert_pose
 from sim.config import Scenario, ScenarioError, load_scenario
 
-CORRIDOR_HORIZON_M = 15.0  # planning window ahead of the vehicle (DESIGN: 12-15 m)
 DEFAULT_FRAMES_PER_SCENARIO = 20
 CLEARANCE_M = 0.3  # frames closer than this to a change (footprint to footprint) are skipped
 PEDESTRIAN_RADIUS_M = 0.35
@@ -308,6 +309,8 @@ class ScenarioEvaluator:
         seed: LiDAR noise seed (default ``scenario.seed``).
         checkpoint: SAM checkpoint for rows with a SAM segmenter.
         segmenters: already built segmenters by name (a SAM model is loaded once per run).
+        clutter_filter: drop isolated near-range returns before detection, as the loop does
+            (:func:`sim.episode.isolated_returns`).
     """
 
     def __init__(
@@ -319,6 +322,7 @@ class ScenarioEvaluator:
         seed: int | None = None,
         checkpoint: str | None = None,
         segmenters: dict[str, Any] | None = None,
+        clutter_filter: bool = True,
     ) -> None:
         from lasersam import LaserSAM
         from sim import constants as C
@@ -326,6 +330,8 @@ class ScenarioEvaluator:
         from sim.world import build_world
 
         self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
+        self.clutter_filter = clutter_filter
+        self.horizon_m = float(scenario.planner.window_m)
         self.world = build_world(_repeat_scenario(scenario), "repeat")
         self.model, self.data = self.world.model, self.world.data
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, C.VEHICLE_JOINT)
@@ -408,8 +414,17 @@ class ScenarioEvaluator:
         """Scan at ``frame`` and score every method; returns per-method frame metrics."""
         T_ws = self.place_vehicle(frame.T_world_vehicle, frame.time)
         scan = self.lidar.scan(T_ws, T_ws, frame.time)
-        live = PointCloud(scan.xyz.astype(np.float64), scan.intensity)
+        n = len(scan)
         truth = np.asarray(scan.changed, bool)
+        # The loop's pre-filter: isolated near-range returns (snow, rain) never reach a detector
+        # (they count as "unchanged"; their truth is unchanged, so they only spare false alarms).
+        keep = np.arange(n)
+        if self.clutter_filter:
+            from sim.episode import isolated_returns
+
+            clutter = isolated_returns(scan.ring, scan.column, scan.range, scan.beams, scan.columns)
+            keep = np.flatnonzero(~clutter)
+        live = PointCloud(scan.xyz[keep].astype(np.float64), scan.intensity[keep])
         T_cam_live = self.T_cam_sensor
         T_world_vertex = self.teach.vertex_poses[frame.vertex]
         T_cam_map = self.T_cam_sensor @ invert_pose(T_ws) @ T_world_vertex
@@ -421,11 +436,13 @@ class ScenarioEvaluator:
             self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
         # Live points in the virtual camera's view: the same for every method (same live cloud,
         # same camera); taken from the library's own projection.
-        in_view = np.asarray(dets[self.methods[0].key].in_view, bool)
+        in_view = np.zeros(n, bool)
+        in_view[keep] = dets[self.methods[0].key].in_view
         corridor = self._corridor(scan.xyz, in_view, T_ws, frame.T_world_vehicle[:2, 3])
         out: dict[str, dict[str, Any]] = {}
         for spec in self.methods:
-            pred = np.asarray(dets[spec.key].changed, bool)
+            pred = np.zeros(n, bool)
+            pred[keep] = dets[spec.key].changed
             full_m = pointwise_metrics(pred, truth, in_view)
             corr_m = pointwise_metrics(pred, truth, corridor)
             tally = self.tallies[spec.key]
@@ -461,9 +478,7 @@ class ScenarioEvaluator:
         d, _ = cKDTree(dense).query(xy, distance_upper_bound=half + 0.1)
         cand = np.isfinite(d)
         if cand.any():
-            out[near[cand]] = corridor_mask(
-                xy[cand], path, half, CORRIDOR_HORIZON_M, robot_xy=robot_xy
-            )
+            out[near[cand]] = corridor_mask(xy[cand], path, half, self.horizon_m, robot_xy=robot_xy)
         return out
 
     def _route_window(self, robot_xy: np.ndarray) -> np.ndarray:
@@ -475,9 +490,7 @@ class ScenarioEvaluator:
         s_robot = float(project_onto_polyline(robot_xy[None], self.route_xy)[0][0])
         s = self._route_s
         lo = max(int(np.searchsorted(s, s_robot - 1.0, side="right")) - 1, 0)
-        hi = min(
-            int(np.searchsorted(s, s_robot + CORRIDOR_HORIZON_M + 1.0, side="left")) + 1, len(s)
-        )
+        hi = min(int(np.searchsorted(s, s_robot + self.horizon_m + 1.0, side="left")) + 1, len(s))
         return self.route_xy[lo:hi] if hi - lo >= 2 else self.route_xy[-2:]
 
 
@@ -528,6 +541,7 @@ def evaluate(
     cache_dir: str | Path | None = None,
     progress: bool = True,
     teach_workers: int = 1,
+    clutter_filter: bool = True,
 ) -> dict[str, Any]:
     """Table I over the repeat frames of each scenario (see the module docstring).
 
@@ -542,6 +556,7 @@ def evaluate(
         teach_workers: teach the scenarios that are not cached yet in this many processes
             first (the evaluation itself then runs in this process, so run times are not
             measured beside other work of ours).
+        clutter_filter: drop isolated near-range returns before detection, as the loop does.
 
     Returns:
         The evaluation result dict described in :mod:`sim.table` (pooled rows, per-scenario
@@ -585,7 +600,13 @@ def evaluate(
                 bar.set_description(f"eval {sc.name}: teach")
             teach, _ = load_or_teach(sc, cache_dir=cache_dir, progress=False)
             ev = ScenarioEvaluator(
-                sc, teach, methods, seed=seed, checkpoint=checkpoint, segmenters=shared
+                sc,
+                teach,
+                methods,
+                seed=seed,
+                checkpoint=checkpoint,
+                segmenters=shared,
+                clutter_filter=clutter_filter,
             )
             frames = make_frames(teach, sc, frames_per_scenario, ev.is_clear)
             if bar is not None:
@@ -616,7 +637,8 @@ def evaluate(
             "frames_per_scenario": frames_per_scenario or "LiDAR rate",
             "frame_poses": "evenly spaced along the teach path, between vertices; truth poses",
             "map": "nearest teach vertex submap",
-            "corridor": f"|q| <= planner.q_max_m and <= {CORRIDOR_HORIZON_M:g} m ahead",
+            "corridor": "|q| <= planner.q_max_m, at most planner.window_m ahead",
+            "clutter_filter": clutter_filter,
             "seed": "scenario seed" if seed is None else seed,
             "wall_s": round(time.perf_counter() - t_start, 1),
         },
@@ -638,7 +660,6 @@ def frames_note(frames_per_scenario: int) -> str:
 
 
 __all__ = [
-    "CORRIDOR_HORIZON_M",
     "DEFAULT_FRAMES_PER_SCENARIO",
     "EvalFrame",
     "EvaluationError",

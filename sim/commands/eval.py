@@ -36,6 +36,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=os.cpu_count() or 1,
         help="processes that teach uncached scenarios first (default: CPU count)",
     )
+    p.add_argument(
+        "--no-clutter-filter",
+        action="store_true",
+        help="give detectors the isolated near-range returns (snow, rain) the loop drops",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -59,6 +64,7 @@ def run(args: argparse.Namespace) -> int:
             cache_dir=args.cache_dir,
             progress=not args.no_progress,
             teach_workers=args.teach_workers,
+            clutter_filter=not args.no_clutter_filter,
         )
     except EvaluationError as exc:
         raise UsageError(str(exc)) from None

@@ -367,3 +367,27 @@ def test_teach_in_parallel_fills_the_cache(tmp_path: Path) -> None:
     assert teach_in_parallel(scs, 2, cache) == 0
     record, cached = load_or_teach(scs[1], cache_dir=cache)
     assert cached and record.num_vertices >= 10
+
+
+def test_clutter_filter_spares_false_alarms_only(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    from sim.evaluate import evaluate
+
+    _, _, d = tiny_eval
+    snowy = d / "snowy.toml"
+    snowy.write_text(
+        TINY_EVAL.format(name="snowy", changes=BOX_CHANGE)
+        + '[weather]\nkind = "snow"\nreturns_per_scan = 3000\nmax_range_m = 6.0\n'
+    )
+    on, off = (
+        evaluate(
+            [snowy], frames_per_scenario=2, cache_dir=d / "cache", progress=False, clutter_filter=f
+        )["rows"]
+        for f in (True, False)
+    )
+    for a, b in zip(on, off, strict=True):
+        # the same scans (same seed): the same changed points to find; flakes are never changed
+        assert a["full"]["tp"] + a["full"]["fn"] == b["full"]["tp"] + b["full"]["fn"]
+    by_key_on = {r["key"]: r for r in on}
+    by_key_off = {r["key"]: r for r in off}
+    # the 3D baseline calls every flake off the map "changed" unless the flakes are filtered
+    assert by_key_on["3d_baseline"]["full"]["fp"] < by_key_off["3d_baseline"]["full"]["fp"]
