@@ -138,7 +138,7 @@ class EpisodeMetrics:
         p: float,
         q: float,
         speed: float,
-        contact_instances: set[int],
+        contact_instances: set[int] | None,
         change_xy: np.ndarray,
         change_p: np.ndarray,
     ) -> bool:
@@ -150,7 +150,8 @@ class EpisodeMetrics:
             p: arc length of the vehicle on the teach path [m].
             q: lateral offset of the vehicle, left positive [m].
             speed: forward speed [m/s].
-            contact_instances: instance ids touching the vehicle now.
+            contact_instances: instance ids touching the vehicle now (None: contacts are
+                recorded separately with :meth:`record_contacts`).
             change_xy: (C, 2) current change positions, world frame [m].
             change_p: (C,) their arc lengths [m].
 
@@ -158,10 +159,7 @@ class EpisodeMetrics:
             True when a new collision started at this sample.
         """
         self.sim_time_s = t
-        new = contact_instances - self._contacts
-        self.collisions += len(new)
-        self._contacts = set(contact_instances)
-        self.collided_with |= contact_instances
+        new = self.record_contacts(contact_instances) if contact_instances is not None else False
         self.max_lateral_deviation_m = max(self.max_lateral_deviation_m, abs(q))
         if len(self.change_ids):
             clear = footprint_clearance(
@@ -179,6 +177,14 @@ class EpisodeMetrics:
             near = False
         self._update_evasion(abs(q) > self.evasion_q_m, near)
         self._update_stop(t, speed)
+        return bool(new)
+
+    def record_contacts(self, contact_instances: set[int]) -> bool:
+        """Record the instance ids touching the vehicle now; True if a contact started."""
+        new = contact_instances - self._contacts
+        self.collisions += len(new)
+        self._contacts = set(contact_instances)
+        self.collided_with |= contact_instances
         return bool(new)
 
     def _update_evasion(self, deviating: bool, near: bool) -> None:
