@@ -87,10 +87,18 @@ def main(argv: list[str] | None = None) -> int:
             t0 = time.perf_counter()
             outcome = run_sweep([scenario], seeds, out, workers=workers, backend=backend, **common)  # type: ignore[arg-type]
             wall = time.perf_counter() - t0
+            episode_s = sum(
+                float(json.loads(j.result_path(out).read_text())["wall_s"])
+                for j in jobs
+                if j.result_path(out).exists()
+            )
             runs[name] = {
                 "wall_s": wall,
                 "failed": len(outcome.failed),
                 "results": _results(out, jobs),
+                # episodes running at once on average: ~workers when the pool is kept busy
+                "concurrency": episode_s / wall,
+                "episode_s_mean": episode_s / max(len(jobs), 1),
             }
         ref = runs["workers_1"]["results"]
         same = {name: r["results"] == ref and len(ref) == len(jobs) for name, r in runs.items()}
@@ -108,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
         "workers_2_s": round(runs["workers_2"]["wall_s"], 2),
         "speedup": round(runs["workers_1"]["wall_s"] / runs["workers_2"]["wall_s"], 3),
         "identical_results": bool(same["workers_2"]),
+        "episode_s_mean_workers_1": round(runs["workers_1"]["episode_s_mean"], 2),
+        "episode_s_mean_workers_2": round(runs["workers_2"]["episode_s_mean"], 2),
+        "concurrency_workers_2": round(runs["workers_2"]["concurrency"], 2),
         "cpu_count": os.cpu_count(),
         "load_avg_1min_start": round(load_start, 2),
         "load_avg_1min_end": round(os.getloadavg()[0], 2),
