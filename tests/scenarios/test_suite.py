@@ -40,4 +40,4 @@ def test_scenario_meets_its_criteria(path, tmp_path, cache_dir):
     assert on_disk["complete"] is True and on_disk["end_reason"] == metrics["end_reason"]
     assert (tmp_path / "trajectory.png").stat().st_size > 0
     lines = (tmp_path / "frames.jsonl").read_text().splitlines()
-    assert len(lines) == metrics["frames"] + (metrics["end_reason"] == "collision")
+    assert len(lines) == metrics["frames"] + (metrics["end_reason"] == "non_finite")
