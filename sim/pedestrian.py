@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import bisect
+import math
 from collections.abc import Callable, Sequence
 from typing import Literal
 
@@ -46,6 +48,9 @@ class PedestrianPath:
         self.height_fn = height_fn
         d = np.diff(self.points, axis=0)
         self.seg_yaw = np.arctan2(d[:, 1], d[:, 0]) if len(d) else np.zeros(1)
+        self._cum_list = self.cum.tolist()
+        self._points_list = self.points.tolist()
+        self._yaw_list = self.seg_yaw.tolist()
 
     @classmethod
     def from_relative(
@@ -89,9 +94,36 @@ class PedestrianPath:
         yaw = self.seg_yaw[i] + np.where(direction < 0, np.pi, 0.0)
         return xy, yaw
 
+    def _xy_yaw_scalar(self, t: float) -> tuple[float, float, float]:
+        """:meth:`xy_yaw_at` for one time, in plain floats (the physics loop calls it per step)."""
+        walked = self.speed * max(t - self.start_time, 0.0)
+        back = False
+        if self.length <= 0:
+            return float(self.points[0, 0]), float(self.points[0, 1]), 0.0
+        if self.loop == "stop":
+            d = min(walked, self.length)
+        elif self.loop == "loop":
+            d = walked % self.length
+        else:
+            m = walked % (2 * self.length)
+            back = m > self.length
+            d = 2 * self.length - m if back else m
+        i = min(max(bisect.bisect_right(self._cum_list, d) - 1, 0), len(self._cum_list) - 2)
+        c0, c1 = self._cum_list[i], self._cum_list[i + 1]
+        frac = (d - c0) / (c1 - c0)
+        (x0, y0), (x1, y1) = self._points_list[i], self._points_list[i + 1]
+        yaw = self._yaw_list[i] + (math.pi if back else 0.0)
+        return x0 + frac * (x1 - x0), y0 + frac * (y1 - y0), yaw
+
     def pose_at(self, t: np.ndarray) -> np.ndarray:
         """World pose of the body frame (feet centre, x facing) at times ``t`` (n,): (n,4,4)."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
+        if t.size == 1:  # same formulas in plain floats: ~10x cheaper than the array path
+            x, y, yaw = self._xy_yaw_scalar(float(t[0]))
+            z = float(self.height_fn(np.array([x]), np.array([y]))[0]) if self.height_fn else 0.0
+            c, s = math.cos(yaw), math.sin(yaw)
+            return np.array([[[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z],
+                              [0.0, 0.0, 0.0, 1.0]]])
         xy, yaw = self.xy_yaw_at(t)
         z = self.height_fn(xy[:, 0], xy[:, 1]) if self.height_fn else np.zeros(len(t))
         T = np.zeros((len(t), 4, 4))

@@ -59,6 +59,17 @@ def test_pedestrian_pose_hand_checked() -> None:
     assert np.allclose(lp.pose_at(np.array([13.0]))[0, :2, 3], [2.0, 1.0])
 
 
+@pytest.mark.parametrize("loop", ["stop", "pingpong", "loop"])
+def test_pedestrian_single_time_path_matches_array_path(loop: str) -> None:
+    p = PedestrianPath.from_relative((1.0, 2.0), [(3.0, 0.0), (3.0, 4.0)], 1.2, 0.5, loop,
+                                     height_fn=lambda x, y: 0.1 * x)
+    ts = np.linspace(0.0, 20.0, 161)
+    single = np.concatenate([p.pose_at(np.array([t])) for t in ts])
+    np.testing.assert_allclose(single, p.pose_at(ts), atol=1e-12)
+    # hand-checked: 1.2 m/s from t=0.5 s, at t=2 s the walker is 1.8 m along +x, z = 0.1 x
+    np.testing.assert_allclose(p.pose_at(np.array([2.0]))[0, :3, 3], [2.8, 2.0, 0.28])
+
+
 def test_pedestrian_mocap_follows_pose_at() -> None:
     d = tiny_scenario_dict()
     d["changes"] = [{"type": "pedestrian", "position": [0.0, -3.0], "waypoints": [[0.0, 6.0]],
