@@ -255,7 +255,7 @@ def test_renderer_rejects_mismatched_objects():
 
 @pytest.fixture(scope="module")
 def env_scenario() -> Scenario:
-    from conftest import tiny_scenario_dict
+    from scenario_factories import tiny_scenario_dict
 
     d = tiny_scenario_dict()
     d["changes"][0]["jitter_m"] = 0.2

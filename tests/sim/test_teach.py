@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import tiny_scenario_dict
+from scenario_factories import tiny_scenario_dict
 
 from sim.cli import main
 from sim.config import parse_scenario

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import tiny_scenario_dict
+from scenario_factories import tiny_scenario_dict
 
 from sim.config import parse_scenario
 from sim.physics import Simulation, SimulationError

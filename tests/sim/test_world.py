@@ -7,7 +7,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
-from conftest import tiny_scenario_dict
+from scenario_factories import tiny_scenario_dict
 
 from sim.config import RouteConfig, ScenarioError, parse_scenario
 from sim.pedestrian import PedestrianPath
