@@ -28,10 +28,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prompts", choices=("3d", "pixel"), default=None, help="prompt kind")
     p.add_argument("--localization", choices=("icp", "truth", "truth_noisy"), default=None,
                    help="localization mode")
-    p.add_argument("--cache", type=Path, default=None,
+    p.add_argument("--cache-dir", "--cache", dest="cache", type=Path, default=None,
                    help="teach cache folder (default $LASERSAM_CACHE or ./.lasersam_cache)")
     p.add_argument("--no-panels", action="store_true", help="skip the frame panel figures")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
+                   help="no progress bar")
 
 
 def resolve(args: argparse.Namespace) -> Scenario:
