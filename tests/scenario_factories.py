@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 
 def tiny_scenario_dict() -> dict:
     """A 6 m straight route on a small flat lot, a cone change, a 16 x 64 LiDAR."""
@@ -15,3 +17,16 @@ def tiny_scenario_dict() -> dict:
         "teach": {"keyframe_spacing_m": 1.0, "submap_neighbours": 1, "submap_voxel_m": 0.2},
         "changes": [{"type": "cone", "along": [4.0, 0.3]}],
     }
+
+
+class LinearMover:
+    """Mocap body translating at constant velocity from x0 [m] (world), as a Mover."""
+
+    def __init__(self, body_id: int, geom_ids: np.ndarray, x0: np.ndarray, v: np.ndarray):
+        self.body_id, self.geom_ids, self.x0, self.v = body_id, geom_ids, x0, v
+
+    def pose_at(self, t: np.ndarray) -> np.ndarray:
+        t = np.atleast_1d(np.asarray(t, np.float64))
+        T = np.tile(np.eye(4), (len(t), 1, 1))
+        T[:, :3, 3] = self.x0 + t[:, None] * self.v
+        return T

@@ -5,6 +5,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from scenario_factories import LinearMover
 
 from sim.config import LidarConfig, WeatherConfig
 from sim.lidar import R_REF_M, BeamPattern, Lidar, LidarError, Scan, SimpleLidarWorld
@@ -134,15 +135,6 @@ def test_sensor_motion_distorts_columns() -> None:
     np.testing.assert_allclose(scan.time, 5.0 + scan.column / (p.columns * cfg.rate_hz))
 
 
-class _LinearMover:
-    def __init__(self, body_id: int, geom_ids: np.ndarray, x0: np.ndarray, v: np.ndarray):
-        self.body_id, self.geom_ids, self.x0, self.v = body_id, geom_ids, x0, v
-
-    def pose_at(self, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, np.float64))
-        T = np.tile(np.eye(4), (len(t), 1, 1))
-        T[:, :3, 3] = self.x0 + t[:, None] * self.v
-        return T
 
 
 @pytest.mark.parametrize("backend", ["embree", "mujoco"])
@@ -154,7 +146,7 @@ def test_moving_body_shifts_between_columns(backend: str) -> None:
         labels.moving[0] = True
 
     v = 4.0
-    mover = _LinearMover(1, np.array([0]), np.array([10.1, 0.0, 0.0]), np.array([v, 0, 0]))
+    mover = LinearMover(1, np.array([0]), np.array([10.1, 0.0, 0.0]), np.array([v, 0, 0]))
     cfg = LidarConfig(beams=4, columns=64, elevation_min_deg=-5, elevation_max_deg=5,
                       range_noise_std_m=0.0, dropout_intensity=0.0, backend=backend)
     lidar = Lidar(_world(xml, labels_fn, [mover]), cfg, np.random.default_rng(0))

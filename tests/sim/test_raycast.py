@@ -7,6 +7,7 @@ import math
 import mujoco
 import numpy as np
 import pytest
+from scenario_factories import LinearMover
 
 from sim.raycast import (
     SAGITTA_M,
@@ -154,17 +155,6 @@ def test_invisible_geoms_are_not_hit() -> None:
         assert hits.geom[0] == 1 and hits.distance[0] == pytest.approx(9.9, abs=1e-4)
 
 
-class _LinearMover:
-    """Mocap body translating at constant velocity from x0 [m] (world), as a Mover."""
-
-    def __init__(self, body_id: int, geom_ids: np.ndarray, x0: np.ndarray, v: np.ndarray):
-        self.body_id, self.geom_ids, self.x0, self.v = body_id, geom_ids, x0, v
-
-    def pose_at(self, t: np.ndarray) -> np.ndarray:
-        t = np.atleast_1d(np.asarray(t, np.float64))
-        T = np.tile(np.eye(4), (len(t), 1, 1))
-        T[:, :3, 3] = self.x0 + t[:, None] * self.v
-        return T
 
 
 def test_mover_is_cast_at_each_rays_time() -> None:
@@ -172,7 +162,7 @@ def test_mover_is_cast_at_each_rays_time() -> None:
                          '<geom type="box" size="0.2 3 3"/></body></worldbody></mujoco>')
     labels = GeomLabels.empty(model.ngeom)
     labels.moving[0] = True
-    mover = _LinearMover(1, np.array([0]), np.array([10.0, 0, 0]), np.array([-2.0, 0, 0]))
+    mover = LinearMover(1, np.array([0]), np.array([10.0, 0, 0]), np.array([-2.0, 0, 0]))
     o = np.zeros((4, 3))
     d = np.tile([1.0, 0.0, 0.0], (4, 1))
     t = np.array([0.0, 0.5, 1.0, 2.0])
