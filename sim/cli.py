@@ -1,8 +1,9 @@
 """The ``lasersam`` command line: one sub-command per job, each in ``sim/commands/<name>.py``.
 
 Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and is imported
-only when its command runs, so ``--help`` stays fast. Bad input (a :class:`~sim.config.ScenarioError`
-or :class:`UsageError`) prints one line and exits with status 2, never a traceback.
+only when its command runs, so ``--help`` stays fast. Bad input (a
+:class:`~sim.config.ScenarioError` or :class:`UsageError`) prints one line and exits with
+status 2, never a traceback.
 """
 
 from __future__ import annotations

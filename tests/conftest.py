@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pytest
-
 from scenario_factories import tiny_scenario_dict
 
 from sim.config import Scenario, parse_scenario

@@ -19,7 +19,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
     p.add_argument("target", choices=sorted(TARGETS), help="what to benchmark")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
-    p.add_argument("--repeats", type=int, default=None, help="timed repetitions (default: per target)")
+    p.add_argument("--repeats", type=int, default=None,
+                   help="timed repetitions (default: per target)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
 
 
