@@ -498,7 +498,7 @@ class RepeatEnv(gym.Env):
             [
                 np.clip(info.p, 0.0, length),
                 np.clip(info.q, -reach, reach),
-                _wrap(float(info.heading_error)),
+                float(info.heading_error),  # wrapped to [-pi, pi) by the session
                 np.clip(info.speed, -_STATE_SPEED_LIMIT, _STATE_SPEED_LIMIT),
             ],
             dtype=np.float32,
@@ -571,11 +571,6 @@ def _scan_at_rest(session: Any) -> Any:
         return lidar.scan_now(session.time)
     finally:
         lidar.rng.bit_generator.state = state
-
-
-def _wrap(a: float) -> float:
-    """Angle wrapped to [-pi, pi]."""
-    return float((a + math.pi) % (2 * math.pi) - math.pi)
 
 
 __all__ = [

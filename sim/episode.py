@@ -108,7 +108,8 @@ class _Pending:
     points_xy: np.ndarray
 
 
-def _wrap(a: float) -> float:
+def wrap_angle(a: float) -> float:
+    """Angle wrapped to [-pi, pi) [rad]."""
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
@@ -687,7 +688,7 @@ class RepeatSession:
             estimated_pose2d=matrix_to_pose2d(self.T_est),
             p=p,
             q=q,
-            heading_error=_wrap(pose[2] - heading),
+            heading_error=wrap_angle(pose[2] - heading),
             speed=self.vehicle.velocity()[0],
             collision=bool(collision),
             collisions=self.metrics_acc.collisions,

@@ -7,13 +7,15 @@ written to a temporary file in the same folder and moved into place with ``os.re
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -38,41 +40,41 @@ def to_jsonable(value: Any) -> Any:
     return value
 
 
-def write_json_atomic(path: str | Path, data: Any, *, indent: int | None = 2) -> Path:
-    """Write ``data`` as JSON to ``path`` atomically (temp file + ``os.replace``).
+@contextlib.contextmanager
+def atomic_file(path: str | Path, mode: str = "w") -> Iterator[IO[Any]]:
+    """Open a temporary file beside ``path`` and move it onto ``path`` when the block succeeds.
 
-    Readers never see a half-written file, and two processes writing the same path leave one
-    complete version. Returns the path.
+    ``mode`` is ``"w"`` (UTF-8 text) or ``"wb"``. Readers never see a half-written file, two
+    processes writing the same path leave one complete version, and a failed block leaves no
+    temporary file behind. The file gets mode 0644 (``mkstemp`` creates 0600).
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    text = json.dumps(to_jsonable(data), indent=indent, sort_keys=False, allow_nan=False)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text + "\n")
+        with os.fdopen(fd, mode, **({} if "b" in mode else {"encoding": "utf-8"})) as f:
+            yield f
             f.flush()
             os.fsync(f.fileno())
+        os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-    return path
+
+
+def write_json_atomic(path: str | Path, data: Any, *, indent: int | None = 2,
+                      sort_keys: bool = False) -> Path:
+    """Write ``data`` as JSON to ``path`` atomically (see :func:`atomic_file`). Returns the path."""
+    text = json.dumps(to_jsonable(data), indent=indent, sort_keys=sort_keys, allow_nan=False)
+    return write_text_atomic(path, text + "\n")
 
 
 def write_text_atomic(path: str | Path, text: str) -> Path:
-    """Write a text file atomically (temp file + ``os.replace``). Returns the path."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            f.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    """Write a text file atomically (see :func:`atomic_file`). Returns the path."""
+    with atomic_file(path, "w") as f:
+        f.write(text)
+    return Path(path)
 
 
 class JsonlWriter:

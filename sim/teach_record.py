@@ -9,13 +9,13 @@ rows ``offsets[k]:offsets[k+1]``.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from sim.results_io import atomic_file, write_json_atomic
 
 ARRAYS_FILE = "teach.npz"
 MANIFEST_FILE = "manifest.json"
@@ -137,25 +137,10 @@ class TeachRecord:
         d = Path(directory)
         d.mkdir(parents=True, exist_ok=True)
         arrays = {name: getattr(self, name) for name in self.ARRAY_FIELDS}
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".teach_", suffix=".npz")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                np.savez(fh, **arrays)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, d / ARRAYS_FILE)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-        manifest = {"format_version": FORMAT_VERSION, **self.manifest}
-        fd, tmp = tempfile.mkstemp(dir=d, prefix=".manifest_", suffix=".json")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as fh:
-                json.dump(manifest, fh, indent=2, sort_keys=True)
-            os.chmod(tmp, 0o644)
-            os.replace(tmp, d / MANIFEST_FILE)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        with atomic_file(d / ARRAYS_FILE, "wb") as fh:
+            np.savez(fh, **arrays)
+        write_json_atomic(d / MANIFEST_FILE, {"format_version": FORMAT_VERSION, **self.manifest},
+                          sort_keys=True)
         return d
 
     @classmethod
