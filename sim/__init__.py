@@ -1,5 +1,5 @@
 """Simulator: MuJoCo world, vehicle, LiDAR, teach/repeat episodes, gymnasium env, CLI."""
 
-from sim.env_registration import register as _register_env  # gymnasium only, no mujoco
+from sim.envs.registration import register as _register_env  # gymnasium only, no mujoco
 
 _register_env()

@@ -8,10 +8,10 @@ import json
 
 # target -> module with ``run_benchmark(args) -> dict``
 TARGETS = {
-    "lidar": "sim.bench_lidar",
+    "lidar": "sim.bench.lidar",
     "perception": "lasersam.bench",
     "planner": "planner.bench",
-    "env": "sim.bench_env",
+    "env": "sim.bench.env",
 }
 
 

@@ -23,7 +23,7 @@ def check_file(path: str, build: bool = True) -> Scenario:
     """Validate one scenario file (and build its worlds); raise ScenarioError if invalid."""
     sc = load_scenario(path)
     if build:
-        from sim.world import WorldBuildError, build_world
+        from sim.world.build import WorldBuildError, build_world
 
         try:
             for phase in ("teach", "repeat"):

@@ -12,7 +12,12 @@ import argparse
 import os
 import sys
 
-from sim.evaluate import DEFAULT_FRAMES_PER_SCENARIO, EvaluationError, evaluate, frames_note
+from sim.experiments.table1 import (
+    DEFAULT_FRAMES_PER_SCENARIO,
+    EvaluationError,
+    evaluate,
+    frames_note,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -48,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     """Evaluate, write the tables and print the pooled table."""
     from lasersam.types import LaserSAMError
     from sim.cli import UsageError
-    from sim.table import format_rows_markdown, write_tables
+    from sim.experiments.paper_table import format_rows_markdown, write_tables
 
     if args.teach_workers < 1:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")

@@ -37,7 +37,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def resolve(args: argparse.Namespace) -> Scenario:
     """Load the scenario and apply the command-line overrides."""
-    from sim.scenarios_index import DEFAULT_SCENARIO, find_scenario
+    from sim.scenarios import DEFAULT_SCENARIO, find_scenario
 
     sc = load_scenario(find_scenario(args.scenario or DEFAULT_SCENARIO))
     perception = {k: v for k, v in (("segmenter", args.segmenter), ("checkpoint", args.checkpoint),
@@ -81,7 +81,7 @@ def summary_table(m: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
-    from sim.episode import EpisodeError, run_episode
+    from sim.loop.session import EpisodeError, run_episode
 
     sc = resolve(args)
     out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"

@@ -11,7 +11,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from sim.sweep import DEFAULT_EPISODE_FN, SweepError, format_aggregate, parse_seeds, run_sweep
+from sim.experiments.sweep import (
+    DEFAULT_EPISODE_FN,
+    SweepError,
+    format_aggregate,
+    parse_seeds,
+    run_sweep,
+)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

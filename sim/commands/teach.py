@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the teach pass, print the real-time factor and where the record was saved."""
     from sim.cli import UsageError
-    from sim.teach import run_teach
+    from sim.teach.drive import run_teach
 
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")

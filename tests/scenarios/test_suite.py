@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from sim.config import load_scenario
-from sim.episode import run_episode
-from sim.episode_metrics import check_criteria
-from sim.scenarios_index import list_scenarios
+from sim.loop.metrics import check_criteria
+from sim.loop.session import run_episode
+from sim.scenarios import list_scenarios
 
 SCENARIOS = list_scenarios()
 

@@ -1,0 +1,1 @@
+"""Gymnasium environments: ``lasersam/Repeat-v0`` and the reference policy."""

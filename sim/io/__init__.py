@@ -1,0 +1,1 @@
+"""Files a run reads and writes: atomic result files (and exports)."""

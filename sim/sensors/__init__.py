@@ -1,0 +1,1 @@
+"""Sensors: the OS1-128-like spinning LiDAR, ray casting, weather clutter."""

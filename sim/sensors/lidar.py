@@ -1,0 +1,442 @@
+"""Simulated OS1-128-like spinning LiDAR: beam pattern, per-column timing, noise, intensity.
+
+Sensor frame: x forward, y left, z up, origin at the optical centre (MuJoCo site ``lidar``).
+
+Beam pattern (:class:`BeamPattern`): ring 0 is the top beam; elevations are uniform from
+``elevation_max_deg`` down to ``elevation_min_deg``. Column ``c`` of ``W`` fires at time
+``t0 + c / (W * rate_hz)`` and points at azimuth (counter-clockwise from +x, seen from above)
+``a_c = pi - 2 pi c / W``, wrapped to (-pi, pi]: the scan starts facing backwards and sweeps
+clockwise seen from above. This is Ouster's convention (encoder angle ``2 pi (1 - c / W)`` in the
+lidar frame, whose x axis points to the connector at the back of the sensor), so the seam between
+scans lies behind the vehicle.
+
+Each column is cast from the sensor pose at its own time (translation interpolated linearly,
+rotation by slerp between the scan's start and end poses) and movers are intersected where they
+are at that time, so motion distortion is physical. ``xyz`` is the point in the sensor frame of
+its own column's time (not de-skewed).
+
+Return model (per ray that hits at true range ``r`` [m] with incidence angle ``theta``):
+
+- range: ``r_meas = r + N(0, range_noise_std_m)``; returns with ``r_meas < min_range_m`` (blind
+  zone) or ``r_meas > max_range_m`` are dropped.
+- intensity (signal, counts): ``I = clip(intensity_scale * rho * |cos theta| *
+  (R_REF_M / max(r, R_REF_M))**2, 0, intensity_max)`` with reflectivity ``rho`` from the geom
+  labels and ``R_REF_M = 6 m``: with the default scale 1000 and dropout level 2, a rho = 0.8
+  target at normal incidence fades out at 120 m, the OS1's datasheet range for 80% targets.
+- dropout: a return is kept with probability ``1 - 1 / (1 + (I / dropout_intensity)**4)``
+  (0.5 at ``I = dropout_intensity``, 0.94 at twice that; never dropped if the level is 0).
+- ambient (near-IR, counts): day ``AMBIENT_DAY * rho_amb * (0.3 + 0.7 * max(n_z, 0)) +
+  N(0, AMBIENT_DAY_NOISE)`` with the surface normal ``n`` oriented towards the sensor (surfaces
+  facing the sky are brighter), ``rho_amb = min(rho, 1)``; night ``|N(0, AMBIENT_NIGHT_NOISE)|``.
+  Clipped to >= 0.
+- rays that hit nothing (sky) return nothing.
+
+Vehicle geoms the world marks LiDAR-visible (the mast struts) move with the sensor: they are
+cast once, in the sensor frame, and block the rays they cover on every scan (their returns use
+``|cos theta| = 1`` and, for ambient, a horizontal normal). They sit ~0.15 m from the optical
+centre, inside the blind zone, so on the default vehicle they only remove rays.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import mujoco
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.config import LidarConfig
+from sim.sensors.raycast import EmbreeCaster, MujocoCaster, RayHits, TimeGroups, make_caster
+from sim.world.types import GeomLabels, WorldInfo
+
+R_REF_M = 6.0
+AMBIENT_DAY = 600.0
+AMBIENT_DAY_NOISE = 8.0
+AMBIENT_NIGHT_NOISE = 2.0
+LIDAR_SITE = "lidar"
+STRUT_SAGITTA_M = 5e-5  # struts sit ~0.15 m from the sensor: 0.05 mm ~ 0.3 mrad
+
+
+class LidarError(ValueError):
+    """Bad LiDAR input (poses, configuration, world without a sensor site)."""
+
+
+@dataclass(frozen=True)
+class BeamPattern:
+    """Beam elevations (B,) and column azimuths (W,) [rad], column time offsets (W,) [s].
+
+    ``dirs`` (B, W, 3) float64 unit directions in the sensor frame.
+    """
+
+    elevation: np.ndarray
+    azimuth: np.ndarray
+    column_dt: np.ndarray
+    dirs: np.ndarray
+
+    @classmethod
+    def from_config(cls, cfg: LidarConfig) -> BeamPattern:
+        """Pattern of ``cfg.beams`` x ``cfg.columns`` rays (see the module docstring)."""
+        el = np.deg2rad(np.linspace(cfg.elevation_max_deg, cfg.elevation_min_deg, cfg.beams))
+        c = np.arange(cfg.columns)
+        az = np.pi - 2.0 * np.pi * c / cfg.columns
+        az = np.where(az > np.pi, az - 2 * np.pi, az)
+        dt = c / (cfg.columns * cfg.rate_hz)
+        ce = np.cos(el)[:, None]
+        dirs = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
+                         np.broadcast_to(np.sin(el)[:, None], (len(el), len(az)))], -1)
+        return cls(el, az, dt, dirs)
+
+    @property
+    def beams(self) -> int:
+        """Number of beams (rings)."""
+        return len(self.elevation)
+
+    @property
+    def columns(self) -> int:
+        """Number of columns per revolution."""
+        return len(self.azimuth)
+
+
+_SCAN_ARRAYS = ("xyz", "range", "intensity", "ambient", "ring", "column", "time", "instance",
+                "cls", "changed")
+
+
+@dataclass
+class Scan:
+    """One revolution's valid returns (N points) and its ground truth.
+
+    xyz (N,3) float32 [m] sensor frame at each point's own time (not de-skewed); range (N,)
+    float32 [m]; intensity (N,) float32 [counts]; ambient (N,) float32 [counts]; ring (N,) int16
+    (0 = top beam); column (N,) int16; time (N,) float64 [s, absolute sim time]; instance (N,)
+    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. Point order: world returns
+    ring-major (ring, then column), then returns from the sensor's own struts, then weather
+    clutter; use ``ring``/``column`` (or :meth:`range_image`) for the grid. stamp: scan start [s];
+    T_world_sensor_start / _end (4,4) float64 ground-truth poses at the scan's start and end.
+    """
+
+    xyz: np.ndarray
+    range: np.ndarray
+    intensity: np.ndarray
+    ambient: np.ndarray
+    ring: np.ndarray
+    column: np.ndarray
+    time: np.ndarray
+    instance: np.ndarray
+    cls: np.ndarray
+    changed: np.ndarray
+    stamp: float
+    T_world_sensor_start: np.ndarray
+    T_world_sensor_end: np.ndarray
+    beams: int
+    columns: int
+
+    def __len__(self) -> int:
+        return len(self.range)
+
+    def _image(self, values: np.ndarray) -> np.ndarray:
+        img = np.zeros((self.beams, self.columns), np.float32)
+        img[self.ring, self.column] = values
+        return img
+
+    def range_image(self) -> np.ndarray:
+        """(beams, columns) float32 range [m], 0 where there is no return."""
+        return self._image(self.range)
+
+    def intensity_image(self) -> np.ndarray:
+        """(beams, columns) float32 intensity [counts], 0 where there is no return."""
+        return self._image(self.intensity)
+
+    def as_dict(self) -> dict[str, Any]:
+        """All fields as numpy arrays / scalars (for ``np.savez``)."""
+        d: dict[str, Any] = {k: getattr(self, k) for k in _SCAN_ARRAYS}
+        d.update(stamp=np.float64(self.stamp), T_world_sensor_start=self.T_world_sensor_start,
+                 T_world_sensor_end=self.T_world_sensor_end, beams=np.int64(self.beams),
+                 columns=np.int64(self.columns))
+        return d
+
+    def to_npz(self, path: str | Path) -> None:
+        """Write the scan to a compressed ``.npz`` file."""
+        np.savez_compressed(path, **self.as_dict())
+
+    @classmethod
+    def from_npz(cls, path: str | Path) -> Scan:
+        """Read a scan written by :meth:`to_npz`."""
+        with np.load(path) as z:
+            arrays = {k: z[k] for k in _SCAN_ARRAYS}
+            return cls(**arrays, stamp=float(z["stamp"]),
+                       T_world_sensor_start=z["T_world_sensor_start"],
+                       T_world_sensor_end=z["T_world_sensor_end"], beams=int(z["beams"]),
+                       columns=int(z["columns"]))
+
+
+class LidarWorld(Protocol):
+    """What the LiDAR needs from a built world (``sim.world.build`` provides it)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    info: WorldInfo
+
+
+@dataclass
+class SimpleLidarWorld:
+    """A minimal :class:`LidarWorld` for hand-built models (tests, benchmarks)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    info: WorldInfo
+    time_of_day: str = "day"
+    weather: Any = None
+    phase: str = "repeat"
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def interpolate_poses(T0: np.ndarray, T1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
+    """Poses (K,4,4) between ``T0`` and ``T1`` (4,4): translation lerp, rotation slerp."""
+    f = np.asarray(fraction, dtype=np.float64).reshape(-1)
+    r0 = Rotation.from_matrix(T0[:3, :3])
+    rel = (Rotation.from_matrix(T1[:3, :3]) * r0.inv()).as_rotvec()
+    T = np.zeros((len(f), 4, 4))
+    T[:, :3, :3] = (Rotation.from_rotvec(f[:, None] * rel) * r0).as_matrix()
+    T[:, :3, 3] = T0[:3, 3] + f[:, None] * (T1[:3, 3] - T0[:3, 3])
+    T[:, 3, 3] = 1.0
+    return T
+
+
+def _put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
+    """``dst[idx] = src`` for (n,3) float32 rows, via a 12-byte void view (fast scatter)."""
+    row = np.dtype((np.void, dst.dtype.itemsize * 3))
+    dst.view(row).reshape(-1)[idx] = np.ascontiguousarray(src, dst.dtype).view(row).reshape(-1)
+
+
+def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Rotate vectors given as (3, N) float32 components by R (3,3): x, y, z (N,) float32."""
+    Rf = R.astype(np.float32)
+    return tuple(vT[0] * Rf[i, 0] + vT[1] * Rf[i, 1] + vT[2] * Rf[i, 2] for i in range(3))
+
+
+def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
+    T = np.asarray(T, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise LidarError(f"{name} must be a finite (4,4) pose, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+        raise LidarError(f"{name} rotation is not orthonormal")
+    return T
+
+
+class Lidar:
+    """The simulated LiDAR of one world.
+
+    ``world``: a :class:`LidarWorld` (``model``, ``data`` at the current state, ``info``), with
+    the day/night setting in ``world.scenario.world.time_of_day``, overridden in the repeat phase
+    by ``world.scenario.repeat.time_of_day`` when set (or ``world.time_of_day``), and
+    optional weather in ``world.scenario.weather`` (or ``world.weather``; ignored when
+    ``world.phase == "teach"``: clutter is a repeat-only change). ``rng`` drives all noise.
+    The caster backend comes from ``config.backend``.
+    """
+
+    def __init__(self, world: LidarWorld, config: LidarConfig, rng: np.random.Generator,
+                 sensor_site: str = LIDAR_SITE) -> None:
+        if not isinstance(rng, np.random.Generator):
+            raise LidarError("rng must be a numpy.random.Generator")
+        self.config, self.rng = config, rng
+        self.model, self.data, self.info = world.model, world.data, world.info
+        scenario = getattr(world, "scenario", None)
+        phase = getattr(world, "phase", "repeat")
+        if scenario is not None:
+            repeat_light = getattr(getattr(scenario, "repeat", None), "time_of_day", None)
+            self.time_of_day = (repeat_light if phase == "repeat" and repeat_light is not None
+                                else scenario.world.time_of_day)
+        else:
+            self.time_of_day = getattr(world, "time_of_day", "day")
+        self.weather = scenario.weather if scenario is not None else getattr(world, "weather",
+                                                                              None)
+        if phase == "teach":  # weather clutter is a repeat change
+            self.weather = None
+        self.pattern = BeamPattern.from_config(config)
+        labels: GeomLabels = self.info.labels
+        self.labels = labels
+        visible = labels.lidar_visible & ~labels.moving
+        attached = np.zeros(self.model.ngeom, bool)
+        self._site = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_SITE, sensor_site)
+        if self._site >= 0:
+            weld = self.model.body_weldid
+            site_weld = weld[self.model.site_bodyid[self._site]]
+            if site_weld != 0:
+                attached = visible & (weld[self.model.geom_bodyid] == site_weld)
+        loose = np.flatnonzero(visible & ~attached
+                               & (self.model.body_weldid[self.model.geom_bodyid] != 0))
+        if len(loose):  # would be mirrored where they stand now, then never move
+            raise LidarError(f"LiDAR-visible geoms {loose.tolist()} sit on jointed bodies that "
+                             f"are neither the sensor's body (site {sensor_site!r}) nor movers")
+        world_ids = np.flatnonzero(labels.lidar_visible & ~attached)
+        self.caster = make_caster(config.backend, self.model, self.data, labels,
+                                  self.info.movers, world_ids)
+        self._strut_dist, self._strut_geom = self._cast_attached(np.flatnonzero(attached))
+        # rays the struts leave free, precomputed once: flat ring-major ids, sensor dirs, columns
+        blocked = np.isfinite(self._strut_dist.reshape(-1))
+        self._free_idx = np.flatnonzero(~blocked)
+        self._strut_idx = np.flatnonzero(blocked)
+        self._d_free_sT = np.ascontiguousarray(
+            self.pattern.dirs.reshape(-1, 3)[self._free_idx].T, dtype=np.float32)  # (3, N)
+        self._col_free = self._free_idx % self.pattern.columns
+        self._dirs_flat32 = self.pattern.dirs.reshape(-1, 3).astype(np.float32)
+
+    # ------------------------------------------------------------------ setup
+    def T_world_sensor_now(self) -> np.ndarray:
+        """Current world pose (4,4) of the sensor site in ``data`` (after ``mj_kinematics``)."""
+        if self._site < 0:
+            raise LidarError("the model has no LiDAR site; pass sensor poses explicitly")
+        T = np.eye(4)
+        T[:3, :3] = self.data.site_xmat[self._site].reshape(3, 3)
+        T[:3, 3] = self.data.site_xpos[self._site]
+        return T
+
+    def _cast_attached(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (B,W) [m] (inf: clear) and geom (B,W) of the sensor's own struts."""
+        b, w = self.pattern.beams, self.pattern.columns
+        if not len(ids):
+            return np.full((b, w), np.inf), np.full((b, w), -1, np.int32)
+        T = self.T_world_sensor_now()
+        if self.config.backend == "embree":  # struts are close: fine facets (angular error)
+            caster: EmbreeCaster | MujocoCaster = EmbreeCaster(
+                self.model, self.data, self.labels, (), ids, sagitta_m=STRUT_SAGITTA_M)
+        else:
+            caster = make_caster(self.config.backend, self.model, self.data, self.labels, (), ids)
+        d = self.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
+        hits = caster.cast(np.broadcast_to(T[:3, 3], d.shape), d, self.config.max_range_m)
+        return hits.distance.reshape(b, w), hits.geom.reshape(b, w)
+
+    # ------------------------------------------------------------------ scanning
+    def _cast_free(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                   t_start: float) -> tuple[RayHits, np.ndarray]:
+        """Hits of the rays the struts leave free (``_free_idx`` order) and their world dirs.
+
+        Column c fires from the pose a fraction c / W of the way from start to end: origin
+        lerp, direction rotated by R_start then by the fraction of the relative rotation about
+        its fixed axis (Rodrigues; exactly the slerp of :func:`interpolate_poses`).
+        """
+        p = self.pattern
+        T0 = _check_pose(T_world_sensor_start, "T_world_sensor_start")
+        T1 = _check_pose(T_world_sensor_end, "T_world_sensor_end")
+        frac = np.arange(p.columns) / p.columns
+        col = self._col_free
+        # rotate with elementwise float32 ops on (3, N) components: a BLAS matmul here would
+        # spawn threads (and spin) on a shared machine
+        x, y, z = _rotate_components(self._d_free_sT, T0[:3, :3])
+        rotvec = (Rotation.from_matrix(T1[:3, :3])
+                  * Rotation.from_matrix(T0[:3, :3]).inv()).as_rotvec()
+        theta = float(np.linalg.norm(rotvec))
+        if theta > 1e-12:
+            k0, k1, k2 = (rotvec / theta).astype(np.float32)
+            c = np.cos(frac * theta).astype(np.float32)[col]
+            s = np.sin(frac * theta).astype(np.float32)[col]
+            kd1c = (k0 * x + k1 * y + k2 * z) * (1 - c)
+            x, y, z = (x * c + (k1 * z - k2 * y) * s + k0 * kd1c,
+                       y * c + (k2 * x - k0 * z) * s + k1 * kd1c,
+                       z * c + (k0 * y - k1 * x) * s + k2 * kd1c)
+        d = np.empty((len(col), 3), np.float32)
+        d[:, 0], d[:, 1], d[:, 2] = x, y, z
+        step = (T1[:3, 3] - T0[:3, 3]).astype(np.float32)
+        if np.any(step != 0):
+            o = T0[:3, 3].astype(np.float32) + frac.astype(np.float32)[col, None] * step
+        else:
+            o = np.empty_like(d)
+            o[:] = T0[:3, 3]
+        hits = self.caster.cast(o, d, self.config.max_range_m + 1.0,
+                                groups=TimeGroups(float(t_start) + p.column_dt, col,
+                                                  origins=None if np.any(step != 0)
+                                                  else np.broadcast_to(T0[:3, 3],
+                                                                       (p.columns, 3))),
+                                unit_dirs=True)
+        return hits, d
+
+    def cast_rays(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                  t_start: float) -> RayHits:
+        """True hits of all B*W rays, ring-major (index = ring * W + column), struts included.
+
+        Rays blocked by the sensor's own struts report the strut (normal zero).
+        """
+        hits, _ = self._cast_free(T_world_sensor_start, T_world_sensor_end, t_start)
+        n = self.pattern.beams * self.pattern.columns
+        dist = self._strut_dist.reshape(-1).copy()
+        geom = self._strut_geom.reshape(-1).copy()
+        normal = np.zeros((n, 3), np.float32)
+        dist[self._free_idx], geom[self._free_idx] = hits.distance, hits.geom
+        _put_rows(normal, self._free_idx, hits.normal)
+        return RayHits(dist, geom, normal)
+
+    def scan(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+             t_start: float) -> Scan:
+        """One revolution starting at ``t_start`` [s].
+
+        The sensor moves from the start pose to the end pose (4,4, world frame) over
+        ``1 / rate_hz`` seconds; returns only the valid points (see the module docstring).
+        """
+        cfg, p, rng = self.config, self.pattern, self.rng
+        hits, d_world_free = self._cast_free(T_world_sensor_start, T_world_sensor_end, t_start)
+        hit = np.flatnonzero(hits.geom >= 0)
+        # points: world returns in ring-major order, then the struts' returns
+        idx = np.concatenate([self._free_idx[hit], self._strut_idx])  # flat ring * W + column
+        r_true = np.concatenate([hits.distance[hit],
+                                 self._strut_dist.reshape(-1)[self._strut_idx]])
+        g = np.concatenate([hits.geom[hit], self._strut_geom.reshape(-1)[self._strut_idx]])
+        ring, column = np.divmod(idx, p.columns)
+        d_sensor = np.take(self._dirs_flat32, idx, axis=0)
+        n_free = np.take(hits.normal, hit, axis=0)
+        dw = np.take(d_world_free, hit, axis=0)
+        dot = n_free[:, 0] * dw[:, 0] + n_free[:, 1] * dw[:, 1] + n_free[:, 2] * dw[:, 2]
+        n_z = np.where(dot > 0, -n_free[:, 2], n_free[:, 2])  # normal turned to face the sensor
+        # struts: normal taken as facing the beam (|cos| = 1), n_z = 0 for ambient
+        n_strut = len(self._strut_idx)
+        cos_inc = np.concatenate([np.abs(dot), np.ones(n_strut, np.float32)])
+        n_z = np.concatenate([n_z, np.zeros(n_strut, np.float32)])
+        rho = self.labels.reflectivity[g]
+
+        n = len(idx)
+        r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, n) \
+            if cfg.range_noise_std_m > 0 else r_true.copy()
+        intensity = np.clip(cfg.intensity_scale * rho * cos_inc
+                            * (R_REF_M / np.maximum(r_true, R_REF_M)) ** 2,
+                            0.0, cfg.intensity_max)
+        u = rng.random(n)
+        keep = (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
+        if cfg.dropout_intensity > 0:
+            keep &= u * (1.0 + (intensity / cfg.dropout_intensity) ** 4) < (
+                (intensity / cfg.dropout_intensity) ** 4)  # u < 1 - 1 / (1 + x^4)
+        k = np.flatnonzero(keep)
+        r_k, g_k, col_k = r_meas[k], g[k], column[k]
+        if self.time_of_day == "night":
+            ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(k)))
+        else:
+            ambient = (AMBIENT_DAY * np.minimum(rho[k], 1.0) * (0.3 + 0.7 * np.maximum(n_z[k], 0))
+                       + rng.normal(0.0, AMBIENT_DAY_NOISE, len(k)))
+        scan = Scan(
+            xyz=np.take(d_sensor, k, axis=0) * r_k[:, None].astype(np.float32),
+            range=r_k.astype(np.float32),
+            intensity=intensity[k].astype(np.float32),
+            ambient=np.maximum(ambient, 0.0).astype(np.float32),
+            ring=ring[k].astype(np.int16),
+            column=col_k.astype(np.int16),
+            time=float(t_start) + p.column_dt[col_k],
+            instance=self.labels.instance[g_k].astype(np.int32),
+            cls=self.labels.cls[g_k].astype(np.int16),
+            changed=self.labels.changed[g_k].astype(bool),
+            stamp=float(t_start),
+            T_world_sensor_start=np.asarray(T_world_sensor_start, np.float64).copy(),
+            T_world_sensor_end=np.asarray(T_world_sensor_end, np.float64).copy(),
+            beams=p.beams, columns=p.columns,
+        )
+        if self.weather is not None and getattr(self.weather, "kind", "clear") != "clear":
+            from sim.sensors.weather import add_clutter
+
+            scan = add_clutter(scan, self.weather, p, cfg, rng)
+        return scan
+
+    def scan_now(self, t_start: float | None = None) -> Scan:
+        """Scan with the sensor held at its current pose in ``data`` (no ego-motion)."""
+        T = self.T_world_sensor_now()
+        return self.scan(T, T, self.data.time if t_start is None else t_start)
+

@@ -1,0 +1,1 @@
+"""The teach pass: drive the route once, record keyframes and submaps, cache the record."""

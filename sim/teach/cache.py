@@ -1,0 +1,100 @@
+"""Teach records cached on disk by ``Scenario.teach_hash()``.
+
+Layout: ``<cache>/teach-<hash>/`` holds one saved :class:`~sim.teach.record.TeachRecord`.
+The cache folder is ``$LASERSAM_CACHE`` if set, else ``.lasersam_cache/`` in the working
+directory. Two processes may ask for the same teach at once: an exclusive ``flock`` on
+``teach-<hash>.lock`` makes the second wait for the first instead of teaching twice, and the
+record is written into a private temporary folder that is renamed into place (atomic), so a
+reader never sees a half-written record. A record that fails to load is taught again.
+
+The teach always runs in clear weather (weather is repeat-only and not part of the hash).
+"""
+
+from __future__ import annotations
+
+import fcntl
+import os
+import shutil
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from sim.config import Scenario, WeatherConfig
+
+if TYPE_CHECKING:
+    from sim.teach.record import TeachRecord
+
+CACHE_ENV = "LASERSAM_CACHE"
+DEFAULT_CACHE_DIR = ".lasersam_cache"
+
+
+def cache_root(cache_dir: str | Path | None = None) -> Path:
+    """The cache folder: ``cache_dir``, else ``$LASERSAM_CACHE``, else ``./.lasersam_cache``."""
+    if cache_dir is not None:
+        return Path(cache_dir)
+    env = os.environ.get(CACHE_ENV)
+    return Path(env) if env else Path.cwd() / DEFAULT_CACHE_DIR
+
+
+def teach_scenario(scenario: Scenario) -> Scenario:
+    """The scenario the teach pass runs: same world, route and sensors, clear weather."""
+    return scenario.model_copy(update={"weather": WeatherConfig()})
+
+
+def cached_teach_dir(scenario: Scenario, cache_dir: str | Path | None = None) -> Path:
+    """Where the teach record of ``scenario`` lives (may not exist yet)."""
+    return cache_root(cache_dir) / f"teach-{scenario.teach_hash()}"
+
+
+def load_or_teach(
+    scenario: Scenario,
+    *,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
+    teach_fn: Callable[..., TeachRecord] | None = None,
+) -> tuple[TeachRecord, bool]:
+    """Return the teach record of ``scenario`` and whether it came from the cache.
+
+    Args:
+        scenario: the scenario (its ``teach_hash()`` is the key).
+        cache_dir: cache folder (default: see :func:`cache_root`).
+        progress: show the teach progress bar when teaching.
+        teach_fn: ``teach_fn(scenario, progress=...) -> TeachRecord`` (default
+            :func:`sim.teach.drive.run_teach`).
+    """
+    from sim.teach.record import TeachRecord
+
+    final = cached_teach_dir(scenario, cache_dir)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    record = _try_load(final, TeachRecord)
+    if record is not None:
+        return record, True
+    lock_path = final.parent / f"{final.name}.lock"
+    with open(lock_path, "a+") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        record = _try_load(final, TeachRecord)  # another process may have taught meanwhile
+        if record is not None:
+            return record, True
+        if teach_fn is None:
+            from sim.teach.drive import run_teach as teach_fn
+        record = teach_fn(teach_scenario(scenario), progress=progress)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", dir=final.parent))
+        try:
+            record.save(tmp)
+            if final.exists():  # a stale, unreadable record
+                shutil.rmtree(final, ignore_errors=True)
+            os.replace(tmp, final)
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+    return record, False
+
+
+def _try_load(path: Path, cls: type) -> TeachRecord | None:
+    if not path.is_dir():
+        return None
+    try:
+        return cls.load(path)
+    except Exception:  # noqa: BLE001 - any unreadable record is re-taught
+        return None

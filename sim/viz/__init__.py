@@ -1,0 +1,1 @@
+"""Figures and pictures of runs; never imported by algorithm modules."""

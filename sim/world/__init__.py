@@ -1,0 +1,1 @@
+"""The simulated world: scenario -> MJCF, the vehicle, kinematic pedestrians, physics stepping."""
