@@ -9,7 +9,14 @@ from lasersam.change import LaserSAM, mask_iou
 from lasersam.config import LaserSAMConfig
 from lasersam.crop import crop_to_path, project_onto_polyline
 from lasersam.detection import ChangeInstance, Detection
-from lasersam.metrics import MetricsAccumulator, corridor_mask, pointwise_metrics
+from lasersam.metrics import (
+    Corridor,
+    MetricsAccumulator,
+    confusion,
+    corridor_mask,
+    pointwise_metrics,
+    scores,
+)
 from lasersam.segmenters import SEGMENTERS, Segmenter, SegmenterUnavailable, make_segmenter
 from lasersam.types import (
     LaserSAMError,
@@ -38,7 +45,10 @@ __all__ = [
     "T_cam_vehicle",
     "VirtualView",
     "check_pose",
+    "Corridor",
+    "confusion",
     "corridor_mask",
+    "scores",
     "crop_to_path",
     "invert_pose",
     "make_pose",

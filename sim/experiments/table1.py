@@ -290,15 +290,6 @@ class MethodTally:
 
 
 # --------------------------------------------------------------------------- one scenario
-def _repeat_scenario(scenario: Scenario) -> Scenario:
-    """The scenario of the repeat world: the repeat's own lighting if it sets one."""
-    tod = scenario.repeat.time_of_day
-    if tod is None or tod == scenario.world.time_of_day:
-        return scenario
-    world = scenario.world.model_copy(update={"time_of_day": tod})
-    return scenario.model_copy(update={"world": world})
-
-
 class ScenarioEvaluator:
     """The repeat world of one scenario, its LiDAR and one detector per method.
 
@@ -332,7 +323,7 @@ class ScenarioEvaluator:
         self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
         self.clutter_filter = clutter_filter
         self.horizon_m = float(scenario.planner.window_m)
-        self.world = build_world(_repeat_scenario(scenario), "repeat")
+        self.world = build_world(scenario, "repeat")  # the LiDAR applies repeat.time_of_day
         self.model, self.data = self.world.model, self.world.data
         jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, C.VEHICLE_JOINT)
         self._qpos = int(self.model.jnt_qposadr[jid])

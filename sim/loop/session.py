@@ -257,14 +257,6 @@ class RepeatSession:
         self.plan: Any = None
 
     # ----------------------------------------------------------------- setup
-    def _repeat_scenario(self) -> Scenario:
-        sc = self.scenario
-        tod = sc.repeat.time_of_day
-        if tod is not None and tod != sc.world.time_of_day:
-            world = sc.world.model_copy(update={"time_of_day": tod})
-            sc = sc.model_copy(update={"world": world})
-        return sc
-
     def reset(self) -> StepInfo:
         """Build the repeat world, put the vehicle at the route start, clear memory and plan."""
         from planner.factory import make_obstacle_memory, make_planner, make_tracker
@@ -272,7 +264,7 @@ class RepeatSession:
         from sim.world.build import build_world
         from sim.world.physics import Simulation
 
-        sc = self._repeat_scenario()
+        sc = self.scenario  # the LiDAR applies the repeat's lighting (repeat.time_of_day)
         ss = np.random.SeedSequence(self.seed)
         rng_lidar, rng_odo, rng_loc, rng_plan = (np.random.default_rng(s) for s in ss.spawn(4))
         self.world = build_world(sc, "repeat")

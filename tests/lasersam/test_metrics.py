@@ -1,7 +1,14 @@
 import numpy as np
 import pytest
 
-from lasersam import MetricsAccumulator, corridor_mask, crop_to_path, pointwise_metrics
+from lasersam import (
+    Corridor,
+    MetricsAccumulator,
+    corridor_mask,
+    crop_to_path,
+    pointwise_metrics,
+    scores,
+)
 
 
 def test_pointwise_hand_computed():
@@ -15,10 +22,17 @@ def test_pointwise_hand_computed():
     assert m["recall"] == pytest.approx(2 / 3)
 
 
-def test_nothing_to_find_nothing_found_is_perfect():
+def test_nothing_to_find_nothing_found_is_undefined():
     z = np.zeros(5, bool)
-    assert pointwise_metrics(z, z)["iou"] == 1.0
-    assert pointwise_metrics(np.ones(5, bool), z)["iou"] == 0.0
+    m = pointwise_metrics(z, z)
+    assert (m["iou"], m["precision"], m["recall"]) == (None, None, None)
+    m = pointwise_metrics(np.ones(5, bool), z)
+    assert (m["iou"], m["precision"], m["recall"]) == (0.0, 0.0, None)
+
+
+def test_scores_hand_computed():
+    assert scores(3, 1, 2) == {"iou": 0.5, "precision": 0.75, "recall": 0.6}
+    assert scores(0, 0, 4) == {"iou": 0.0, "precision": None, "recall": 0.0}
 
 
 def test_length_mismatch_is_an_error():
@@ -47,6 +61,19 @@ def test_corridor_and_horizon():
     ])
     m = corridor_mask(pts, path, half_width_m=2.0, horizon_m=15.0, robot_xy=[2.0, 0.5])
     assert m.tolist() == [True, False, True, False, False]
+    c = Corridor(path, half_width_m=2.0, horizon_m=15.0)
+    assert c.mask(pts, robot_s=2.0).tolist() == m.tolist()
+    assert c.robot_s(np.array([2.0, 0.5])) == pytest.approx(2.0)
+
+
+def test_corridor_ignores_the_other_pass_of_a_route():
+    # an out-and-back route 1 m apart: a point near the return leg, behind the horizon there
+    path = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 1.0], [0.0, 1.0]])
+    c = Corridor(path, half_width_m=2.0, horizon_m=5.0)
+    pts = np.array([[3.0, 0.5], [12.0, 0.5]])
+    # robot at s = 1: (3, 0.5) is 2 m ahead; (12, 0.5) is 11 m ahead on the first leg and
+    # near s = 29 on the return leg: outside the horizon either way
+    assert c.mask(pts, robot_s=1.0).tolist() == [True, False]
 
 
 def test_crop_lateral_vertical_ahead():
