@@ -2,8 +2,16 @@
 
 One pydantic model per section (world, route, vehicle, lidar, teach, changes, perception,
 localization, planner, repeat, criteria) under a root :class:`Scenario`. Every model forbids
-unknown fields, so a typo is an error that names the field, not a silently ignored setting.
+unknown fields and uses strict types (``true`` is not a number, ``"3"`` is not a number), so a
+typo is an error that names the field, not a silently ignored setting. Every size and count has
+a physical bound, stated in the field's description (``lasersam check --explain`` prints them).
 Units: metres, seconds, radians unless a field name says ``_deg``.
+
+Loading (:func:`load_scenario`) runs in three stages, each reporting one :class:`ScenarioError`
+that names the field as written in TOML (``changes[2].waypoints[1]``) and a plain reason:
+reading (size, encoding, BOM, TOML syntax), field validation (types and bounds, per section;
+messages from :mod:`sim.config_errors`), and whole-scenario checks (memory budgets and semantic
+checks such as "a building on the route", in :mod:`sim.config_checks`).
 """
 
 from __future__ import annotations
@@ -14,11 +22,20 @@ import math
 import re
 import sys
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PlainValidator,
+    Strict,
+    ValidationError,
+    model_validator,
+)
 
-from lasersam.config import LaserSAMConfig
+from lasersam.config import CameraConfig, GeometricConfig, LaserSAMConfig
 from planner.config import PlannerConfig
 
 if sys.version_info >= (3, 11):
@@ -26,68 +43,123 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-Vec2 = tuple[float, float]
-PositiveFloat = Annotated[float, Field(gt=0, allow_inf_nan=False)]
-NonNegFloat = Annotated[float, Field(ge=0, allow_inf_nan=False)]
-FiniteFloat = Annotated[float, Field(allow_inf_nan=False)]
-
-
-class Section(BaseModel):
-    """Base of every section: unknown fields and NaN/inf are errors."""
-
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=False)
+#: Scenario files larger than this are refused before parsing [bytes].
+MAX_FILE_BYTES = 1 << 20
+#: Every world coordinate lies within +-this [m] (the world extent is at most 2 km).
+COORD_MAX_M = 10_000.0
+#: A safe run-folder name: the run writes to ``runs/<name>/``.
+NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 
 
 class ScenarioError(ValueError):
     """A scenario file is unreadable or invalid. ``str()`` is one line: file, field, reason."""
 
     def __init__(self, path: str | Path, field: str, reason: str) -> None:
+        reason = " ".join(str(reason).split())  # one line, whatever the source
         self.path, self.field, self.reason = str(path), field, reason
         super().__init__(f"{self.path}: {field}: {reason}" if field else f"{self.path}: {reason}")
+
+
+class FieldProblem(ValueError):
+    """Raised by a validator to report ``reason`` for ``field``, a path relative to the model.
+
+    The loader appends ``field`` to the model's own location, so a check in
+    :class:`LidarConfig` raising ``FieldProblem("elevation_min_deg", ...)`` is reported as
+    ``lidar.elevation_min_deg: ...``.
+    """
+
+    def __init__(self, field: str, reason: str) -> None:
+        self.field, self.reason = field, reason
+        super().__init__(f"{field}: {reason}")
+
+
+def _ordered(v: tuple[float, float]) -> tuple[float, float]:
+    if v[0] > v[1]:
+        raise ValueError(f"expected [min, max] with min <= max, got {list(v)}")
+    return v
+
+
+def _num(lo: float | None = None, hi: float | None = None, *, gt: bool = False) -> Any:
+    """A strict finite float bounded by ``lo`` (exclusive if ``gt``) and ``hi`` (inclusive)."""
+    if gt:
+        return Annotated[float, Field(gt=lo, le=hi)]
+    return Annotated[float, Field(ge=lo, le=hi)]
+
+
+def _pair(lo: float, hi: float) -> Any:
+    """A ``[min, max]`` pair of floats in ``(lo, hi]`` with min <= max (a TOML list)."""
+    return Annotated[tuple[_num(lo, hi, gt=True), _num(lo, hi, gt=True)], Strict(False),
+                     AfterValidator(_ordered)]
+
+
+Coord = Annotated[float, Field(ge=-COORD_MAX_M, le=COORD_MAX_M)]
+Vec2 = Annotated[tuple[Coord, Coord], Strict(False)]
+YawDeg = Annotated[float, Field(ge=-360.0, le=360.0)]
+Scale = Annotated[float, Field(gt=0.0, le=10.0)]
+
+
+def _f(default: Any, description: str, **bounds: Any) -> Any:
+    return Field(default, description=description, **bounds)
+
+
+class Section(BaseModel):
+    """Base of every section: unknown fields, NaN/inf and loose types are errors."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
 
 
 # --------------------------------------------------------------------------- world
 class TerrainConfig(Section):
     """Ground surface: a plane, or a rolling heightfield sum-of-sines with a seeded phase."""
 
-    kind: Literal["flat", "rolling"] = "flat"
-    amplitude_m: NonNegFloat = 0.0
-    wavelength_m: PositiveFloat = 20.0
-    resolution_m: PositiveFloat = 0.5
+    kind: Literal["flat", "rolling"] = _f("flat", "plane, or a seeded rolling heightfield")
+    amplitude_m: _num(0, 20) = _f(0.0, "rolling: peak height |z| [m], 0-20")
+    wavelength_m: _num(1, 1000) = _f(20.0, "rolling: main wavelength [m], 1-1000")
+    resolution_m: _num(0.05, 10) = _f(0.5, "rolling: heightfield cell [m], 0.05-10; "
+                                           "cells within the heightfield budget")
 
 
 class ForestConfig(Section):
     """Procedural trees (trunk + crown) scattered by a seeded Poisson process."""
 
-    density_per_100m2: NonNegFloat = 0.0
-    keep_out_m: NonNegFloat = 3.5  # no trunk this close to the route centreline
-    trunk_radius_m: tuple[PositiveFloat, PositiveFloat] = (0.1, 0.3)
-    height_m: tuple[PositiveFloat, PositiveFloat] = (4.0, 12.0)
+    density_per_100m2: _num(0, 50) = _f(0.0, "trees per 100 m^2, 0-50; total scatter within "
+                                              "the scatter budget")
+    keep_out_m: _num(0, 100) = _f(3.5, "no trunk this close to the route centreline [m]")
+    trunk_radius_m: _pair(0, 2) = _f((0.1, 0.3), "[min, max] trunk radius [m], each in (0, 2]")
+    height_m: _pair(0, 60) = _f((4.0, 12.0), "[min, max] tree height [m], each in (0, 60]")
 
 
 class ScatterConfig(Section):
     """A count of procedurally placed objects of one kind (rocks, poles)."""
 
-    count: Annotated[int, Field(ge=0)] = 0
-    size_m: tuple[PositiveFloat, PositiveFloat] = (0.3, 1.0)
-    keep_out_m: NonNegFloat = 3.0
+    count: Annotated[int, Field(ge=0, le=5000)] = _f(0, "number of candidates, 0-5000")
+    size_m: _pair(0, 10) = _f((0.3, 1.0), "[min, max] radius [m], each in (0, 10]")
+    keep_out_m: _num(0, 100) = _f(3.0, "none this close to the route centreline [m]")
 
 
 class WallConfig(Section):
     """A straight wall segment from ``start`` to ``end`` (world xy)."""
 
-    start: Vec2
-    end: Vec2
-    height_m: PositiveFloat = 2.5
-    thickness_m: PositiveFloat = 0.3
+    start: Vec2 = Field(description="world xy [m]")
+    end: Vec2 = Field(description="world xy [m], not equal to start")
+    height_m: _num(0, 50, gt=True) = _f(2.5, "[m], (0, 50]")
+    thickness_m: _num(0, 10, gt=True) = _f(0.3, "[m], (0, 10]")
+
+    @model_validator(mode="after")
+    def _length(self) -> WallConfig:
+        if math.dist(self.start, self.end) < 1e-6:
+            raise FieldProblem("end", "a wall's start and end coincide")
+        return self
 
 
 class BuildingConfig(Section):
     """A box building: centre (world xy), size (x, y, z), yaw."""
 
-    center: Vec2
-    size_m: tuple[PositiveFloat, PositiveFloat, PositiveFloat]
-    yaw_deg: FiniteFloat = 0.0
+    center: Vec2 = Field(description="world xy [m], inside the world")
+    size_m: Annotated[tuple[_num(0, 2000, gt=True), _num(0, 2000, gt=True),
+                            _num(0, 200, gt=True)], Strict(False)] = Field(
+        description="(x, y, z) size [m]: x, y in (0, 2000], z in (0, 200]")
+    yaw_deg: YawDeg = _f(0.0, "[deg], -360-360")
 
 
 ObjectType = Literal["cone", "mannequin", "sign", "box", "pole", "rock", "tree", "barrel"]
@@ -96,11 +168,11 @@ ObjectType = Literal["cone", "mannequin", "sign", "box", "pole", "rock", "tree",
 class PlacedObject(Section):
     """An explicit object. Place it by world ``position`` or by ``along`` = (s, q) on the route."""
 
-    type: ObjectType
-    position: Vec2 | None = None
-    along: Vec2 | None = None  # (arc length s [m], lateral offset q [m], left positive)
-    yaw_deg: FiniteFloat = 0.0
-    scale: PositiveFloat = 1.0
+    type: ObjectType = Field(description="object kind")
+    position: Vec2 | None = _f(None, "world xy [m] (or give along)")
+    along: Vec2 | None = _f(None, "(arc length s [m], lateral offset q [m], left positive)")
+    yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
+    scale: Scale = _f(1.0, "size factor, (0, 10]")
 
     @model_validator(mode="after")
     def _one_placement(self) -> PlacedObject:
@@ -112,110 +184,123 @@ class PlacedObject(Section):
 class WorldConfig(Section):
     """The unchanged (teach) world."""
 
-    extent_m: tuple[PositiveFloat, PositiveFloat] = (100.0, 100.0)  # x, y size, centred on 0
-    time_of_day: Literal["day", "night"] = "day"
+    extent_m: Annotated[tuple[_num(5, 2000), _num(5, 2000)], Strict(False)] = _f(
+        (100.0, 100.0), "x, y size [m], centred on 0, each 5-2000")
+    time_of_day: Literal["day", "night"] = _f("day", "lighting of the teach (and repeat)")
     terrain: TerrainConfig = TerrainConfig()
     forest: ForestConfig = ForestConfig()
     rocks: ScatterConfig = ScatterConfig()
     poles: ScatterConfig = ScatterConfig(size_m=(0.1, 0.15))
-    walls: list[WallConfig] = []
-    buildings: list[BuildingConfig] = []
-    objects: list[PlacedObject] = []
+    walls: list[WallConfig] = _f([], "at most 1000", max_length=1000)
+    buildings: list[BuildingConfig] = _f([], "at most 1000; never on the route", max_length=1000)
+    objects: list[PlacedObject] = _f([], "at most 2000; never on the route", max_length=2000)
 
 
 class WeatherConfig(Section):
     """Precipitation clutter in the repeat: spurious near-range returns."""
 
-    kind: Literal["clear", "snow", "rain"] = "clear"
-    returns_per_scan: Annotated[int, Field(ge=0)] = 0
-    max_range_m: PositiveFloat = 6.0
+    kind: Literal["clear", "snow", "rain"] = _f("clear", "precipitation")
+    returns_per_scan: Annotated[int, Field(ge=0, le=100_000)] = _f(0, "clutter points, 0-100000")
+    max_range_m: _num(0, 50, gt=True) = _f(6.0, "clutter range [m], (0, 50]")
 
 
 # --------------------------------------------------------------------------- route
 class RouteConfig(Section):
     """Taught route: waypoints in world xy, smoothed and resampled at ``spacing_m``."""
 
-    waypoints: list[Vec2]
-    spacing_m: PositiveFloat = 0.25
-    smoothing_radius_m: NonNegFloat = 3.0  # corner rounding radius
+    waypoints: list[Vec2] = Field(min_length=2, max_length=1000,
+                                  description="2-1000 world xy [m], inside the world")
+    spacing_m: _num(0.05, 5) = _f(0.25, "resampling step [m], 0.05-5; samples within the "
+                                         "route budget")
+    smoothing_radius_m: _num(0, 100) = _f(3.0, "corner rounding radius [m], 0-100")
 
-    @field_validator("waypoints")
-    @classmethod
-    def _at_least_two(cls, v: list[Vec2]) -> list[Vec2]:
-        if len(v) < 2:
-            raise ValueError(f"a route needs at least 2 waypoints, got {len(v)}")
-        for a, b in zip(v[:-1], v[1:], strict=True):
+    @model_validator(mode="after")
+    def _distinct(self) -> RouteConfig:
+        for i, (a, b) in enumerate(zip(self.waypoints[:-1], self.waypoints[1:], strict=True)):
             if math.dist(a, b) < 1e-6:
-                raise ValueError(f"repeated consecutive waypoint {list(a)}")
-        return v
+                raise FieldProblem(f"waypoints[{i + 1}]", f"repeats the waypoint before it "
+                                                          f"{list(a)}")
+        return self
 
 
 # --------------------------------------------------------------------------- vehicle
 class VehicleConfig(Section):
-    """Warthog-like skid-steer vehicle."""
+    """Warthog-like skid-steer vehicle. The wheels (0.28 m wide) sit at +-track/2."""
 
-    length_m: PositiveFloat = 1.52
-    width_m: PositiveFloat = 1.38
-    height_m: PositiveFloat = 0.83
-    mass_kg: PositiveFloat = 280.0
-    wheel_radius_m: PositiveFloat = 0.3
-    track_width_m: PositiveFloat = 1.1
-    wheelbase_m: PositiveFloat = 1.0
-    wheel_torque_limit_nm: PositiveFloat = 120.0
-    lidar_mount_z_m: PositiveFloat = 0.843
-    struts: bool = True  # LiDAR mast struts that block part of the view, as on the robot
+    length_m: _num(0.3, 10) = _f(1.52, "[m], 0.3-10")
+    width_m: _num(0.4, 10) = _f(1.38, "[m], 0.4-10; at least track_width_m + 0.28 m wheel")
+    height_m: _num(0.5, 5) = _f(0.83, "[m], 0.5-5 (the chassis starts 0.25 m above ground)")
+    mass_kg: _num(50, 20_000) = _f(280.0, "[kg], 50-20000 (the four wheels weigh 40 kg)")
+    wheel_radius_m: _num(0.05, 2) = _f(0.3, "[m], 0.05-2")
+    track_width_m: _num(0.35, 10) = _f(1.1, "wheel centre to centre [m], 0.35-10")
+    wheelbase_m: _num(0.1, 10) = _f(1.0, "[m], 0.1-10; at least 2 wheel radii")
+    wheel_torque_limit_nm: _num(0, 10_000, gt=True) = _f(120.0, "[N m], (0, 10000]")
+    lidar_mount_z_m: _num(0, 10, gt=True) = _f(0.843, "[m], (0, 10]; above the chassis top")
+    struts: bool = _f(True, "LiDAR mast struts that block part of the view, as on the robot")
 
 
 # --------------------------------------------------------------------------- lidar
 class LidarConfig(Section):
     """OS1-128-like spinning LiDAR. Elevations are spread uniformly between min and max."""
 
-    beams: Annotated[int, Field(ge=1, le=512)] = 128
-    columns: Annotated[int, Field(ge=8, le=4096)] = 1024
-    rate_hz: PositiveFloat = 10.0
-    elevation_min_deg: FiniteFloat = -22.5
-    elevation_max_deg: FiniteFloat = 22.5
-    min_range_m: NonNegFloat = 0.8
-    max_range_m: PositiveFloat = 120.0
-    range_noise_std_m: NonNegFloat = 0.02
-    dropout_intensity: NonNegFloat = 2.0  # returns weaker than this drop out (probabilistically)
-    intensity_scale: PositiveFloat = 1000.0
-    intensity_max: PositiveFloat = 4095.0
-    backend: Literal["embree", "mujoco"] = "embree"
+    beams: Annotated[int, Field(ge=1, le=512)] = _f(128, "rows, 1-512")
+    columns: Annotated[int, Field(ge=8, le=4096)] = _f(1024, "columns per turn, 8-4096; "
+                                                             "beams x columns within budget")
+    rate_hz: _num(0, 50, gt=True) = _f(10.0, "scan rate [Hz], (0, 50]")
+    elevation_min_deg: _num(-90, 90) = _f(-22.5, "[deg], -90-90, below elevation_max_deg")
+    elevation_max_deg: _num(-90, 90) = _f(22.5, "[deg], -90-90")
+    min_range_m: _num(0, 10) = _f(0.8, "[m], 0-10, below max_range_m")
+    max_range_m: _num(0, 1000, gt=True) = _f(120.0, "[m], (0, 1000]")
+    range_noise_std_m: _num(0, 1) = _f(0.02, "[m], 0-1")
+    dropout_intensity: _num(0, 1e6) = _f(2.0, "returns weaker than this drop out "
+                                               "(probabilistically)")
+    intensity_scale: _num(0, 1e6, gt=True) = _f(1000.0, "reflectivity to intensity factor")
+    intensity_max: _num(0, 1e6, gt=True) = _f(4095.0, "intensity saturation")
+    backend: Literal["embree", "mujoco"] = _f("embree", "ray engine")
 
     @model_validator(mode="after")
     def _fov(self) -> LidarConfig:
         if not self.elevation_min_deg < self.elevation_max_deg:
-            raise ValueError("elevation_min_deg must be below elevation_max_deg")
+            raise FieldProblem("elevation_min_deg", "must be below elevation_max_deg")
         if self.min_range_m >= self.max_range_m:
-            raise ValueError("min_range_m must be below max_range_m")
+            raise FieldProblem("min_range_m", "must be below max_range_m")
         return self
 
 
 # --------------------------------------------------------------------------- changes
 ChangeType = Literal["cone", "mannequin", "sign", "pedestrian", "box", "barrel"]
+WALK_FIELDS = ("waypoints", "speed_mps", "start_time_s", "loop")
 
 
 class ChangeConfig(Section):
     """An object present only in the repeat. Pedestrians walk ``waypoints`` at ``speed_mps``."""
 
-    type: ChangeType
-    position: Vec2 | None = None
-    along: Vec2 | None = None  # (s, q) on the route
-    yaw_deg: FiniteFloat = 0.0
-    scale: PositiveFloat = 1.0
-    jitter_m: NonNegFloat = 0.0  # gym resets randomise the placement within this radius
-    waypoints: list[Vec2] = []  # pedestrians: relative to the start position
-    speed_mps: NonNegFloat = 1.2
-    start_time_s: NonNegFloat = 0.0
-    loop: Literal["stop", "pingpong", "loop"] = "stop"
+    type: ChangeType = Field(description="object kind")
+    position: Vec2 | None = _f(None, "world xy [m] (or give along)")
+    along: Vec2 | None = _f(None, "(s, q) on the route [m]")
+    yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
+    scale: Scale = _f(1.0, "size factor, (0, 10]")
+    jitter_m: _num(0, 10) = _f(0.0, "gym resets randomise the placement within this [m], 0-10")
+    waypoints: list[Vec2] = _f([], "pedestrians only: 1-1000 xy offsets from the start [m]; "
+                                   "the walk stays inside the world", max_length=1000)
+    speed_mps: _num(0, 10) = _f(1.2, "pedestrians only: walking speed [m/s], (0, 10]")
+    start_time_s: _num(0, 36_000) = _f(0.0, "pedestrians only: start of the walk [s]")
+    loop: Literal["stop", "pingpong", "loop"] = _f("stop", "pedestrians only: at the end")
 
     @model_validator(mode="after")
     def _placement(self) -> ChangeConfig:
         if (self.position is None) == (self.along is None):
             raise ValueError("give exactly one of 'position' or 'along'")
-        if self.type == "pedestrian" and not self.waypoints:
-            raise ValueError("a pedestrian needs 'waypoints' to walk")
+        if self.type != "pedestrian":
+            for name in WALK_FIELDS:
+                if name in self.model_fields_set:
+                    raise FieldProblem(name, f"only a pedestrian walks; a {self.type} would "
+                                             f"ignore it (remove it or use type = "
+                                             f"\"pedestrian\")")
+        elif not self.waypoints:
+            raise FieldProblem("waypoints", "a pedestrian needs 'waypoints' to walk")
+        elif self.speed_mps <= 0:
+            raise FieldProblem("speed_mps", "a pedestrian needs a speed > 0")
         return self
 
 
@@ -223,89 +308,184 @@ class ChangeConfig(Section):
 class TeachConfig(Section):
     """Teach pass: keyframe spacing and submap construction (VT&R style)."""
 
-    keyframe_spacing_m: PositiveFloat = 1.0
-    submap_neighbours: Annotated[int, Field(ge=0)] = 3  # scans on each side merged per vertex
-    submap_voxel_m: PositiveFloat = 0.1
-    speed_mps: PositiveFloat = 1.0
-    timeout_s: PositiveFloat = 600.0
+    keyframe_spacing_m: _num(0.1, 100) = _f(1.0, "[m], 0.1-100; keyframes within budget")
+    submap_neighbours: Annotated[int, Field(ge=0, le=50)] = _f(3, "scans on each side merged "
+                                                                  "per vertex, 0-50")
+    submap_voxel_m: _num(0.01, 5) = _f(0.1, "[m], 0.01-5")
+    speed_mps: _num(0, 10, gt=True) = _f(1.0, "[m/s], (0, 10]")
+    timeout_s: _num(0, 36_000, gt=True) = _f(600.0, "[s], (0, 36000]")
 
 
 class LocalizationConfig(Section):
     """Repeat localization: ICP against the nearest teach submap, or ground truth (+ noise)."""
 
-    mode: Literal["icp", "truth", "truth_noisy"] = "icp"
-    noise_xy_m: NonNegFloat = 0.0
-    noise_yaw_deg: NonNegFloat = 0.0
-    voxel_m: PositiveFloat = 0.3
-    max_correspondence_m: PositiveFloat = 1.0
+    mode: Literal["icp", "truth", "truth_noisy"] = _f("icp", "pose source")
+    noise_xy_m: _num(0, 5) = _f(0.0, "truth_noisy: position noise std [m], 0-5")
+    noise_yaw_deg: _num(0, 180) = _f(0.0, "truth_noisy: yaw noise std [deg], 0-180")
+    voxel_m: _num(0.01, 5) = _f(0.3, "ICP voxel [m], 0.01-5")
+    max_correspondence_m: _num(0, 50, gt=True) = _f(1.0, "ICP [m], (0, 50]")
+
+
+def _latency(v: object) -> float | str:
+    if v == "measured" and isinstance(v, str):
+        return v
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) \
+            and 0 <= v <= 10:
+        return float(v)
+    raise ValueError(f'must be a number >= 0 (at most 10 s) or "measured", got {show_value(v)}')
+
+
+def _avoided(v: object) -> int | str:
+    if v == "all" and isinstance(v, str):
+        return v
+    if isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 10_000:
+        return v
+    raise ValueError(f'must be a whole number >= 0 or "all", got {show_value(v)}')
 
 
 class RepeatConfig(Section):
     """Repeat pass: speeds, timeouts, rates (simulated time)."""
 
-    timeout_s: PositiveFloat = 300.0
-    physics_hz: PositiveFloat = 500.0
-    perception_hz: PositiveFloat = 5.0
-    planner_hz: PositiveFloat = 4.0
-    tracker_hz: PositiveFloat = 20.0
-    perception_latency_s: float | Literal["measured"] = 0.0
-    goal_tolerance_m: PositiveFloat = 1.0
-    # Repeat-only lighting (None: as world.time_of_day); the teach keeps world.time_of_day.
-    time_of_day: Literal["day", "night"] | None = None
+    timeout_s: _num(0, 36_000, gt=True) = _f(300.0, "[s], (0, 36000]")
+    physics_hz: _num(50, 5000) = _f(500.0, "[Hz], 50-5000")
+    perception_hz: _num(0, 50, gt=True) = _f(5.0, "[Hz], (0, 50]")
+    planner_hz: _num(0, 50, gt=True) = _f(4.0, "[Hz], (0, 50]")
+    tracker_hz: _num(0, 200, gt=True) = _f(20.0, "[Hz], (0, 200]")
+    perception_latency_s: Annotated[float | Literal["measured"], PlainValidator(_latency)] = _f(
+        0.0, 'a fixed latency [s], 0-10, or "measured" (detector wall time)')
+    goal_tolerance_m: _num(0, 50, gt=True) = _f(1.0, "[m], (0, 50]")
+    time_of_day: Literal["day", "night"] | None = _f(
+        None, "repeat-only lighting (unset: as world.time_of_day)")
+
+
+EndReason = Literal["goal", "collision", "timeout", "left_corridor", "blocked"]
+#: The end reasons a criterion may require (``interrupted`` and ``non_finite`` never pass).
+END_REASONS: tuple[str, ...] = get_args(EndReason)
 
 
 class CriteriaConfig(Section):
     """What this scenario must show to pass its regression test."""
 
-    success: bool = True  # goal reached with zero collisions
-    reached_goal: bool | None = None  # None: follows `success`
-    max_collisions: Annotated[int, Field(ge=0)] = 0
-    min_changes_avoided: Annotated[int, Field(ge=0)] | Literal["all"] = "all"
-    min_perception_iou: Annotated[float, Field(ge=0, le=1)] = 0.0
-    min_perception_recall: Annotated[float, Field(ge=0, le=1)] = 0.0
-    max_false_evasions: Annotated[int, Field(ge=0)] = 1000
-    max_lateral_deviation_m: PositiveFloat = 1000.0
-    min_stops: Annotated[int, Field(ge=0)] = 0
-    end_reason: str | None = None
+    success: bool = _f(True, "goal reached with zero collisions")
+    reached_goal: bool | None = _f(None, "unset: follows success")
+    max_collisions: Annotated[int, Field(ge=0, le=10_000)] = _f(0, "0-10000")
+    min_changes_avoided: Annotated[int | Literal["all"], PlainValidator(_avoided)] = _f(
+        "all", 'a count, at most the number of changes, or "all"')
+    min_perception_iou: _num(0, 1) = _f(0.0, "0-1")
+    min_perception_recall: _num(0, 1) = _f(0.0, "0-1")
+    max_false_evasions: Annotated[int, Field(ge=0, le=10_000)] = _f(1000, "0-10000")
+    max_lateral_deviation_m: _num(0, 1000, gt=True) = _f(1000.0, "[m], (0, 1000]")
+    min_stops: Annotated[int, Field(ge=0, le=10_000)] = _f(0, "0-10000")
+    end_reason: EndReason | None = _f(None, "required end reason (unset: any)")
+
+
+# --------------------------------------------------------------------------- perception, planner
+# Owned by lasersam/ and planner/; the scenario file reads them strictly and with bounds.
+class CameraSection(CameraConfig):
+    """Virtual pinhole camera: image size [px] and fields of view [deg]."""
+
+    model_config = ConfigDict(strict=True)
+    width: Annotated[int, Field(ge=8, le=4096)] = _f(256, "[px], 8-4096; pixels within budget")
+    height: Annotated[int, Field(ge=8, le=4096)] = _f(128, "[px], 8-4096")
+
+
+class GeometricSection(GeometricConfig):
+    """Thresholds of the ``geometric`` segmenter."""
+
+    model_config = ConfigDict(strict=True)
+
+
+def _inherit(model: type[BaseModel], name: str, description: str, **bounds: Any) -> Any:
+    """The field's default from the owning model, with scenario-file bounds."""
+    return Field(model.model_fields[name].default, description=description, **bounds)
+
+
+class PerceptionSection(LaserSAMConfig):
+    """Change detection (:class:`lasersam.config.LaserSAMConfig`), read strictly."""
+
+    model_config = ConfigDict(strict=True)
+    camera: CameraSection = CameraSection()
+    geometric: GeometricSection = GeometricSection()
+    prompt_window_px: int = _inherit(LaserSAMConfig, "prompt_window_px", "[px], 1-255",
+                                     ge=1, le=255)
+    min_cluster_points: int = _inherit(LaserSAMConfig, "min_cluster_points", "1-100000",
+                                       ge=1, le=100_000)
+    cluster_radius_m: float = _inherit(LaserSAMConfig, "cluster_radius_m", "[m], 0.02-10",
+                                       ge=0.02, le=10)
+    diff_threshold_m: float = _inherit(LaserSAMConfig, "diff_threshold_m", "[m], (0, 10]",
+                                       gt=0, le=10)
+    max_diff_depth_m: float = _inherit(LaserSAMConfig, "max_diff_depth_m", "[m], (0, 1000]",
+                                       gt=0, le=1000)
+
+
+class PlannerSection(PlannerConfig):
+    """Planner and tracker (:class:`planner.config.PlannerConfig`), read strictly."""
+
+    model_config = ConfigDict(strict=True)
+    q_max_m: float = _inherit(PlannerConfig, "q_max_m", "corridor half-width [m], (0, 20]",
+                              gt=0, le=20)
+    window_m: float = _inherit(PlannerConfig, "window_m", "[m], (0, 100]", gt=0, le=100)
+    grid_resolution_m: float = _inherit(PlannerConfig, "grid_resolution_m", "[m], 0.02-0.5",
+                                        ge=0.02, le=0.5)
+    footprint_length_m: float = _inherit(PlannerConfig, "footprint_length_m",
+                                         "[m], (0, 20], at least vehicle.length_m", gt=0, le=20)
+    footprint_width_m: float = _inherit(PlannerConfig, "footprint_width_m",
+                                        "[m], (0, 20], at least vehicle.width_m", gt=0, le=20)
+    seed: int = _inherit(PlannerConfig, "seed", "OMPL seed, 0-4294967295", ge=0, le=2**32 - 1)
+    refine_iterations: int = _inherit(PlannerConfig, "refine_iterations", "0-100000",
+                                      ge=0, le=100_000)
+    samples_per_batch: int = _inherit(PlannerConfig, "samples_per_batch", "1-100000",
+                                      ge=1, le=100_000)
+    max_iterations: int = _inherit(PlannerConfig, "max_iterations", "1-1000000",
+                                   ge=1, le=1_000_000)
+    time_budget_ms: float = _inherit(PlannerConfig, "time_budget_ms", "[ms], (0, 60000]",
+                                     gt=0, le=60_000)
+    memory_frames: int = _inherit(PlannerConfig, "memory_frames", "1-100", ge=1, le=100)
+    min_support: int = _inherit(PlannerConfig, "min_support", "0-100000", ge=0, le=100_000)
+    target_speed_mps: float = _inherit(PlannerConfig, "target_speed_mps",
+                                       "[m/s], (0, 10], at most max_speed_mps", gt=0, le=10)
+    max_speed_mps: float = _inherit(PlannerConfig, "max_speed_mps", "[m/s], (0, 10]",
+                                    gt=0, le=10)
+    max_omega_radps: float = _inherit(PlannerConfig, "max_omega_radps", "[rad/s], (0, 10]",
+                                      gt=0, le=10)
+    max_accel_mps2: float = _inherit(PlannerConfig, "max_accel_mps2", "[m/s^2], (0, 20]",
+                                     gt=0, le=20)
+
+    @model_validator(mode="after")
+    def _speeds(self) -> PlannerSection:
+        if self.target_speed_mps > self.max_speed_mps:
+            raise FieldProblem("target_speed_mps", f"{self.target_speed_mps} m/s is above "
+                                                   f"max_speed_mps {self.max_speed_mps} m/s")
+        return self
+
+
+# --------------------------------------------------------------------------- root
+def _safe_name(v: str) -> str:
+    if not NAME_PATTERN.match(v) or ".." in v:
+        raise ValueError(f"must be a safe folder name: 1-64 letters, digits, '.', '_' or '-', "
+                         f"starting with a letter or digit, no '..' (got {show_value(v)})")
+    return v
 
 
 class Scenario(Section):
     """Root of a scenario file."""
 
-    name: str
-    description: str = ""
-    seed: Annotated[int, Field(ge=0)] = 0
+    name: Annotated[str, AfterValidator(_safe_name)] = Field(
+        description="run folder name: 1-64 of A-Z a-z 0-9 . _ - (first not . _ -), no '..'")
+    description: str = _f("", "free text, at most 2000 characters", max_length=2000)
+    seed: Annotated[int, Field(ge=0, le=2**32 - 1)] = _f(0, "0-4294967295")
     world: WorldConfig = WorldConfig()
     weather: WeatherConfig = WeatherConfig()
     route: RouteConfig
     vehicle: VehicleConfig = VehicleConfig()
     lidar: LidarConfig = LidarConfig()
     teach: TeachConfig = TeachConfig()
-    changes: list[ChangeConfig] = []
-    perception: LaserSAMConfig = LaserSAMConfig()
+    changes: list[ChangeConfig] = _f([], "at most 500", max_length=500)
+    perception: PerceptionSection = PerceptionSection()
     localization: LocalizationConfig = LocalizationConfig()
-    planner: PlannerConfig = PlannerConfig()
+    planner: PlannerSection = PlannerSection()
     repeat: RepeatConfig = RepeatConfig()
     criteria: CriteriaConfig = CriteriaConfig()
-
-    @model_validator(mode="after")
-    def _inside_world(self) -> Scenario:
-        # Messages start with "<field>: " so that parse_scenario reports the field by name.
-        hx, hy = self.world.extent_m[0] / 2, self.world.extent_m[1] / 2
-        for i, (x, y) in enumerate(self.route.waypoints):
-            if abs(x) > hx or abs(y) > hy:
-                raise ValueError(f"route.waypoints[{i}]: {[x, y]} is outside the world extent")
-        wp = self.route.waypoints
-        polyline_m = sum(math.dist(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True))
-        placed = [(f"changes[{i}]", c) for i, c in enumerate(self.changes)]
-        placed += [(f"world.objects[{i}]", o) for i, o in enumerate(self.world.objects)]
-        for where, c in placed:
-            if c.position is not None and (abs(c.position[0]) > hx or abs(c.position[1]) > hy):
-                raise ValueError(f"{where}.position: {list(c.position)} is outside the world")
-            if c.along is not None and not 0.0 <= c.along[0] <= polyline_m:
-                raise ValueError(f"{where}.along: s = {c.along[0]} m is outside the route "
-                                 f"[0, {polyline_m:.1f}] m")
-        return self
 
     def teach_hash(self) -> str:
         """Hash of everything the teach pass depends on (cache key)."""
@@ -314,37 +494,86 @@ class Scenario(Section):
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def _format_loc(loc: tuple[int | str, ...]) -> str:
-    out = ""
-    for part in loc:
-        out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
-    return out
+# --------------------------------------------------------------------------- loading
+def show_value(v: object, limit: int = 40) -> str:
+    """A value as TOML would spell it, shortened to ``limit`` characters (for messages)."""
+    if isinstance(v, bool):
+        s = "true" if v else "false"
+    elif isinstance(v, str):
+        s = json.dumps(v, ensure_ascii=True)
+    elif isinstance(v, int) and abs(v) >= 10**15:
+        s = f"{float(v):.3g}" if abs(v) < 10**308 else f"an integer of {len(str(abs(v)))} digits"
+    elif isinstance(v, dict):
+        s = "a table"
+    elif isinstance(v, (list, tuple)):
+        s = "[" + ", ".join(show_value(x, limit) for x in v[:4]) + (", ...]" if len(v) > 4
+                                                                    else "]")
+    else:
+        s = str(v)
+    return s if len(s) <= limit else s[: limit - 3] + "..."
 
 
-def parse_scenario(data: dict, path: str | Path = "<scenario>") -> Scenario:
-    """Validate a scenario dict; raise :class:`ScenarioError` naming the first bad field."""
+def parse_scenario(data: dict, path: str | Path = "<scenario>", *, checks: bool = True
+                   ) -> Scenario:
+    """Validate a scenario dict; raise :class:`ScenarioError` naming the first bad field.
+
+    With ``checks`` (default) the whole-scenario checks of :mod:`sim.config_checks` (memory
+    budgets, placements, semantics) run too.
+    """
+    from sim.config_errors import describe_validation_error
+
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
     except ValidationError as exc:
-        err = exc.errors()[0]
-        loc = tuple(p for p in err["loc"] if not (isinstance(p, str) and p.startswith("function-")))
-        msg = err["msg"].removeprefix("Value error, ")
-        named = re.match(r"^([A-Za-z_][\w.\[\]]*): (.*)$", msg)
-        if not loc and named:  # a root-level check that names its field in the message
-            loc, msg = (named.group(1),), named.group(2)
-        extra = f" (and {len(exc.errors()) - 1} more)" if len(exc.errors()) > 1 else ""
-        raise ScenarioError(path, _format_loc(loc) or "<root>", msg + extra) from None
+        field, reason = describe_validation_error(exc)
+        raise ScenarioError(path, field, reason) from None
+    except RecursionError:
+        raise ScenarioError(path, "", "values are nested too deeply") from None
+    if checks:
+        from sim.config_checks import first_problem
+
+        problem = first_problem(sc)
+        if problem is not None:
+            raise ScenarioError(path, *problem)
+    return sc
+
+
+def read_scenario_text(path: str | Path) -> str:
+    """The file's text: at most :data:`MAX_FILE_BYTES`, UTF-8, a byte-order mark dropped."""
+    path = Path(path)
+    try:
+        if not path.is_file():
+            raise ScenarioError(path, "", "cannot read file (no such file)" if not path.exists()
+                                else "cannot read file (not a regular file)")
+        with path.open("rb") as fh:
+            raw = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise ScenarioError(path, "", f"cannot read file ({exc.strerror or exc})") from None
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(path, "", f"file is larger than {MAX_FILE_BYTES // 1024} KiB; "
+                                      f"is it a scenario file?")
+    raw = raw.removeprefix(b"\xef\xbb\xbf")
+    nul = raw.find(b"\x00")
+    if nul >= 0:
+        raise ScenarioError(path, "", f"not a text file (a NUL byte at offset {nul})")
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ScenarioError(path, "", f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset "
+                                      f"{exc.start})") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario TOML file; raise :class:`ScenarioError` on any problem."""
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise ScenarioError(path, "", f"cannot read file ({exc.strerror})") from None
+    """Read and validate a scenario TOML file; raise :class:`ScenarioError` on any problem.
+
+    Every command that reads a scenario (run, check, teach, eval, sweep, the gym env) comes
+    here first, so a bad file fails in one line before any world is built.
+    """
+    text = read_scenario_text(path)
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, "", f"not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ScenarioError(path, "", "not valid TOML: values are nested too deeply") from None
     return parse_scenario(data, path)

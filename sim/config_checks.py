@@ -1,0 +1,416 @@
+"""Whole-scenario checks run after the fields validate: memory budgets, then semantics.
+
+A check is a function ``(scenario, context) -> iterator of (field path, reason)``, registered
+with :func:`budget_check` or :func:`semantic_check`. Budget checks are analytic (no arrays are
+built) and run first, so a file asking for a terabyte heightfield is refused before the route
+is even resampled; semantic checks may use the smoothed route (:attr:`Context.route`).
+New settings add their checks here, with the field path as written in TOML.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from functools import cached_property
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from sim import constants as C
+from sim.config import ChangeConfig, PlacedObject, Scenario
+
+if TYPE_CHECKING:
+    from sim.route import Route
+
+Problem = tuple[str, str]
+Check = Callable[[Scenario, "Context"], Iterator[Problem]]
+
+#: Budgets on allocation-heavy settings: name -> (limit, what it counts). Printed by
+#: ``lasersam check --explain``.
+BUDGETS: dict[str, tuple[int, str]] = {
+    "heightfield_cells": (1_000_000, "rolling terrain cells, (x / resolution_m + 1) * "
+                                     "(y / resolution_m + 1) over world.extent_m"),
+    "scatter_objects": (20_000, "trees (density_per_100m2 * area / 100) + rocks.count + "
+                                "poles.count"),
+    "route_samples": (20_000, "route samples, waypoint polyline length / route.spacing_m"),
+    "scatter_route_pairs": (20_000_000, "scatter objects * route samples (the keep-out "
+                                        "distance table)"),
+    "lidar_rays": (524_288, "LiDAR rays per scan, lidar.beams * lidar.columns"),
+    "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),
+    "teach_keyframes": (5_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
+    "teach_points": (100_000_000, "teach scan points kept, keyframes * LiDAR rays"),
+    "planner_cells": (4_000_000, "planner grid nodes, (window_m / grid_resolution_m) * "
+                                 "(2 q_max_m / grid_resolution_m)"),
+}
+#: Static geometry must keep this far beyond the vehicle's half-width from the route [m].
+ROUTE_MARGIN_M = 0.3
+
+BUDGET_CHECKS: list[Check] = []
+SEMANTIC_CHECKS: list[Check] = []
+
+
+def budget_check(fn: Check) -> Check:
+    """Register an analytic budget check (runs before anything is built)."""
+    BUDGET_CHECKS.append(fn)
+    return fn
+
+
+def semantic_check(fn: Check) -> Check:
+    """Register a semantic check (runs after every budget check passed)."""
+    SEMANTIC_CHECKS.append(fn)
+    return fn
+
+
+def _limit(name: str) -> int:
+    return BUDGETS[name][0]
+
+
+@dataclass
+class Context:
+    """What several checks need, computed once: extent, polyline length, smoothed route."""
+
+    sc: Scenario
+
+    @property
+    def half(self) -> np.ndarray:
+        """Half the world extent (x, y) [m]."""
+        return np.asarray(self.sc.world.extent_m, dtype=np.float64) / 2
+
+    @cached_property
+    def polyline_m(self) -> float:
+        """Length of the route's waypoint polyline [m] (an upper bound of the smoothed one)."""
+        wp = self.sc.route.waypoints
+        return float(sum(math.dist(a, b) for a, b in zip(wp[:-1], wp[1:], strict=True)))
+
+    @cached_property
+    def route(self) -> Route:
+        """The smoothed, resampled route the world builder uses."""
+        from sim.route import Route  # lazily: sim.route imports sim.config
+
+        return Route.from_config(self.sc.route)
+
+    def inside(self, xy: np.ndarray) -> bool:
+        """Whether world ``xy`` (2,) lies inside the world extent."""
+        return bool(np.all(np.abs(xy) <= self.half + 1e-9))
+
+
+def problems(sc: Scenario) -> Iterator[Problem]:
+    """Every budget problem; then, if there is none, every semantic problem, in order."""
+    ctx = Context(sc)
+    found = False
+    for check in BUDGET_CHECKS:
+        for p in check(sc, ctx):
+            found = True
+            yield p
+    if found:
+        return
+    for check in SEMANTIC_CHECKS:
+        yield from check(sc, ctx)
+
+
+def first_problem(sc: Scenario) -> Problem | None:
+    """The first problem of :func:`problems`, or None when the scenario is sound."""
+    return next(problems(sc), None)
+
+
+# --------------------------------------------------------------------------- geometry
+def _box_distance(p: np.ndarray, center: np.ndarray, half: np.ndarray, yaw: float) -> np.ndarray:
+    """Distance [m] from points ``p`` (n,2) to a yawed rectangle (0 inside): (n,)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = np.atleast_2d(p) - center
+    local = np.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], axis=1)
+    out = np.maximum(np.abs(local) - half, 0.0)
+    return np.hypot(out[:, 0], out[:, 1])
+
+
+def _segments_box_distance(a: np.ndarray, b: np.ndarray, center: np.ndarray, half: np.ndarray,
+                           yaw: float) -> float:
+    """Smallest distance [m] from segments ``a[i]-b[i]`` (n,2) to a yawed rectangle."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    rot = np.array([[c, s], [-s, c]])
+    la, lb = (np.atleast_2d(a) - center) @ rot.T, (np.atleast_2d(b) - center) @ rot.T
+    d = lb - la
+    t0, t1 = np.zeros(len(la)), np.ones(len(la))
+    for k in (0, 1):  # slab clipping: does the segment enter the box?
+        flat = np.abs(d[:, k]) < 1e-12
+        dk = np.where(flat, 1.0, d[:, k])
+        ta, tb = (-half[k] - la[:, k]) / dk, (half[k] - la[:, k]) / dk
+        lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+        inside = np.abs(la[:, k]) <= half[k]
+        lo = np.where(flat, np.where(inside, -np.inf, np.inf), lo)
+        hi = np.where(flat, np.where(inside, np.inf, -np.inf), hi)
+        t0, t1 = np.maximum(t0, lo), np.minimum(t1, hi)
+    if np.any(t0 <= t1):
+        return 0.0
+    ends = np.maximum(np.abs(np.vstack([la, lb])) - half, 0.0)
+    best = float(np.hypot(ends[:, 0], ends[:, 1]).min())
+    seg2 = np.maximum((d**2).sum(1), 1e-18)
+    for corner in np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]]) * half:
+        t = np.clip(((corner - la) * d).sum(1) / seg2, 0.0, 1.0)
+        best = min(best, float(np.linalg.norm(la + t[:, None] * d - corner, axis=1).min()))
+    return best
+
+
+@dataclass(frozen=True)
+class _Solid:
+    """A building or wall footprint: a yawed rectangle in world xy."""
+
+    where: str
+    kind: str
+    center: np.ndarray
+    half: np.ndarray
+    yaw: float
+
+
+def _solids(sc: Scenario) -> list[_Solid]:
+    out = []
+    for i, bl in enumerate(sc.world.buildings):
+        out.append(_Solid(f"world.buildings[{i}]", "building", np.asarray(bl.center),
+                          np.asarray(bl.size_m[:2]) / 2, math.radians(bl.yaw_deg)))
+    for i, w in enumerate(sc.world.walls):
+        a, e = np.asarray(w.start), np.asarray(w.end)
+        out.append(_Solid(f"world.walls[{i}]", "wall", (a + e) / 2,
+                          np.array([np.linalg.norm(e - a) / 2, w.thickness_m / 2]),
+                          math.atan2(e[1] - a[1], e[0] - a[0])))
+    return out
+
+
+def _placed(ctx: Context, item: ChangeConfig | PlacedObject, where: str
+            ) -> tuple[str, np.ndarray | None, Problem | None]:
+    """(field of the placement, world xy or None, problem or None)."""
+    if item.position is not None:
+        return f"{where}.position", np.asarray(item.position, dtype=np.float64), None
+    assert item.along is not None
+    s, q = item.along
+    field = f"{where}.along"
+    if not 0.0 <= s <= ctx.route.length + 1e-9:
+        return field, None, (field, f"s = {s:g} m is outside the route [0, "
+                                    f"{ctx.route.length:.1f}] m")
+    return field, np.asarray(ctx.route.point_at(s, q), dtype=np.float64), None
+
+
+def _radius(kind: str, scale: float) -> float:
+    return C.OBJECT_RADIUS_M.get(kind, 0.5) * scale
+
+
+# --------------------------------------------------------------------------- budgets
+@budget_check
+def _heightfield(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    t = sc.world.terrain
+    if t.kind == "rolling":
+        ex, ey = sc.world.extent_m
+        cells = (math.ceil(ex / t.resolution_m) + 1) * (math.ceil(ey / t.resolution_m) + 1)
+        if cells > _limit("heightfield_cells"):
+            yield ("world.terrain.resolution_m",
+                   f"a {ex:g} x {ey:g} m rolling world at {t.resolution_m:g} m needs "
+                   f"{cells:,} heightfield cells; the budget is "
+                   f"{_limit('heightfield_cells'):,} (raise resolution_m or shrink "
+                   f"world.extent_m)")
+
+
+def _scatter_counts(sc: Scenario) -> dict[str, float]:
+    w = sc.world
+    area = w.extent_m[0] * w.extent_m[1]
+    return {"world.forest.density_per_100m2": w.forest.density_per_100m2 * area / 100.0,
+            "world.rocks.count": float(w.rocks.count), "world.poles.count": float(w.poles.count)}
+
+
+@budget_check
+def _scatter(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    counts = _scatter_counts(sc)
+    total = sum(counts.values())
+    field = max(counts, key=lambda k: counts[k])
+    if total > _limit("scatter_objects"):
+        yield field, (f"would scatter about {total:,.0f} objects over the world; the budget is "
+                      f"{_limit('scatter_objects'):,}")
+        return
+    samples = ctx.polyline_m / sc.route.spacing_m
+    if samples <= _limit("route_samples") and total * samples > _limit("scatter_route_pairs"):
+        yield field, (f"{total:,.0f} scattered objects x {samples:,.0f} route samples is "
+                      f"{total * samples:,.0f} keep-out distances; the budget is "
+                      f"{_limit('scatter_route_pairs'):,} (fewer objects or a larger "
+                      f"route.spacing_m)")
+
+
+@budget_check
+def _route_samples(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    n = ctx.polyline_m / sc.route.spacing_m
+    if n > _limit("route_samples"):
+        yield "route.spacing_m", (f"a {ctx.polyline_m:,.0f} m route at {sc.route.spacing_m:g} m "
+                                  f"needs {n:,.0f} samples; the budget is "
+                                  f"{_limit('route_samples'):,}")
+
+
+@budget_check
+def _sensors(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    rays = sc.lidar.beams * sc.lidar.columns
+    if rays > _limit("lidar_rays"):
+        yield "lidar.columns", (f"{sc.lidar.beams} beams x {sc.lidar.columns} columns is "
+                                f"{rays:,} rays per scan; the budget is {_limit('lidar_rays'):,}")
+    cam = sc.perception.camera
+    if cam.width * cam.height > _limit("camera_pixels"):
+        yield "perception.camera.width", (f"{cam.width} x {cam.height} is "
+                                          f"{cam.width * cam.height:,} pixels; the budget is "
+                                          f"{_limit('camera_pixels'):,}")
+    keyframes = ctx.polyline_m / sc.teach.keyframe_spacing_m
+    if keyframes > _limit("teach_keyframes"):
+        yield "teach.keyframe_spacing_m", (f"{keyframes:,.0f} keyframes over the "
+                                           f"{ctx.polyline_m:,.0f} m route; the budget is "
+                                           f"{_limit('teach_keyframes'):,}")
+    elif keyframes * rays > _limit("teach_points"):
+        yield "teach.keyframe_spacing_m", (f"{keyframes:,.0f} keyframes x {rays:,} rays is "
+                                           f"{keyframes * rays:,.0f} teach points; the budget "
+                                           f"is {_limit('teach_points'):,}")
+    p = sc.planner
+    cells = (p.window_m / p.grid_resolution_m) * (2 * p.q_max_m / p.grid_resolution_m)
+    if cells > _limit("planner_cells"):
+        yield "planner.grid_resolution_m", (f"the {p.window_m:g} x {2 * p.q_max_m:g} m planning "
+                                            f"window at {p.grid_resolution_m:g} m is "
+                                            f"{cells:,.0f} nodes; the budget is "
+                                            f"{_limit('planner_cells'):,}")
+
+
+# --------------------------------------------------------------------------- semantics
+@semantic_check
+def _world_bounds(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    ext = list(sc.world.extent_m)
+    for i, xy in enumerate(sc.route.waypoints):
+        if not ctx.inside(np.asarray(xy)):
+            yield f"route.waypoints[{i}]", f"{list(xy)} is outside the world extent {ext}"
+    for i, bl in enumerate(sc.world.buildings):
+        if not ctx.inside(np.asarray(bl.center)):
+            yield f"world.buildings[{i}].center", f"{list(bl.center)} is outside the world {ext}"
+    for i, w in enumerate(sc.world.walls):
+        for end in ("start", "end"):
+            xy = getattr(w, end)
+            if not ctx.inside(np.asarray(xy)):
+                yield f"world.walls[{i}].{end}", f"{list(xy)} is outside the world {ext}"
+
+
+def _all_placed(sc: Scenario) -> list[tuple[str, ChangeConfig | PlacedObject]]:
+    return ([(f"world.objects[{i}]", o) for i, o in enumerate(sc.world.objects)]
+            + [(f"changes[{i}]", c) for i, c in enumerate(sc.changes)])
+
+
+@semantic_check
+def _placements(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    ext = list(sc.world.extent_m)
+    solids = _solids(sc)
+    for where, item in _all_placed(sc):
+        field, xy, problem = _placed(ctx, item, where)
+        if problem is not None:
+            yield problem
+            continue
+        assert xy is not None
+        if not ctx.inside(xy):
+            yield field, f"places it at {np.round(xy, 2).tolist()}, outside the world {ext}"
+            continue
+        r = _radius(item.type, item.scale)
+        for solid in solids:
+            if _box_distance(xy, solid.center, solid.half, solid.yaw)[0] < r:
+                yield field, (f"the {item.type} at {np.round(xy, 2).tolist()} overlaps "
+                              f"{solid.where} (it cannot stand inside a solid object)")
+                break
+
+
+@semantic_check
+def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    clear = sc.vehicle.width_m / 2 + ROUTE_MARGIN_M
+    route = ctx.route
+    a, b = route.xy[:-1], route.xy[1:]
+    why = (f"is within {clear:.2f} m (vehicle half-width + {ROUTE_MARGIN_M} m) of the taught "
+           f"route: the teach would drive into it")
+    for solid in _solids(sc):
+        if _segments_box_distance(a, b, solid.center, solid.half, solid.yaw) < clear:
+            yield solid.where, f"the {solid.kind} {why}"
+    for i, o in enumerate(sc.world.objects):
+        if o.along is not None and not 0.0 <= o.along[0] <= route.length:
+            continue  # reported by _placements
+        xy = (np.asarray(o.position) if o.position is not None
+              else route.point_at(o.along[0], o.along[1]))
+        if float(route.distance_to(xy)[0]) - _radius(o.type, o.scale) < clear:
+            yield f"world.objects[{i}]", f"the {o.type} {why}"
+
+
+@semantic_check
+def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    ext = list(sc.world.extent_m)
+    solids = _solids(sc)
+    for i, c in enumerate(sc.changes):
+        if c.type != "pedestrian":
+            continue
+        _, start, problem = _placed(ctx, c, f"changes[{i}]")
+        if start is None or problem is not None or not ctx.inside(start):
+            continue  # reported by _placements
+        pts = np.vstack([start, start + np.asarray(c.waypoints, dtype=np.float64)])
+        for k, p in enumerate(pts[1:]):
+            if not ctx.inside(p):
+                yield (f"changes[{i}].waypoints[{k}]", f"the walk reaches "
+                       f"{np.round(p, 2).tolist()}, outside the world {ext}")
+                break
+        else:
+            if float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) < 1e-6:
+                yield f"changes[{i}].waypoints", "the walk has zero length"
+                continue
+            r = _radius("pedestrian", c.scale)
+            for solid in solids:
+                if _segments_box_distance(pts[:-1], pts[1:], solid.center, solid.half,
+                                          solid.yaw) < r:
+                    yield f"changes[{i}].waypoints", f"the walk passes through {solid.where}"
+                    break
+
+
+@semantic_check
+def _vehicle(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    v, p = sc.vehicle, sc.planner
+    wheel = C.WHEEL_WIDTH_M
+    if v.track_width_m <= wheel + 0.05:
+        yield "vehicle.track_width_m", (f"{v.track_width_m:g} m leaves no room for the chassis "
+                                        f"between the {wheel:g} m wide wheels (needs > "
+                                        f"{wheel + 0.05:g} m)")
+    if v.track_width_m + wheel > v.width_m + 1e-9:
+        yield "vehicle.width_m", (f"{v.width_m:g} m is narrower than the wheels span "
+                                  f"(track_width_m {v.track_width_m:g} + wheel {wheel:g} m)")
+    if v.wheelbase_m < 2 * v.wheel_radius_m:
+        yield "vehicle.wheelbase_m", (f"{v.wheelbase_m:g} m is below two wheel radii "
+                                      f"({2 * v.wheel_radius_m:g} m): the wheels would overlap")
+    top = v.height_m - 0.15
+    if v.lidar_mount_z_m < top:
+        yield "vehicle.lidar_mount_z_m", (f"{v.lidar_mount_z_m:g} m is inside the chassis (its "
+                                          f"top is at height_m - 0.15 = {top:g} m)")
+    if p.footprint_length_m < v.length_m:
+        yield "planner.footprint_length_m", (f"{p.footprint_length_m:g} m is shorter than "
+                                             f"vehicle.length_m {v.length_m:g} m")
+    if p.footprint_width_m < v.width_m:
+        yield "planner.footprint_width_m", (f"{p.footprint_width_m:g} m is narrower than "
+                                            f"vehicle.width_m {v.width_m:g} m")
+
+
+@semantic_check
+def _rates(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    r = sc.repeat
+    for name in ("perception_hz", "planner_hz", "tracker_hz"):
+        if getattr(r, name) > r.physics_hz:
+            yield f"repeat.{name}", (f"{getattr(r, name):g} Hz is above physics_hz "
+                                     f"{r.physics_hz:g} Hz")
+
+
+@semantic_check
+def _criteria(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    c = sc.criteria
+    if c.success and c.reached_goal is False:
+        yield "criteria.reached_goal", "false contradicts success = true (success means the " \
+                                       "goal was reached with zero collisions)"
+    if c.success and c.end_reason not in (None, "goal"):
+        yield "criteria.end_reason", (f'"{c.end_reason}" contradicts success = true (a '
+                                      f'successful run ends with "goal")')
+    if c.reached_goal and c.end_reason not in (None, "goal"):
+        yield "criteria.end_reason", (f'"{c.end_reason}" contradicts reached_goal = true (reaching '
+                                      f'the goal ends the run with "goal")')
+    if c.end_reason == "collision" and c.max_collisions == 0:
+        yield "criteria.end_reason", '"collision" can never pass with max_collisions = 0'
+    n = len(sc.changes)
+    if isinstance(c.min_changes_avoided, int) and c.min_changes_avoided > n:
+        yield "criteria.min_changes_avoided", (f"{c.min_changes_avoided} can never pass: the "
+                                               f"scenario has {n} change{'s' * (n != 1)}")
