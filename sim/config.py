@@ -232,7 +232,8 @@ class VehicleConfig(Section):
     height_m: _num(0.5, 5) = _f(0.83, "[m], 0.5-5 (the chassis starts 0.25 m above ground)")
     mass_kg: _num(50, 20_000) = _f(280.0, "[kg], 50-20000 (the four wheels weigh 40 kg)")
     wheel_radius_m: _num(0.05, 2) = _f(0.3, "[m], 0.05-2")
-    track_width_m: _num(0.35, 10) = _f(1.1, "wheel centre to centre [m], 0.35-10")
+    track_width_m: _num(0, 10, gt=True) = _f(1.1, "wheel centre to centre [m], (0, 10]; "
+                                                             "more than the 0.28 m wheel + 0.05 m")
     wheelbase_m: _num(0.1, 10) = _f(1.0, "[m], 0.1-10; at least 2 wheel radii")
     wheel_torque_limit_nm: _num(0, 10_000, gt=True) = _f(120.0, "[N m], (0, 10000]")
     lidar_mount_z_m: _num(0, 10, gt=True) = _f(0.843, "[m], (0, 10]; above the chassis top")

@@ -274,6 +274,7 @@ def _sensors(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 # --------------------------------------------------------------------------- semantics
 @semantic_check
 def _world_bounds(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """Route waypoints, building centres and wall ends lie inside world.extent_m."""
     ext = list(sc.world.extent_m)
     for i, xy in enumerate(sc.route.waypoints):
         if not ctx.inside(np.asarray(xy)):
@@ -295,6 +296,10 @@ def _all_placed(sc: Scenario) -> list[tuple[str, ChangeConfig | PlacedObject]]:
 
 @semantic_check
 def _placements(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """Objects and changes are placed inside the world and not inside a building or wall.
+
+    An ``along`` placement needs 0 <= s <= the smoothed route's length.
+    """
     ext = list(sc.world.extent_m)
     solids = _solids(sc)
     for where, item in _all_placed(sc):
@@ -316,6 +321,10 @@ def _placements(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 
 @semantic_check
 def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """No building, wall or explicit object on the taught route (the teach would hit it).
+
+    "On" means within the vehicle's half-width + :data:`ROUTE_MARGIN_M` of the smoothed route.
+    """
     clear = sc.vehicle.width_m / 2 + ROUTE_MARGIN_M
     route = ctx.route
     a, b = route.xy[:-1], route.xy[1:]
@@ -335,6 +344,7 @@ def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 
 @semantic_check
 def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """A pedestrian's walk has a length > 0, stays in the world, passes through no solid."""
     ext = list(sc.world.extent_m)
     solids = _solids(sc)
     for i, c in enumerate(sc.changes):
@@ -363,6 +373,11 @@ def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 
 @semantic_check
 def _vehicle(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """The vehicle can be built and the planner footprint covers it.
+
+    Track > wheel width + 0.05 m, width >= track + wheel width, wheelbase >= 2 wheel radii,
+    LiDAR above the chassis top, planner footprint >= vehicle length and width.
+    """
     v, p = sc.vehicle, sc.planner
     wheel = C.WHEEL_WIDTH_M
     if v.track_width_m <= wheel + 0.05:
@@ -389,6 +404,7 @@ def _vehicle(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 
 @semantic_check
 def _rates(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """Perception, planner and tracker rates do not exceed repeat.physics_hz."""
     r = sc.repeat
     for name in ("perception_hz", "planner_hz", "tracker_hz"):
         if getattr(r, name) > r.physics_hz:
@@ -398,6 +414,11 @@ def _rates(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 
 @semantic_check
 def _criteria(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """The criteria can pass.
+
+    success agrees with reached_goal and end_reason; min_changes_avoided <= the number of
+    changes; a "collision" end needs max_collisions >= 1.
+    """
     c = sc.criteria
     if c.success and c.reached_goal is False:
         yield "criteria.reached_goal", "false contradicts success = true (success means the " \

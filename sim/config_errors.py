@@ -78,6 +78,9 @@ def _reason(err: dict[str, Any], root: type[BaseModel], parts: list[int | str]) 
 
     kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
     if kind == "missing":
+        if parts and isinstance(parts[-1], int) and isinstance(value, (list, tuple)):
+            parts.pop()  # a tuple item: the list is too short
+            return f"too few values, got {show_value(value)}"
         return "is required but missing"
     if kind == "extra_forbidden":
         model = _model_at(root, parts[:-1])

@@ -1,7 +1,9 @@
 """``lasersam check FILE...``: validate scenario files (exit 2 if any is invalid).
 
-A file is valid when its TOML parses, every section validates, and its teach and repeat worlds
-build (every placement on the route and inside the world extent).
+A file is valid when it reads as UTF-8 TOML, every field validates (strict types, bounds),
+the whole-scenario checks pass (memory budgets, nothing on the route, criteria that can pass:
+:mod:`sim.config_checks`), and its teach and repeat worlds build. Each invalid file gives one
+line, ``error: FILE: field.path: reason``. ``lasersam check --explain`` prints the schema.
 """
 
 from __future__ import annotations
@@ -14,9 +16,12 @@ from sim.config import Scenario, ScenarioError, load_scenario
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
-    p.add_argument("files", nargs="+", metavar="FILE", help="scenario TOML files")
+    p.add_argument("files", nargs="*", metavar="FILE", help="scenario TOML files")
     p.add_argument("--no-build", action="store_true",
                    help="only validate the file, do not build its worlds")
+    p.add_argument("--explain", action="store_true",
+                   help="print every section and field with type, unit, default and bounds, "
+                        "the memory budgets and the whole-scenario checks")
 
 
 def check_file(path: str, build: bool = True) -> Scenario:
@@ -34,7 +39,15 @@ def check_file(path: str, build: bool = True) -> Scenario:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Validate each file; print one line per file."""
+    """Print the schema (``--explain``) and/or validate each file; one line per file."""
+    if args.explain:
+        from sim.schema_doc import explain
+
+        sys.stdout.write(explain())
+    elif not args.files:
+        from sim.cli import UsageError
+
+        raise UsageError("check needs at least one FILE (or --explain)")
     status = 0
     for f in args.files:
         try:
