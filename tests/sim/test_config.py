@@ -1,63 +1,101 @@
-"""Scenario validation: good files load, each malformed file gives a one-line error."""
+"""Scenario validation: good files load, each malformed file gives a one-line error.
+
+Every file in ``bad_scenarios/`` states on its first line what it must be rejected for:
+``# expect: FIELD: REASON FRAGMENT`` (FIELD empty for file-level problems such as binary data).
+"""
 
 from __future__ import annotations
 
 import subprocess
 import sys
 from pathlib import Path
+from typing import get_origin
 
 import pytest
+from pydantic import BaseModel
 
+from sim import config_checks
 from sim.cli import main
-from sim.commands.check import check_file
-from sim.config import ScenarioError, load_scenario, parse_scenario
+from sim.config import MAX_FILE_BYTES, Scenario, ScenarioError, load_scenario, parse_scenario
+from sim.schema_doc import explain
 
 ROOT = Path(__file__).resolve().parents[2]
 BAD = sorted((Path(__file__).parent / "bad_scenarios").glob("*.toml"))
+SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))
+INTERNALS = ("constrained-", "function-", "literal[", "Input should", "Value error", ".float")
 
 
-def _expected(path: Path) -> str:
-    first = path.read_text().splitlines()[0]
-    assert first.startswith("# expect: ")
-    return first.removeprefix("# expect: ")
+def _expected(path: Path) -> tuple[str, str]:
+    first = path.read_bytes().split(b"\n")[0].decode("utf-8", "replace").lstrip("\ufeff")
+    assert first.startswith("# expect: "), path
+    field, _, fragment = first.removeprefix("# expect: ").partition(": ")
+    return field, fragment
 
 
-def test_there_are_at_least_ten_bad_files() -> None:
-    assert len(BAD) >= 10
+def _minimal(**sections: object) -> dict:
+    return {"name": "x", "route": {"waypoints": [[0.0, 0.0], [10.0, 0.0]]}, **sections}
+
+
+def test_there_are_at_least_99_bad_files() -> None:
+    assert len(BAD) >= 99  # the first 19 plus at least 80 for scenario language v2
 
 
 @pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
-def test_bad_file_gives_one_line_error_naming_file_and_field(path: Path) -> None:
+def test_bad_file_is_rejected_naming_field_and_reason(path: Path) -> None:
+    field, fragment = _expected(path)
     with pytest.raises(ScenarioError) as exc:
-        check_file(str(path))
+        load_scenario(path)
     msg = str(exc.value)
     assert "\n" not in msg
     assert msg.startswith(f"{path}: ")
-    expected = _expected(path)
-    if expected.startswith("not valid"):
-        assert expected in msg
-    else:
-        assert msg.split(": ")[1].startswith(expected), msg
+    assert exc.value.field == field, msg
+    assert fragment in exc.value.reason, msg
+    assert not any(word in msg for word in INTERNALS), msg
 
 
 @pytest.mark.parametrize("path", BAD, ids=[p.stem for p in BAD])
-def test_check_exits_2_without_traceback(path: Path, capsys: pytest.CaptureFixture) -> None:
+def test_check_exits_2_with_one_line(path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["check", str(path)]) == 2
     err = capsys.readouterr().err
     assert "Traceback" not in err
-    assert len(err.strip().splitlines()) == 1 and str(path) in err
+    assert len(err.strip().splitlines()) == 1
+    field, _ = _expected(path)
+    assert err.startswith(f"error: {path}: {field + ': ' if field else ''}"), err
 
 
-def test_check_subprocess_exit_code() -> None:
-    proc = subprocess.run([sys.executable, "-m", "sim.cli", "check", str(BAD[0])], cwd=ROOT,
+CLI_SAMPLES = ["read_binary_nul", "huge_density", "tiny_resolution", "budget_heightfield",
+               "sem_building_on_route", "crit_end_reason_typo", "name_path_traversal"]
+
+
+@pytest.mark.parametrize("stem", CLI_SAMPLES)
+def test_check_subprocess_exit_code(stem: str) -> None:
+    path = Path(__file__).parent / "bad_scenarios" / f"{stem}.toml"
+    proc = subprocess.run([sys.executable, "-m", "sim.cli", "check", str(path)], cwd=ROOT,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
-    assert "Traceback" not in proc.stderr and proc.stderr.startswith("error: ")
+    assert "Traceback" not in proc.stderr and proc.stderr.startswith(f"error: {path}: ")
+    assert len(proc.stderr.strip().splitlines()) == 1 and proc.stdout == ""
 
 
-@pytest.mark.parametrize("name", ["flat_lot", "forest"])
-def test_shipped_scenarios_check_ok(name: str, capsys: pytest.CaptureFixture) -> None:
-    path = ROOT / "scenarios" / f"{name}.toml"
+@pytest.mark.parametrize("command", [
+    ["run", "{f}", "--out", "{out}", "--quiet"],
+    ["teach", "{f}", "--out", "{out}", "--no-progress"],
+    ["eval", "{f}", "--out", "{out}", "--no-progress"],
+    ["sweep", "{f}", "--seeds", "0:1", "--out", "{out}"],
+], ids=lambda c: c[0])
+def test_every_command_rejects_a_bad_file_first(command: list[str], tmp_path: Path,
+                                                capsys: pytest.CaptureFixture) -> None:
+    bad = Path(__file__).parent / "bad_scenarios" / "sem_building_on_route.toml"
+    out = tmp_path / "out"
+    assert main([a.format(f=bad, out=out) for a in command]) == 2
+    err = capsys.readouterr().err
+    assert err == f"error: {bad}: world.buildings[0]: the building is within 0.99 m " \
+                  f"(vehicle half-width + 0.3 m) of the taught route: the teach would drive " \
+                  f"into it\n"
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_shipped_scenarios_check_ok(path: Path, capsys: pytest.CaptureFixture) -> None:
     assert main(["check", str(path)]) == 0
     assert capsys.readouterr().out.startswith("ok: ")
 
@@ -76,12 +114,110 @@ def test_shipped_scenarios_declare_the_changes() -> None:
 
 
 def test_field_error_names_the_nested_field() -> None:
-    data = {"name": "x", "route": {"waypoints": [[0, 0], [1, 0]]},
-            "changes": [{"type": "cone", "position": [0, 0], "speed_mps": -1}]}
-    with pytest.raises(ScenarioError, match=r"^f\.toml: changes\[0\]\.speed_mps: "):
+    data = _minimal(changes=[{"type": "pedestrian", "position": [0, 0], "waypoints": [[1, 0]],
+                              "speed_mps": -1}])
+    with pytest.raises(ScenarioError, match=r"^f\.toml: changes\[0\]\.speed_mps: must be >= 0"):
         parse_scenario(data, "f.toml")
 
 
-def test_missing_file_is_a_scenario_error(tmp_path: Path) -> None:
+def test_strict_types_bool_and_string_are_not_numbers() -> None:
+    for value, shown in ((True, "true"), ("1.0", '"1.0"')):
+        with pytest.raises(ScenarioError) as exc:
+            parse_scenario(_minimal(teach={"speed_mps": value}), "f.toml")
+        assert (exc.value.field, exc.value.reason) == ("teach.speed_mps",
+                                                        f"expected a number, got {shown}")
+    # an integer is a number, and "measured" is a latency
+    sc = parse_scenario(_minimal(teach={"speed_mps": 2}, repeat={"perception_latency_s":
+                                                                 "measured"}))
+    assert sc.teach.speed_mps == 2.0 and sc.repeat.perception_latency_s == "measured"
+
+
+def test_byte_order_mark_is_accepted(tmp_path: Path) -> None:
+    src = ROOT / "scenarios" / "flat_lot.toml"
+    f = tmp_path / "bom.toml"
+    f.write_bytes(b"\xef\xbb\xbf" + src.read_bytes())
+    assert load_scenario(f) == load_scenario(src)
+
+
+def test_unreadable_files_are_scenario_errors(tmp_path: Path) -> None:
     with pytest.raises(ScenarioError, match="cannot read file"):
         load_scenario(tmp_path / "nope.toml")
+    with pytest.raises(ScenarioError, match="not a regular file"):
+        load_scenario(tmp_path)
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"# " + b"x" * MAX_FILE_BYTES)
+    with pytest.raises(ScenarioError, match="larger than 1024 KiB"):
+        load_scenario(big)
+
+
+def test_budgets_are_checked_before_the_semantics() -> None:
+    # both a building on the route and a 4e8-cell heightfield: the budget is reported
+    data = _minimal(world={"extent_m": [2000.0, 2000.0], "terrain": {"kind": "rolling",
+                                                                      "resolution_m": 0.1},
+                           "buildings": [{"center": [5.0, 0.0], "size_m": [2.0, 2.0, 2.0]}]})
+    with pytest.raises(ScenarioError, match="world.terrain.resolution_m: .* heightfield cells"):
+        parse_scenario(data)
+
+
+def test_a_new_check_plugs_in(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(config_checks, "SEMANTIC_CHECKS", list(config_checks.SEMANTIC_CHECKS))
+
+    @config_checks.semantic_check
+    def _no_snow(sc: Scenario, ctx: config_checks.Context):  # noqa: ANN202
+        """No snow (an example check)."""
+        if sc.weather.kind == "snow":
+            yield "weather.kind", "no snow today"
+
+    with pytest.raises(ScenarioError, match=r"^f: weather\.kind: no snow today$"):
+        parse_scenario(_minimal(weather={"kind": "snow"}), "f")
+
+
+def test_routes_that_only_pass_near_geometry_are_accepted() -> None:
+    # 1.0 m from the vehicle side (0.69 m half-width + 0.3 m margin is the limit)
+    sc = parse_scenario(_minimal(world={"buildings": [{"center": [5.0, 3.0],
+                                                       "size_m": [4.0, 2.0, 3.0]}]}))
+    assert len(sc.world.buildings) == 1
+
+
+# --------------------------------------------------------------------------- --explain
+def _all_paths(model: type[BaseModel], prefix: str = "") -> list[str]:
+    """Every field path, walked independently of sim.schema_doc."""
+    out = []
+    for name, info in model.model_fields.items():
+        out.append(prefix + name)
+        tp = info.annotation
+        args = getattr(tp, "__args__", ()) or ()
+        sub = tp if isinstance(tp, type) and issubclass(tp, BaseModel) else next(
+            (a for a in args if isinstance(a, type) and issubclass(a, BaseModel)), None)
+        if sub is not None:
+            out += _all_paths(sub, f"{prefix}{name}{'[]' if get_origin(tp) is list else ''}.")
+    return out
+
+
+def test_explain_lists_every_field_of_every_model() -> None:
+    text = explain()
+    lines = text.splitlines()
+    for path in _all_paths(Scenario):
+        assert any(line.startswith(f"  {path}:") or line.startswith((f"[{path}]", f"[[{path}]]"))
+                   for line in lines), path
+    for name, (limit, _) in config_checks.BUDGETS.items():
+        assert f"{name}: at most {limit:,}" in text
+    for check in config_checks.SEMANTIC_CHECKS:
+        assert check.__doc__ and " ".join(check.__doc__.split()) in text
+
+
+def test_explain_shows_type_unit_default_and_bounds() -> None:
+    lines = explain().splitlines()
+    density = next(line for line in lines if line.startswith("  world.forest.density_per_100m2:"))
+    assert "number [per 100 m^2]; default 0.0; >= 0, <= 50" in density
+    poles = next(line for line in lines if line.startswith("  world.poles.size_m:"))
+    assert "default [0.1, 0.15]" in poles  # the section's own default, not the generic one
+    latency = next(line for line in lines if line.startswith("  repeat.perception_latency_s:"))
+    assert 'number | "measured" [s]' in latency
+
+
+def test_check_explain_cli(capsys: pytest.CaptureFixture) -> None:
+    assert main(["check", "--explain"]) == 0
+    out = capsys.readouterr().out
+    assert "[world.terrain]" in out and "[[changes]]" in out and "Budgets" in out
+    assert main(["check"]) == 2

@@ -116,10 +116,65 @@ def _scaled(v: Any, f: float) -> Any:
     return v
 
 
+def _numbers(node: Any, path: tuple = ()) -> list[tuple]:
+    """Paths of every int or float leaf (not bools)."""
+    items = node.items() if isinstance(node, dict) else (
+        enumerate(node) if isinstance(node, list) else ())
+    out: list[tuple] = []
+    for k, child in items:
+        if isinstance(child, (int, float)) and not isinstance(child, bool):
+            out.append((*path, k))
+        elif isinstance(child, (dict, list)):
+            out += _numbers(child, (*path, k))
+    return out
+
+
+xy = st.lists(st.floats(-40, 40), min_size=2, max_size=2)
+EXTRA = st.one_of(  # well-typed additions: they reach the geometric checks
+    st.fixed_dictionaries({"center": xy, "size_m": st.lists(st.floats(0.5, 20), min_size=3,
+                                                            max_size=3)}).map(
+        lambda b: ("world", "buildings", b)),
+    st.fixed_dictionaries({"start": xy, "end": xy}).map(lambda w: ("world", "walls", w)),
+    st.fixed_dictionaries({"type": st.sampled_from(["cone", "tree", "barrel"]),
+                           "position": xy}).map(lambda o: ("world", "objects", o)),
+    st.fixed_dictionaries({"type": st.just("pedestrian"), "position": xy,
+                           "waypoints": st.lists(xy, min_size=1, max_size=3)}).map(
+        lambda c: ("changes", None, c)),
+)
+
+
+def _nudge(data: st.DataObject, doc: dict[str, Any]) -> None:
+    """Set one number to a moderate value of the same type (bounds and semantics, not types)."""
+    paths = _numbers(doc)
+    if not paths:
+        return
+    path = data.draw(st.sampled_from(paths))
+    parent = _get(doc, path[:-1])
+    old = parent[path[-1]]
+    parent[path[-1]] = (data.draw(st.integers(-3, 200)) if isinstance(old, int)
+                        else data.draw(st.floats(-50, 50)))
+
+
+def _add(data: st.DataObject, doc: dict[str, Any]) -> None:
+    section, key, item = data.draw(EXTRA)
+    target = doc.setdefault(section, {} if key else [])
+    if key is not None:
+        target = target.setdefault(key, []) if isinstance(target, dict) else []
+    if isinstance(target, list):
+        target.append(item)
+
+
 def mutate(data: st.DataObject, doc: dict[str, Any]) -> dict[str, Any]:
     """Apply 1-3 random edits to a deep copy of ``doc``."""
     doc = json.loads(json.dumps(doc))
     for _ in range(data.draw(st.integers(1, 3))):
+        kind = data.draw(st.sampled_from(["any", "any", "nudge", "add"]))
+        if kind == "nudge":
+            _nudge(data, doc)
+            continue
+        if kind == "add":
+            _add(data, doc)
+            continue
         paths = _containers(doc)
         node = _get(doc, data.draw(st.sampled_from(paths)))
         keys = list(node) if isinstance(node, dict) else list(range(len(node)))
