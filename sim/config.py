@@ -293,8 +293,8 @@ class ChangeConfig(Section):
         if (self.position is None) == (self.along is None):
             raise ValueError("give exactly one of 'position' or 'along'")
         if self.type != "pedestrian":
-            for name in WALK_FIELDS:
-                if name in self.model_fields_set:
+            for name in WALK_FIELDS:  # a default value is harmless (and in resolved dumps)
+                if getattr(self, name) != ChangeConfig.model_fields[name].default:
                     raise FieldProblem(name, f"only a pedestrian walks; a {self.type} would "
                                              f"ignore it (remove it or use type = "
                                              f"\"pedestrian\")")

@@ -221,3 +221,11 @@ def test_check_explain_cli(capsys: pytest.CaptureFixture) -> None:
     out = capsys.readouterr().out
     assert "[world.terrain]" in out and "[[changes]]" in out and "Budgets" in out
     assert main(["check"]) == 2
+
+
+@pytest.mark.parametrize("path", SHIPPED, ids=[p.stem for p in SHIPPED])
+def test_resolved_dumps_load_again(path: Path) -> None:
+    # run folders and worker processes carry the resolved scenario: it must validate again
+    sc = load_scenario(path)
+    assert Scenario.model_validate_json(sc.model_dump_json()) == sc
+    assert parse_scenario(sc.model_dump(mode="json"), path) == sc

@@ -232,8 +232,11 @@ def test_vehicle_starts_on_the_route_heading_along_it() -> None:
 def test_placement_outside_the_world_is_a_scenario_error() -> None:
     d = tiny_scenario_dict()
     d["changes"] = [{"type": "cone", "along": [2.0, 40.0]}]
+    with pytest.raises(ScenarioError, match=r"^t\.toml: changes\[0\]\.along: places it at"):
+        parse_scenario(d, "t.toml")  # the loader's checks catch it first
+    # the world builder keeps its own check for scenarios that skipped them
     with pytest.raises(ScenarioError, match=r"^t\.toml: changes\[0\]: position"):
-        build_world(parse_scenario(d), "repeat", path="t.toml")
+        build_world(parse_scenario(d, checks=False), "repeat", path="t.toml")
 
 
 def test_bad_phase() -> None:
