@@ -37,6 +37,10 @@ from pydantic import (
 
 from lasersam.config import CameraConfig, GeometricConfig, LaserSAMConfig
 from planner.config import PlannerConfig
+from sim.config_errors import FieldProblem, ScenarioError, show_value
+
+__all__ = ["FieldProblem", "ScenarioError", "Scenario", "load_scenario", "parse_scenario",
+           "read_scenario_text", "show_value"]
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -49,28 +53,6 @@ MAX_FILE_BYTES = 1 << 20
 COORD_MAX_M = 10_000.0
 #: A safe run-folder name: the run writes to ``runs/<name>/``.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
-
-
-class ScenarioError(ValueError):
-    """A scenario file is unreadable or invalid. ``str()`` is one line: file, field, reason."""
-
-    def __init__(self, path: str | Path, field: str, reason: str) -> None:
-        reason = " ".join(str(reason).split())  # one line, whatever the source
-        self.path, self.field, self.reason = str(path), field, reason
-        super().__init__(f"{self.path}: {field}: {reason}" if field else f"{self.path}: {reason}")
-
-
-class FieldProblem(ValueError):
-    """Raised by a validator to report ``reason`` for ``field``, a path relative to the model.
-
-    The loader appends ``field`` to the model's own location, so a check in
-    :class:`LidarConfig` raising ``FieldProblem("elevation_min_deg", ...)`` is reported as
-    ``lidar.elevation_min_deg: ...``.
-    """
-
-    def __init__(self, field: str, reason: str) -> None:
-        self.field, self.reason = field, reason
-        super().__init__(f"{field}: {reason}")
 
 
 def _ordered(v: tuple[float, float]) -> tuple[float, float]:
@@ -496,24 +478,6 @@ class Scenario(Section):
 
 
 # --------------------------------------------------------------------------- loading
-def show_value(v: object, limit: int = 40) -> str:
-    """A value as TOML would spell it, shortened to ``limit`` characters (for messages)."""
-    if isinstance(v, bool):
-        s = "true" if v else "false"
-    elif isinstance(v, str):
-        s = json.dumps(v, ensure_ascii=True)
-    elif isinstance(v, int) and abs(v) >= 10**15:
-        s = f"{float(v):.3g}" if abs(v) < 10**308 else f"an integer of {len(str(abs(v)))} digits"
-    elif isinstance(v, dict):
-        s = "a table"
-    elif isinstance(v, (list, tuple)):
-        s = "[" + ", ".join(show_value(x, limit) for x in v[:4]) + (", ...]" if len(v) > 4
-                                                                    else "]")
-    else:
-        s = str(v)
-    return s if len(s) <= limit else s[: limit - 3] + "..."
-
-
 def parse_scenario(data: dict, path: str | Path = "<scenario>", *, checks: bool = True
                    ) -> Scenario:
     """Validate a scenario dict; raise :class:`ScenarioError` naming the first bad field.
@@ -575,6 +539,8 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(path, "", f"not valid TOML: {exc}") from None
+    except ValueError:  # tomllib's int() of a literal beyond Python's digit limit
+        raise ScenarioError(path, "", "not valid TOML: a number has too many digits") from None
     except RecursionError:
         raise ScenarioError(path, "", "not valid TOML: values are nested too deeply") from None
     return parse_scenario(data, path)

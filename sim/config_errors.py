@@ -11,9 +11,55 @@ a reason that names the bound or the expected TOML type and shows the value give
 from __future__ import annotations
 
 import difflib
+import json
+from pathlib import Path
 from typing import Any
 
 from pydantic import BaseModel, ValidationError
+
+
+class ScenarioError(ValueError):
+    """A scenario file is unreadable or invalid. ``str()`` is one line: file, field, reason."""
+
+    def __init__(self, path: str | Path, field: str, reason: str) -> None:
+        reason = " ".join(str(reason).split())  # one line, whatever the source
+        self.path, self.field, self.reason = str(path), field, reason
+        super().__init__(f"{self.path}: {field}: {reason}" if field else f"{self.path}: {reason}")
+
+
+class FieldProblem(ValueError):
+    """Raised by a validator to report ``reason`` for ``field``, a path relative to the model.
+
+    The loader appends ``field`` to the model's own location, so a check in
+    :class:`LidarConfig` raising ``FieldProblem("elevation_min_deg", ...)`` is reported as
+    ``lidar.elevation_min_deg: ...``.
+    """
+
+    def __init__(self, field: str, reason: str) -> None:
+        self.field, self.reason = field, reason
+        super().__init__(f"{field}: {reason}")
+
+
+def show_value(v: object, limit: int = 40, _depth: int = 0) -> str:
+    """A value as TOML would spell it, shortened to ``limit`` characters (for messages)."""
+    if isinstance(v, bool):
+        s = "true" if v else "false"
+    elif isinstance(v, str):
+        s = json.dumps(v, ensure_ascii=True)
+    elif isinstance(v, int) and abs(v) >= 10**15:
+        digits = int(v.bit_length() * 0.30103)  # str(v) may exceed Python's digit limit
+        s = f"{float(v):.3g}" if abs(v) < 10**308 else f"an integer of about {digits} digits"
+    elif isinstance(v, dict):
+        s = "a table"
+    elif isinstance(v, (list, tuple)):
+        if _depth > 3:
+            return "[...]"
+        s = "[" + ", ".join(show_value(x, limit, _depth + 1) for x in v[:4]) + (
+            ", ...]" if len(v) > 4 else "]")
+    else:
+        s = str(v)
+    return s if len(s) <= limit else s[: limit - 3] + "..."
+
 
 _TYPE_WORDS = {
     "float_type": "a number", "float_parsing": "a number",
@@ -74,8 +120,6 @@ def _model_at(root: type[BaseModel], parts: list[int | str]) -> type[BaseModel] 
 
 
 def _reason(err: dict[str, Any], root: type[BaseModel], parts: list[int | str]) -> str:
-    from sim.config import show_value
-
     kind, ctx, value = err["type"], err.get("ctx") or {}, err.get("input")
     if kind == "missing":
         if parts and isinstance(parts[-1], int) and isinstance(value, (list, tuple)):
@@ -137,7 +181,7 @@ def describe_validation_error(exc: ValidationError) -> tuple[str, str]:
             parts.append(part)
     reason = _reason(err, root, parts)
     problem = (err.get("ctx") or {}).get("error")
-    if isinstance(problem, config.FieldProblem):
+    if isinstance(problem, FieldProblem):
         parts.append(problem.field)
         reason = problem.reason
     more = len(exc.errors()) - 1

@@ -234,7 +234,7 @@ def test_mutated_bytes_load_or_fail_with_one_line(data: st.DataObject) -> None:
     raw = bytearray(data.draw(st.sampled_from(TEXTS)))
     for _ in range(data.draw(st.integers(1, 3))):
         action = data.draw(st.sampled_from(["truncate", "insert", "replace", "bom",
-                                            "drop_line", "dup_line"]))
+                                            "drop_line", "dup_line", "digits"]))
         pos = data.draw(st.integers(0, max(len(raw) - 1, 0)))
         if action == "truncate":
             del raw[pos:]
@@ -242,6 +242,8 @@ def test_mutated_bytes_load_or_fail_with_one_line(data: st.DataObject) -> None:
             raw[pos:pos] = data.draw(st.binary(min_size=1, max_size=8))
         elif action == "replace" and raw:
             raw[pos] = data.draw(st.integers(0, 255))
+        elif action == "digits":  # beyond Python's int() digit limit
+            raw[pos:pos] = b"9" * data.draw(st.sampled_from([20, 400, 5000]))
         elif action == "bom":
             raw[0:0] = b"\xef\xbb\xbf"
         else:
