@@ -21,6 +21,8 @@ from sim import constants as C
 from sim.config import ChangeConfig, PlacedObject, Scenario
 
 if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
+
     from sim.route import Route
 
 Problem = tuple[str, str]
@@ -90,6 +92,27 @@ class Context:
 
         return Route.from_config(self.sc.route)
 
+    @cached_property
+    def solids(self) -> list[_Solid]:
+        """Building and wall footprints."""
+        return _solids(self.sc)
+
+    @cached_property
+    def _segment_index(self) -> tuple[cKDTree, float]:
+        from scipy.spatial import cKDTree
+
+        xy = self.route.xy
+        half_len = float(np.linalg.norm(np.diff(xy, axis=0), axis=1).max()) / 2
+        return cKDTree((xy[:-1] + xy[1:]) / 2), half_len
+
+    def route_segments_near(self, xy: np.ndarray, radius: float) -> np.ndarray:
+        """Indices of the route segments that may lie within ``radius`` [m] of ``xy`` (2,).
+
+        A superset (by segment midpoint), so exact tests run on a few segments, not all.
+        """
+        tree, half_len = self._segment_index
+        return np.asarray(tree.query_ball_point(xy, radius + half_len), dtype=np.int64)
+
     def inside(self, xy: np.ndarray) -> bool:
         """Whether world ``xy`` (2,) lies inside the world extent."""
         return bool(np.all(np.abs(xy) <= self.half + 1e-9))
@@ -150,6 +173,13 @@ def _segments_box_distance(a: np.ndarray, b: np.ndarray, center: np.ndarray, hal
         t = np.clip(((corner - la) * d).sum(1) / seg2, 0.0, 1.0)
         best = min(best, float(np.linalg.norm(la + t[:, None] * d - corner, axis=1).min()))
     return best
+
+
+def _point_segments_distance(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
+    """Smallest distance [m] from point ``p`` (2,) to segments ``a[i]-b[i]`` (n,2)."""
+    d = b - a
+    t = np.clip(((p - a) * d).sum(1) / np.maximum((d**2).sum(1), 1e-18), 0.0, 1.0)
+    return float(np.linalg.norm(a + t[:, None] * d - p, axis=1).min())
 
 
 @dataclass(frozen=True)
@@ -301,22 +331,27 @@ def _placements(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     An ``along`` placement needs 0 <= s <= the smoothed route's length.
     """
     ext = list(sc.world.extent_m)
-    solids = _solids(sc)
+    placed = []
     for where, item in _all_placed(sc):
         field, xy, problem = _placed(ctx, item, where)
+        if problem is None and xy is not None and not ctx.inside(xy):
+            problem = field, f"places it at {np.round(xy, 2).tolist()}, outside the world {ext}"
+        placed.append((field, item, xy, problem))
+    ok = [k for k, (_, _, _, problem) in enumerate(placed) if problem is None]
+    overlaps: dict[int, _Solid] = {}
+    if ok and ctx.solids:  # one vectorised test per solid, over every placement
+        pts = np.array([placed[k][2] for k in ok])
+        radii = np.array([_radius(placed[k][1].type, placed[k][1].scale) for k in ok])
+        for solid in ctx.solids:
+            for j in np.flatnonzero(_box_distance(pts, solid.center, solid.half, solid.yaw)
+                                    < radii):
+                overlaps.setdefault(ok[j], solid)
+    for k, (field, item, xy, problem) in enumerate(placed):
         if problem is not None:
             yield problem
-            continue
-        assert xy is not None
-        if not ctx.inside(xy):
-            yield field, f"places it at {np.round(xy, 2).tolist()}, outside the world {ext}"
-            continue
-        r = _radius(item.type, item.scale)
-        for solid in solids:
-            if _box_distance(xy, solid.center, solid.half, solid.yaw)[0] < r:
-                yield field, (f"the {item.type} at {np.round(xy, 2).tolist()} overlaps "
-                              f"{solid.where} (it cannot stand inside a solid object)")
-                break
+        elif k in overlaps:
+            yield field, (f"the {item.type} at {np.round(xy, 2).tolist()} overlaps "
+                          f"{overlaps[k].where} (it cannot stand inside a solid object)")
 
 
 @semantic_check
@@ -326,19 +361,21 @@ def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     "On" means within the vehicle's half-width + :data:`ROUTE_MARGIN_M` of the smoothed route.
     """
     clear = sc.vehicle.width_m / 2 + ROUTE_MARGIN_M
-    route = ctx.route
-    a, b = route.xy[:-1], route.xy[1:]
+    a, b = ctx.route.xy[:-1], ctx.route.xy[1:]
     why = (f"is within {clear:.2f} m (vehicle half-width + {ROUTE_MARGIN_M} m) of the taught "
            f"route: the teach would drive into it")
-    for solid in _solids(sc):
-        if _segments_box_distance(a, b, solid.center, solid.half, solid.yaw) < clear:
+    for solid in ctx.solids:
+        near = ctx.route_segments_near(solid.center, float(np.hypot(*solid.half)) + clear)
+        if len(near) and _segments_box_distance(a[near], b[near], solid.center, solid.half,
+                                                solid.yaw) < clear:
             yield solid.where, f"the {solid.kind} {why}"
     for i, o in enumerate(sc.world.objects):
-        if o.along is not None and not 0.0 <= o.along[0] <= route.length:
+        _, xy, problem = _placed(ctx, o, f"world.objects[{i}]")
+        if problem is not None or xy is None:
             continue  # reported by _placements
-        xy = (np.asarray(o.position) if o.position is not None
-              else route.point_at(o.along[0], o.along[1]))
-        if float(route.distance_to(xy)[0]) - _radius(o.type, o.scale) < clear:
+        r = _radius(o.type, o.scale)
+        near = ctx.route_segments_near(xy, r + clear)
+        if len(near) and _point_segments_distance(xy, a[near], b[near]) - r < clear:
             yield f"world.objects[{i}]", f"the {o.type} {why}"
 
 
@@ -346,7 +383,9 @@ def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     """A pedestrian's walk has a length > 0, stays in the world, passes through no solid."""
     ext = list(sc.world.extent_m)
-    solids = _solids(sc)
+    solids = ctx.solids
+    centers = np.array([s.center for s in solids]).reshape(-1, 2)
+    reach = np.array([float(np.hypot(*s.half)) for s in solids])
     for i, c in enumerate(sc.changes):
         if c.type != "pedestrian":
             continue
@@ -354,21 +393,24 @@ def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
         if start is None or problem is not None or not ctx.inside(start):
             continue  # reported by _placements
         pts = np.vstack([start, start + np.asarray(c.waypoints, dtype=np.float64)])
-        for k, p in enumerate(pts[1:]):
-            if not ctx.inside(p):
-                yield (f"changes[{i}].waypoints[{k}]", f"the walk reaches "
-                       f"{np.round(p, 2).tolist()}, outside the world {ext}")
+        outside = [k for k, p in enumerate(pts[1:]) if not ctx.inside(p)]
+        if outside:
+            k = outside[0]
+            yield (f"changes[{i}].waypoints[{k}]", f"the walk reaches "
+                   f"{np.round(pts[k + 1], 2).tolist()}, outside the world {ext}")
+            continue
+        if float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) < 1e-6:
+            yield f"changes[{i}].waypoints", "the walk has zero length"
+            continue
+        r = _radius("pedestrian", c.scale)
+        lo, hi = pts.min(axis=0), pts.max(axis=0)
+        pad = (reach + r)[:, None]
+        near = np.flatnonzero(np.all((centers >= lo - pad) & (centers <= hi + pad), axis=1))
+        for j in near:
+            s = solids[j]
+            if _segments_box_distance(pts[:-1], pts[1:], s.center, s.half, s.yaw) < r:
+                yield f"changes[{i}].waypoints", f"the walk passes through {s.where}"
                 break
-        else:
-            if float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) < 1e-6:
-                yield f"changes[{i}].waypoints", "the walk has zero length"
-                continue
-            r = _radius("pedestrian", c.scale)
-            for solid in solids:
-                if _segments_box_distance(pts[:-1], pts[1:], solid.center, solid.half,
-                                          solid.yaw) < r:
-                    yield f"changes[{i}].waypoints", f"the walk passes through {solid.where}"
-                    break
 
 
 @semantic_check

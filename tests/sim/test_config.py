@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 from typing import get_origin
 
@@ -229,3 +230,24 @@ def test_resolved_dumps_load_again(path: Path) -> None:
     sc = load_scenario(path)
     assert Scenario.model_validate_json(sc.model_dump_json()) == sc
     assert parse_scenario(sc.model_dump(mode="json"), path) == sc
+
+
+def test_a_scenario_at_the_list_limits_checks_in_seconds() -> None:
+    # 1000 waypoints, 1000 buildings, 1000 walls, 2000 objects, 500 walking pedestrians
+    xs = [-950.0 + 1.9 * k for k in range(1000)]
+    row = lambda y, n=1000: [[-950.0 + 1900.0 * k / (n - 1), y] for k in range(n)]  # noqa: E731
+    data = {
+        "name": "limits",
+        "world": {"extent_m": [2000.0, 2000.0],
+                  "buildings": [{"center": c, "size_m": [4.0, 4.0, 3.0]} for c in row(100.0)],
+                  "walls": [{"start": c, "end": [c[0] + 1.0, c[1]]} for c in row(200.0)],
+                  "objects": [{"type": "cone", "position": c}
+                              for c in row(300.0) + row(310.0)]},
+        "route": {"waypoints": [[x, 0.5 * (k % 2)] for k, x in enumerate(xs)], "spacing_m": 0.3},
+        "teach": {"keyframe_spacing_m": 3.0},
+        "changes": [{"type": "pedestrian", "position": c, "waypoints": [[1.0, 2.0], [3.0, 1.0]]}
+                    for c in row(400.0, 500)],
+    }
+    t0 = time.perf_counter()
+    parse_scenario(data)
+    assert time.perf_counter() - t0 < 10.0  # ~1 s on the 2-core development machine

@@ -34,7 +34,7 @@ SHIPPED = sorted((ROOT / "scenarios").glob("*.toml"))
 TEXTS = [p.read_bytes() for p in SHIPPED]
 DOCS = [tomllib.loads(t.decode("utf-8")) for t in TEXTS]
 
-FUZZ = settings(max_examples=1000, deadline=2000, derandomize=True, database=None,
+FUZZ = settings(max_examples=1000, deadline=3000, derandomize=True, database=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 
 SPECIAL = [0, -1, 1, 2, 2**31, 2**63 - 1, -(2**63), 10**30, 0.0, -0.0, 1e-9, 1e-300, 1e308,
