@@ -36,8 +36,8 @@ BUDGETS: dict[str, tuple[int, str]] = {
     "scatter_objects": (20_000, "trees (density_per_100m2 * area / 100) + rocks.count + "
                                 "poles.count"),
     "route_samples": (20_000, "route samples, waypoint polyline length / route.spacing_m"),
-    "scatter_route_pairs": (20_000_000, "scatter objects * route samples (the keep-out "
-                                        "distance table)"),
+    "scatter_pairs": (5_000_000, "scatter objects * (route samples + explicit objects + "
+                                 "changes), the keep-out distance tables"),
     "lidar_rays": (524_288, "LiDAR rays per scan, lidar.beams * lidar.columns"),
     "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),
     "teach_keyframes": (5_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
@@ -256,10 +256,12 @@ def _scatter(sc: Scenario, ctx: Context) -> Iterator[Problem]:
                       f"{_limit('scatter_objects'):,}")
         return
     samples = ctx.polyline_m / sc.route.spacing_m
-    if samples <= _limit("route_samples") and total * samples > _limit("scatter_route_pairs"):
-        yield field, (f"{total:,.0f} scattered objects x {samples:,.0f} route samples is "
-                      f"{total * samples:,.0f} keep-out distances; the budget is "
-                      f"{_limit('scatter_route_pairs'):,} (fewer objects or a larger "
+    others = len(sc.world.objects) + len(sc.changes)
+    pairs = total * (samples + others)
+    if samples <= _limit("route_samples") and pairs > _limit("scatter_pairs"):
+        yield field, (f"{total:,.0f} scattered objects x ({samples:,.0f} route samples + "
+                      f"{others} objects and changes) is {pairs:,.0f} keep-out distances; the "
+                      f"budget is {_limit('scatter_pairs'):,} (fewer objects or a larger "
                       f"route.spacing_m)")
 
 
