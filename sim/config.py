@@ -61,18 +61,19 @@ def _ordered(v: tuple[float, float]) -> tuple[float, float]:
     return v
 
 
-def _num(lo: float | None = None, hi: float | None = None, *, gt: bool = False) -> Any:
-    """A strict finite float bounded by ``lo`` (exclusive if ``gt``) and ``hi`` (inclusive)."""
-    if gt:
-        return Annotated[float, Field(gt=lo, le=hi)]
-    return Annotated[float, Field(ge=lo, le=hi)]
-
-
-def _pair(lo: float, hi: float) -> Any:
-    """A ``[min, max]`` pair of floats in ``(lo, hi]`` with min <= max (a TOML list)."""
-    return Annotated[tuple[_num(lo, hi, gt=True), _num(lo, hi, gt=True)], Strict(False),
-                     AfterValidator(_ordered)]
-
+Extent = Annotated[float, Field(ge=5, le=2000)]
+Footprint = Annotated[float, Field(gt=0, le=2000)]
+Storeys = Annotated[float, Field(gt=0, le=200)]
+TrunkRadius = Annotated[float, Field(gt=0, le=2)]
+TreeHeight = Annotated[float, Field(gt=0, le=60)]
+ScatterSize = Annotated[float, Field(gt=0, le=10)]
+# TOML has no tuples: these accept a list (Strict(False)), their items stay strict
+TrunkRadiusRange = Annotated[tuple[TrunkRadius, TrunkRadius], Strict(False),
+                             AfterValidator(_ordered)]
+TreeHeightRange = Annotated[tuple[TreeHeight, TreeHeight], Strict(False),
+                            AfterValidator(_ordered)]
+ScatterSizeRange = Annotated[tuple[ScatterSize, ScatterSize], Strict(False),
+                             AfterValidator(_ordered)]
 
 Coord = Annotated[float, Field(ge=-COORD_MAX_M, le=COORD_MAX_M)]
 Vec2 = Annotated[tuple[Coord, Coord], Strict(False)]
@@ -95,28 +96,28 @@ class TerrainConfig(Section):
     """Ground surface: a plane, or a rolling heightfield sum-of-sines with a seeded phase."""
 
     kind: Literal["flat", "rolling"] = _f("flat", "plane, or a seeded rolling heightfield")
-    amplitude_m: _num(0, 20) = _f(0.0, "rolling: peak height |z| [m], 0-20")
-    wavelength_m: _num(1, 1000) = _f(20.0, "rolling: main wavelength [m], 1-1000")
-    resolution_m: _num(0.05, 10) = _f(0.5, "rolling: heightfield cell [m], 0.05-10; "
-                                           "cells within the heightfield budget")
+    amplitude_m: float = _f(0.0, "rolling: peak height |z| [m], 0-20", ge=0, le=20)
+    wavelength_m: float = _f(20.0, "rolling: main wavelength [m], 1-1000", ge=1, le=1000)
+    resolution_m: float = _f(0.5, "rolling: heightfield cell [m], 0.05-10; "
+                                           "cells within the heightfield budget", ge=0.05, le=10)
 
 
 class ForestConfig(Section):
     """Procedural trees (trunk + crown) scattered by a seeded Poisson process."""
 
-    density_per_100m2: _num(0, 50) = _f(0.0, "trees per 100 m^2, 0-50; total scatter within "
-                                              "the scatter budget")
-    keep_out_m: _num(0, 100) = _f(3.5, "no trunk this close to the route centreline [m]")
-    trunk_radius_m: _pair(0, 2) = _f((0.1, 0.3), "[min, max] trunk radius [m], each in (0, 2]")
-    height_m: _pair(0, 60) = _f((4.0, 12.0), "[min, max] tree height [m], each in (0, 60]")
+    density_per_100m2: float = _f(0.0, "trees per 100 m^2, 0-50; total scatter within "
+                                              "the scatter budget", ge=0, le=50)
+    keep_out_m: float = _f(3.5, "no trunk this close to the route centreline [m]", ge=0, le=100)
+    trunk_radius_m: TrunkRadiusRange = _f((0.1, 0.3), "[min, max] trunk radius [m], each in (0, 2]")
+    height_m: TreeHeightRange = _f((4.0, 12.0), "[min, max] tree height [m], each in (0, 60]")
 
 
 class ScatterConfig(Section):
     """A count of procedurally placed objects of one kind (rocks, poles)."""
 
     count: Annotated[int, Field(ge=0, le=5000)] = _f(0, "number of candidates, 0-5000")
-    size_m: _pair(0, 10) = _f((0.3, 1.0), "[min, max] radius [m], each in (0, 10]")
-    keep_out_m: _num(0, 100) = _f(3.0, "none this close to the route centreline [m]")
+    size_m: ScatterSizeRange = _f((0.3, 1.0), "[min, max] radius [m], each in (0, 10]")
+    keep_out_m: float = _f(3.0, "none this close to the route centreline [m]", ge=0, le=100)
 
 
 class WallConfig(Section):
@@ -124,8 +125,8 @@ class WallConfig(Section):
 
     start: Vec2 = Field(description="world xy [m]")
     end: Vec2 = Field(description="world xy [m], not equal to start")
-    height_m: _num(0, 50, gt=True) = _f(2.5, "[m], (0, 50]")
-    thickness_m: _num(0, 10, gt=True) = _f(0.3, "[m], (0, 10]")
+    height_m: float = _f(2.5, "[m], (0, 50]", gt=0, le=50)
+    thickness_m: float = _f(0.3, "[m], (0, 10]", gt=0, le=10)
 
     @model_validator(mode="after")
     def _length(self) -> WallConfig:
@@ -138,8 +139,7 @@ class BuildingConfig(Section):
     """A box building: centre (world xy), size (x, y, z), yaw."""
 
     center: Vec2 = Field(description="world xy [m], inside the world")
-    size_m: Annotated[tuple[_num(0, 2000, gt=True), _num(0, 2000, gt=True),
-                            _num(0, 200, gt=True)], Strict(False)] = Field(
+    size_m: Annotated[tuple[Footprint, Footprint, Storeys], Strict(False)] = Field(
         description="(x, y, z) size [m]: x, y in (0, 2000], z in (0, 200]")
     yaw_deg: YawDeg = _f(0.0, "[deg], -360-360")
 
@@ -166,7 +166,7 @@ class PlacedObject(Section):
 class WorldConfig(Section):
     """The unchanged (teach) world."""
 
-    extent_m: Annotated[tuple[_num(5, 2000), _num(5, 2000)], Strict(False)] = _f(
+    extent_m: Annotated[tuple[Extent, Extent], Strict(False)] = _f(
         (100.0, 100.0), "x, y size [m], centred on 0, each 5-2000")
     time_of_day: Literal["day", "night"] = _f("day", "lighting of the teach (and repeat)")
     terrain: TerrainConfig = TerrainConfig()
@@ -183,7 +183,7 @@ class WeatherConfig(Section):
 
     kind: Literal["clear", "snow", "rain"] = _f("clear", "precipitation")
     returns_per_scan: Annotated[int, Field(ge=0, le=100_000)] = _f(0, "clutter points, 0-100000")
-    max_range_m: _num(0, 50, gt=True) = _f(6.0, "clutter range [m], (0, 50]")
+    max_range_m: float = _f(6.0, "clutter range [m], (0, 50]", gt=0, le=50)
 
 
 # --------------------------------------------------------------------------- route
@@ -192,9 +192,9 @@ class RouteConfig(Section):
 
     waypoints: list[Vec2] = Field(min_length=2, max_length=1000,
                                   description="2-1000 world xy [m], inside the world")
-    spacing_m: _num(0.05, 5) = _f(0.25, "resampling step [m], 0.05-5; samples within the "
-                                         "route budget")
-    smoothing_radius_m: _num(0, 100) = _f(3.0, "corner rounding radius [m], 0-100")
+    spacing_m: float = _f(0.25, "resampling step [m], 0.05-5; samples within the "
+                                         "route budget", ge=0.05, le=5)
+    smoothing_radius_m: float = _f(3.0, "corner rounding radius [m], 0-100", ge=0, le=100)
 
     @model_validator(mode="after")
     def _distinct(self) -> RouteConfig:
@@ -209,16 +209,16 @@ class RouteConfig(Section):
 class VehicleConfig(Section):
     """Warthog-like skid-steer vehicle. The wheels (0.28 m wide) sit at +-track/2."""
 
-    length_m: _num(0.3, 10) = _f(1.52, "[m], 0.3-10")
-    width_m: _num(0.4, 10) = _f(1.38, "[m], 0.4-10; at least track_width_m + 0.28 m wheel")
-    height_m: _num(0.5, 5) = _f(0.83, "[m], 0.5-5 (the chassis starts 0.25 m above ground)")
-    mass_kg: _num(50, 20_000) = _f(280.0, "[kg], 50-20000 (the four wheels weigh 40 kg)")
-    wheel_radius_m: _num(0.05, 2) = _f(0.3, "[m], 0.05-2")
-    track_width_m: _num(0, 10, gt=True) = _f(1.1, "wheel centre to centre [m], (0, 10]; "
-                                                             "more than the 0.28 m wheel + 0.05 m")
-    wheelbase_m: _num(0.1, 10) = _f(1.0, "[m], 0.1-10; at least 2 wheel radii")
-    wheel_torque_limit_nm: _num(0, 10_000, gt=True) = _f(120.0, "[N m], (0, 10000]")
-    lidar_mount_z_m: _num(0, 10, gt=True) = _f(0.843, "[m], (0, 10]; above the chassis top")
+    length_m: float = _f(1.52, "[m], 0.3-10", ge=0.3, le=10)
+    width_m: float = _f(1.38, "[m], 0.4-10; at least track_width_m + 0.28 m wheel", ge=0.4, le=10)
+    height_m: float = _f(0.83, "[m], 0.5-5 (the chassis starts 0.25 m above ground)", ge=0.5, le=5)
+    mass_kg: float = _f(280.0, "[kg], 50-20000 (the four wheels weigh 40 kg)", ge=50, le=20_000)
+    wheel_radius_m: float = _f(0.3, "[m], 0.05-2", ge=0.05, le=2)
+    track_width_m: float = _f(1.1, "wheel centre to centre [m], (0, 10]; more than the 0.28 m "
+                                   "wheel + 0.05 m", gt=0, le=10)
+    wheelbase_m: float = _f(1.0, "[m], 0.1-10; at least 2 wheel radii", ge=0.1, le=10)
+    wheel_torque_limit_nm: float = _f(120.0, "[N m], (0, 10000]", gt=0, le=10_000)
+    lidar_mount_z_m: float = _f(0.843, "[m], (0, 10]; above the chassis top", gt=0, le=10)
     struts: bool = _f(True, "LiDAR mast struts that block part of the view, as on the robot")
 
 
@@ -229,16 +229,16 @@ class LidarConfig(Section):
     beams: Annotated[int, Field(ge=1, le=512)] = _f(128, "rows, 1-512")
     columns: Annotated[int, Field(ge=8, le=4096)] = _f(1024, "columns per turn, 8-4096; "
                                                              "beams x columns within budget")
-    rate_hz: _num(0, 50, gt=True) = _f(10.0, "scan rate [Hz], (0, 50]")
-    elevation_min_deg: _num(-90, 90) = _f(-22.5, "[deg], -90-90, below elevation_max_deg")
-    elevation_max_deg: _num(-90, 90) = _f(22.5, "[deg], -90-90")
-    min_range_m: _num(0, 10) = _f(0.8, "[m], 0-10, below max_range_m")
-    max_range_m: _num(0, 1000, gt=True) = _f(120.0, "[m], (0, 1000]")
-    range_noise_std_m: _num(0, 1) = _f(0.02, "[m], 0-1")
-    dropout_intensity: _num(0, 1e6) = _f(2.0, "returns weaker than this drop out "
-                                               "(probabilistically)")
-    intensity_scale: _num(0, 1e6, gt=True) = _f(1000.0, "reflectivity to intensity factor")
-    intensity_max: _num(0, 1e6, gt=True) = _f(4095.0, "intensity saturation")
+    rate_hz: float = _f(10.0, "scan rate [Hz], (0, 50]", gt=0, le=50)
+    elevation_min_deg: float = _f(-22.5, "[deg], -90-90, below elevation_max_deg", ge=-90, le=90)
+    elevation_max_deg: float = _f(22.5, "[deg], -90-90", ge=-90, le=90)
+    min_range_m: float = _f(0.8, "[m], 0-10, below max_range_m", ge=0, le=10)
+    max_range_m: float = _f(120.0, "[m], (0, 1000]", gt=0, le=1000)
+    range_noise_std_m: float = _f(0.02, "[m], 0-1", ge=0, le=1)
+    dropout_intensity: float = _f(2.0, "returns weaker than this drop out "
+                                               "(probabilistically)", ge=0, le=1e6)
+    intensity_scale: float = _f(1000.0, "reflectivity to intensity factor", gt=0, le=1e6)
+    intensity_max: float = _f(4095.0, "intensity saturation", gt=0, le=1e6)
     backend: Literal["embree", "mujoco"] = _f("embree", "ray engine")
 
     @model_validator(mode="after")
@@ -263,11 +263,12 @@ class ChangeConfig(Section):
     along: Vec2 | None = _f(None, "(s, q) on the route [m]")
     yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
     scale: Scale = _f(1.0, "size factor, (0, 10]")
-    jitter_m: _num(0, 10) = _f(0.0, "gym resets randomise the placement within this [m], 0-10")
+    jitter_m: float = _f(0.0, "gym resets randomise the placement within this [m], 0-10",
+                         ge=0, le=10)
     waypoints: list[Vec2] = _f([], "pedestrians only: 1-1000 xy offsets from the start [m]; "
                                    "the walk stays inside the world", max_length=1000)
-    speed_mps: _num(0, 10) = _f(1.2, "pedestrians only: walking speed [m/s], (0, 10]")
-    start_time_s: _num(0, 36_000) = _f(0.0, "pedestrians only: start of the walk [s]")
+    speed_mps: float = _f(1.2, "pedestrians only: walking speed [m/s], (0, 10]", ge=0, le=10)
+    start_time_s: float = _f(0.0, "pedestrians only: start of the walk [s]", ge=0, le=36_000)
     loop: Literal["stop", "pingpong", "loop"] = _f("stop", "pedestrians only: at the end")
 
     @model_validator(mode="after")
@@ -291,22 +292,22 @@ class ChangeConfig(Section):
 class TeachConfig(Section):
     """Teach pass: keyframe spacing and submap construction (VT&R style)."""
 
-    keyframe_spacing_m: _num(0.1, 100) = _f(1.0, "[m], 0.1-100; keyframes within budget")
+    keyframe_spacing_m: float = _f(1.0, "[m], 0.1-100; keyframes within budget", ge=0.1, le=100)
     submap_neighbours: Annotated[int, Field(ge=0, le=50)] = _f(3, "scans on each side merged "
                                                                   "per vertex, 0-50")
-    submap_voxel_m: _num(0.01, 5) = _f(0.1, "[m], 0.01-5")
-    speed_mps: _num(0, 10, gt=True) = _f(1.0, "[m/s], (0, 10]")
-    timeout_s: _num(0, 36_000, gt=True) = _f(600.0, "[s], (0, 36000]")
+    submap_voxel_m: float = _f(0.1, "[m], 0.01-5", ge=0.01, le=5)
+    speed_mps: float = _f(1.0, "[m/s], (0, 10]", gt=0, le=10)
+    timeout_s: float = _f(600.0, "[s], (0, 36000]", gt=0, le=36_000)
 
 
 class LocalizationConfig(Section):
     """Repeat localization: ICP against the nearest teach submap, or ground truth (+ noise)."""
 
     mode: Literal["icp", "truth", "truth_noisy"] = _f("icp", "pose source")
-    noise_xy_m: _num(0, 5) = _f(0.0, "truth_noisy: position noise std [m], 0-5")
-    noise_yaw_deg: _num(0, 180) = _f(0.0, "truth_noisy: yaw noise std [deg], 0-180")
-    voxel_m: _num(0.01, 5) = _f(0.3, "ICP voxel [m], 0.01-5")
-    max_correspondence_m: _num(0, 50, gt=True) = _f(1.0, "ICP [m], (0, 50]")
+    noise_xy_m: float = _f(0.0, "truth_noisy: position noise std [m], 0-5", ge=0, le=5)
+    noise_yaw_deg: float = _f(0.0, "truth_noisy: yaw noise std [deg], 0-180", ge=0, le=180)
+    voxel_m: float = _f(0.3, "ICP voxel [m], 0.01-5", ge=0.01, le=5)
+    max_correspondence_m: float = _f(1.0, "ICP [m], (0, 50]", gt=0, le=50)
 
 
 def _latency(v: object) -> float | str:
@@ -329,14 +330,14 @@ def _avoided(v: object) -> int | str:
 class RepeatConfig(Section):
     """Repeat pass: speeds, timeouts, rates (simulated time)."""
 
-    timeout_s: _num(0, 36_000, gt=True) = _f(300.0, "[s], (0, 36000]")
-    physics_hz: _num(50, 5000) = _f(500.0, "[Hz], 50-5000")
-    perception_hz: _num(0, 50, gt=True) = _f(5.0, "[Hz], (0, 50]")
-    planner_hz: _num(0, 50, gt=True) = _f(4.0, "[Hz], (0, 50]")
-    tracker_hz: _num(0, 200, gt=True) = _f(20.0, "[Hz], (0, 200]")
+    timeout_s: float = _f(300.0, "[s], (0, 36000]", gt=0, le=36_000)
+    physics_hz: float = _f(500.0, "[Hz], 50-5000", ge=50, le=5000)
+    perception_hz: float = _f(5.0, "[Hz], (0, 50]", gt=0, le=50)
+    planner_hz: float = _f(4.0, "[Hz], (0, 50]", gt=0, le=50)
+    tracker_hz: float = _f(20.0, "[Hz], (0, 200]", gt=0, le=200)
     perception_latency_s: Annotated[float | Literal["measured"], PlainValidator(_latency)] = _f(
         0.0, 'a fixed latency [s], 0-10, or "measured" (detector wall time)')
-    goal_tolerance_m: _num(0, 50, gt=True) = _f(1.0, "[m], (0, 50]")
+    goal_tolerance_m: float = _f(1.0, "[m], (0, 50]", gt=0, le=50)
     time_of_day: Literal["day", "night"] | None = _f(
         None, "repeat-only lighting (unset: as world.time_of_day)")
 
@@ -354,10 +355,10 @@ class CriteriaConfig(Section):
     max_collisions: Annotated[int, Field(ge=0, le=10_000)] = _f(0, "0-10000")
     min_changes_avoided: Annotated[int | Literal["all"], PlainValidator(_avoided)] = _f(
         "all", 'a count, at most the number of changes, or "all"')
-    min_perception_iou: _num(0, 1) = _f(0.0, "0-1")
-    min_perception_recall: _num(0, 1) = _f(0.0, "0-1")
+    min_perception_iou: float = _f(0.0, "0-1", ge=0, le=1)
+    min_perception_recall: float = _f(0.0, "0-1", ge=0, le=1)
     max_false_evasions: Annotated[int, Field(ge=0, le=10_000)] = _f(1000, "0-10000")
-    max_lateral_deviation_m: _num(0, 1000, gt=True) = _f(1000.0, "[m], (0, 1000]")
+    max_lateral_deviation_m: float = _f(1000.0, "[m], (0, 1000]", gt=0, le=1000)
     min_stops: Annotated[int, Field(ge=0, le=10_000)] = _f(0, "0-10000")
     end_reason: EndReason | None = _f(None, "required end reason (unset: any)")
 
