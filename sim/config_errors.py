@@ -1,11 +1,13 @@
-"""Validation errors in the user's words: the TOML field path and a plain reason.
+"""Scenario errors in the user's words: one line, the TOML field path, a plain reason.
 
-pydantic reports an error as a location tuple with internal tags (``function-after[...]``,
-``constrained-int``, ``literal['measured']``) and an English message about Python types.
-:func:`describe_validation_error` turns the first error into ``("changes[2].waypoints[1]",
-"expected a number, got true")``: tags are dropped from the location, a
-:class:`~sim.config.FieldProblem` raised by a validator extends it, and each error type gets
-a reason that names the bound or the expected TOML type and shows the value given.
+:class:`ScenarioError` is what every scenario problem becomes (``FILE: field.path: reason``);
+:class:`FieldProblem` is what a validator raises to name a field below its model. pydantic
+reports an error as a location tuple with internal tags (``function-after[...]``,
+``constrained-int``, ``literal['measured']``) and an English message about Python types;
+:func:`describe_validation_error` turns the first error into ``("changes[2].waypoints[1][0]",
+"expected a number, got true")``: tags are dropped from the location, a FieldProblem extends
+it, and each error type gets a reason that names the bound or the expected TOML type and shows
+the value given (:func:`show_value`).
 """
 
 from __future__ import annotations
