@@ -257,3 +257,24 @@ def test_mutated_bytes_load_or_fail_with_one_line(data: st.DataObject) -> None:
 def test_the_writer_round_trips_the_shipped_files() -> None:
     for doc in DOCS:
         assert tomllib.loads(to_toml(doc).decode()) == doc
+
+
+@settings(FUZZ, max_examples=60)
+@given(data=st.data())
+def test_well_typed_mutations_that_load_also_build(data: st.DataObject) -> None:
+    # `lasersam check` builds both worlds: a file the loader accepts must build, or fail in
+    # one line, never with a traceback from the builder or MuJoCo
+    from sim.commands.check import check_file
+
+    doc = json.loads(json.dumps(data.draw(st.sampled_from(DOCS))))
+    for _ in range(data.draw(st.integers(1, 3))):
+        (_nudge if data.draw(st.booleans()) else _add)(data, doc)
+    with tempfile.TemporaryDirectory() as d:
+        path = Path(d) / "fuzz.toml"
+        path.write_bytes(to_toml(doc))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            try:
+                check_file(str(path))
+            except ScenarioError as exc:
+                assert "\n" not in str(exc)
