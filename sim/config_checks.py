@@ -17,13 +17,13 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim import constants as C
 from sim.config import ChangeConfig, PlacedObject, Scenario
+from sim.world import constants as C
 
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
 
-    from sim.route import Route
+    from sim.world.route import Route
 
 Problem = tuple[str, str]
 Check = Callable[[Scenario, "Context"], Iterator[Problem]]
@@ -88,7 +88,7 @@ class Context:
     @cached_property
     def route(self) -> Route:
         """The smoothed, resampled route the world builder uses."""
-        from sim.route import Route  # lazily: sim.route imports sim.config
+        from sim.world.route import Route  # lazily: sim.world.route imports sim.config
 
         return Route.from_config(self.sc.route)
 
