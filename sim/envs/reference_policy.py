@@ -27,7 +27,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from sim.envs.repeat import RepeatEnv, normalise_command
+from sim.envs.repeat import RepeatEnv
+from sim.envs.spaces import normalise_command
 
 
 class ReferencePolicy:

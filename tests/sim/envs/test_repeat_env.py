@@ -12,30 +12,17 @@ import numpy as np
 import pytest
 
 from sim.config import ChangeConfig, RouteConfig, Scenario, parse_scenario
-from sim.envs.repeat import (
+from sim.envs.episodes import jitter_changes
+from sim.envs.errors import EnvConfigError
+from sim.envs.rewards import RewardWeights, reward_terms
+from sim.envs.spaces import (
     MAX_OMEGA_RADPS,
     MAX_SPEED_MPS,
-    EnvConfigError,
-    RewardWeights,
     changes_array,
-    jitter_changes,
     normalise_command,
     path_ahead,
-    reward_terms,
     scale_action,
     world_to_robot,
-)
-from sim.viz.topdown import (
-    BACKGROUND,
-    CHANGE,
-    ROBOT,
-    STATIC_OBJECT,
-    TEACH_PATH,
-    TREE,
-    TopDownRenderer,
-    ViewBox,
-    footprint_corners,
-    static_footprints,
 )
 
 
@@ -171,81 +158,6 @@ def test_jitter_changes_fills_the_disc_uniformly():
     assert r.max() <= 2.0
     # uniform in a disc: P(r < R/2) = 1/4
     assert abs(np.mean(r < 1.0) - 0.25) < 0.04
-
-
-# --------------------------------------------------------------------------- rendering
-def test_viewbox_maps_world_to_pixels():
-    view = ViewBox.around(np.array([[0.0, 0.0], [10.0, 0.0]]), size=101, margin_m=5.0)
-    # window x in [-5, 15], y in [-10, 10]: 20 m over 100 px -> 5 px/m
-    assert view.scale == pytest.approx(5.0)
-    np.testing.assert_allclose(
-        view.to_pixels(np.array([[-5.0, -10.0], [5.0, 0.0], [15.0, 10.0]])),
-        [[0, 100], [50, 50], [100, 0]],
-    )
-
-
-def test_footprint_corners_yawed():
-    c = footprint_corners((1.0, 1.0, math.pi / 2), 2.0, 1.0)
-    np.testing.assert_allclose(
-        sorted(map(tuple, np.round(c, 9))), sorted([(0.5, 2.0), (0.5, 0.0), (1.5, 0.0), (1.5, 2.0)])
-    )
-
-
-def test_renderer_draws_robot_path_and_objects_where_expected():
-    box = footprint_corners((5.0, 4.0, 0.0), 2.0, 2.0)  # a 2 x 2 m building at (5, 4)
-    r = TopDownRenderer(
-        np.array([[0.0, 0.0], [10.0, 0.0]]),
-        [box],
-        [STATIC_OBJECT],
-        np.array([[8.0, -4.0, 1.0]]),
-        [TREE],
-        corridor_half_width_m=2.5,
-        size=101,
-    )
-    img = r.draw((2.0, 0.0, 0.0), (1.5, 1.4), text="")
-    assert img.shape == (101, 101, 3) and img.dtype == np.uint8
-
-    def at(x, y):
-        u, v = r.view.to_pixels(np.array([[x, y]]))[0].round().astype(int)
-        return tuple(img[v, u])
-
-    assert at(2.0, 0.0) == ROBOT
-    assert at(8.0, 0.0) == TEACH_PATH
-    assert at(5.0, 4.0) == STATIC_OBJECT and at(8.0, -4.0) == TREE
-    assert at(5.0, 6.0) == BACKGROUND  # 1 m beyond the box edge (5 px at 5 px/m)
-    assert img is not r.draw((2.0, 0.0, 0.0), (1.5, 1.4))  # fresh arrays
-
-
-def test_static_footprints_from_a_mujoco_model():
-    import mujoco
-
-    from sim.world.types import CLASS_ID, GeomLabels
-
-    xml = """<mujoco><worldbody>
-      <geom type="plane" size="10 10 0.1"/>
-      <geom type="box" pos="3 0 1" size="1 0.5 1" euler="0 0 90"/>
-      <geom type="cylinder" pos="0 4 1" size="0.3 1"/>
-    </worldbody></mujoco>"""
-    model = mujoco.MjModel.from_xml_string(xml)
-    data = mujoco.MjData(model)
-    mujoco.mj_forward(model, data)
-    labels = GeomLabels.empty(model.ngeom)
-    labels.cls[:] = [CLASS_ID["ground"], CLASS_ID["building"], CLASS_ID["tree"]]
-    labels.changed[2] = True
-    polys, pc, discs, dc = static_footprints(model, data, labels)
-    assert len(polys) == 1 and pc == [STATIC_OBJECT]
-    # rotated by 90 deg: the 1 m half-length now lies along y, the 0.5 m one along x
-    lo, hi = polys[0].min(axis=0), polys[0].max(axis=0)
-    np.testing.assert_allclose([lo, hi], [[2.5, -1.0], [3.5, 1.0]], atol=1e-5)
-    np.testing.assert_allclose(discs, [[0.0, 4.0, 0.3]])
-    assert dc == [CHANGE]  # a changed geom is drawn as a change whatever its class
-
-
-def test_renderer_rejects_mismatched_objects():
-    with pytest.raises(ValueError, match="one colour per shape"):
-        TopDownRenderer(
-            np.array([[0.0, 0.0], [1.0, 0.0]]), [np.zeros((4, 2))], [], np.zeros((0, 3)), [], 2.5
-        )
 
 
 # --------------------------------------------------------------------------- the env, end to end
@@ -496,6 +408,32 @@ def test_bad_input_errors(make_env, env_scenario):
 
     with pytest.raises(ScenarioError, match="no such scenario"):
         make_env(scenario="no_such_scenario_name")
+
+
+@pytest.mark.parametrize(
+    "kwargs,error,name",
+    [
+        ({"path_points": 2.5}, TypeError, "path_points"),
+        ({"path_points": True}, TypeError, "path_points"),
+        ({"change_points": -1}, ValueError, "change_points"),
+        ({"render_size": "512"}, TypeError, "render_size"),
+        ({"max_episode_steps": 0}, ValueError, "max_episode_steps"),
+        ({"max_episode_steps": 1.0}, TypeError, "max_episode_steps"),
+        ({"path_spacing_m": "0.5"}, TypeError, "path_spacing_m"),
+        ({"path_spacing_m": math.nan}, ValueError, "path_spacing_m"),
+        ({"cache_dir": 3}, TypeError, "cache_dir"),
+        ({"reward_weights": [1.0]}, TypeError, "reward_weights"),
+        ({"reward_weights": {"lateral": "a"}}, TypeError, "lateral"),
+        ({"scenario": 42}, TypeError, "scenario"),
+    ],
+)
+def test_constructor_rejects_bad_arguments_by_name(kwargs, error, name):
+    from sim.envs.repeat import RepeatEnv
+
+    # validated before any scenario is loaded or world built: no teach cache needed
+    with pytest.raises(error, match=name) as caught:
+        RepeatEnv(**kwargs)
+    assert isinstance(caught.value, EnvConfigError)
 
 
 def test_registration_is_cheap_and_module_prefixed_ids_work(tmp_path, cache_dir):
