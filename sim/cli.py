@@ -20,6 +20,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("sim.commands.eval", "open-loop Table I evaluation of the change detectors"),
     "sweep": ("sim.commands.sweep", "many seeded episodes in parallel, with an aggregate"),
     "bench": ("sim.commands.bench", "speed benchmarks: lidar, perception, planner, env"),
+    "export": ("sim.commands.export", "a teach record or recorded run as rosbag2 or PCD files"),
+    "detect": ("sim.commands.detect", "LaserSAM on your own map and scan files (PCD/PLY/NPZ/bag)"),
 }
 
 

@@ -47,6 +47,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="give detectors the isolated near-range returns (snow, rain) the loop drops",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--rerun", default=None, metavar="PATH",
+                   help="write a Rerun recording (.rrd) of every frame; needs the rerun extra")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -59,6 +61,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
+    hook = None
+    if args.rerun is not None:  # fails before any work without the extra
+        from sim.viz.rerun_log import RerunEvalLogger, RerunUnavailable
+
+        try:
+            hook = RerunEvalLogger(args.rerun)
+        except RerunUnavailable as exc:
+            raise UsageError(str(exc)) from None
     try:
         result = evaluate(
             args.scenarios,
@@ -70,11 +80,15 @@ def run(args: argparse.Namespace) -> int:
             progress=not args.no_progress,
             teach_workers=args.teach_workers,
             clutter_filter=not args.no_clutter_filter,
+            frame_hook=hook,
         )
     except EvaluationError as exc:
         raise UsageError(str(exc)) from None
     except LaserSAMError as exc:  # unknown segmenter, missing or bad checkpoint
         raise UsageError(" ".join(str(exc).split())) from None
+    if hook is not None:
+        hook.close()
+        print(f"wrote {args.rerun}", file=sys.stderr)
     md, js = write_tables(result, args.out)
     print(format_rows_markdown(result["rows"]))
     print(

@@ -31,6 +31,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--cache-dir", "--cache", dest="cache", type=Path, default=None,
                    help="teach cache folder (default $LASERSAM_CACHE or ./.lasersam_cache)")
     p.add_argument("--no-panels", action="store_true", help="skip the frame panel figures")
+    p.add_argument("--record-scans", action="store_true",
+                   help="save every scan with its labels to scans.npz (for lasersam export)")
+    p.add_argument("--rerun", type=Path, default=None, metavar="PATH",
+                   help="write a Rerun recording (.rrd); needs the rerun extra")
     p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
                    help="no progress bar")
 
@@ -83,17 +87,32 @@ def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
     from sim.loop.session import EpisodeError, run_episode
 
+    observers = []
+    if args.rerun is not None:  # fails before any work without the extra
+        from sim.viz.rerun_log import RerunLogger, RerunUnavailable
+
+        try:
+            observers.append(RerunLogger(args.rerun))
+        except RerunUnavailable as exc:
+            raise UsageError(str(exc)) from None
     sc = resolve(args)
     out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out} exists and is not a folder")
     print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
           f"localization {sc.localization.mode}) -> {out}", flush=True)
+    if args.record_scans:
+        from sim.io.scan_record import ScanRecorder
+
+        observers.append(ScanRecorder(out))
     try:
         metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
-                              frame_panels=not args.no_panels, cache_dir=args.cache)
+                              frame_panels=not args.no_panels, cache_dir=args.cache,
+                              observers=observers)
     except EpisodeError as exc:
         raise UsageError(str(exc)) from None
     print(summary_table(metrics))
-    print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png", file=sys.stderr)
+    print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png"
+          + (", scans.npz" if args.record_scans else "")
+          + (f" and {args.rerun}" if args.rerun is not None else ""), file=sys.stderr)
     return 0

@@ -425,6 +425,7 @@ class ScenarioEvaluator:
             t0 = time.perf_counter()
             dets[spec.key] = self.detectors[spec.key].detect(map_cloud, live, T_cam_map, T_cam_live)
             self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
+        self.last_frame = (scan, keep, dets)  # for a frame_hook (e.g. the Rerun log)
         # Live points in the virtual camera's view: the same for every method (same live cloud,
         # same camera); taken from the library's own projection.
         in_view = np.zeros(n, bool)
@@ -533,6 +534,7 @@ def evaluate(
     progress: bool = True,
     teach_workers: int = 1,
     clutter_filter: bool = True,
+    frame_hook: Callable[[ScenarioEvaluator, EvalFrame], None] | None = None,
 ) -> dict[str, Any]:
     """Table I over the repeat frames of each scenario (see the module docstring).
 
@@ -548,6 +550,8 @@ def evaluate(
             first (the evaluation itself then runs in this process, so run times are not
             measured beside other work of ours).
         clutter_filter: drop isolated near-range returns before detection, as the loop does.
+        frame_hook: called after each frame with the evaluator (``ev.last_frame`` = scan,
+            indices handed to the detectors, detections by method key) and the frame.
 
     Returns:
         The evaluation result dict described in :mod:`sim.experiments.paper_table` (pooled rows,
@@ -606,6 +610,8 @@ def evaluate(
                 bar.refresh()
             for fr in frames:
                 ev.run_frame(fr)
+                if frame_hook is not None:
+                    frame_hook(ev, fr)
                 if bar is not None:
                     bar.update(1)
             total_frames += len(frames)

@@ -36,9 +36,10 @@ from __future__ import annotations
 import math
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -98,6 +99,19 @@ class StepInfo:
     plan_status: str | None
     end_reason: str | None
     timings: dict[str, float] = field(default_factory=dict)
+
+
+class EpisodeObserver(Protocol):
+    """Watches :func:`run_episode` from outside the loop (recorders, loggers, scorers)."""
+
+    def on_reset(self, session: RepeatSession) -> None:
+        """Called once, after ``session.reset()``."""
+
+    def on_step(self, session: RepeatSession, info: StepInfo) -> None:
+        """Called after every ``session.step()``; ``session.last_scan`` is this step's scan."""
+
+    def on_end(self, session: RepeatSession, metrics: dict) -> None:
+        """Called once at the end with the final metrics (not on Ctrl-C)."""
 
 
 @dataclass
@@ -745,8 +759,11 @@ def run_episode(
     frame_panels: bool = True,
     cache_dir: str | Path | None = None,
     teach: Any | None = None,
+    observers: Sequence[EpisodeObserver] = (),
 ) -> dict:
     """Teach (cached) and repeat ``scenario`` once; return the metrics dict.
+
+    ``observers`` are called at reset, after every step and at the end (:class:`EpisodeObserver`).
 
     With ``out_dir`` it writes, as it goes: ``config.json`` (resolved scenario), ``frames.jsonl``
     (one line per LiDAR frame, flushed), ``metrics.json`` (rewritten every
@@ -771,6 +788,8 @@ def run_episode(
     last_panel_t = -1e9
     try:
         session.reset()
+        for obs in observers:
+            obs.on_reset(session)
         if progress:
             from tqdm import tqdm
 
@@ -778,6 +797,8 @@ def run_episode(
                        leave=False)
         while not session.done:
             info = session.step()
+            for obs in observers:
+                obs.on_step(session, info)
             if writer is not None:
                 writer.write(session.frame_record)
                 if session.frame_index % METRICS_EVERY_FRAMES == 0:
@@ -808,6 +829,8 @@ def run_episode(
         _write_trajectory(session, out / "trajectory.png", metrics)
         for data in panels:
             _write_panel(data, out / "panels")
+    for obs in observers:
+        obs.on_end(session, metrics)
     return metrics
 
 

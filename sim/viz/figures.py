@@ -104,7 +104,7 @@ def plot_frame_panel(
     prompts_uv: np.ndarray,
     masks: np.ndarray,
     mask_changed: np.ndarray,
-    truth_image: np.ndarray,
+    truth_image: np.ndarray | None,
     detected_image: np.ndarray,
     title: str = "",
 ) -> Path:
@@ -117,7 +117,8 @@ def plot_frame_panel(
         prompts_uv: (P, 2) prompt pixels (u = column, v = row).
         masks: (P, 2, H, W) bool masks per prompt: [:, 0] map, [:, 1] live (P may be 0).
         mask_changed: (P,) bool, the change decision per prompt.
-        truth_image: (H, W) bool, pixels holding a truly changed live point.
+        truth_image: (H, W) bool, pixels holding a truly changed live point; None when there
+            is no ground truth (a user's recording): the last panel then shows detections only.
         detected_image: (H, W) bool, pixels holding a live point detected as changed.
         title: figure title.
 
@@ -147,12 +148,17 @@ def plot_frame_panel(
     axes[2].imshow(np.clip(live_rgb / 255.0 * 0.4 + overlay, 0, 1))
     axes[2].set_title("masks at the prompts (blue = map, orange = live)", fontsize=9)
     cmp_img = np.zeros((h, w, 3), np.float32)
-    truth_image, detected_image = np.asarray(truth_image, bool), np.asarray(detected_image, bool)
-    cmp_img[truth_image & detected_image] = (0.1, 0.9, 0.1)
-    cmp_img[~truth_image & detected_image] = (0.9, 0.1, 0.1)
-    cmp_img[truth_image & ~detected_image] = (0.2, 0.4, 1.0)
+    detected_image = np.asarray(detected_image, bool)
+    if truth_image is None:
+        cmp_img[detected_image] = (0.9, 0.1, 0.1)
+        axes[3].set_title("red = detected changed (no ground truth)", fontsize=9)
+    else:
+        truth_image = np.asarray(truth_image, bool)
+        cmp_img[truth_image & detected_image] = (0.1, 0.9, 0.1)
+        cmp_img[~truth_image & detected_image] = (0.9, 0.1, 0.1)
+        cmp_img[truth_image & ~detected_image] = (0.2, 0.4, 1.0)
+        axes[3].set_title("green = TP, red = FP, blue = FN", fontsize=9)
     axes[3].imshow(cmp_img)
-    axes[3].set_title("green = TP, red = FP, blue = FN", fontsize=9)
     for ax in axes:
         ax.set_xticks([])
         ax.set_yticks([])
