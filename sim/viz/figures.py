@@ -18,6 +18,8 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
+from sim.viz.topdown import offset_polyline  # noqa: E402
+
 
 @dataclass
 class ChangeMarker:
@@ -70,10 +72,8 @@ def plot_trajectory(
         raise ValueError(f"teach_xy needs at least 2 points, got {len(teach_xy)}")
     fig, ax = plt.subplots(figsize=(8, 6))
     if corridor_half_width_m:
-        d = np.gradient(teach_xy, axis=0)
-        n = np.stack([-d[:, 1], d[:, 0]], 1) / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
-        for sgn in (1, -1):
-            b = teach_xy + sgn * corridor_half_width_m * n
+        for q in (corridor_half_width_m, -corridor_half_width_m):
+            b = offset_polyline(teach_xy, q)
             ax.plot(b[:, 0], b[:, 1], color="0.75", lw=0.8, ls="--")
     ax.plot(teach_xy[:, 0], teach_xy[:, 1], color="tab:blue", lw=1.5, label="teach path")
     if len(repeat_xy):

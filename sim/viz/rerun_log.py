@@ -32,7 +32,7 @@ from sim.io.scan_record import sensor_to_world
 from sim.loop.session import RepeatSession, StepInfo
 from sim.sensors.lidar import Scan
 from sim.teach.record import TeachRecord
-from sim.viz.topdown import static_footprints
+from sim.viz.topdown import offset_polyline, static_footprints
 
 INSTALL_HINT = "--rerun needs the rerun extra: pip install 'lasersam-testbed[rerun]'"
 MAX_MAP_POINTS = 200_000  # the static teach map is subsampled to this many points
@@ -67,13 +67,6 @@ def truth_colours(changed: np.ndarray, detected: np.ndarray) -> np.ndarray:
     out[~changed & detected] = BLUE
     out[changed & detected] = GREEN
     return out
-
-
-def corridor_bounds(path_xy: np.ndarray, half_width_m: float) -> list[np.ndarray]:
-    """The two (N,2) lines at ``+-half_width_m`` beside ``path_xy`` (N,2) [m]."""
-    d = np.gradient(np.asarray(path_xy, np.float64), axis=0)
-    n = np.stack([-d[:, 1], d[:, 0]], 1) / np.maximum(np.linalg.norm(d, axis=1), 1e-9)[:, None]
-    return [path_xy + half_width_m * n, path_xy - half_width_m * n]
 
 
 def _z(xy: np.ndarray, z: float = 0.05) -> np.ndarray:
@@ -129,7 +122,8 @@ class RerunLogger:
         self._log("world/teach_map", rr.Points3D(pts, colors=grey, radii=0.03), static=True)
         self._log("world/teach_path", rr.LineStrips3D([_z(route_xy)], colors=[(40, 90, 220)]),
                   static=True)
-        bounds = [_z(b) for b in corridor_bounds(route_xy, q_max_m)]
+        route_xy = np.asarray(route_xy, np.float64)
+        bounds = [_z(offset_polyline(route_xy, q)) for q in (q_max_m, -q_max_m)]
         self._log("world/corridor", rr.LineStrips3D(bounds, colors=[(180, 180, 180)]),
                   static=True)
         if footprints:

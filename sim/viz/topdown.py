@@ -10,10 +10,17 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
+
+if TYPE_CHECKING:  # annotations only: importing these here would import mujoco with sim.viz
+    import mujoco
+
+    from sim.loop.session import RepeatSession, StepInfo
+    from sim.sensors.lidar import Scan
+    from sim.world.types import GeomLabels
 
 BACKGROUND = (38, 44, 38)
 STATIC_OBJECT = (120, 120, 110)
@@ -191,9 +198,9 @@ class TopDownRenderer:
 
 # --------------------------------------------------------------------------- session glue
 def static_footprints(
-    model: Any,
-    data: Any,
-    labels: Any,
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    labels: GeomLabels,
     skip_classes: tuple[str, ...] = ("none", "ground", "vehicle", "pedestrian"),
 ) -> tuple[list[np.ndarray], list[tuple[int, int, int]], np.ndarray, list[tuple[int, int, int]]]:
     """Top-down footprints of a MuJoCo world's static, labelled geoms.
@@ -205,7 +212,7 @@ def static_footprints(
     Returns:
         (polygons, polygon_colours, discs (K,3) ``[x, y, r]``, disc_colours), world frame [m].
     """
-    import mujoco
+    import mujoco  # here, not at the top: `import sim.viz.topdown` stays free of mujoco
 
     from sim.world.types import CLASS_NAMES
 
@@ -239,7 +246,7 @@ def static_footprints(
     return polys, poly_c, np.array(discs, dtype=np.float64).reshape(-1, 3), disc_c
 
 
-def renderer_for_session(session: Any, size: int) -> TopDownRenderer:
+def renderer_for_session(session: RepeatSession, size: int) -> TopDownRenderer:
     """Build the static layer for a :class:`sim.loop.session.RepeatSession`'s world."""
     world = session.world
     polys, poly_c, discs, disc_c = static_footprints(world.model, world.data, world.info.labels)
@@ -254,32 +261,29 @@ def renderer_for_session(session: Any, size: int) -> TopDownRenderer:
     )
 
 
-def scan_points_world(scan: Any, min_height_m: float = 0.25, max_points: int = 20000) -> np.ndarray:
+def scan_points_world(scan: Scan | None, mount_height_m: float, min_height_m: float = 0.25,
+                      max_points: int = 20000) -> np.ndarray:
     """A scan's returns in world xy (M,2) [m], ground returns dropped, evenly subsampled.
 
     Points are placed with the scan's end pose (motion distortion within the 0.1 s is ignored:
     a picture). A return counts as ground when it lies below ``min_height_m`` above the ground
-    under the sensor, judged from the sensor height in the world and the return's world z.
+    under the sensor: the sensor's world z minus ``mount_height_m`` (its height on the vehicle).
     """
     if scan is None or len(scan.xyz) == 0:
         return np.zeros((0, 2))
     T = np.asarray(scan.T_world_sensor_end, dtype=np.float64)
     pts = np.asarray(scan.xyz, dtype=np.float64) @ T[:3, :3].T + T[:3, 3]
-    ground_z = T[2, 3] - _mount_height(scan)
+    ground_z = T[2, 3] - mount_height_m
     pts = pts[pts[:, 2] > ground_z + min_height_m]
     if len(pts) > max_points:
         pts = pts[np.linspace(0, len(pts) - 1, max_points).astype(np.int64)]
     return pts[:, :2]
 
 
-def _mount_height(scan: Any) -> float:
-    return float(getattr(scan, "mount_height_m", 0.843))
-
-
 def draw_session(
     renderer: TopDownRenderer,
-    session: Any,
-    info: Any,
+    session: RepeatSession,
+    info: StepInfo,
     detected_xy: np.ndarray,
     trail_xy: np.ndarray | None = None,
 ) -> np.ndarray:
@@ -296,7 +300,7 @@ def draw_session(
     return renderer.draw(
         tuple(float(v) for v in info.pose2d),
         (veh.length_m, veh.width_m),
-        scan_points_world(session.last_scan),
+        scan_points_world(session.last_scan, float(session.teach.T_vehicle_sensor[2, 3])),
         detected_xy,
         movers_xy,
         text,

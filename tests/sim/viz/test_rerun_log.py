@@ -10,7 +10,6 @@ import pytest
 from sim.viz.rerun_log import (
     INSTALL_HINT,
     RerunUnavailable,
-    corridor_bounds,
     intensity_colours,
     require_rerun,
     truth_colours,
@@ -37,12 +36,6 @@ def test_colours_hand_computed():
     np.testing.assert_array_equal(intensity_colours(np.array([0.0, 4.0, 1e6]))[:, 0], [0, 31, 255])
     c = truth_colours(np.array([True, True, False, False]), np.array([True, False, True, False]))
     assert c.tolist() == [[40, 200, 60], [230, 40, 40], [60, 110, 240], [150, 150, 150]]
-
-
-def test_corridor_bounds_of_a_straight_path():
-    left, right = corridor_bounds(np.array([[0.0, 0.0], [1.0, 0.0], [2.0, 0.0]]), 2.5)
-    np.testing.assert_allclose(left[:, 1], 2.5)
-    np.testing.assert_allclose(right[:, 1], -2.5)
 
 
 def test_without_rerun_the_flag_fails_first_with_the_hint(monkeypatch, capsys, tmp_path):
