@@ -20,7 +20,8 @@ speed, yaw rate)``; ``perception_ran`` (F,) bool. Once: ``T_vehicle_sensor`` (4,
 
 The file is a zip of ``.npy`` members (what ``np.savez`` writes), streamed frame by frame so a
 long run does not sit in memory (about 40 bytes per point: ~3 MB per 128 x 1024 frame); it is
-written as ``scans.npz.partial`` and renamed at the end.
+written as ``scans.npz.partial`` and renamed at the end (a run stopped by Ctrl-C leaves only
+the ``.partial`` file, without the per-frame arrays).
 """
 
 from __future__ import annotations
@@ -109,9 +110,12 @@ class ScanRecorder:
             return
         n = len(self._frames["stamp"])
         for name, rows in self._frames.items():
-            shape = {"cmd": (0, 2), "velocity": (0, 2)}.get(name, (0, 4, 4) if name.startswith(
-                "T_") else (0,))
-            _write_member(self._zip, name, np.stack(rows) if rows else np.zeros(shape))
+            if rows:
+                _write_member(self._zip, name, np.stack(rows))
+            else:  # no frame: empty arrays of the documented shapes
+                shape = (0, 2) if name in ("cmd", "velocity") else \
+                    (0, 4, 4) if name.startswith("T_") else (0,)
+                _write_member(self._zip, name, np.zeros(shape))
         lid = session.scenario.lidar
         meta = {"frames": np.int64(n), "T_vehicle_sensor": session.teach.T_vehicle_sensor,
                 "period_s": np.float64(session.period), "beams": np.int64(lid.beams),
