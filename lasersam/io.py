@@ -117,8 +117,13 @@ def _bag_dir(path: Path) -> Path:
     return path
 
 
-def read_rosbag2_messages(bag: str | Path, topic: str) -> list[tuple[int, Any]]:
-    """All messages of ``topic`` in a rosbag2: ``(log time [ns], deserialised message)``."""
+def read_rosbag2_messages(bag: str | Path, topic: str,
+                          index: int | None = None) -> list[tuple[int, Any]]:
+    """Messages of ``topic`` in a rosbag2: ``(log time [ns], deserialised message)``.
+
+    All of them, or only message ``index`` (negative counts from the end; only that one is
+    deserialised).
+    """
     highlevel = _need("rosbags.highlevel", "rosbags", "rosbag2 files")
     path = _bag_dir(Path(bag))
     if not path.exists():
@@ -129,8 +134,17 @@ def read_rosbag2_messages(bag: str | Path, topic: str) -> list[tuple[int, Any]]:
             if not conns:
                 known = sorted({c.topic for c in reader.connections})
                 raise CloudFileError(f"{bag}: no topic {topic}; topics: {', '.join(known)}")
-            return [(t, reader.deserialize(raw, c.msgtype))
-                    for c, t, raw in reader.messages(connections=conns)]
+            total = sum(c.msgcount for c in conns)
+            if index is not None and not -total <= index < total:
+                raise CloudFileError(f"{bag}:{topic} has {total} messages, no index {index}")
+            want = None if index is None else index % total
+            out = []
+            for k, (c, t, raw) in enumerate(reader.messages(connections=conns)):
+                if want is None or k == want:
+                    out.append((t, reader.deserialize(raw, c.msgtype)))
+                if k == want:
+                    break
+            return out
     except CloudFileError:
         raise
     except Exception as exc:  # rosbags raises its own reader errors for damaged bags
@@ -139,10 +153,7 @@ def read_rosbag2_messages(bag: str | Path, topic: str) -> list[tuple[int, Any]]:
 
 def read_rosbag2_cloud(bag: str | Path, topic: str, index: int = 0) -> dict[str, NDArray]:
     """Fields of message ``index`` of a PointCloud2 ``topic`` (plus ``stamp_ns`` (1,) int64)."""
-    msgs = read_rosbag2_messages(bag, topic)
-    if not -len(msgs) <= index < len(msgs):
-        raise CloudFileError(f"{bag}:{topic} has {len(msgs)} messages, no index {index}")
-    msg = msgs[index][1]
+    ((_, msg),) = read_rosbag2_messages(bag, topic, index)
     if getattr(msg, "__msgtype__", "") != "sensor_msgs/msg/PointCloud2":
         raise CloudFileError(f"{bag}:{topic} is {msg.__msgtype__}, not PointCloud2")
     out = decode_pointcloud2(msg)
