@@ -46,3 +46,21 @@ def test_bad_shapes_raise(tmp_path):
                          prompts_uv=np.zeros((0, 2)), masks=np.zeros((0, 2, 4, 4)),
                          mask_changed=np.zeros(0), truth_image=np.zeros((4, 4)),
                          detected_image=np.zeros((4, 4)))
+
+
+def test_frame_panel_without_ground_truth_marks_detections_red(tmp_path):
+    h, w = 128, 256
+    rgb = np.zeros((h, w, 3), np.uint8)
+    det = np.zeros((h, w), bool)
+    det[40:90, 80:180] = True
+
+    def reddish(path):
+        img = mpimg.imread(path)[..., :3]
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        return int(np.count_nonzero((r > 0.8) & (g < 0.2) & (b < 0.2)))
+
+    kw = dict(map_rgb=rgb, live_rgb=rgb, prompts_uv=np.zeros((0, 2)),
+              masks=np.zeros((0, 2, h, w)), mask_changed=np.zeros(0), detected_image=det)
+    no_truth = reddish(plot_frame_panel(tmp_path / "a.png", truth_image=None, **kw))
+    all_true = reddish(plot_frame_panel(tmp_path / "b.png", truth_image=det, **kw))
+    assert no_truth > 1000 and all_true < no_truth / 10  # with truth they are TPs (green)
