@@ -87,12 +87,11 @@ def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
     from sim.loop.session import EpisodeError, run_episode
 
-    observers = []
     if args.rerun is not None:  # fails before any work without the extra
-        from sim.viz.rerun_log import RerunLogger, RerunUnavailable
+        from sim.viz.rerun_log import RerunLogger, RerunUnavailable, require_rerun
 
         try:
-            observers.append(RerunLogger(args.rerun))
+            require_rerun()
         except RerunUnavailable as exc:
             raise UsageError(str(exc)) from None
     sc = resolve(args)
@@ -101,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--out {out} exists and is not a folder")
     print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
           f"localization {sc.localization.mode}) -> {out}", flush=True)
+    observers = [] if args.rerun is None else [RerunLogger(args.rerun)]
     if args.record_scans:
         from sim.io.scan_record import ScanRecorder
 
