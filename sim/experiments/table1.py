@@ -317,7 +317,6 @@ class ScenarioEvaluator:
     ) -> None:
         from lasersam import LaserSAM
         from sim.sensors.lidar import Lidar
-        from sim.world import constants as C
         from sim.world.build import build_world
 
         self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
@@ -325,9 +324,6 @@ class ScenarioEvaluator:
         self.horizon_m = float(scenario.planner.window_m)
         self.world = build_world(scenario, "repeat")  # the LiDAR applies repeat.time_of_day
         self.model, self.data = self.world.model, self.world.data
-        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, C.VEHICLE_JOINT)
-        self._qpos = int(self.model.jnt_qposadr[jid])
-        self._qvel = int(self.model.jnt_dofadr[jid])
         rng_seed = scenario.seed if seed is None else seed
         rng = np.random.default_rng([rng_seed, zlib.crc32(scenario.name.encode())])
         self.lidar = Lidar(self.world, scenario.lidar, rng)
@@ -380,11 +376,7 @@ class ScenarioEvaluator:
         """
         from sim.world.build import set_mocap_poses
 
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_world_vehicle[:3, :3]).ravel())
-        self.data.qpos[self._qpos : self._qpos + 3] = T_world_vehicle[:3, 3]
-        self.data.qpos[self._qpos + 3 : self._qpos + 7] = quat
-        self.data.qvel[self._qvel : self._qvel + 6] = 0.0
+        self.world.vehicle.set_pose(T_world_vehicle)
         self.data.time = t
         set_mocap_poses(self.world, t)
         mujoco.mj_forward(self.model, self.data)

@@ -262,7 +262,7 @@ class RepeatSession:
         from planner.factory import make_obstacle_memory, make_planner, make_tracker
         from sim.sensors.lidar import Lidar
         from sim.world.build import build_world
-        from sim.world.physics import Simulation
+        from sim.world.stepping import Simulation
 
         sc = self.scenario  # the LiDAR applies the repeat's lighting (repeat.time_of_day)
         ss = np.random.SeedSequence(self.seed)

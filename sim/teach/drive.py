@@ -19,7 +19,7 @@ import numpy as np
 from sim.config import Scenario
 from sim.teach.record import TeachRecord
 from sim.world.build import build_world
-from sim.world.physics import Simulation, SimulationError
+from sim.world.stepping import Simulation, SimulationError
 
 
 class ScanLike(Protocol):

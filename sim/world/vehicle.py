@@ -96,9 +96,14 @@ class Vehicle:
                     out.add(other)
         return out
 
-    def set_pose2d(self, x: float, y: float, yaw: float, z: float) -> None:
-        """Place the vehicle at rest at (x, y, z) [m] with heading ``yaw`` (episode resets)."""
-        self.data.qpos[self._qpos:self._qpos + 3] = (x, y, z)
-        self.data.qpos[self._qpos + 3:self._qpos + 7] = (np.cos(yaw / 2), 0, 0, np.sin(yaw / 2))
+    def set_pose(self, T_world_vehicle: np.ndarray) -> None:
+        """Place the vehicle at rest at ``T_world_vehicle`` (4,4) (free-joint qpos, zero qvel).
+
+        Writes the state only: run ``mj_forward`` (or step) before reading poses or contacts.
+        """
+        T = np.asarray(T_world_vehicle, dtype=np.float64)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T[:3, :3]).ravel())
+        self.data.qpos[self._qpos:self._qpos + 3] = T[:3, 3]
+        self.data.qpos[self._qpos + 3:self._qpos + 7] = quat
         self.data.qvel[self._qvel:self._qvel + 6] = 0.0
-        mujoco.mj_forward(self.model, self.data)

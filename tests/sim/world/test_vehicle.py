@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import mujoco
 import numpy as np
 import pytest
 from scenario_factories import tiny_scenario_dict
 
 from sim.config import parse_scenario
 from sim.world.build import build_world
-from sim.world.physics import Simulation, SimulationError
+from sim.world.stepping import Simulation, SimulationError
 
 
 def _sim(changes: list | None = None, **world) -> Simulation:
@@ -108,3 +109,22 @@ def test_footprint_and_mount() -> None:
     assert veh.footprint == (1.52, 1.38)
     assert veh.T_vehicle_sensor[2, 3] == pytest.approx(0.843)
     assert veh.body_id > 0 and len(veh.geom_ids) >= 7
+
+
+def test_set_pose_puts_the_vehicle_at_rest_at_the_pose() -> None:
+    sim = _sim()
+    veh = sim.world.vehicle
+    veh.set_command(1.0, 0.0)
+    sim.advance_to(sim.time + 0.5)  # moving
+    yaw = np.deg2rad(30.0)
+    T = np.eye(4)
+    T[:3, :3] = [[np.cos(yaw), -np.sin(yaw), 0.0], [np.sin(yaw), np.cos(yaw), 0.0], [0, 0, 1]]
+    T[:3, 3] = (3.0, -2.0, 0.4)
+    veh.set_pose(T)
+    mujoco.mj_forward(sim.model, sim.data)
+    assert veh.pose2d() == pytest.approx((3.0, -2.0, yaw), abs=1e-9)
+    np.testing.assert_allclose(veh.base_pose(), T, atol=1e-9)
+    assert veh.velocity() == pytest.approx((0.0, 0.0), abs=1e-12)
+    # the LiDAR site sits lidar_mount_z_m above the vehicle origin
+    mount_z = sim.world.scenario.vehicle.lidar_mount_z_m
+    assert veh.sensor_pose()[2, 3] == pytest.approx(0.4 + mount_z)
