@@ -1,14 +1,8 @@
-"""Simulated OS1-128-like spinning LiDAR: beam pattern, per-column timing, noise, intensity.
+"""Simulated OS1-128-like spinning LiDAR: the scan pipeline (rays, noise, dropout, intensity).
 
-Sensor frame: x forward, y left, z up, origin at the optical centre (MuJoCo site ``lidar``).
-
-Beam pattern (:class:`BeamPattern`): ring 0 is the top beam; elevations are uniform from
-``elevation_max_deg`` down to ``elevation_min_deg``. Column ``c`` of ``W`` fires at time
-``t0 + c / (W * rate_hz)`` and points at azimuth (counter-clockwise from +x, seen from above)
-``a_c = pi - 2 pi c / W``, wrapped to (-pi, pi]: the scan starts facing backwards and sweeps
-clockwise seen from above. This is Ouster's convention (encoder angle ``2 pi (1 - c / W)`` in the
-lidar frame, whose x axis points to the connector at the back of the sensor), so the seam between
-scans lies behind the vehicle.
+The beam pattern, column timing and the :class:`~sim.sensors.scan.Scan` it returns are defined
+in :mod:`sim.sensors.scan`; rays are traced by :mod:`sim.sensors.raycast`; precipitation
+clutter comes from :mod:`sim.sensors.weather`.
 
 Each column is cast from the sensor pose at its own time (translation interpolated linearly,
 rotation by slerp between the scan's start and end poses) and movers are intersected where they
@@ -39,19 +33,17 @@ centre, inside the blind zone, so on the default vehicle they only remove rays.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import mujoco
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from sim.config import LidarConfig
-from sim.sensors.raycast import EmbreeCaster, MujocoCaster, RayHits, TimeGroups, make_caster
+from sim.sensors.raycast import Caster, EmbreeCaster, RayHits, TimeGroups, make_caster
+from sim.sensors.scan import R_REF_M, BeamPattern, Scan, Sweep
+from sim.sensors.weather import add_clutter
 from sim.world.types import GeomLabels, WorldInfo
 
-R_REF_M = 6.0
 AMBIENT_DAY = 600.0
 AMBIENT_DAY_NOISE = 8.0
 AMBIENT_NIGHT_NOISE = 2.0
@@ -63,114 +55,6 @@ class LidarError(ValueError):
     """Bad LiDAR input (poses, configuration, world without a sensor site)."""
 
 
-@dataclass(frozen=True)
-class BeamPattern:
-    """Beam elevations (B,) and column azimuths (W,) [rad], column time offsets (W,) [s].
-
-    ``dirs`` (B, W, 3) float64 unit directions in the sensor frame.
-    """
-
-    elevation: np.ndarray
-    azimuth: np.ndarray
-    column_dt: np.ndarray
-    dirs: np.ndarray
-
-    @classmethod
-    def from_config(cls, cfg: LidarConfig) -> BeamPattern:
-        """Pattern of ``cfg.beams`` x ``cfg.columns`` rays (see the module docstring)."""
-        el = np.deg2rad(np.linspace(cfg.elevation_max_deg, cfg.elevation_min_deg, cfg.beams))
-        c = np.arange(cfg.columns)
-        az = np.pi - 2.0 * np.pi * c / cfg.columns
-        az = np.where(az > np.pi, az - 2 * np.pi, az)
-        dt = c / (cfg.columns * cfg.rate_hz)
-        ce = np.cos(el)[:, None]
-        dirs = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
-                         np.broadcast_to(np.sin(el)[:, None], (len(el), len(az)))], -1)
-        return cls(el, az, dt, dirs)
-
-    @property
-    def beams(self) -> int:
-        """Number of beams (rings)."""
-        return len(self.elevation)
-
-    @property
-    def columns(self) -> int:
-        """Number of columns per revolution."""
-        return len(self.azimuth)
-
-
-_SCAN_ARRAYS = ("xyz", "range", "intensity", "ambient", "ring", "column", "time", "instance",
-                "cls", "changed")
-
-
-@dataclass
-class Scan:
-    """One revolution's valid returns (N points) and its ground truth.
-
-    xyz (N,3) float32 [m] sensor frame at each point's own time (not de-skewed); range (N,)
-    float32 [m]; intensity (N,) float32 [counts]; ambient (N,) float32 [counts]; ring (N,) int16
-    (0 = top beam); column (N,) int16; time (N,) float64 [s, absolute sim time]; instance (N,)
-    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. Point order: world returns
-    ring-major (ring, then column), then returns from the sensor's own struts, then weather
-    clutter; use ``ring``/``column`` (or :meth:`range_image`) for the grid. stamp: scan start [s];
-    T_world_sensor_start / _end (4,4) float64 ground-truth poses at the scan's start and end.
-    """
-
-    xyz: np.ndarray
-    range: np.ndarray
-    intensity: np.ndarray
-    ambient: np.ndarray
-    ring: np.ndarray
-    column: np.ndarray
-    time: np.ndarray
-    instance: np.ndarray
-    cls: np.ndarray
-    changed: np.ndarray
-    stamp: float
-    T_world_sensor_start: np.ndarray
-    T_world_sensor_end: np.ndarray
-    beams: int
-    columns: int
-
-    def __len__(self) -> int:
-        return len(self.range)
-
-    def _image(self, values: np.ndarray) -> np.ndarray:
-        img = np.zeros((self.beams, self.columns), np.float32)
-        img[self.ring, self.column] = values
-        return img
-
-    def range_image(self) -> np.ndarray:
-        """(beams, columns) float32 range [m], 0 where there is no return."""
-        return self._image(self.range)
-
-    def intensity_image(self) -> np.ndarray:
-        """(beams, columns) float32 intensity [counts], 0 where there is no return."""
-        return self._image(self.intensity)
-
-    def as_dict(self) -> dict[str, Any]:
-        """All fields as numpy arrays / scalars (for ``np.savez``)."""
-        d: dict[str, Any] = {k: getattr(self, k) for k in _SCAN_ARRAYS}
-        d.update(stamp=np.float64(self.stamp), T_world_sensor_start=self.T_world_sensor_start,
-                 T_world_sensor_end=self.T_world_sensor_end, beams=np.int64(self.beams),
-                 columns=np.int64(self.columns))
-        return d
-
-    def to_npz(self, path: str | Path) -> None:
-        """Write the scan to a compressed ``.npz`` file."""
-        np.savez_compressed(path, **self.as_dict())
-
-    @classmethod
-    def from_npz(cls, path: str | Path) -> Scan:
-        """Read a scan written by :meth:`to_npz`."""
-        with np.load(path) as z:
-            arrays = {k: z[k] for k in _SCAN_ARRAYS}
-            return cls(**arrays, stamp=float(z["stamp"]),
-                       T_world_sensor_start=z["T_world_sensor_start"],
-                       T_world_sensor_end=z["T_world_sensor_end"], beams=int(z["beams"]),
-                       columns=int(z["columns"]))
-
-
 class LidarWorld(Protocol):
     """What the LiDAR needs from a built world (``sim.world.build`` provides it)."""
 
@@ -179,41 +63,10 @@ class LidarWorld(Protocol):
     info: WorldInfo
 
 
-@dataclass
-class SimpleLidarWorld:
-    """A minimal :class:`LidarWorld` for hand-built models (tests, benchmarks)."""
-
-    model: mujoco.MjModel
-    data: mujoco.MjData
-    info: WorldInfo
-    time_of_day: str = "day"
-    weather: Any = None
-    phase: str = "repeat"
-    extras: dict[str, Any] = field(default_factory=dict)
-
-
-def interpolate_poses(T0: np.ndarray, T1: np.ndarray, fraction: np.ndarray) -> np.ndarray:
-    """Poses (K,4,4) between ``T0`` and ``T1`` (4,4): translation lerp, rotation slerp."""
-    f = np.asarray(fraction, dtype=np.float64).reshape(-1)
-    r0 = Rotation.from_matrix(T0[:3, :3])
-    rel = (Rotation.from_matrix(T1[:3, :3]) * r0.inv()).as_rotvec()
-    T = np.zeros((len(f), 4, 4))
-    T[:, :3, :3] = (Rotation.from_rotvec(f[:, None] * rel) * r0).as_matrix()
-    T[:, :3, 3] = T0[:3, 3] + f[:, None] * (T1[:3, 3] - T0[:3, 3])
-    T[:, 3, 3] = 1.0
-    return T
-
-
 def _put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
     """``dst[idx] = src`` for (n,3) float32 rows, via a 12-byte void view (fast scatter)."""
     row = np.dtype((np.void, dst.dtype.itemsize * 3))
     dst.view(row).reshape(-1)[idx] = np.ascontiguousarray(src, dst.dtype).view(row).reshape(-1)
-
-
-def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Rotate vectors given as (3, N) float32 components by R (3,3): x, y, z (N,) float32."""
-    Rf = R.astype(np.float32)
-    return tuple(vT[0] * Rf[i, 0] + vT[1] * Rf[i, 1] + vT[2] * Rf[i, 2] for i in range(3))
 
 
 def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
@@ -234,11 +87,13 @@ class Lidar:
     by ``world.scenario.repeat.time_of_day`` when set (or ``world.time_of_day``), and
     optional weather in ``world.scenario.weather`` (or ``world.weather``; ignored when
     ``world.phase == "teach"``: clutter is a repeat-only change). ``rng`` drives all noise.
-    The caster backend comes from ``config.backend``.
+    The caster backend comes from ``config.backend``; ``threads`` (default
+    :func:`~sim.sensors.raycast.default_threads`) trace each scan's rays in parallel chunks,
+    with results independent of the thread count.
     """
 
     def __init__(self, world: LidarWorld, config: LidarConfig, rng: np.random.Generator,
-                 sensor_site: str = LIDAR_SITE) -> None:
+                 sensor_site: str = LIDAR_SITE, *, threads: int | None = None) -> None:
         if not isinstance(rng, np.random.Generator):
             raise LidarError("rng must be a numpy.random.Generator")
         self.config, self.rng = config, rng
@@ -273,7 +128,7 @@ class Lidar:
                              f"are neither the sensor's body (site {sensor_site!r}) nor movers")
         world_ids = np.flatnonzero(labels.lidar_visible & ~attached)
         self.caster = make_caster(config.backend, self.model, self.data, labels,
-                                  self.info.movers, world_ids)
+                                  self.info.movers, world_ids, threads=threads)
         self._strut_dist, self._strut_geom = self._cast_attached(np.flatnonzero(attached))
         # rays the struts leave free, precomputed once: flat ring-major ids, sensor dirs, columns
         blocked = np.isfinite(self._strut_dist.reshape(-1))
@@ -301,8 +156,8 @@ class Lidar:
             return np.full((b, w), np.inf), np.full((b, w), -1, np.int32)
         T = self.T_world_sensor_now()
         if self.config.backend == "embree":  # struts are close: fine facets (angular error)
-            caster: EmbreeCaster | MujocoCaster = EmbreeCaster(
-                self.model, self.data, self.labels, (), ids, sagitta_m=STRUT_SAGITTA_M)
+            caster: Caster = EmbreeCaster(self.model, self.data, self.labels, (), ids,
+                                          sagitta_m=STRUT_SAGITTA_M, threads=1)
         else:
             caster = make_caster(self.config.backend, self.model, self.data, self.labels, (), ids)
         d = self.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
@@ -314,43 +169,23 @@ class Lidar:
                    t_start: float) -> tuple[RayHits, np.ndarray]:
         """Hits of the rays the struts leave free (``_free_idx`` order) and their world dirs.
 
-        Column c fires from the pose a fraction c / W of the way from start to end: origin
-        lerp, direction rotated by R_start then by the fraction of the relative rotation about
-        its fixed axis (Rodrigues; exactly the slerp of :func:`interpolate_poses`).
+        Rays are generated (:class:`~sim.sensors.scan.Sweep`) and traced chunk by chunk in the
+        caster's threads; ``distance`` is float32 for the Embree backend.
         """
         p = self.pattern
         T0 = _check_pose(T_world_sensor_start, "T_world_sensor_start")
         T1 = _check_pose(T_world_sensor_end, "T_world_sensor_end")
-        frac = np.arange(p.columns) / p.columns
-        col = self._col_free
-        # rotate with elementwise float32 ops on (3, N) components: a BLAS matmul here would
-        # spawn threads (and spin) on a shared machine
-        x, y, z = _rotate_components(self._d_free_sT, T0[:3, :3])
-        rotvec = (Rotation.from_matrix(T1[:3, :3])
-                  * Rotation.from_matrix(T0[:3, :3]).inv()).as_rotvec()
-        theta = float(np.linalg.norm(rotvec))
-        if theta > 1e-12:
-            k0, k1, k2 = (rotvec / theta).astype(np.float32)
-            c = np.cos(frac * theta).astype(np.float32)[col]
-            s = np.sin(frac * theta).astype(np.float32)[col]
-            kd1c = (k0 * x + k1 * y + k2 * z) * (1 - c)
-            x, y, z = (x * c + (k1 * z - k2 * y) * s + k0 * kd1c,
-                       y * c + (k2 * x - k0 * z) * s + k1 * kd1c,
-                       z * c + (k0 * y - k1 * x) * s + k2 * kd1c)
-        d = np.empty((len(col), 3), np.float32)
-        d[:, 0], d[:, 1], d[:, 2] = x, y, z
-        step = (T1[:3, 3] - T0[:3, 3]).astype(np.float32)
-        if np.any(step != 0):
-            o = T0[:3, 3].astype(np.float32) + frac.astype(np.float32)[col, None] * step
-        else:
-            o = np.empty_like(d)
-            o[:] = T0[:3, 3]
-        hits = self.caster.cast(o, d, self.config.max_range_m + 1.0,
-                                groups=TimeGroups(float(t_start) + p.column_dt, col,
-                                                  origins=None if np.any(step != 0)
-                                                  else np.broadcast_to(T0[:3, 3],
-                                                                       (p.columns, 3))),
-                                unit_dirs=True)
+        sweep = Sweep(T0, T1, p.columns)
+        col, dirs_sT = self._col_free, self._d_free_sT
+
+        def make_rays(c: slice, origins: np.ndarray, dirs: np.ndarray) -> None:
+            sweep.rays(dirs_sT[:, c], col[c], origins, dirs)
+
+        groups = TimeGroups(float(t_start) + p.column_dt, col,
+                            origins=None if sweep.moving
+                            else np.broadcast_to(T0[:3, 3], (p.columns, 3)))
+        hits, _, d = self.caster.cast_generated(len(col), make_rays,
+                                                self.config.max_range_m + 1.0, groups)
         return hits, d
 
     def cast_rays(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
@@ -430,8 +265,6 @@ class Lidar:
             beams=p.beams, columns=p.columns,
         )
         if self.weather is not None and getattr(self.weather, "kind", "clear") != "clear":
-            from sim.sensors.weather import add_clutter
-
             scan = add_clutter(scan, self.weather, p, cfg, rng)
         return scan
 
@@ -440,3 +273,5 @@ class Lidar:
         T = self.T_world_sensor_now()
         return self.scan(T, T, self.data.time if t_start is None else t_start)
 
+
+__all__ = ["R_REF_M", "BeamPattern", "Lidar", "LidarError", "LidarWorld", "Scan"]

@@ -9,22 +9,16 @@ seen. Clutter points have class ``clutter``, instance 0, changed False, the refl
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from sim.config import LidarConfig, WeatherConfig
+from sim.sensors.scan import R_REF_M, BeamPattern, Scan
 from sim.world.types import CLASS_ID, REFLECTIVITY
-
-if TYPE_CHECKING:
-    from sim.sensors.lidar import BeamPattern, Scan
 
 
 def add_clutter(scan: Scan, weather: WeatherConfig, pattern: BeamPattern, config: LidarConfig,
                 rng: np.random.Generator) -> Scan:
-    """A new :class:`~sim.sensors.lidar.Scan` with weather clutter injected (see module doc)."""
-    from sim.sensors.lidar import R_REF_M, Scan
-
+    """A new :class:`~sim.sensors.scan.Scan` with weather clutter injected (see module doc)."""
     k = int(weather.returns_per_scan)
     if weather.kind == "clear" or k == 0 or weather.max_range_m <= config.min_range_m:
         return scan

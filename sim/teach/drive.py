@@ -11,25 +11,18 @@ from __future__ import annotations
 import platform
 import time
 from collections.abc import Callable
-from typing import Any, Protocol
 
 import mujoco
 import numpy as np
 
 from sim.config import Scenario
+from sim.sensors.lidar import Lidar
+from sim.sensors.scan import Scan
 from sim.teach.record import TeachRecord
-from sim.world.build import build_world
+from sim.world.build import World, build_world
 from sim.world.stepping import Simulation, SimulationError
 
-
-class ScanLike(Protocol):
-    """What the teach pass needs from a scan: sensor-frame points and intensities."""
-
-    xyz: np.ndarray  # (n,3) sensor frame [m]
-    intensity: np.ndarray  # (n,)
-
-
-ScanFn = Callable[[Simulation], Any]
+ScanFn = Callable[[Simulation], Scan]
 
 
 class TeachError(RuntimeError):
@@ -94,15 +87,13 @@ def build_submaps(vertex_poses: np.ndarray, T_vehicle_sensor: np.ndarray,
     return out
 
 
-def _default_scan_fn(scenario: Scenario, world: Any) -> ScanFn:
-    from sim.sensors.lidar import Lidar  # the LiDAR module is optional until it exists
-
+def _default_scan_fn(scenario: Scenario, world: World) -> ScanFn:
     lidar = Lidar(world, scenario.lidar, np.random.default_rng([scenario.seed, 2]))
     # a snapshot at the keyframe pose (no ego-motion during the sweep): the teach map is clean
     return lambda sim: lidar.scan_now(sim.time)
 
 
-def _scan_arrays(scan: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _scan_arrays(scan: Scan) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     xyz = np.asarray(scan.xyz, dtype=np.float32).reshape(-1, 3)
     inten = np.asarray(scan.intensity, dtype=np.float32).reshape(-1)
     inst = getattr(scan, "instance", None)
@@ -118,8 +109,9 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
     """Drive the scenario's route in the teach world and return the :class:`TeachRecord`.
 
     ``scan_fn(sim) -> scan`` (with ``.xyz`` (n,3) sensor frame and ``.intensity`` (n,)) defaults
-    to the scenario's LiDAR (:class:`sim.sensors.lidar.Lidar`). ``progress`` shows a tqdm bar over
-    route distance. Keyframes: the first at the start, then one per ``keyframe_spacing_m`` travelled.
+    to the scenario's LiDAR (:class:`sim.sensors.lidar.Lidar`). ``progress`` shows a tqdm bar
+    over route distance. Keyframes: the first at the start, then one per ``keyframe_spacing_m``
+    travelled.
     """
     from planner.tracker import PathTracker
 

@@ -2,15 +2,31 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import mujoco
 import numpy as np
 import pytest
 from scenario_factories import LinearMover
 
 from sim.config import LidarConfig, WeatherConfig
-from sim.sensors.lidar import R_REF_M, BeamPattern, Lidar, LidarError, Scan, SimpleLidarWorld
+from sim.sensors.lidar import R_REF_M, Lidar, LidarError
 from sim.sensors.raycast import agreement_mask
+from sim.sensors.scan import BeamPattern
 from sim.world.types import CLASS_ID, GeomLabels, WorldInfo
+
+
+@dataclass
+class SimpleLidarWorld:
+    """A minimal LidarWorld for hand-built models (no scenario: lighting and weather given)."""
+
+    model: mujoco.MjModel
+    data: mujoco.MjData
+    info: WorldInfo
+    time_of_day: str = "day"
+    weather: WeatherConfig | None = None
+    phase: str = "repeat"
+
 
 SMALL = dict(beams=16, columns=256, elevation_min_deg=-15.0, elevation_max_deg=15.0)
 
@@ -163,7 +179,7 @@ def test_moving_body_shifts_between_columns(backend: str) -> None:
     np.testing.assert_allclose(dx[np.diff(c[ring0]) == 1], v / (64 * 10.0), atol=1e-4)
 
 
-def test_same_seed_same_scan_and_npz_roundtrip(tmp_path) -> None:
+def test_same_seed_same_scan_whatever_the_thread_count(monkeypatch) -> None:
     cfg = LidarConfig(**SMALL)
     world = _world('<geom type="plane" size="40 40 1" pos="0 0 -1"/>' + WALL_X)
     a = Lidar(world, cfg, np.random.default_rng(42)).scan(np.eye(4), _pose(0.5), 0.0)
@@ -172,10 +188,13 @@ def test_same_seed_same_scan_and_npz_roundtrip(tmp_path) -> None:
     for k in ("xyz", "range", "intensity", "ambient", "ring", "column", "time"):
         np.testing.assert_array_equal(getattr(a, k), getattr(b, k))
     assert len(a) != len(c) or not np.array_equal(a.range, c.range)
-    a.to_npz(tmp_path / "s.npz")
-    r = Scan.from_npz(tmp_path / "s.npz")
-    np.testing.assert_array_equal(r.xyz, a.xyz)
-    np.testing.assert_array_equal(r.changed, a.changed)
+    # chunks of 500 rays traced by 1 or 3 threads (moving sensor): the very same scan
+    monkeypatch.setattr("sim.sensors.raycast.parallel.CHUNK_RAYS", 500)
+    for threads in (1, 3):
+        t = Lidar(world, cfg, np.random.default_rng(42), threads=threads).scan(
+            np.eye(4), _pose(0.5), 0.0)
+        for k in ("xyz", "range", "intensity", "ambient", "ring", "column", "time", "instance"):
+            np.testing.assert_array_equal(getattr(t, k), getattr(a, k))
     img = a.range_image()
     assert img.shape == (16, 256) and img.dtype == np.float32
     np.testing.assert_array_equal(img[a.ring, a.column], a.range)

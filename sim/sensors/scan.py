@@ -1,0 +1,165 @@
+"""What a spinning LiDAR scan is: the beam pattern, its per-column timing and motion, the scan.
+
+Sensor frame: x forward, y left, z up, origin at the optical centre (MuJoCo site ``lidar``).
+
+Beam pattern (:class:`BeamPattern`): ring 0 is the top beam; elevations are uniform from
+``elevation_max_deg`` down to ``elevation_min_deg``. Column ``c`` of ``W`` fires at time
+``t0 + c / (W * rate_hz)`` and points at azimuth (counter-clockwise from +x, seen from above)
+``a_c = pi - 2 pi c / W``, wrapped to (-pi, pi]: the scan starts facing backwards and sweeps
+clockwise seen from above. This is Ouster's convention (encoder angle ``2 pi (1 - c / W)`` in the
+lidar frame, whose x axis points to the connector at the back of the sensor), so the seam between
+scans lies behind the vehicle.
+
+Motion (:class:`Sweep`): column ``c`` fires from the pose a fraction ``c / W`` of the way from
+the scan's start pose to its end pose: translation interpolated linearly, rotation by slerp.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from sim.config import LidarConfig
+
+R_REF_M = 6.0  # reference range of the intensity model: full signal up to here, then 1 / r^2
+
+
+@dataclass(frozen=True)
+class BeamPattern:
+    """Beam elevations (B,) and column azimuths (W,) [rad], column time offsets (W,) [s].
+
+    ``dirs`` (B, W, 3) float64 unit directions in the sensor frame.
+    """
+
+    elevation: np.ndarray
+    azimuth: np.ndarray
+    column_dt: np.ndarray
+    dirs: np.ndarray
+
+    @classmethod
+    def from_config(cls, cfg: LidarConfig) -> BeamPattern:
+        """Pattern of ``cfg.beams`` x ``cfg.columns`` rays (see the module docstring)."""
+        el = np.deg2rad(np.linspace(cfg.elevation_max_deg, cfg.elevation_min_deg, cfg.beams))
+        c = np.arange(cfg.columns)
+        az = np.pi - 2.0 * np.pi * c / cfg.columns
+        az = np.where(az > np.pi, az - 2 * np.pi, az)
+        dt = c / (cfg.columns * cfg.rate_hz)
+        ce = np.cos(el)[:, None]
+        dirs = np.stack([ce * np.cos(az)[None], ce * np.sin(az)[None],
+                         np.broadcast_to(np.sin(el)[:, None], (len(el), len(az)))], -1)
+        return cls(el, az, dt, dirs)
+
+    @property
+    def beams(self) -> int:
+        """Number of beams (rings)."""
+        return len(self.elevation)
+
+    @property
+    def columns(self) -> int:
+        """Number of columns per revolution."""
+        return len(self.azimuth)
+
+
+@dataclass
+class Scan:
+    """One revolution's valid returns (N points) and its ground truth.
+
+    xyz (N,3) float32 [m] sensor frame at each point's own time (not de-skewed); range (N,)
+    float32 [m]; intensity (N,) float32 [counts]; ambient (N,) float32 [counts]; ring (N,) int16
+    (0 = top beam); column (N,) int16; time (N,) float64 [s, absolute sim time]; instance (N,)
+    int32; cls (N,) int16 (``CLASS_NAMES``); changed (N,) bool. Point order: world returns
+    ring-major (ring, then column), then returns from the sensor's own struts, then weather
+    clutter; use ``ring``/``column`` (or :meth:`range_image`) for the grid. stamp: scan start [s];
+    T_world_sensor_start / _end (4,4) float64 ground-truth poses at the scan's start and end.
+    """
+
+    xyz: np.ndarray
+    range: np.ndarray
+    intensity: np.ndarray
+    ambient: np.ndarray
+    ring: np.ndarray
+    column: np.ndarray
+    time: np.ndarray
+    instance: np.ndarray
+    cls: np.ndarray
+    changed: np.ndarray
+    stamp: float
+    T_world_sensor_start: np.ndarray
+    T_world_sensor_end: np.ndarray
+    beams: int
+    columns: int
+
+    def __len__(self) -> int:
+        return len(self.range)
+
+    def _image(self, values: np.ndarray) -> np.ndarray:
+        img = np.zeros((self.beams, self.columns), np.float32)
+        img[self.ring, self.column] = values
+        return img
+
+    def range_image(self) -> np.ndarray:
+        """(beams, columns) float32 range [m], 0 where there is no return."""
+        return self._image(self.range)
+
+    def intensity_image(self) -> np.ndarray:
+        """(beams, columns) float32 intensity [counts], 0 where there is no return."""
+        return self._image(self.intensity)
+
+
+def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Rotate vectors given as (3, N) float32 components by R (3,3): x, y, z (N,) float32."""
+    Rf = R.astype(np.float32)
+    return tuple(vT[0] * Rf[i, 0] + vT[1] * Rf[i, 1] + vT[2] * Rf[i, 2] for i in range(3))
+
+
+class Sweep:
+    """World origin and direction of every ray of one revolution from its start and end poses.
+
+    Column c fires from the pose a fraction f = c / W of the way from start to end: origin lerp,
+    direction rotated by R_start, then by f of the relative rotation about its fixed axis
+    (Rodrigues: exactly the slerp of the two rotations). Elementwise float32 on (3, N)
+    components: a BLAS matmul would spawn threads (and spin) on a shared machine. Per-column
+    tables (cos, sin, 1 - cos, origins) are computed once per scan.
+    """
+
+    def __init__(self, T_world_sensor_start: np.ndarray, T_world_sensor_end: np.ndarray,
+                 columns: int) -> None:
+        T0, T1 = T_world_sensor_start, T_world_sensor_end
+        frac = np.arange(columns) / columns
+        self.R0 = T0[:3, :3]
+        rotvec = (Rotation.from_matrix(T1[:3, :3])
+                  * Rotation.from_matrix(T0[:3, :3]).inv()).as_rotvec()
+        theta = float(np.linalg.norm(rotvec))
+        self.axis: tuple[np.float32, ...] | None = None
+        if theta > 1e-12:
+            self.axis = tuple((rotvec / theta).astype(np.float32))
+            self.cos = np.cos(frac * theta).astype(np.float32)
+            self.sin = np.sin(frac * theta).astype(np.float32)
+            self.one_minus_cos = 1 - self.cos
+        step = (T1[:3, 3] - T0[:3, 3]).astype(np.float32)
+        self.moving = bool(np.any(step != 0))
+        if self.moving:
+            self.origins = T0[:3, 3].astype(np.float32) + frac.astype(np.float32)[:, None] * step
+        else:
+            self.origins = np.broadcast_to(T0[:3, 3].astype(np.float32), (columns, 3))
+
+    def rays(self, dirs_sT: np.ndarray, col: np.ndarray, origins: np.ndarray,
+             dirs: np.ndarray) -> None:
+        """Write world ``origins`` (n,3) and ``dirs`` (n,3) float32 of n rays.
+
+        ``dirs_sT`` (3, n) float32: their unit directions in the sensor frame; ``col`` (n,) int:
+        the columns that fire them.
+        """
+        x, y, z = _rotate_components(dirs_sT, self.R0)
+        if self.axis is not None:
+            k0, k1, k2 = self.axis
+            c = np.take(self.cos, col)
+            s = np.take(self.sin, col)
+            kd1c = (k0 * x + k1 * y + k2 * z) * np.take(self.one_minus_cos, col)
+            x, y, z = (x * c + (k1 * z - k2 * y) * s + k0 * kd1c,
+                       y * c + (k2 * x - k0 * z) * s + k1 * kd1c,
+                       z * c + (k0 * y - k1 * x) * s + k2 * kd1c)
+        dirs[:, 0], dirs[:, 1], dirs[:, 2] = x, y, z
+        np.take(self.origins, col, axis=0, out=origins)
