@@ -1,22 +1,26 @@
-"""``lasersam bench lidar``: Embree vs MuJoCo ray casting of one OS1-128 scan in the forest.
+"""``lasersam bench lidar``: the LiDAR's Embree ray casting vs MuJoCo's in the forest.
 
 Builds ``scenarios/forest.toml`` (repeat phase: pedestrian included) with the vehicle at its
-start pose, and times (all single-threaded: embreex casts rays one by one on the calling
-thread; ``*_cpu_ms`` is process CPU time, less inflated than wall time on a shared machine):
+start pose and times, as medians over ``repeats`` calls (default 20, after warm-ups) of wall
+time (``*_cpu_ms``: process CPU time, summed over threads):
 
-- ``scan_ms``: median over ``repeats`` (default 20, after 3 warm-ups) of
-  :meth:`sim.sensors.lidar.Lidar.cast_rays` with the Embree backend: all B x W rays of a scan (pose
-  interpolation, ray generation, static scene, movers, struts; Python overhead included);
-- ``reference_scan_ms``: the same call with the MuJoCo backend (``mj_multiRay``), median of 3;
-- ``lidar_scan_ms``: the complete :meth:`sim.sensors.lidar.Lidar.scan` (noise, intensity, dropouts,
-  ambient, labels) with Embree;
-- ``embree_traversal_cpu_ms``: Embree alone on all B x W rays of the static scene (the floor);
+- ``lidar_scan_ms``: the complete :meth:`sim.sensors.lidar.Lidar.scan` (rays, movers, struts,
+  range noise, intensity, dropouts, ambient, labels) with motion distortion (the sensor moves
+  0.1 m and turns 0.03 rad during the sweep: 1 m/s, 0.3 rad/s), ``threads`` tracing threads
+  (default :func:`sim.sensors.raycast.default_threads`);
+- ``lidar_scan_1thread_ms``: the same scan on one thread, in the same run, and
+  ``thread_speedup`` = its ratio to ``lidar_scan_ms``;
+- ``scan_ms``: :meth:`sim.sensors.lidar.Lidar.cast_rays` (all B x W rays, no noise) with
+  Embree, and ``reference_scan_ms`` the same call with the MuJoCo backend (``mj_multiRay``,
+  median of 3); ``speedup`` = reference / ``scan_ms``, ``scan_speedup_vs_mujoco`` = reference /
+  ``lidar_scan_ms`` (the full scan against the bare reference cast);
+- ``embree_traversal_cpu_ms``: Embree alone on all rays of the static scene, one thread (the
+  floor of one thread's work);
 - ``agreement``: fraction of rays where both backends miss or agree within 1 cm.
 """
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -30,6 +34,8 @@ from sim.world.build import build_world
 
 FOREST = Path(__file__).resolve().parents[2] / "scenarios" / "forest.toml"
 AGREE_TOL_M = 0.01
+SWEEP_STEP_M = 0.1  # sensor travel during one 0.1 s sweep at 1 m/s
+SWEEP_TURN_RAD = 0.03  # and its turn at 0.3 rad/s
 
 
 def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[float, float]:
@@ -45,22 +51,34 @@ def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[flo
     return float(np.median(wall) * 1e3), float(np.median(cpu) * 1e3)
 
 
-def run_benchmark(args: argparse.Namespace) -> dict:
+def _moved(T: np.ndarray) -> np.ndarray:
+    """``T`` (4,4) moved ``SWEEP_STEP_M`` along its x axis and turned ``SWEEP_TURN_RAD``."""
+    c, s = np.cos(SWEEP_TURN_RAD), np.sin(SWEEP_TURN_RAD)
+    out = T.copy()
+    out[:3, :3] = T[:3, :3] @ np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    out[:3, 3] = T[:3, 3] + SWEEP_STEP_M * T[:3, 0]
+    return out
+
+
+def run_benchmark(*, repeats: int | None = None, seed: int = 0,
+                  threads: int | None = None) -> dict:
     """Run the LiDAR benchmark; returns a flat dict of figures (see the module docstring)."""
-    repeats = int(getattr(args, "repeats", None) or 20)
-    seed = int(getattr(args, "seed", 0) or 0)
+    repeats = int(repeats or 20)
     sc = load_scenario(FOREST)
     world = build_world(sc, "repeat")
     t0 = time.perf_counter()
-    lidar = Lidar(world, sc.lidar, np.random.default_rng(seed))
+    lidar = Lidar(world, sc.lidar, np.random.default_rng(seed), threads=threads)
     build_ms = (time.perf_counter() - t0) * 1e3
+    single = Lidar(world, sc.lidar, np.random.default_rng(seed), threads=1)
     ref = Lidar(world, sc.lidar.model_copy(update={"backend": "mujoco"}),
                 np.random.default_rng(seed))
     T = lidar.T_world_sensor_now()
+    T_end = _moved(T)
     t_start = float(world.data.time)
 
-    scan_ms, scan_cpu_ms = _median_ms(lambda: lidar.cast_rays(T, T, t_start), repeats, 3)
-    full_ms, full_cpu_ms = _median_ms(lambda: lidar.scan(T, T, t_start), repeats, 1)
+    full_ms, full_cpu_ms = _median_ms(lambda: lidar.scan(T, T_end, t_start), repeats, 3)
+    single_ms, single_cpu_ms = _median_ms(lambda: single.scan(T, T_end, t_start), repeats, 1)
+    scan_ms, scan_cpu_ms = _median_ms(lambda: lidar.cast_rays(T, T, t_start), repeats, 1)
     d_world = lidar.pattern.dirs.reshape(-1, 3) @ T[:3, :3].T
     d32 = np.ascontiguousarray(d_world, np.float32)
     o32 = np.ascontiguousarray(np.broadcast_to(T[:3, 3], d32.shape), np.float32)
@@ -69,21 +87,24 @@ def run_benchmark(args: argparse.Namespace) -> dict:
     reference_ms, reference_cpu_ms = _median_ms(lambda: ref.cast_rays(T, T, t_start), 3, 0)
     hits = lidar.cast_rays(T, T, t_start)
     ref_hits = ref.cast_rays(T, T, t_start)
-    n_points = len(lidar.scan(T, T, t_start))
-    rays = sc.lidar.beams * sc.lidar.columns
+    n_points = len(lidar.scan(T, T_end, t_start))
     return {
         "scenario": "forest",
-        "rays": rays,
+        "rays": sc.lidar.beams * sc.lidar.columns,
+        "threads": lidar.caster.threads,
+        "lidar_scan_ms": round(full_ms, 2),
+        "lidar_scan_1thread_ms": round(single_ms, 2),
+        "thread_speedup": round(single_ms / full_ms, 2),
+        "scan_speedup_vs_mujoco": round(reference_ms / full_ms, 1),
         "scan_ms": round(scan_ms, 2),
         "reference_scan_ms": round(reference_ms, 2),
         "speedup": round(reference_ms / scan_ms, 1),
         "agreement": round(float(agreement_mask(hits, ref_hits, AGREE_TOL_M).mean()), 5),
+        "lidar_scan_cpu_ms": round(full_cpu_ms, 2),
+        "lidar_scan_1thread_cpu_ms": round(single_cpu_ms, 2),
         "scan_cpu_ms": round(scan_cpu_ms, 2),
-        "speedup_cpu": round(reference_cpu_ms / scan_cpu_ms, 1),
         "reference_cpu_ms": round(reference_cpu_ms, 2),
         "embree_traversal_cpu_ms": round(traverse_cpu_ms, 2),
-        "lidar_scan_ms": round(full_ms, 2),
-        "lidar_scan_cpu_ms": round(full_cpu_ms, 2),
         "points": n_points,
         "hit_fraction": round(float(np.mean(ref_hits.geom >= 0)), 4),
         "triangles": int(lidar.caster.triangles),
