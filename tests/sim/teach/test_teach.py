@@ -10,8 +10,9 @@ from scenario_factories import tiny_scenario_dict
 
 from sim.cli import main
 from sim.config import parse_scenario
-from sim.teach.drive import build_submaps, run_teach, voxel_downsample
-from sim.teach.record import TeachRecord, TeachRecordError
+from sim.teach.drive import run_teach
+from sim.teach.record import FORMAT_VERSION, TeachRecord, TeachRecordError
+from sim.teach.submap import Submaps, voxel_downsample
 from sim.world.build import build_world
 
 
@@ -35,8 +36,8 @@ def test_submaps_are_in_the_vertex_frame() -> None:
     T_vs = np.eye(4)
     T_vs[2, 3] = 0.843
     one = np.array([[2.0, 0.0, 0.0]])  # 2 m ahead of the sensor
-    scans = [(one, np.array([10.0]), np.zeros(1)), (one, np.array([20.0]), np.zeros(1))]
-    maps = build_submaps(np.stack([T0, T1]), T_vs, scans, neighbours=1, voxel_m=0.05)
+    scans = [(one, np.array([10.0])), (one, np.array([20.0]))]
+    maps = Submaps(np.stack([T0, T1]), T_vs, scans, neighbours=1, voxel_m=0.05)
     p0 = {tuple(np.round(a.astype(float), 3).tolist()) for a in maps[0][0]}
     # vertex 1's point lies at world (1, 2): in vertex 0's frame (1, 2, 0.843)
     assert p0 == {(2.0, 0.0, 0.843), (1.0, 2.0, 0.843)}
@@ -44,7 +45,7 @@ def test_submaps_are_in_the_vertex_frame() -> None:
     # vertex 0's point at world (2, 0) is 1 m ahead of vertex 1 in world x, i.e. to its right:
     # x1 = dy = 0, y1 = -dx = -1
     assert p1 == {(2.0, 0.0, 0.843), (0.0, -1.0, 0.843)}
-    none = build_submaps(np.stack([T0, T1]), T_vs, scans, neighbours=0, voxel_m=0.05)
+    none = Submaps(np.stack([T0, T1]), T_vs, scans, neighbours=0, voxel_m=0.05)
     assert len(none[0][0]) == 1
 
 
@@ -66,18 +67,17 @@ def test_teach_records_keyframes_along_the_route(tiny_records) -> None:
     for k in range(rec.num_vertices):
         xyz, inten = rec.submap(k)
         assert xyz.dtype == np.float32 and len(xyz) == len(inten) > 0
-        assert len(rec.scan(k)[0]) > 0
+        assert len(rec.keyframe(k)[0]) > 0
     # the static cone duplicate at (s=3, q=3) = world (-1, 3) is seen, where it stands
     w = build_world(parse_scenario(tiny_scenario_dict()), "teach")
     cone = next(i for i in w.info.instances if i.cls == "cone")
     assert np.allclose(cone.xy, (-1.0, 3.0))
     k = rec.nearest_vertex((-1.0, 0.0))
-    xyz, _, inst = rec.scan(k)
-    hits = xyz[inst == cone.id].astype(float) @ rec.T_vehicle_sensor[:3, :3].T
-    world = (hits + rec.T_vehicle_sensor[:3, 3]) @ rec.vertex_poses[k][:3, :3].T \
-        + rec.vertex_poses[k][:3, 3]
-    assert len(world) > 0
-    assert np.all(np.linalg.norm(world[:, :2] - cone.xy, axis=1) < 0.25)
+    xyz, _ = rec.submap(k)  # vertex frame
+    world = xyz.astype(float) @ rec.vertex_poses[k][:3, :3].T + rec.vertex_poses[k][:3, 3]
+    near = world[(np.linalg.norm(world[:, :2] - cone.xy, axis=1) < 1.0) & (world[:, 2] > 0.1)]
+    assert len(near) > 0  # points above the ground within 1 m of the cone lie on the cone
+    assert np.all(np.linalg.norm(near[:, :2] - cone.xy, axis=1) < 0.25)
     assert rec.manifest["sim_time_s"] > 0 and rec.manifest["teach_hash"]
 
 
@@ -94,7 +94,10 @@ def test_save_load_round_trip(tiny_records, tmp_path: Path) -> None:
     for name in TeachRecord.ARRAY_FIELDS:
         a, b = getattr(rec, name), getattr(back, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
-    assert back.manifest["scenario"] == "tiny" and back.manifest["format_version"] == 1
+    assert back.manifest["scenario"] == "tiny" and back.manifest["format_version"] == 2
+    for k in range(rec.num_vertices):  # submaps rebuilt from the stored keyframes: identical
+        for a, b in zip(rec.submap(k), back.submap(k), strict=True):
+            assert a.dtype == b.dtype and np.array_equal(a, b)
     assert back.nearest_vertex((-4.2, 0.3)) == 0
     assert back.nearest_vertex(tuple(rec.vertex_xy[-1] + 0.2)) == rec.num_vertices - 1
     assert not list((tmp_path / "t").glob(".*"))  # no temp files left behind
@@ -105,6 +108,19 @@ def test_save_load_round_trip(tiny_records, tmp_path: Path) -> None:
 def test_load_rejects_a_non_record(tmp_path: Path) -> None:
     with pytest.raises(TeachRecordError, match="not a teach record"):
         TeachRecord.load(tmp_path)
+
+
+def test_load_rejects_another_format_version(tiny_records, tmp_path: Path) -> None:
+    import json
+
+    rec, _ = tiny_records
+    rec.save(tmp_path / "t")
+    manifest = tmp_path / "t" / "manifest.json"
+    m = json.loads(manifest.read_text())
+    assert m["format_version"] == FORMAT_VERSION
+    manifest.write_text(json.dumps({**m, "format_version": FORMAT_VERSION - 1}))
+    with pytest.raises(TeachRecordError, match="format_version 1.*teach again"):
+        TeachRecord.load(tmp_path / "t")
 
 
 def test_injected_scan_fn_is_used() -> None:
@@ -120,7 +136,8 @@ def test_injected_scan_fn_is_used() -> None:
 
     rec = run_teach(parse_scenario(tiny_scenario_dict()), progress=False, scan_fn=scan_fn)
     assert len(calls) == rec.num_vertices and np.all(np.diff(calls) > 0)
-    assert np.array_equal(rec.scan_instance, np.zeros(rec.num_vertices, np.int32))
+    assert all(np.array_equal(rec.keyframe(k)[0], [[1.0, 0.0, 0.0]])
+               for k in range(rec.num_vertices))
 
 
 TINY_TOML = """
@@ -161,3 +178,26 @@ def test_teach_command_seed_override(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert TeachRecord.load(tmp_path / "o").manifest["seed"] == 9
     assert main(["teach", str(f), "--out", str(tmp_path / "o2"), "--seed", "-1"]) == 2
     assert "--seed" in capsys.readouterr().err
+
+
+def test_cache_reteaches_a_record_of_another_version(tiny_records, tmp_path: Path) -> None:
+    import json
+
+    from sim.teach.cache import cached_teach_dir, load_or_teach
+
+    rec, _ = tiny_records
+    sc = parse_scenario(tiny_scenario_dict())
+    old = cached_teach_dir(sc, tmp_path)
+    rec.save(old)
+    manifest = json.loads((old / "manifest.json").read_text())
+    (old / "manifest.json").write_text(json.dumps({**manifest, "format_version": 1}))
+    calls = []
+
+    def teach_fn(scenario, progress):
+        calls.append(scenario.name)
+        return rec
+
+    got, cached = load_or_teach(sc, cache_dir=tmp_path, teach_fn=teach_fn)
+    assert not cached and calls == ["tiny"] and got is rec
+    assert TeachRecord.load(old).manifest["format_version"] == FORMAT_VERSION  # replaced
+    assert load_or_teach(sc, cache_dir=tmp_path, teach_fn=teach_fn)[1]  # now from the cache

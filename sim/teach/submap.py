@@ -1,0 +1,84 @@
+"""Teach submaps: each keyframe scan voxel-filtered once, each vertex's submap built on demand.
+
+As VT&R preprocesses scans, each keyframe scan is voxel-filtered once in its own (sensor) frame:
+that is what a teach record stores. Submap k merges the filtered keyframes k-n..k+n moved into
+vertex k's vehicle frame and voxel-filters them again; it is built the first time it is asked
+for and kept, by the same code whether the record was just taught or loaded from disk.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def voxel_downsample(xyz: np.ndarray, intensity: np.ndarray, voxel_m: float
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """Mean xyz and mean intensity per occupied voxel of edge ``voxel_m`` [m].
+
+    xyz: (n,3) any frame [m]; intensity: (n,). Returns (m,3) float32 and (m,) float32, in
+    the order of sorted voxel keys (deterministic).
+    """
+    if voxel_m <= 0:
+        raise ValueError(f"voxel_m must be > 0, got {voxel_m}")
+    xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
+    intensity = np.asarray(intensity, dtype=np.float64).reshape(-1)
+    if len(xyz) != len(intensity):
+        raise ValueError(f"xyz has {len(xyz)} points but intensity has {len(intensity)}")
+    if len(xyz) == 0:
+        return np.zeros((0, 3), np.float32), np.zeros(0, np.float32)
+    keys = np.floor(xyz / voxel_m).astype(np.int64)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if float(np.prod(span.astype(np.float64))) >= 2.0**62:
+        raise ValueError(f"voxel grid {span.tolist()} too large for voxel_m={voxel_m}")
+    flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]  # one int64 per voxel
+    _, inv, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    vals = np.column_stack([xyz, intensity])
+    sums = np.stack([np.bincount(inv, weights=vals[:, j], minlength=len(counts))
+                     for j in range(4)], axis=1)
+    means = sums / counts[:, None]
+    return means[:, :3].astype(np.float32), means[:, 3].astype(np.float32)
+
+
+class Submaps:
+    """Submap per vertex from voxel-filtered keyframe scans (built on first use, then kept).
+
+    vertex_poses: (K,4,4) T_world_vehicle; T_vehicle_sensor: (4,4); keyframes: per vertex
+    (xyz (n,3) float32 sensor frame, intensity (n,) float32), already voxel-filtered;
+    ``neighbours`` keyframes each side go into a submap, filtered at ``voxel_m`` [m].
+    """
+
+    def __init__(self, vertex_poses: np.ndarray, T_vehicle_sensor: np.ndarray,
+                 keyframes: list[tuple[np.ndarray, np.ndarray]], neighbours: int,
+                 voxel_m: float) -> None:
+        if len(vertex_poses) != len(keyframes):
+            raise ValueError(f"{len(vertex_poses)} poses but {len(keyframes)} keyframes")
+        self.vertex_poses, self.T_vehicle_sensor = vertex_poses, T_vehicle_sensor
+        self.keyframes, self.neighbours, self.voxel_m = keyframes, int(neighbours), voxel_m
+        self._world: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def __len__(self) -> int:
+        return len(self.keyframes)
+
+    def _world_points(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Keyframe j in the world frame: xyz (n,3) float64, intensity (n,) float64."""
+        if j not in self._world:
+            T = self.vertex_poses[j] @ self.T_vehicle_sensor
+            p, i = self.keyframes[j]
+            self._world[j] = (p.astype(np.float64) @ T[:3, :3].T + T[:3, 3],
+                              i.astype(np.float64))
+        return self._world[j]
+
+    def __getitem__(self, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """Submap k: xyz (m,3) float32 in vertex k's vehicle frame, intensity (m,) float32."""
+        if k not in self._maps:
+            lo, hi = max(0, k - self.neighbours), min(len(self), k + self.neighbours + 1)
+            parts = [self._world_points(j) for j in range(lo, hi)]
+            pts = np.concatenate([p for p, _ in parts])
+            inten = np.concatenate([i for _, i in parts])
+            T_inv = np.linalg.inv(self.vertex_poses[k])
+            local = pts @ T_inv[:3, :3].T + T_inv[:3, 3]
+            self._maps[k] = voxel_downsample(local, inten, self.voxel_m)
+        return self._maps[k]
