@@ -33,6 +33,7 @@ centre, inside the blind zone, so on the default vehicle they only remove rays.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol
 
 import mujoco
@@ -67,6 +68,38 @@ def _put_rows(dst: np.ndarray, idx: np.ndarray, src: np.ndarray) -> None:
     """``dst[idx] = src`` for (n,3) float32 rows, via a 12-byte void view (fast scatter)."""
     row = np.dtype((np.void, dst.dtype.itemsize * 3))
     dst.view(row).reshape(-1)[idx] = np.ascontiguousarray(src, dst.dtype).view(row).reshape(-1)
+
+
+def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (n,3) arrays: ((a0 b0) + a1 b1) + a2 b2, elementwise."""
+    r = a[:, 0] * b[:, 0]
+    r += a[:, 1] * b[:, 1]
+    r += a[:, 2] * b[:, 2]
+    return r
+
+
+def _intensity(scale: float, intensity_max: float, rho: np.ndarray, cos_inc: np.ndarray,
+               r: np.ndarray) -> np.ndarray:
+    """Signal [counts] (n,) float64 of returns at range r (n,) float64 [m] (module docstring)."""
+    return np.clip(scale * rho * cos_inc * (R_REF_M / np.maximum(r, R_REF_M)) ** 2,
+                   0.0, intensity_max)
+
+
+@dataclass
+class _Returns:
+    """All returns of a scan before noise: world hits in ray order, then the struts' returns.
+
+    ray (h,) index into the free rays of the world hits; geom, r_true (float64 [m]) and
+    intensity (float64) (n,) over all returns; dot (h,) float32 normal . ray direction and
+    normal_z (h,) float32 world z of the surface normal, world hits only.
+    """
+
+    ray: np.ndarray
+    geom: np.ndarray
+    r_true: np.ndarray
+    intensity: np.ndarray
+    dot: np.ndarray
+    normal_z: np.ndarray
 
 
 def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
@@ -209,56 +242,46 @@ class Lidar:
 
         The sensor moves from the start pose to the end pose (4,4, world frame) over
         ``1 / rate_hz`` seconds; returns only the valid points (see the module docstring).
+        Random draws, in order: range noise and dropout uniforms for every return, then ambient
+        noise for every kept return (then weather clutter).
         """
         cfg, p, rng = self.config, self.pattern, self.rng
         hits, d_world_free = self._cast_free(T_world_sensor_start, T_world_sensor_end, t_start)
-        hit = np.flatnonzero(hits.geom >= 0)
-        # points: world returns in ring-major order, then the struts' returns
-        idx = np.concatenate([self._free_idx[hit], self._strut_idx])  # flat ring * W + column
-        r_true = np.concatenate([hits.distance[hit],
-                                 self._strut_dist.reshape(-1)[self._strut_idx]])
-        g = np.concatenate([hits.geom[hit], self._strut_geom.reshape(-1)[self._strut_idx]])
-        ring, column = np.divmod(idx, p.columns)
-        d_sensor = np.take(self._dirs_flat32, idx, axis=0)
-        n_free = np.take(hits.normal, hit, axis=0)
-        dw = np.take(d_world_free, hit, axis=0)
-        dot = n_free[:, 0] * dw[:, 0] + n_free[:, 1] * dw[:, 1] + n_free[:, 2] * dw[:, 2]
-        n_z = np.where(dot > 0, -n_free[:, 2], n_free[:, 2])  # normal turned to face the sensor
-        # struts: normal taken as facing the beam (|cos| = 1), n_z = 0 for ambient
-        n_strut = len(self._strut_idx)
-        cos_inc = np.concatenate([np.abs(dot), np.ones(n_strut, np.float32)])
-        n_z = np.concatenate([n_z, np.zeros(n_strut, np.float32)])
-        rho = self.labels.reflectivity[g]
-
-        n = len(idx)
-        r_meas = r_true + rng.normal(0.0, cfg.range_noise_std_m, n) \
-            if cfg.range_noise_std_m > 0 else r_true.copy()
-        intensity = np.clip(cfg.intensity_scale * rho * cos_inc
-                            * (R_REF_M / np.maximum(r_true, R_REF_M)) ** 2,
-                            0.0, cfg.intensity_max)
+        ret = self._returns(hits, d_world_free)
+        n, n_world = len(ret.r_true), len(ret.ray)
+        r_meas = ret.r_true + rng.normal(0.0, cfg.range_noise_std_m, n) \
+            if cfg.range_noise_std_m > 0 else ret.r_true.copy()
         u = rng.random(n)
         keep = (r_meas >= cfg.min_range_m) & (r_meas <= cfg.max_range_m)
         if cfg.dropout_intensity > 0:
-            keep &= u * (1.0 + (intensity / cfg.dropout_intensity) ** 4) < (
-                (intensity / cfg.dropout_intensity) ** 4)  # u < 1 - 1 / (1 + x^4)
+            q = (ret.intensity / cfg.dropout_intensity) ** 4
+            keep &= u * (1.0 + q) < q  # u < 1 - 1 / (1 + x^4)
         k = np.flatnonzero(keep)
-        r_k, g_k, col_k = r_meas[k], g[k], column[k]
+        kw = k[: np.searchsorted(k, n_world)]  # kept world returns (then the struts' ones)
+        idx = np.concatenate([np.take(self._free_idx, np.take(ret.ray, kw)),
+                              np.take(self._strut_idx, k[len(kw):] - n_world)])
+        ring, col_k = np.divmod(idx, p.columns)  # flat id = ring * W + column
+        r_k, g_k = np.take(r_meas, k), np.take(ret.geom, k)
         if self.time_of_day == "night":
             ambient = np.abs(rng.normal(0.0, AMBIENT_NIGHT_NOISE, len(k)))
         else:
-            ambient = (AMBIENT_DAY * np.minimum(rho[k], 1.0) * (0.3 + 0.7 * np.maximum(n_z[k], 0))
+            dot, nz = np.take(ret.dot, kw), np.take(ret.normal_z, kw)
+            n_z = np.concatenate([np.where(dot > 0, -nz, nz),  # normal turned to the sensor
+                                  np.zeros(len(k) - len(kw), np.float32)])  # struts: 0
+            rho = np.minimum(np.take(self.labels.reflectivity, g_k), 1.0)
+            ambient = (AMBIENT_DAY * rho * (0.3 + 0.7 * np.maximum(n_z, 0))
                        + rng.normal(0.0, AMBIENT_DAY_NOISE, len(k)))
         scan = Scan(
-            xyz=np.take(d_sensor, k, axis=0) * r_k[:, None].astype(np.float32),
+            xyz=np.take(self._dirs_flat32, idx, axis=0) * r_k[:, None].astype(np.float32),
             range=r_k.astype(np.float32),
-            intensity=intensity[k].astype(np.float32),
+            intensity=np.take(ret.intensity, k).astype(np.float32),
             ambient=np.maximum(ambient, 0.0).astype(np.float32),
-            ring=ring[k].astype(np.int16),
+            ring=ring.astype(np.int16),
             column=col_k.astype(np.int16),
-            time=float(t_start) + p.column_dt[col_k],
-            instance=self.labels.instance[g_k].astype(np.int32),
-            cls=self.labels.cls[g_k].astype(np.int16),
-            changed=self.labels.changed[g_k].astype(bool),
+            time=float(t_start) + np.take(p.column_dt, col_k),
+            instance=np.take(self.labels.instance, g_k).astype(np.int32),
+            cls=np.take(self.labels.cls, g_k).astype(np.int16),
+            changed=np.take(self.labels.changed, g_k).astype(bool),
             stamp=float(t_start),
             T_world_sensor_start=np.asarray(T_world_sensor_start, np.float64).copy(),
             T_world_sensor_end=np.asarray(T_world_sensor_end, np.float64).copy(),
@@ -267,6 +290,36 @@ class Lidar:
         if self.weather is not None and getattr(self.weather, "kind", "clear") != "clear":
             scan = add_clutter(scan, self.weather, p, cfg, rng)
         return scan
+
+    def _returns(self, hits: RayHits, d_world_free: np.ndarray) -> _Returns:
+        """Every return before noise: the world hits (ray order), then the struts' returns.
+
+        Per chunk of rays on the caster's threads (each chunk's returns are independent).
+        """
+        parts: dict[int, tuple[np.ndarray, ...]] = {}
+        scale, imax = self.config.intensity_scale, self.config.intensity_max
+        refl = self.labels.reflectivity
+
+        def work(c: slice) -> None:
+            geom = hits.geom[c]
+            h = np.flatnonzero(geom >= 0)
+            g = np.take(geom, h)
+            dot = np.take(_dot3(hits.normal[c], d_world_free[c]), h)  # normal . ray direction
+            r = np.take(hits.distance[c], h).astype(np.float64)
+            parts[c.start] = (h + c.start, g, r, _intensity(scale, imax, np.take(refl, g),
+                                                             np.abs(dot), r),
+                              dot, np.take(hits.normal[c][:, 2], h))
+
+        self.caster.runner.run(work, len(hits.geom))
+        cols = [np.concatenate([parts[s][j] for s in sorted(parts)]) for j in range(6)]
+        ray, g, r, inten, dot, nz = cols
+        # struts: normal taken as facing the beam (|cos| = 1), n_z = 0 for ambient
+        g_s = self._strut_geom.reshape(-1)[self._strut_idx]
+        r_s = self._strut_dist.reshape(-1)[self._strut_idx]
+        inten_s = _intensity(scale, imax, np.take(refl, g_s),
+                             np.ones(len(g_s), np.float32), r_s)
+        return _Returns(ray, np.concatenate([g, g_s]), np.concatenate([r, r_s]),
+                        np.concatenate([inten, inten_s]), dot, nz)
 
     def scan_now(self, t_start: float | None = None) -> Scan:
         """Scan with the sensor held at its current pose in ``data`` (no ego-motion)."""

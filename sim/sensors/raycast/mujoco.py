@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import mujoco
 import numpy as np
 
+from sim.sensors.raycast.parallel import ChunkRunner
 from sim.sensors.raycast.rays import RayHits, TimeGroups, body_pose, check_rays, split_geoms
 from sim.world.types import GeomLabels, Mover
 
@@ -25,6 +26,7 @@ class MujocoCaster:
         movers: Sequence[Mover] = (), geom_ids: Sequence[int] | np.ndarray | None = None,
     ) -> None:
         self.model, self.data = model, data
+        self.runner = ChunkRunner(1)  # mj_multiRay runs on the calling thread
         static_ids, mover_sets = split_geoms(model, labels, movers, geom_ids)
         self._ids = np.concatenate([static_ids, *mover_sets]).astype(np.int64)
         self._movers = []
