@@ -12,10 +12,13 @@ from __future__ import annotations
 import platform
 import time
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import mujoco
 import numpy as np
+from tqdm import tqdm
 
+from planner.tracker import PathTracker
 from sim.config import Scenario
 from sim.sensors.lidar import Lidar
 from sim.sensors.scan import Scan
@@ -55,44 +58,71 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
     over route distance. Keyframes: the first at the start, then one per ``keyframe_spacing_m``
     travelled.
     """
-    from planner.tracker import PathTracker
-
     wall0 = time.perf_counter()
-    tc = scenario.teach
     world = build_world(scenario, "teach")
     sim = Simulation(world)
-    vehicle = world.vehicle
     if scan_fn is None:
         scan_fn = _default_scan_fn(scenario, world)
     sim.advance_to(settle_s)  # let the suspension settle before the first keyframe
+    drive = _drive_route(scenario, sim, scan_fn, progress)
+    if not drive.poses:
+        raise TeachError("no keyframes were recorded")
+    tc = scenario.teach
+    manifest = {
+        "scenario": scenario.name,
+        "teach_hash": scenario.teach_hash(),
+        "seed": scenario.seed,
+        "sim_time_s": sim.time,
+        "wall_time_s": time.perf_counter() - wall0,
+        "reached_goal": drive.reached,
+        "num_vertices": len(drive.poses),
+        "keyframe_spacing_m": tc.keyframe_spacing_m,
+        "submap_neighbours": tc.submap_neighbours,
+        "submap_voxel_m": tc.submap_voxel_m,
+        "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__,
+                     "numpy": np.__version__},
+    }
+    return TeachRecord.from_parts(np.stack(drive.poses), world.vehicle.T_vehicle_sensor,
+                                  drive.keyframes, np.asarray(drive.path_xy), world.route.xy,
+                                  manifest)
+
+
+@dataclass
+class _Drive:
+    """What the teach drive recorded: vertex poses, keyframes, the driven path."""
+
+    poses: list[np.ndarray] = field(default_factory=list)
+    keyframes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    path_xy: list[tuple[float, float]] = field(default_factory=list)
+    reached: bool = False
+
+
+def _drive_route(scenario: Scenario, sim: Simulation, scan_fn: ScanFn,
+                 progress: bool) -> _Drive:
+    """Follow the route with the path tracker; a keyframe every ``keyframe_spacing_m``."""
+    tc, world = scenario.teach, sim.world
+    vehicle = world.vehicle
     tracker = PathTracker(world.route.xy, target_speed=tc.speed_mps,
                           max_speed=max(1.5, tc.speed_mps), max_omega=0.85)
     steps = max(1, int(round(scenario.repeat.physics_hz / scenario.repeat.tracker_hz)))
     tol = scenario.repeat.goal_tolerance_m
-
-    poses: list[np.ndarray] = []
-    keyframes: list[tuple[np.ndarray, np.ndarray]] = []
-    path_xy: list[tuple[float, float]] = []
+    out = _Drive()
     travelled_since_kf = np.inf
     last_xy = np.asarray(vehicle.pose2d()[:2])
-    reached = False
-    bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=round(world.route.length, 1), unit="m", desc="teach", leave=False)
+    bar = tqdm(total=round(world.route.length, 1), unit="m", desc="teach",
+               leave=False) if progress else None
     try:
         while sim.time < tc.timeout_s:
             x, y, yaw = vehicle.pose2d()
-            path_xy.append((x, y))
+            out.path_xy.append((x, y))
             if travelled_since_kf >= tc.keyframe_spacing_m:
-                poses.append(vehicle.base_pose())
-                keyframes.append(_keyframe(scan_fn(sim), tc.submap_voxel_m))
+                out.poses.append(vehicle.base_pose())
+                out.keyframes.append(_keyframe(scan_fn(sim), tc.submap_voxel_m))
                 # keep the overshoot so that the mean spacing is the configured one
                 travelled_since_kf = (0.0 if not np.isfinite(travelled_since_kf)
                                       else travelled_since_kf - tc.keyframe_spacing_m)
             if tracker.at_goal(x, y, tol):
-                reached = True
+                out.reached = True
                 break
             v_meas, _ = vehicle.velocity()
             vehicle.set_command(*tracker.command(x, y, yaw, v_meas, t=sim.time))
@@ -107,22 +137,4 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
     finally:
         if bar is not None:
             bar.close()
-    if not poses:
-        raise TeachError("no keyframes were recorded")
-    wall = time.perf_counter() - wall0
-    manifest = {
-        "scenario": scenario.name,
-        "teach_hash": scenario.teach_hash(),
-        "seed": scenario.seed,
-        "sim_time_s": sim.time,
-        "wall_time_s": wall,
-        "reached_goal": reached,
-        "num_vertices": len(poses),
-        "keyframe_spacing_m": tc.keyframe_spacing_m,
-        "submap_neighbours": tc.submap_neighbours,
-        "submap_voxel_m": tc.submap_voxel_m,
-        "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__,
-                     "numpy": np.__version__},
-    }
-    return TeachRecord.from_parts(np.stack(poses), vehicle.T_vehicle_sensor, keyframes,
-                                  np.asarray(path_xy), world.route.xy, manifest)
+    return out
