@@ -216,7 +216,8 @@ class Lidar:
 
         groups = TimeGroups(float(t_start) + p.column_dt, col,
                             origins=None if sweep.moving
-                            else np.broadcast_to(T0[:3, 3], (p.columns, 3)))
+                            else np.broadcast_to(T0[:3, 3], (p.columns, 3)),
+                            near_origins=sweep.origins if sweep.moving else None)
         hits, _, d = self.caster.cast_generated(len(col), make_rays,
                                                 self.config.max_range_m + 1.0, groups)
         return hits, d

@@ -25,6 +25,9 @@ from sim.world.types import GeomLabels, Mover
 # make_rays(chunk, origins, dirs): fill origins/dirs (n,3) float32 (world frame, unit dirs) of
 # the rays in ``chunk`` of the batch; called from the worker threads.
 RayMaker = Callable[[slice, np.ndarray, np.ndarray], None]
+# widening of the cone that pre-selects rays for the exact mover sphere test: covers the
+# spread of a group's ray origins (a LiDAR column: one origin) and float32 rounding
+CONE_MARGIN_M = 0.05
 
 
 def _dot3(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -204,8 +207,10 @@ class EmbreeCaster:
                         T: np.ndarray) -> Callable[[slice], np.ndarray]:
         """Per chunk: which rays may hit a mover (bounding sphere at poses T (K,4,4)).
 
-        With per-group origins, a cone test (angle to the centre vs angular radius); else the
-        ray must pass within the radius before its static hit. Conservative either way.
+        With per-group origins, a cone test (angle to the centre vs angular radius). Else the
+        ray must pass within the radius before its static hit (:func:`_sphere_hit`), tested
+        only on rays that a cone from ``groups.near_origins`` widened by ``CONE_MARGIN_M``
+        lets through when those are given (a cheap superset: same candidates, less work).
         """
         c_world = T[:, :3, :3] @ centre + T[:, :3, 3]  # (K,3)
         if groups.origins is not None:
@@ -216,10 +221,22 @@ class EmbreeCaster:
                 return _dot3(d[c], np.take(u, idx, axis=0)) >= np.take(cos_a, idx)
             return cone
         c32 = c_world.astype(np.float32)
+        near = groups.near_origins
+        if near is not None:
+            u, cos_a = _view_cone(c_world, np.asarray(near, np.float64), radius + CONE_MARGIN_M)
 
         def sphere(c: slice) -> np.ndarray:
-            limit = np.minimum(dist[c], np.float32(max_range))
-            return _sphere_hit(o[c], d[c], np.take(c32, groups.index[c], axis=0), radius, limit)
+            idx = groups.index[c]
+            if near is None:
+                limit = np.minimum(dist[c], np.float32(max_range))
+                return _sphere_hit(o[c], d[c], np.take(c32, idx, axis=0), radius, limit)
+            pre = np.flatnonzero(_dot3(d[c], np.take(u, idx, axis=0)) >= np.take(cos_a, idx))
+            oc, dc = np.take(o[c], pre, axis=0), np.take(d[c], pre, axis=0)
+            limit = np.minimum(np.take(dist[c], pre), np.float32(max_range))
+            hit = _sphere_hit(oc, dc, np.take(c32, np.take(idx, pre), axis=0), radius, limit)
+            mask = np.zeros(len(idx), bool)
+            mask[pre[hit]] = True
+            return mask
         return sphere
 
     def trace_static(self, origins: np.ndarray, dirs: np.ndarray, max_range: float) -> np.ndarray:

@@ -35,12 +35,16 @@ class TimeGroups:
 
     Lets a caster evaluate each mover's pose K times instead of N times (a LiDAR has K = columns).
     ``origins`` (K,3), if given, promises that every ray of group k starts at ``origins[k]``
-    (a LiDAR column), which makes culling rays against movers cheaper.
+    (a LiDAR column), which makes culling rays against movers cheaper. Without it,
+    ``near_origins`` (K,3), if given, says where group k's rays start to within a few
+    millimetres (a moving LiDAR's columns): a caster may use it to skip rays that point away
+    from a mover before its exact test.
     """
 
     times: np.ndarray
     index: np.ndarray
     origins: np.ndarray | None = None
+    near_origins: np.ndarray | None = None
 
     @classmethod
     def from_times(cls, times: np.ndarray | float, n: int) -> TimeGroups:

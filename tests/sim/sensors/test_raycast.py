@@ -176,6 +176,32 @@ def test_mover_is_cast_at_each_rays_time() -> None:
         EmbreeCaster(model, data, labels)
 
 
+def test_near_origins_only_skip_work_and_threads_change_nothing(monkeypatch) -> None:
+    # a box walking past a fan of rays fired in 64 time groups from two origins
+    model, data = _model('<mujoco><worldbody><geom type="plane" size="50 50 1" pos="0 0 -1"/>'
+                         '<body name="p" mocap="true" pos="6 0 0">'
+                         '<geom type="box" size="0.3 0.3 1"/></body></worldbody></mujoco>')
+    labels = GeomLabels.empty(model.ngeom)
+    labels.moving[1] = True
+    mover = LinearMover(1, np.array([1]), np.array([6.0, -3.0, 0]), np.array([0.0, 6.0, 0]))
+    o, d = _fan(np.zeros(3), 256, 16, (-20.0, 10.0))
+    group = np.tile(np.arange(256) // 4, 16)
+    origins = np.stack([np.zeros(64), np.linspace(0.0, 0.004, 64), np.zeros(64)], -1)
+    o = origins[group]
+    times = np.linspace(0.0, 1.0, 64)
+    plain = TimeGroups(times, group)
+    near = TimeGroups(times, group, near_origins=origins)
+    monkeypatch.setattr("sim.sensors.raycast.parallel.CHUNK_RAYS", 700)
+    ref = EmbreeCaster(model, data, labels, [mover], threads=1).cast(o, d, 50.0, groups=plain)
+    assert np.count_nonzero(ref.geom == 1) > 20  # the box is hit at several times
+    for threads, groups in ((1, near), (2, plain), (3, near)):
+        got = EmbreeCaster(model, data, labels, [mover], threads=threads).cast(
+            o, d, 50.0, groups=groups)
+        for a, b in zip((got.distance, got.geom, got.normal), (ref.distance, ref.geom,
+                                                               ref.normal), strict=True):
+            np.testing.assert_array_equal(a, b)
+
+
 def test_mirror_geoms_shapes_and_owner_ids() -> None:
     model, data, _ = _primitives()
     v, f, g = mirror_geoms(model, data, [2, 3])
