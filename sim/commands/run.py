@@ -81,7 +81,8 @@ def summary_table(m: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
-    from sim.loop.session import EpisodeError, run_episode
+    from sim.loop.runner import run_episode
+    from sim.loop.session import EpisodeError
 
     sc = resolve(args)
     out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"

@@ -1,7 +1,7 @@
 """Seeded episode sweeps in parallel, resumable, with an aggregate and confidence intervals.
 
 A sweep is a list of jobs ``(scenario file, seed)``. Each job runs one closed-loop episode
-(:func:`sim.loop.session.run_episode` by default) in a worker; the driver writes each result to
+(:func:`sim.loop.runner.run_episode` by default) in a worker; the driver writes each result to
 ``<out>/episodes/<scenario name>/seed_<n>.json`` atomically (temp file + ``os.replace``) as soon
 as it arrives, so a sweep killed at any moment leaves only complete result files, and a rerun
 skips the jobs whose result file is present and valid (resume). The aggregate is computed from
@@ -52,7 +52,7 @@ import numpy as np
 from sim.config import Scenario, load_scenario
 from sim.io.results import to_jsonable, write_json_atomic
 
-DEFAULT_EPISODE_FN = "sim.loop.session:run_episode"
+DEFAULT_EPISODE_FN = "sim.loop.runner:run_episode"
 Backend = Literal["process", "ray"]
 RESULT_VERSION = 1
 CONFIDENCE = 0.95

@@ -301,7 +301,7 @@ class ScenarioEvaluator:
         checkpoint: SAM checkpoint for rows with a SAM segmenter.
         segmenters: already built segmenters by name (a SAM model is loaded once per run).
         clutter_filter: drop isolated near-range returns before detection, as the loop does
-            (:func:`sim.loop.session.isolated_returns`).
+            (:func:`sim.robot.preprocess.isolated_returns`).
     """
 
     def __init__(
@@ -411,7 +411,7 @@ class ScenarioEvaluator:
         # (they count as "unchanged"; their truth is unchanged, so they only spare false alarms).
         keep = np.arange(n)
         if self.clutter_filter:
-            from sim.loop.session import isolated_returns
+            from sim.robot.preprocess import isolated_returns
 
             clutter = isolated_returns(scan.ring, scan.column, scan.range, scan.beams, scan.columns)
             keep = np.flatnonzero(~clutter)

@@ -1,251 +1,157 @@
-"""Repeat localization: register the live scan against the nearest teach submap (small_gicp).
+"""Repeat localization: one class per mode behind one small interface, and the odometry.
 
-Frames: the teach record stores one submap per vertex k, in that vertex's vehicle frame
-(``T_world_vertex`` = ``vertex_poses[k]``). The live scan is in the sensor frame. GICP estimates
-``T_vertex_sensor`` from a prior (wheel odometry), and the vehicle pose follows as
-``T_world_vehicle = T_world_vertex @ T_vertex_sensor @ inv(T_vehicle_sensor)``.
+Modes (``[localization] mode``):
 
-Speed (2 shared cores, 10 Hz): the target submap is preprocessed (voxel grid, covariances,
-KD-tree) once per vertex and cached; the source is a fixed-stride subset of the scan (at most
-``max_source_points``, deterministic) that small_gicp voxelises and gives covariances. About
-3k source points register in ~5-10 ms here. A registration that does not converge, keeps too few
-inliers or moves the prior implausibly far is rejected and the prior is kept (``fallback``).
+- ``"icp"`` (:class:`IcpLocalization`): GICP of the deskewed scan against the nearest teach
+  submap (:class:`~sim.robot.registration.Localizer`), from the odometry prior; the scan's
+  motion for deskewing comes from the estimate.
+- ``"truth"`` (:class:`TruthLocalization`): an oracle that reports the true pose.
+- ``"truth_noisy"`` (:class:`NoisyTruthLocalization`): the true pose plus white noise per frame.
+
+The oracles and the wheel odometry are sensor models: the loop hands them a reader of the
+simulator's true vehicle pose (``true_pose``), as it hands the LiDAR the world. Everything
+else on the robot sees only their outputs.
 """
 
 from __future__ import annotations
 
-import time
-from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
-import small_gicp
 
+from sim.config import LocalizationConfig
+from sim.robot.pose import pose2d_to_matrix
+from sim.robot.preprocess import deskew_to_end
+from sim.robot.registration import LocalizationResult, Localizer
+from sim.sensors.lidar import Scan
 
-class LocalizationError(ValueError):
-    """Bad input to the localizer (shape, NaN, empty teach)."""
+PoseReader = Callable[[], np.ndarray]  # () -> (4, 4) float64 T_world_vehicle
 
 
 @dataclass(frozen=True)
-class LocalizationResult:
+class PoseEstimate:
     """One localization.
 
-    T_world_vehicle: (4, 4) float64 estimated vehicle pose; vertex: teach vertex registered
-    against; converged: small_gicp's flag; fallback: True when the prior was kept (ICP rejected
-    or not run); inlier_ratio: inliers / source points; correction_m: translation between prior
-    and estimate [m]; time_ms: wall time of the call.
+    T_world_vehicle: (4, 4) float64 estimated vehicle pose. T_end_start: (4, 4) the sensor pose
+    at the scan start in the end-of-scan sensor frame (the scan's motion, for deskewing).
+    fallback: the registration was rejected and the prior kept. registration: the GICP result
+    (``"icp"`` mode only).
     """
 
     T_world_vehicle: np.ndarray
-    vertex: int
-    converged: bool
-    fallback: bool
-    inlier_ratio: float
-    correction_m: float
-    iterations: int
-    time_ms: float
+    T_end_start: np.ndarray
+    fallback: bool = False
+    registration: LocalizationResult | None = None
 
 
-def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
-    T = np.asarray(T, dtype=np.float64)
-    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
-        raise LocalizationError(f"{name} must be a finite (4, 4) pose, got shape {T.shape}")
-    return T
+class Localization(Protocol):
+    """A localization mode: the pose at the end of a scan, from the scan and a prior."""
+
+    def localize(self, scan: Scan, T_prior: np.ndarray) -> PoseEstimate:
+        """Estimate ``T_world_vehicle`` at the end of ``scan`` from the odometry prior."""
+        ...
 
 
-def _check_points(xyz: np.ndarray, name: str) -> np.ndarray:
-    xyz = np.asarray(xyz)
-    if xyz.ndim != 2 or xyz.shape[1] != 3:
-        raise LocalizationError(f"{name} must have shape (N, 3), got {xyz.shape}")
-    if not np.all(np.isfinite(xyz)):
-        raise LocalizationError(f"{name} contains NaN or inf")
-    return xyz
+def sensor_motion(T_start: np.ndarray, T_end: np.ndarray, T_vehicle_sensor: np.ndarray
+                  ) -> np.ndarray:
+    """(4, 4) sensor pose at ``T_start`` in the sensor frame at ``T_end`` (vehicle poses)."""
+    return np.linalg.inv(T_end @ T_vehicle_sensor) @ (T_start @ T_vehicle_sensor)
 
 
-def pose2d_to_matrix(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
-    """(4, 4) float64 pose of a planar (x, y, yaw) at height z (roll = pitch = 0)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = (x, y, z)
-    return T
-
-
-def matrix_to_pose2d(T: np.ndarray) -> tuple[float, float, float]:
-    """(x, y, yaw) of a (4, 4) pose; yaw from the rotated x axis [rad]."""
-    return float(T[0, 3]), float(T[1, 3]), float(np.arctan2(T[1, 0], T[0, 0]))
-
-
-class Localizer:
-    """small_gicp registration of live scans against per-vertex teach submaps.
+class IcpLocalization:
+    """GICP against the nearest teach submap, on a deskewed fixed-stride subset of the scan.
 
     Args:
-        vertex_poses: (K, 4, 4) float64 ``T_world_vertex`` of the teach vertices.
-        submap_xyz: callable ``k -> (M, 3)`` submap points of vertex k in its frame [m].
-        T_vehicle_sensor: (4, 4) LiDAR mount pose on the vehicle.
-        voxel_m: source/target voxel size [m]; max_correspondence_m: GICP gate [m].
-        registration_type: small_gicp type: "GICP" (default), "PLANE_ICP" or "ICP".
-        max_source_points: cap of the source subset (fixed stride, deterministic).
-        max_range_m: source points farther than this from the sensor are ignored [m].
-        min_inlier_ratio, max_correction_m, max_correction_deg: acceptance gates.
-        switch_margin_m: the current vertex is kept until another is this much nearer [m]
-            (each switch preprocesses a new target, ~40-60 ms here).
+        registration: the submap registration.
+        T_start: (4, 4) the known start pose (the repeat starts localized).
+        period: scan duration [s].
     """
 
-    def __init__(
-        self,
-        vertex_poses: np.ndarray,
-        submap_xyz: Callable[[int], np.ndarray],
-        T_vehicle_sensor: np.ndarray,
-        *,
-        voxel_m: float = 0.3,
-        max_correspondence_m: float = 1.0,
-        registration_type: str = "GICP",
-        max_source_points: int = 2000,
-        max_range_m: float = 40.0,
-        max_iterations: int = 20,
-        num_neighbors: int = 10,
-        min_inlier_ratio: float = 0.3,
-        max_correction_m: float = 1.0,
-        max_correction_deg: float = 10.0,
-        cache_size: int = 6,
-        switch_margin_m: float = 1.0,
-    ) -> None:
-        poses = np.asarray(vertex_poses, dtype=np.float64)
-        if poses.ndim != 3 or poses.shape[1:] != (4, 4) or len(poses) == 0:
-            raise LocalizationError(f"vertex_poses must be (K>0, 4, 4), got {poses.shape}")
-        if registration_type not in ("GICP", "PLANE_ICP", "ICP"):
-            raise LocalizationError(f"unknown registration_type {registration_type!r}")
-        self.vertex_poses = poses
-        self._vertex_xy = poses[:, :2, 3].copy()
-        self._submap_xyz = submap_xyz
-        self.T_vehicle_sensor = _check_pose(T_vehicle_sensor, "T_vehicle_sensor")
-        self._T_sensor_vehicle = np.linalg.inv(self.T_vehicle_sensor)
-        self.voxel_m = float(voxel_m)
-        self.max_correspondence_m = float(max_correspondence_m)
-        self.registration_type = registration_type
-        self.max_source_points = int(max_source_points)
-        self.max_range_m = float(max_range_m)
-        self.max_iterations = int(max_iterations)
-        self.num_neighbors = int(num_neighbors)
-        self.min_inlier_ratio = float(min_inlier_ratio)
-        self.max_correction_m = float(max_correction_m)
-        self.max_correction_rad = float(np.deg2rad(max_correction_deg))
-        self._cache: OrderedDict[int, tuple[small_gicp.PointCloud, small_gicp.KdTree]] = (
-            OrderedDict()
-        )
-        self._cache_size = int(cache_size)
-        self.switch_margin_m = float(switch_margin_m)
-        self._last_vertex: int | None = None
-        self.failures = 0
+    def __init__(self, registration: Localizer, T_start: np.ndarray, period: float) -> None:
+        self.registration = registration
+        self.period = float(period)
+        self._T_scan_start = np.array(T_start, np.float64)
 
-    def nearest_vertex(self, xy: tuple[float, float]) -> int:
-        """Teach vertex nearest to world ``xy``, searched near the previous one when known.
+    def localize(self, scan: Scan, T_prior: np.ndarray) -> PoseEstimate:
+        """Register the scan, deskewed with the motion from the last estimate to the prior."""
+        reg = self.registration
+        T_end_start = sensor_motion(self._T_scan_start, T_prior, reg.T_vehicle_sensor)
+        stride = max(1, len(scan) // reg.max_source_points)
+        xyz = deskew_to_end(scan.xyz[::stride], scan.time[::stride], scan.stamp, self.period,
+                            T_end_start)
+        res = reg.localize(xyz, T_prior)
+        self._T_scan_start = res.T_world_vehicle.copy()
+        return PoseEstimate(res.T_world_vehicle, T_end_start, res.fallback, res)
 
-        The local search (5 back, 10 ahead) keeps a route that passes near itself from jumping
-        to the wrong pass; the previous vertex is kept unless another is ``switch_margin_m``
-        nearer.
-        """
-        d2 = np.sum((self._vertex_xy - np.asarray(xy, dtype=np.float64)) ** 2, axis=1)
-        last = self._last_vertex
-        if last is not None:
-            lo = max(0, last - 5)
-            hi = min(len(d2), last + 11)
-            k = lo + int(np.argmin(d2[lo:hi]))
-            if d2[k] > 25.0:  # lost (> 5 m): global search
-                k = int(np.argmin(d2))
-            elif np.sqrt(d2[last]) <= np.sqrt(d2[k]) + self.switch_margin_m:
-                k = last  # hysteresis: keep the cached submap until another is clearly nearer
-        else:
-            k = int(np.argmin(d2))
-        self._last_vertex = k
-        return k
 
-    def _target(self, k: int) -> tuple[small_gicp.PointCloud, small_gicp.KdTree]:
-        if k in self._cache:
-            self._cache.move_to_end(k)
-            return self._cache[k]
-        xyz = _check_points(self._submap_xyz(k), f"submap {k}").astype(np.float64)
-        if len(xyz) < 10:
-            raise LocalizationError(f"submap {k} has only {len(xyz)} points")
-        target = small_gicp.preprocess_points(
-            xyz, downsampling_resolution=self.voxel_m, num_neighbors=self.num_neighbors
-        )
-        self._cache[k] = target
-        if len(self._cache) > self._cache_size:
-            self._cache.popitem(last=False)
-        return target
+class TruthLocalization:
+    """Oracle: the true pose; the scan's motion is the true motion.
 
-    def _source(self, scan_xyz: np.ndarray) -> small_gicp.PointCloud | None:
-        xyz = scan_xyz[np.einsum("ij,ij->i", scan_xyz, scan_xyz) < self.max_range_m**2]
-        if len(xyz) < 50:
-            return None
-        # Fixed stride before voxelising: deterministic and ~10x cheaper than voxelising 131k;
-        # the voxel grid then evens out the near-range density, leaving <= max_source_points.
-        stride = max(1, len(xyz) // self.max_source_points)
-        sub = np.ascontiguousarray(xyz[::stride], dtype=np.float64)
-        source, _ = small_gicp.preprocess_points(
-            sub, downsampling_resolution=self.voxel_m, num_neighbors=self.num_neighbors
-        )
-        return source
+    Args:
+        true_pose: reader of the simulator's true ``T_world_vehicle``.
+        T_vehicle_sensor: (4, 4) LiDAR mount pose on the vehicle.
+    """
 
-    def localize(
-        self, scan_xyz_sensor: np.ndarray, T_world_vehicle_prior: np.ndarray
-    ) -> LocalizationResult:
-        """Estimate the vehicle pose from a scan and a prior.
+    def __init__(self, true_pose: PoseReader, T_vehicle_sensor: np.ndarray) -> None:
+        self._true_pose = true_pose
+        self.T_vehicle_sensor = np.asarray(T_vehicle_sensor, np.float64)
+        self._T_scan_start = true_pose().copy()
 
-        Args:
-            scan_xyz_sensor: (N, 3) live points in the sensor frame [m] (float32/64).
-            T_world_vehicle_prior: (4, 4) odometry prior of the vehicle pose.
+    def _truth(self) -> tuple[np.ndarray, np.ndarray]:
+        """The true pose now and the sensor's true motion since the last call."""
+        T = self._true_pose()
+        T_end_start = sensor_motion(self._T_scan_start, T, self.T_vehicle_sensor)
+        self._T_scan_start = T.copy()
+        return T, T_end_start
 
-        Returns:
-            A :class:`LocalizationResult`; on rejection its pose is the prior.
-        """
-        t0 = time.perf_counter()
-        scan = _check_points(scan_xyz_sensor, "scan_xyz_sensor")
-        prior = _check_pose(T_world_vehicle_prior, "T_world_vehicle_prior")
-        k = self.nearest_vertex((prior[0, 3], prior[1, 3]))
-        T_world_vertex = self.vertex_poses[k]
-        init = np.linalg.inv(T_world_vertex) @ prior @ self.T_vehicle_sensor
-        target, tree = self._target(k)
-        source = self._source(scan)
-        if source is None:
-            self.failures += 1
-            return LocalizationResult(prior, k, False, True, 0.0, 0.0, 0, _ms(t0))
-        res = small_gicp.align(
-            target,
-            source,
-            tree,
-            init_T_target_source=init,
-            registration_type=self.registration_type,
-            max_correspondence_distance=self.max_correspondence_m,
-            max_iterations=self.max_iterations,
-        )
-        est = T_world_vertex @ np.asarray(res.T_target_source) @ self._T_sensor_vehicle
-        delta = np.linalg.inv(prior) @ est
-        corr_m = float(np.linalg.norm(delta[:3, 3]))
-        corr_rad = float(np.arccos(np.clip((np.trace(delta[:3, :3]) - 1) / 2, -1.0, 1.0)))
-        ratio = res.num_inliers / max(source.size(), 1)
-        ok = (
-            bool(res.converged)
-            and ratio >= self.min_inlier_ratio
-            and corr_m <= self.max_correction_m
-            and corr_rad <= self.max_correction_rad
-            and bool(np.all(np.isfinite(est)))
-        )
-        if not ok:
-            self.failures += 1
-        return LocalizationResult(
-            est if ok else prior,
-            k,
-            bool(res.converged),
-            not ok,
-            float(ratio),
-            corr_m,
-            int(res.iterations),
-            _ms(t0),
-        )
+    def localize(self, scan: Scan, T_prior: np.ndarray) -> PoseEstimate:
+        """The true pose (scan and prior unused)."""
+        T, T_end_start = self._truth()
+        return PoseEstimate(T.copy(), T_end_start)
+
+
+class NoisyTruthLocalization(TruthLocalization):
+    """The true pose composed with white planar noise, drawn per frame.
+
+    Args:
+        true_pose, T_vehicle_sensor: as :class:`TruthLocalization`.
+        rng: the noise generator.
+        noise_xy_m: standard deviation of x and y (vehicle frame) [m].
+        noise_yaw_deg: standard deviation of the yaw [deg].
+    """
+
+    def __init__(self, true_pose: PoseReader, T_vehicle_sensor: np.ndarray,
+                 rng: np.random.Generator, noise_xy_m: float, noise_yaw_deg: float) -> None:
+        super().__init__(true_pose, T_vehicle_sensor)
+        self.rng = rng
+        self.noise_xy_m = float(noise_xy_m)
+        self.noise_yaw_rad = float(np.deg2rad(noise_yaw_deg))
+
+    def localize(self, scan: Scan, T_prior: np.ndarray) -> PoseEstimate:
+        """The true pose with noise (scan and prior unused)."""
+        T, T_end_start = self._truth()
+        n = self.rng.normal(0.0, 1.0, 3)
+        noise = pose2d_to_matrix(n[0] * self.noise_xy_m, n[1] * self.noise_xy_m,
+                                 self.noise_yaw_rad * n[2])
+        return PoseEstimate(T @ noise, T_end_start)
+
+
+def make_localization(
+    config: LocalizationConfig,
+    registration: Localizer,
+    true_pose: PoseReader,
+    period: float,
+    rng: np.random.Generator,
+) -> Localization:
+    """The localization of ``config.mode`` (``rng`` feeds the ``"truth_noisy"`` noise)."""
+    T_vs = registration.T_vehicle_sensor
+    if config.mode == "icp":
+        return IcpLocalization(registration, true_pose(), period)
+    if config.mode == "truth":
+        return TruthLocalization(true_pose, T_vs)
+    return NoisyTruthLocalization(true_pose, T_vs, rng, config.noise_xy_m, config.noise_yaw_deg)
 
 
 class Odometry:
@@ -281,5 +187,23 @@ class Odometry:
         return T_world_vehicle_est @ delta @ noise
 
 
-def _ms(t0: float) -> float:
-    return (time.perf_counter() - t0) * 1e3
+
+class WheelOdometry:
+    """The simulated wheel-odometry sensor: dead-reckons an estimate over the true motion.
+
+    Args:
+        odometry: the noise model.
+        true_pose: reader of the simulator's true ``T_world_vehicle``.
+    """
+
+    def __init__(self, odometry: Odometry, true_pose: PoseReader) -> None:
+        self.odometry = odometry
+        self._true_pose = true_pose
+        self._T_last = true_pose()
+
+    def propagate(self, T_world_vehicle_est: np.ndarray) -> np.ndarray:
+        """The estimate moved by the (noisy) motion since the previous call."""
+        T_now = self._true_pose()
+        T = self.odometry.predict(T_world_vehicle_est, self._T_last, T_now)
+        self._T_last = T_now
+        return T

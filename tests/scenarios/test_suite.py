@@ -11,7 +11,7 @@ import pytest
 
 from sim.config import load_scenario
 from sim.loop.metrics import check_criteria
-from sim.loop.session import run_episode
+from sim.loop.runner import run_episode
 from sim.scenarios import list_scenarios
 
 SCENARIOS = list_scenarios()

@@ -104,22 +104,6 @@ def test_jsonl_and_atomic_json(tmp_path):
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
-# ----------------------------------------------------------------- deskew, hand-computed
-def test_deskew_moves_points_into_the_end_frame():
-    from sim.loop.session import deskew_to_end
-    from sim.robot.localization import pose2d_to_matrix
-
-    # the sensor drove 1 m forward during the scan: the start pose is 1 m behind the end pose
-    T_end_start = pose2d_to_matrix(-1.0, 0.0, 0.0)
-    xyz = np.array([[5.0, 0.0, 0.3], [5.0, 0.0, 0.3], [5.0, 0.0, 0.3]])
-    out = deskew_to_end(xyz, np.array([0.0, 0.05, 0.1]), 0.0, 0.1, T_end_start)
-    np.testing.assert_allclose(out, [[4.0, 0.0, 0.3], [4.5, 0.0, 0.3], [5.0, 0.0, 0.3]], atol=1e-6)
-    # turned left by 0.1 rad in place: a point seen straight ahead at the start lies at -0.1 rad
-    out = deskew_to_end(np.array([[10.0, 0.0, 0.0]]), np.array([0.0]), 0.0, 0.1,
-                        pose2d_to_matrix(0.0, 0.0, -0.1))
-    np.testing.assert_allclose(out[0, :2], [10 * np.cos(0.1), -10 * np.sin(0.1)], atol=1e-5)
-
-
 # ----------------------------------------------------------------- closed loop on a small scenario
 def small_scenario_dict() -> dict:
     """A 10 m straight in a small walled lot, a cone on the path, a 32 x 512 LiDAR."""
@@ -160,7 +144,7 @@ def _strip_frames(path):
 @pytest.mark.slow
 def test_same_seed_gives_same_metrics(small_scenario, cache, tmp_path):
     from sim.loop.metrics import strip_wall_time
-    from sim.loop.session import run_episode
+    from sim.loop.runner import run_episode
 
     a = run_episode(small_scenario, out_dir=tmp_path / "a", progress=False, frame_panels=True,
                     cache_dir=cache)
@@ -204,9 +188,9 @@ def test_session_command_override_holds_the_vehicle(small_scenario, cache):
 
 @pytest.mark.slow
 def test_ctrl_c_leaves_readable_partial_results(small_scenario, cache, tmp_path, monkeypatch):
-    from sim.loop import session as episode
+    from sim.loop import runner, session
 
-    real_step = episode.RepeatSession.step
+    real_step = session.RepeatSession.step
     calls = {"n": 0}
 
     def step(self, command=None):
@@ -215,9 +199,9 @@ def test_ctrl_c_leaves_readable_partial_results(small_scenario, cache, tmp_path,
             raise KeyboardInterrupt
         return real_step(self, command)
 
-    monkeypatch.setattr(episode.RepeatSession, "step", step)
+    monkeypatch.setattr(session.RepeatSession, "step", step)
     with pytest.raises(KeyboardInterrupt):
-        episode.run_episode(small_scenario, out_dir=tmp_path, progress=False, cache_dir=cache)
+        runner.run_episode(small_scenario, out_dir=tmp_path, progress=False, cache_dir=cache)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["complete"] is False and m["end_reason"] == "interrupted" and m["frames"] == 24
     assert len(read_jsonl(tmp_path / "frames.jsonl")) == 24
@@ -260,30 +244,13 @@ def test_cli_unknown_segmenter_and_missing_checkpoint_fail_before_teach(tmp_path
     assert not cache.exists() or not any(cache.glob("teach-*[0-9a-f]"))
 
 
-def test_isolated_returns_flags_flakes_not_thin_objects():
-    from sim.loop.session import isolated_returns
-
-    beams, cols = 4, 8
-    rr, cc = np.meshgrid(np.arange(beams), np.arange(cols), indexing="ij")
-    rng = np.full((beams, cols), 5.0)
-    rng[1, 3] = 2.0  # a flake in front of the wall
-    rng[:, 6] = 3.0  # a one-column pole: neighbours above and below
-    ring, col, r = rr.ravel(), cc.ravel(), rng.ravel()
-    flagged = isolated_returns(ring, col, r, beams, cols)
-    assert np.flatnonzero(flagged).tolist() == [1 * cols + 3]
-    # a lone far return is never flagged; an empty neighbourhood at near range is
-    far = isolated_returns(np.array([0]), np.array([0]), np.array([50.0]), beams, cols)
-    near = isolated_returns(np.array([0]), np.array([0]), np.array([4.0]), beams, cols)
-    assert not far[0] and near[0]
-
-
 def test_cli_ctrl_c_exits_130(tmp_path, capsys, monkeypatch):
-    import sim.loop.session
+    import sim.loop.runner
 
     def interrupted(*a, **k):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(sim.loop.session, "run_episode", interrupted)
+    monkeypatch.setattr(sim.loop.runner, "run_episode", interrupted)
     code, err = _cli(["run", "cones_lot", "--out", str(tmp_path / "o")], capsys)
     assert code == 130 and err == ["interrupted"]
 

@@ -1,0 +1,171 @@
+"""Ground truth and scoring of a repeat: an observer outside the robot.
+
+:class:`TruthObserver` reads the simulator (the vehicle's true pose, its contacts, the changes'
+positions, the scan's per-point ``changed`` flags) and feeds the episode's metrics
+(:class:`~sim.loop.metrics.EpisodeMetrics`). Nothing in :mod:`sim.robot` reads it.
+
+- pose: the true pose and its (p, q) on the teach path, sampled at the tracker rate.
+- contacts: collision onsets between a vehicle geom and any non-ground geom.
+- perception: the detector's output against the scan's ground truth, point-wise over the live
+  points in the camera view, also restricted to the scoring corridor
+  (:class:`lasersam.metrics.Corridor`: the teach path's ``q_max`` half-width over the planning
+  window ahead of the robot's true arc length).
+- end reasons: see :mod:`sim.loop.session`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from lasersam.metrics import Corridor, confusion
+from planner.curvilinear import CurvilinearFrame
+from sim.config import Scenario
+from sim.loop.metrics import EpisodeMetrics
+from sim.robot.perception import ChangeFrame
+from sim.robot.pose import matrix_to_pose2d, wrap_angle
+from sim.sensors.lidar import Scan
+from sim.world.build import World
+
+BLOCKED_STOP_S = 10.0  # standing still this long with a blocked plan ends the episode
+# (long enough for a crossing pedestrian to clear the corridor and the obstacle memory)
+CORRIDOR_TOLERANCE_M = 0.5  # true |q| beyond q_max + this ends the episode ("left_corridor")
+UNLABELLED_GEOM_ID = 1_000_000  # contact keys of geoms without an instance: this + geom id
+
+
+class TruthObserver:
+    """The true state of one repeat and its scoring.
+
+    Args:
+        scenario: the scenario (vehicle size, corridor, goal tolerance, timeout).
+        world: the built repeat world (vehicle, instances, movers, labels).
+        frame: curvilinear frame of the teach path.
+        corridor: the scoring corridor.
+        seed: the episode seed (reported in the metrics).
+    """
+
+    def __init__(self, scenario: Scenario, world: World, frame: CurvilinearFrame,
+                 corridor: Corridor, seed: int) -> None:
+        self.scenario = scenario
+        self.vehicle = world.vehicle
+        self.frame = frame
+        self.corridor = corridor
+        self._labels_instance = world.info.labels.instance
+        changes = [i for i in world.info.instances if i.changed]
+        self.change_ids = [c.id for c in changes]
+        self._static_change_xy = np.array([c.xy for c in changes], np.float64).reshape(-1, 2)
+        self._movers = {m.instance_id: m for m in world.info.movers if hasattr(m, "instance_id")}
+        self._static_change_p = (frame.to_pq(self._static_change_xy)[:, 0]
+                                 if len(self._static_change_xy) else np.zeros(0))
+        self.metrics = EpisodeMetrics(
+            scenario=scenario.name,
+            seed=seed,
+            change_ids=self.change_ids,
+            change_radii=np.array([c.radius_m for c in changes], np.float64),
+            vehicle_length_m=scenario.vehicle.length_m,
+            vehicle_width_m=scenario.vehicle.width_m,
+        )
+        self.frame_counts: tuple[int, int, int] | None = None  # last perception frame's
+        self.p = 0.0
+        self.q = 0.0
+        self._p_hint: float | None = None  # the projection searches near the last p
+        self.T_world_vehicle = self.vehicle.base_pose()
+        self._observe()
+
+    # ------------------------------------------------------------------ pose
+    def _observe(self) -> None:
+        """Read the true pose and project it onto the teach path."""
+        self.T_world_vehicle = self.vehicle.base_pose()
+        x, y, _ = matrix_to_pose2d(self.T_world_vehicle)
+        p, q = self.frame.to_pq(np.array([[x, y]]), p_hint=self._p_hint)[0]
+        self.p, self.q = float(p), float(q)
+        self._p_hint = self.p
+
+    def sample(self, t: float) -> None:
+        """Sample the truth for the metrics at sim time ``t`` [s] (at the tracker rate)."""
+        self._observe()
+        pose = matrix_to_pose2d(self.T_world_vehicle)
+        cxy = self.change_positions(t)
+        cp = self._static_change_p.copy()
+        for j, cid in enumerate(self.change_ids):
+            if cid in self._movers:
+                cp[j] = self.frame.to_pq(cxy[j:j + 1])[0, 0]
+        self.metrics.record_step(t, pose, self.p, self.q, self.vehicle.velocity()[0], None,
+                                 cxy, cp)
+
+    def pose2d(self) -> tuple[float, float, float]:
+        """True (x, y, yaw) [m, m, rad]."""
+        return matrix_to_pose2d(self.T_world_vehicle)
+
+    def heading_error(self) -> float:
+        """True yaw minus the path heading at p, wrapped [rad]."""
+        heading = float(self.frame.heading_at(min(max(self.p, 0.0), self.frame.length)))
+        return wrap_angle(self.pose2d()[2] - heading)
+
+    def is_finite(self) -> bool:
+        """The true pose is finite."""
+        return bool(np.all(np.isfinite(self.T_world_vehicle)))
+
+    def change_positions(self, t: float) -> np.ndarray:
+        """(C, 2) float64 positions of the changes at sim time ``t``, world frame [m]."""
+        xy = self._static_change_xy.copy()
+        for j, cid in enumerate(self.change_ids):
+            mover = self._movers.get(cid)
+            if mover is not None:
+                xy[j] = mover.pose_at(np.array([t]))[0, :2, 3]
+        return xy
+
+    # ------------------------------------------------------------------ scoring
+    def record_contacts(self) -> bool:
+        """Record the vehicle's contacts now; True when a collision started."""
+        # a geom without an instance (id 0) is still an obstacle: key it by geom id
+        inst = {int(self._labels_instance[g]) or UNLABELLED_GEOM_ID + g
+                for g in self.vehicle.contact_geoms()}
+        return self.metrics.record_contacts(inst)
+
+    def score_localization(self, T_world_vehicle_est: np.ndarray, fallback: bool) -> None:
+        """Record the estimate's position error against the true pose."""
+        err = float(np.linalg.norm(T_world_vehicle_est[:2, 3] - self.T_world_vehicle[:2, 3]))
+        self.metrics.record_localization(err, fallback)
+
+    def score_perception(self, frame: ChangeFrame, scan: Scan,
+                         T_vehicle_sensor: np.ndarray) -> None:
+        """Score one perception frame against the scan's ground truth.
+
+        Only points predicted or truly changed matter for TP/FP/FN, so only those are tested
+        against the corridor, at their true world positions.
+        """
+        det, sub = frame.detection, frame.index
+        T_true = self.T_world_vehicle @ T_vehicle_sensor
+        xy_true = frame.xyz[:, :2] @ T_true[:2, :2].T + T_true[:2, 3]
+        scored = det.in_view[sub] & (det.changed[sub] | scan.changed[sub])
+        in_corridor = np.zeros(len(scan), bool)
+        in_corridor[sub[scored]] = self.corridor.mask(xy_true[scored], robot_s=self.p)
+        self.metrics.record_perception(det.changed, scan.changed, det.in_view, in_corridor)
+        self.frame_counts = confusion(det.changed, scan.changed, det.in_view)
+
+    def end_reason(self, t: float, new_collision: bool, outside_corridor: bool,
+                   blocked: bool) -> str | None:
+        """Why the episode ends at sim time ``t``, or None.
+
+        Args:
+            new_collision: a collision started in this step.
+            outside_corridor: the planner found the estimated pose outside its corridor.
+            blocked: the plan is blocked.
+        """
+        sc = self.scenario
+        x, y, _ = self.pose2d()
+        end = self.corridor.path_xy[-1]
+        if new_collision:
+            return "collision"
+        if math.hypot(x - end[0], y - end[1]) <= sc.repeat.goal_tolerance_m:
+            self.metrics.reached_goal = True
+            return "goal"
+        if abs(self.q) > sc.planner.q_max_m + CORRIDOR_TOLERANCE_M or outside_corridor:
+            return "left_corridor"
+        if blocked and self.metrics.stopped_for(t) >= BLOCKED_STOP_S:
+            return "blocked"
+        if t >= sc.repeat.timeout_s:
+            return "timeout"
+        return None

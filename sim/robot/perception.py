@@ -1,0 +1,223 @@
+"""Change detection on the robot: LaserSAM against the teach map, the obstacle gate, latency.
+
+One perception frame (:meth:`ChangeDetection.detect`): the map cloud is the submap of the
+localizer's current teach vertex (in the vertex frame, one object per vertex so that the
+detector's nearest-neighbour index of it is built once), seen through the camera chain
+``T_cam_map = T_cam_sensor @ inv(T_world_sensor_est) @ T_world_vertex``; the live cloud is the
+deskewed part of the scan inside the camera's frustum (:func:`sim.robot.preprocess.camera_points`),
+and the detector's answers are scattered back to the whole scan.
+
+Obstacle gate (:meth:`ChangeDetection.obstacle_points`): a changed point that lies on the
+taught map (within the detector's 3D threshold, e.g. ground a mask leaked into) is not an
+obstacle; the rest go to the world frame through the estimated pose. The results then wait out
+the perception latency in a :class:`LatencyQueue` before the obstacle memory sees them.
+
+Nothing here reads ground truth: the scoring observer (:mod:`sim.loop.truth`) does.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud
+from sim.robot.preprocess import camera_points
+from sim.sensors.lidar import Scan
+from sim.teach.record import TeachRecord
+
+RELEASE_TOL_S = 1e-9  # a result due at t is released at t despite float rounding
+
+
+class PerceptionSetupError(ValueError):
+    """The ``[perception]`` section does not give a working detector."""
+
+
+def make_detector(perception: LaserSAMConfig) -> LaserSAM:
+    """Build the LaserSAM detector (and its segmenter) from the ``[perception]`` section.
+
+    Raises :class:`PerceptionSetupError` with the library's one-line message when the
+    segmenter is unknown or its checkpoint is missing, so that a run fails before teaching.
+    """
+    try:
+        detector = LaserSAM(perception)
+        _ = detector.segmenter  # built lazily by the library: build it now
+        return detector
+    except (ValueError, ImportError, OSError) as exc:
+        raise PerceptionSetupError(f"perception: {exc}") from None
+
+
+def camera_from_map(
+    T_cam_sensor: np.ndarray, T_world_sensor: np.ndarray, T_world_vertex: np.ndarray
+) -> np.ndarray:
+    """(4, 4) ``T_cam_map``: the camera chain from a teach vertex's frame to the live camera."""
+    return T_cam_sensor @ np.linalg.inv(T_world_sensor) @ T_world_vertex
+
+
+class MapClouds:
+    """The detector's map cloud of a teach vertex (vertex frame), kept for the current vertex.
+
+    The same object is returned while the vertex does not change: the detector caches its
+    nearest-neighbour index on the object's identity.
+    """
+
+    def __init__(self, teach: TeachRecord) -> None:
+        self.teach = teach
+        self._cloud: tuple[int, PointCloud] | None = None
+
+    def __call__(self, k: int) -> PointCloud:
+        """Map cloud of vertex ``k``: float64 points [m] and float32 intensities."""
+        if self._cloud is None or self._cloud[0] != k:
+            xyz, intensity = self.teach.submap(k)
+            self._cloud = (k, PointCloud(np.asarray(xyz, np.float64),
+                                         np.asarray(intensity, np.float32)))
+        return self._cloud[1]
+
+
+@dataclass
+class ChangeFrame:
+    """One perception frame.
+
+    detection: the detector's output with ``changed`` / ``in_view`` scattered back to the
+    whole scan ((N,) bool each; its views, masks and prompts are those of the subset).
+    index: (M,) int64 scan indices handed to the detector; xyz: (M, 3) float32 their deskewed
+    points, end-of-scan sensor frame [m]. T_world_sensor: (4, 4) estimated sensor pose at the
+    scan end; T_cam_map: the camera chain; map_cloud: the teach vertex's map cloud.
+    """
+
+    detection: Detection
+    index: np.ndarray
+    xyz: np.ndarray
+    T_world_sensor: np.ndarray
+    T_cam_map: np.ndarray
+    map_cloud: PointCloud
+
+
+class ChangeDetection:
+    """LaserSAM on the live scan at its own rate.
+
+    Args:
+        detector: the detector (:func:`make_detector`).
+        teach: the teach record (vertex poses, submaps, LiDAR mount).
+        nearest_vertex: ``(x, y) -> k``, the teach vertex the localizer is at.
+        T_cam_sensor: (4, 4) virtual camera pose in the sensor frame.
+        period: scan duration [s] (for deskewing).
+        rate_hz: perception rate [Hz]; the first frame runs at ``start_t`` [s].
+    """
+
+    def __init__(
+        self,
+        detector: LaserSAM,
+        teach: TeachRecord,
+        nearest_vertex: Callable[[tuple[float, float]], int],
+        T_cam_sensor: np.ndarray,
+        period: float,
+        rate_hz: float,
+        start_t: float,
+    ) -> None:
+        self.detector = detector
+        self.teach = teach
+        self.nearest_vertex = nearest_vertex
+        self.T_cam_sensor = np.asarray(T_cam_sensor, np.float64)
+        self.period = float(period)
+        self.rate_hz = float(rate_hz)
+        self.next_t = float(start_t)
+        self.map_clouds = MapClouds(teach)
+
+    def due(self, t: float) -> bool:
+        """True when a frame is due at sim time ``t`` [s]; schedules the next one."""
+        if t + RELEASE_TOL_S < self.next_t:
+            return False
+        self.next_t += 1.0 / self.rate_hz
+        return True
+
+    def detect(self, scan: Scan, T_world_vehicle: np.ndarray, T_end_start: np.ndarray
+               ) -> ChangeFrame:
+        """One frame on ``scan`` seen from the estimated pose at its end.
+
+        Args:
+            scan: the live scan (sensor frame, points at their own times).
+            T_world_vehicle: (4, 4) estimated vehicle pose at the scan end.
+            T_end_start: (4, 4) the scan's motion (see :func:`~sim.robot.preprocess.deskew_to_end`).
+        """
+        k = self.nearest_vertex((T_world_vehicle[0, 3], T_world_vehicle[1, 3]))
+        map_cloud = self.map_clouds(k)
+        T_world_sensor = T_world_vehicle @ self.teach.T_vehicle_sensor
+        T_cam_map = camera_from_map(self.T_cam_sensor, T_world_sensor, self.teach.vertex_poses[k])
+        cfg = self.detector.config
+        index, xyz = camera_points(scan, self.period, T_end_start, cfg.camera, cfg.min_depth_m)
+        det = self.detector.detect(
+            map_cloud,
+            PointCloud(xyz.astype(np.float64), scan.intensity[index]),
+            T_cam_map,
+            self.T_cam_sensor,
+        )
+        det.changed = _scatter(det.changed, index, len(scan))
+        det.in_view = _scatter(det.in_view, index, len(scan))
+        return ChangeFrame(det, index, xyz, T_world_sensor, T_cam_map, map_cloud)
+
+    def obstacle_points(self, frame: ChangeFrame) -> np.ndarray:
+        """(K, 2) float64 changed points off the map, world frame via the estimated pose [m].
+
+        The obstacle gate: changed points within the detector's 3D threshold of the map cloud
+        (ground a mask leaked into) are not obstacles.
+        """
+        idx = np.flatnonzero(frame.detection.changed[frame.index])
+        if len(idx):
+            idx = idx[off_map(frame.xyz[idx], frame.T_cam_map, self.T_cam_sensor,
+                              self.detector, frame.map_cloud)]
+        T = frame.T_world_sensor
+        return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3]
+
+
+def off_map(
+    xyz_sensor: np.ndarray,
+    T_cam_map: np.ndarray,
+    T_cam_sensor: np.ndarray,
+    detector: LaserSAM,
+    map_cloud: PointCloud,
+) -> np.ndarray:
+    """(K,) bool: sensor-frame points farther from the map than the detector's 3D threshold."""
+    T_map_sensor = np.linalg.inv(T_cam_map) @ T_cam_sensor
+    xyz_map = xyz_sensor @ T_map_sensor[:3, :3].T + T_map_sensor[:3, 3]
+    index = detector.map_index(map_cloud)
+    return index.distance(xyz_map) > index.threshold_m
+
+
+class LatencyQueue:
+    """Perception results held back by the perception latency, released in order.
+
+    Args:
+        latency_s: a fixed latency [s], or ``"measured"``: each result waits its detector's
+            wall time (not deterministic).
+    """
+
+    def __init__(self, latency_s: float | Literal["measured"]) -> None:
+        self.latency_s = latency_s
+        self._items: deque[tuple[float, np.ndarray]] = deque()
+
+    def push(self, t: float, points_xy: np.ndarray, wall_s: float) -> float:
+        """Queue a result computed at sim time ``t`` [s] in ``wall_s``; returns its release time."""
+        release_t = t + (wall_s if self.latency_s == "measured" else float(self.latency_s))
+        self._items.append((release_t, points_xy))
+        return release_t
+
+    def release(self, t: float) -> list[np.ndarray]:
+        """The results due at sim time ``t`` [s], oldest first (removed from the queue)."""
+        out = []
+        while self._items and self._items[0][0] <= t + RELEASE_TOL_S:
+            out.append(self._items.popleft()[1])
+        return out
+
+    def __len__(self) -> int:
+        return len(self._items)
+
+
+def _scatter(values: np.ndarray, index: np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool array with ``values`` at ``index`` and False elsewhere."""
+    out = np.zeros(n, bool)
+    out[index] = values
+    return out

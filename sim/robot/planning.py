@@ -1,0 +1,82 @@
+"""Planning on the robot: obstacle memory -> corridor planner at its rate -> path tracker.
+
+The planner replans every ``1 / rate_hz`` s of sim time from the estimated pose over the
+obstacle memory's points; a new path goes to the tracker unless both the old and the new plan
+follow the teach path (``"free"``), so the tracker keeps its progress along it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from planner.corridor_planner import PlanResult
+from planner.errors import OutsideCorridorError
+from planner.factory import make_obstacle_memory, make_planner, make_tracker
+from sim.robot.pose import matrix_to_pose2d
+
+SCHEDULE_TOL_S = 1e-9  # a replan due at t runs at t despite float rounding
+
+
+class Planning:
+    """Obstacle memory, corridor planner and tracker over the teach path.
+
+    Args:
+        config: the ``[planner]`` section (its ``seed`` seeds OMPL).
+        teach_path_xy: (N, 2) float64 teach path, world frame [m].
+        rate_hz: replanning rate [Hz]; the first replan is due at ``start_t`` [s].
+    """
+
+    def __init__(self, config: PlannerConfig, teach_path_xy: np.ndarray, rate_hz: float,
+                 start_t: float) -> None:
+        self.memory = make_obstacle_memory(config)
+        self.planner = make_planner(config, teach_path_xy)
+        self.tracker = make_tracker(config, teach_path_xy)
+        self.rate_hz = float(rate_hz)
+        self.next_t = float(start_t)
+        self.plan: PlanResult | None = None
+        self.outside_corridor = False  # the last replan found the robot outside the corridor
+        self.blocked_since: float | None = None  # sim time the plan became blocked [s]
+
+    @property
+    def window_m(self) -> float:
+        """The planning window ahead of the robot [m]."""
+        return float(self.planner.window_m)
+
+    def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray
+                      ) -> None:
+        """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory."""
+        self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy())
+
+    def due(self, t: float) -> bool:
+        """A replan is due at sim time ``t`` [s]."""
+        return t + SCHEDULE_TOL_S >= self.next_t
+
+    def replan(self, t: float, T_world_vehicle: np.ndarray) -> PlanResult | None:
+        """Plan from the estimated pose over the remembered obstacles; hand the path on.
+
+        Returns the plan, or None when the pose is outside the corridor (the previous plan is
+        kept and :attr:`outside_corridor` set).
+        """
+        self.next_t = max(self.next_t, t) + 1.0 / self.rate_hz
+        obstacles = self.memory.points(t, T_world_vehicle[:2, 3].copy())
+        try:
+            plan = self.planner.plan(matrix_to_pose2d(T_world_vehicle), obstacles, t)
+        except OutsideCorridorError:
+            self.outside_corridor = True
+            return None
+        self.outside_corridor = False
+        prev, self.plan = self.plan, plan
+        if prev is None or plan.status != "free" or prev.status != "free":
+            self.tracker.set_path(plan.path_xy)
+        if plan.status != "blocked":
+            self.blocked_since = None
+        elif self.blocked_since is None:
+            self.blocked_since = t
+        return plan
+
+    def command(self, T_world_vehicle: np.ndarray, speed_mps: float, t: float
+                ) -> tuple[float, float]:
+        """The tracker's (v [m/s], omega [rad/s]) from the estimated pose and measured speed."""
+        x, y, yaw = matrix_to_pose2d(T_world_vehicle)
+        return self.tracker.command(x, y, yaw, speed_mps, t=t)
