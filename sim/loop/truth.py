@@ -147,9 +147,10 @@ class TruthObserver:
 
     def end_reason(self, t: float, new_collision: bool, outside_corridor: bool,
                    blocked: bool) -> str | None:
-        """Why the episode ends at sim time ``t``, or None.
+        """Why the episode ends now, or None.
 
         Args:
+            t: sim time [s].
             new_collision: a collision started in this step.
             outside_corridor: the planner found the estimated pose outside its corridor.
             blocked: the plan is blocked.

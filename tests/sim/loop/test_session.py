@@ -105,35 +105,6 @@ def test_jsonl_and_atomic_json(tmp_path):
 
 
 # ----------------------------------------------------------------- closed loop on a small scenario
-def small_scenario_dict() -> dict:
-    """A 10 m straight in a small walled lot, a cone on the path, a 32 x 512 LiDAR."""
-    return {
-        "name": "small",
-        "seed": 5,
-        "world": {"extent_m": [40.0, 24.0],
-                  "buildings": [{"center": [0.0, 7.0], "size_m": [24.0, 4.0, 4.0]},
-                                {"center": [2.0, -7.5], "size_m": [16.0, 4.0, 5.0]}],
-                  "walls": [{"start": [13.0, -5.0], "end": [13.0, 5.0]}]},
-        "route": {"waypoints": [[-6.0, 0.0], [4.0, 0.0]]},
-        "lidar": {"beams": 32, "columns": 512},
-        "changes": [{"type": "cone", "along": [6.5, 0.2]}],
-        "repeat": {"timeout_s": 40.0, "perception_hz": 3.0},
-        "planner": {"yaw_rate_ratio": 0.25, "adapt_slip": False, "max_omega_radps": 3.4},
-    }
-
-
-@pytest.fixture(scope="module")
-def small_scenario():
-    from sim.config import parse_scenario
-
-    return parse_scenario(small_scenario_dict(), "<small>")
-
-
-@pytest.fixture(scope="module")
-def cache(tmp_path_factory):
-    return tmp_path_factory.mktemp("cache")
-
-
 def _strip_frames(path):
     rows = read_jsonl(path)
     for r in rows:
@@ -142,15 +113,19 @@ def _strip_frames(path):
 
 
 @pytest.mark.slow
-def test_same_seed_gives_same_metrics(small_scenario, cache, tmp_path):
+def test_same_seed_gives_same_metrics(small_scenario, teach_cache, tmp_path):
     from sim.loop.metrics import strip_wall_time
     from sim.loop.runner import run_episode
+    from tests.sim.loop.conftest import Recorder
 
+    rec = Recorder()  # an observer (run a only) must not change the run
     a = run_episode(small_scenario, out_dir=tmp_path / "a", progress=False, frame_panels=True,
-                    cache_dir=cache)
+                    cache_dir=teach_cache, observers=[rec])
     b = run_episode(small_scenario, out_dir=tmp_path / "b", progress=False, frame_panels=False,
-                    cache_dir=cache)
+                    cache_dir=teach_cache)
     assert a["end_reason"] == "goal" and a["frames"] > 50
+    assert rec.calls == ["reset"] + ["step"] * a["frames"] + ["end"] and rec.ended is a
+    np.testing.assert_allclose(np.diff(rec.times), 0.1, atol=1e-9)  # one LiDAR period a step
     assert a["changes"] == {"total": 1, "avoided": 1, "passed": 1} and a["collisions"] == 0
     assert list((tmp_path / "a" / "panels").glob("frame_*.png"))  # the qualitative figure
     assert (tmp_path / "a" / "trajectory.png").stat().st_size > 0
@@ -164,16 +139,16 @@ def test_same_seed_gives_same_metrics(small_scenario, cache, tmp_path):
                                                                 "perception", "planner"}
     # a different seed changes the noise, hence the trajectory
     c = run_episode(small_scenario, seed=6, out_dir=tmp_path / "c", progress=False,
-                    frame_panels=False, cache_dir=cache)
+                    frame_panels=False, cache_dir=teach_cache)
     assert c["seed"] == 6
     assert _strip_frames(tmp_path / "c" / "frames.jsonl") != \
         _strip_frames(tmp_path / "a" / "frames.jsonl")
 
 
-def test_session_command_override_holds_the_vehicle(small_scenario, cache):
+def test_session_command_override_holds_the_vehicle(small_scenario, teach_cache):
     from sim.loop.session import EpisodeError, RepeatSession
 
-    s = RepeatSession(small_scenario, cache_dir=cache)
+    s = RepeatSession(small_scenario, cache_dir=teach_cache)
     info = s.reset()
     assert info.p == pytest.approx(0.0, abs=0.1) and info.end_reason is None
     for _ in range(5):
@@ -187,7 +162,8 @@ def test_session_command_override_holds_the_vehicle(small_scenario, cache):
 
 
 @pytest.mark.slow
-def test_ctrl_c_leaves_readable_partial_results(small_scenario, cache, tmp_path, monkeypatch):
+def test_ctrl_c_leaves_readable_partial_results(small_scenario, teach_cache, tmp_path,
+                                                 monkeypatch):
     from sim.loop import runner, session
 
     real_step = session.RepeatSession.step
@@ -201,7 +177,7 @@ def test_ctrl_c_leaves_readable_partial_results(small_scenario, cache, tmp_path,
 
     monkeypatch.setattr(session.RepeatSession, "step", step)
     with pytest.raises(KeyboardInterrupt):
-        runner.run_episode(small_scenario, out_dir=tmp_path, progress=False, cache_dir=cache)
+        runner.run_episode(small_scenario, out_dir=tmp_path, progress=False, cache_dir=teach_cache)
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["complete"] is False and m["end_reason"] == "interrupted" and m["frames"] == 24
     assert len(read_jsonl(tmp_path / "frames.jsonl")) == 24
@@ -288,7 +264,7 @@ max_omega_radps = 3.4
 
 
 @pytest.mark.slow
-def test_sigint_mid_run_leaves_partial_results(tmp_path, cache, small_scenario):
+def test_sigint_mid_run_leaves_partial_results(tmp_path, teach_cache, small_scenario):
     import os
     import signal
     import subprocess
@@ -301,7 +277,7 @@ def test_sigint_mid_run_leaves_partial_results(tmp_path, cache, small_scenario):
     path.write_text(SMALL_TOML)
     assert load_scenario(path) == small_scenario  # the same scenario as the fixtures use
     out = tmp_path / "out"
-    env = dict(os.environ, LASERSAM_CACHE=str(cache))
+    env = dict(os.environ, LASERSAM_CACHE=str(teach_cache))
     proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(out),
                              "--quiet", "--no-panels"], env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)

@@ -1,0 +1,105 @@
+import numpy as np
+import pytest
+
+from lasersam import Detection, LaserSAM, LaserSAMConfig
+from sim.robot.perception import (
+    ChangeDetection,
+    ChangeFrame,
+    LatencyQueue,
+    MapClouds,
+    PerceptionSetupError,
+    camera_from_map,
+    make_detector,
+    off_map,
+)
+from sim.robot.pose import pose2d_to_matrix
+from sim.teach.record import TeachRecord
+
+
+def _teach() -> TeachRecord:
+    """Two vertices 10 m apart; vertex 0's submap: a 10 x 10 m ground grid (0.1 m) at z = 0."""
+    g = np.arange(0.0, 10.0, 0.1)
+    gx, gy = np.meshgrid(g, g - 5.0)
+    ground = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
+    wall = np.c_[np.full(50, 3.0), np.linspace(-1, 1, 50), np.linspace(0, 2, 50)]
+    empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int32))
+    return TeachRecord.from_parts(
+        np.stack([pose2d_to_matrix(0, 0, 0), pose2d_to_matrix(10, 0, 0)]), np.eye(4),
+        [empty, empty], [(ground, np.ones(len(ground))), (wall, np.ones(len(wall)))],
+        np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 0.0], [10.0, 0.0]]), {})
+
+
+def test_latency_queue_releases_after_the_latency():
+    q = LatencyQueue(0.3)
+    a, b, c = np.zeros((1, 2)), np.ones((2, 2)), np.full((3, 2), 2.0)
+    assert q.push(1.0, a, wall_s=5.0) == pytest.approx(1.3)  # a fixed latency ignores wall time
+    q.push(1.0 + 1e-12, b, wall_s=0.0)
+    q.push(1.1, c, wall_s=0.0)
+    assert q.release(1.29) == [] and len(q) == 3
+    out = q.release(1.3)  # due at 1.3 (and 1.3 + 1e-12, within the tolerance)
+    assert [len(x) for x in out] == [1, 2] and len(q) == 1
+    assert q.release(1.39) == [] and [len(x) for x in q.release(1.4)] == [3]
+    measured = LatencyQueue("measured")
+    assert measured.push(2.0, a, wall_s=0.5) == pytest.approx(2.5)
+    assert measured.release(2.4) == [] and len(measured.release(2.5)) == 1
+
+
+def test_perception_runs_at_its_rate():
+    det = ChangeDetection(LaserSAM(LaserSAMConfig()), _teach(), lambda xy: 0, np.eye(4), 0.1,
+                          rate_hz=5.0, start_t=0.0)
+    # 10 Hz scans, 5 Hz perception: every other scan, starting with the first
+    assert [det.due(0.1 * k) for k in range(6)] == [True, False, True, False, True, False]
+
+
+def test_camera_chain_hand_computed():
+    # sensor at (1, 0) facing +y, vertex at (3, 0) facing +x, camera = sensor frame
+    T_ws = pose2d_to_matrix(1.0, 0.0, np.pi / 2)
+    T_cm = camera_from_map(np.eye(4), T_ws, pose2d_to_matrix(3.0, 0.0, 0.0))
+    # the vertex origin is 2 m along the sensor's -y (to its right)
+    np.testing.assert_allclose(T_cm[:3, 3], [0.0, -2.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(T_cm[:2, :2], [[0, 1], [-1, 0]], atol=1e-12)
+
+
+def test_map_clouds_one_object_per_vertex():
+    clouds = MapClouds(_teach())
+    a = clouds(0)
+    assert clouds(0) is a and len(a) == 10000 and a.xyz.dtype == np.float64
+    b = clouds(1)
+    assert b is not a and len(b) == 50 and clouds(0) is not a  # only the current one is kept
+
+
+def test_obstacle_gate_drops_points_on_the_map():
+    detector = LaserSAM(LaserSAMConfig(diff_threshold_m=0.3))
+    teach = _teach()
+    map_cloud = MapClouds(teach)(0)
+    # sensor 1 m above the vertex-0 frame's origin; camera frame = sensor frame
+    T_map_sensor = np.eye(4)
+    T_map_sensor[2, 3] = 1.0
+    T_cam_map = np.linalg.inv(T_map_sensor)
+    xyz = np.array([[5.0, 0.0, -1.0],    # on the ground: not an obstacle
+                    [5.0, 0.0, 0.0],     # 1 m above the ground: obstacle
+                    [5.0, 0.0, -0.8],    # 0.2 m above (< 0.3 m threshold): ground
+                    [20.0, 0.0, -1.0]])  # beyond the taught map: obstacle
+    assert off_map(xyz, T_cam_map, np.eye(4), detector, map_cloud).tolist() == \
+        [False, True, False, True]
+    # through a frame: only changed points are gated; survivors go to the world through the
+    # estimated sensor pose (at (10, 5) facing +y: sensor x -> world +y)
+    n = 6
+    changed = np.zeros(n, bool)
+    changed[[1, 2, 3, 5]] = True  # scan point 5 is changed but not handed to the detector
+    index = np.array([0, 1, 2, 3])
+    frame = ChangeFrame(Detection("lasersam", changed, np.ones(n, bool)), index,
+                        xyz.astype(np.float32), pose2d_to_matrix(10.0, 5.0, np.pi / 2),
+                        T_cam_map, map_cloud)
+    perception = ChangeDetection(detector, teach, lambda xy: 0, np.eye(4), 0.1, 5.0, 0.0)
+    pts = perception.obstacle_points(frame)
+    np.testing.assert_allclose(pts, [[10.0, 10.0], [10.0, 25.0]], atol=1e-6)
+    assert perception.obstacle_points(ChangeFrame(
+        Detection("lasersam", np.zeros(n, bool), np.ones(n, bool)), index,
+        xyz.astype(np.float32), np.eye(4), T_cam_map, map_cloud)).shape == (0, 2)
+
+
+def test_make_detector_fails_with_one_line():
+    with pytest.raises(PerceptionSetupError, match="perception: .*missing.pth"):
+        make_detector(LaserSAMConfig(segmenter="sam_vit_b", checkpoint="/nonexistent/missing.pth"))
+    assert isinstance(make_detector(LaserSAMConfig()), LaserSAM)
