@@ -1,5 +1,9 @@
 """The closed-loop repeat.
 
-The repeat step (:mod:`sim.loop.session`), its ground-truth observer and metrics, and the
-episode runner that writes the run's files.
+- :mod:`~sim.loop.session`: the repeat step (:class:`~sim.loop.session.RepeatSession`).
+- :mod:`~sim.loop.truth`: the ground-truth observer that scores it (the robot never reads it).
+- :mod:`~sim.loop.metrics`: the episode's metrics accumulator.
+- :mod:`~sim.loop.timing`: the stage timer.
+- :mod:`~sim.loop.runner`: :func:`~sim.loop.runner.run_episode` (files, progress, Ctrl-C,
+  observers).
 """

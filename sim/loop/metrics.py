@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from lasersam.metrics import confusion, scores
+
 WALL_TIME_KEYS: tuple[str, ...] = ("timing_ms", "realtime_factor", "wall_time_s")
 
 
@@ -36,23 +38,16 @@ class Counts:
     fp: int = 0
     fn: int = 0
 
-    def add(self, pred: np.ndarray, truth: np.ndarray) -> None:
-        """Add one frame: ``pred``, ``truth`` (N,) bool over the same points."""
-        self.tp += int(np.count_nonzero(pred & truth))
-        self.fp += int(np.count_nonzero(pred & ~truth))
-        self.fn += int(np.count_nonzero(~pred & truth))
+    def add(self, pred: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> None:
+        """Add one frame: ``pred``, ``truth``, ``valid`` (N,) bool over the same points."""
+        tp, fp, fn = confusion(pred, truth, valid)
+        self.tp += tp
+        self.fp += fp
+        self.fn += fn
 
     def summary(self) -> dict[str, float | int | None]:
-        """IoU, precision, recall (None when undefined: nothing predicted / nothing true)."""
-        union = self.tp + self.fp + self.fn
-        return {
-            "iou": self.tp / union if union else None,
-            "precision": self.tp / (self.tp + self.fp) if self.tp + self.fp else None,
-            "recall": self.tp / (self.tp + self.fn) if self.tp + self.fn else None,
-            "tp": self.tp,
-            "fp": self.fp,
-            "fn": self.fn,
-        }
+        """The :func:`lasersam.metrics.scores` (None where undefined) and the counts."""
+        return {**scores(self.tp, self.fp, self.fn), "tp": self.tp, "fp": self.fp, "fn": self.fn}
 
 
 def footprint_clearance(
@@ -223,9 +218,8 @@ class EpisodeMetrics:
     ) -> None:
         """Pool one perception frame: (N,) bool arrays over the live scan points."""
         self.perception_frames += 1
-        self.counts.add(pred[in_view], truth[in_view])
-        m = in_view & in_corridor
-        self.corridor_counts.add(pred[m], truth[m])
+        self.counts.add(pred, truth, in_view)
+        self.corridor_counts.add(pred, truth, in_view & in_corridor)
 
     def record_timing(self, key: str, ms: float) -> None:
         """Add a wall-clock stage time [ms]."""

@@ -272,11 +272,11 @@ def frame_record(session: RepeatSession, info: StepInfo) -> dict[str, Any]:
         "end_reason": info.end_reason,
         "timing_ms": {k: round(v, 3) for k, v in info.timings.items()},
     }
-    counts = None if session.truth is None else session.truth.frame_counts
+    counts = session.truth.frame_counts
     if info.perception_ran and counts is not None:
         tp, fp, fn = counts
         rec.update(changed_points=len(info.changed_points_xy), tp=tp, fp=fp, fn=fn)
-    estimate = None if session.robot is None else session.robot.estimate
+    estimate = session.robot.estimate
     loc = None if estimate is None else estimate.registration
     if loc is not None:
         rec["loc"] = {"fallback": loc.fallback, "inliers": round(loc.inlier_ratio, 3),
@@ -328,7 +328,6 @@ def write_trajectory(session: RepeatSession, path: Path, metrics: dict,
                      detected_xy: list[np.ndarray]) -> None:
     """The top-down trajectory figure: teach path, driven path, changes, obstacle points."""
     truth = session.truth
-    assert truth is not None
     frames = read_jsonl(path.parent / "frames.jsonl")
     repeat_xy = np.array([f["pose"][:2] for f in frames], np.float64).reshape(-1, 2)
     acc = truth.metrics

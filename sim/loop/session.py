@@ -158,6 +158,10 @@ class RepeatSession:
     ``last_frame`` (the step's perception frame, None when none ran).
     """
 
+    sim: Simulator  # these three are built by reset()
+    robot: Robot
+    truth: TruthObserver
+
     def __init__(
         self,
         scenario: Scenario,
@@ -186,9 +190,6 @@ class RepeatSession:
         self.corridor = Corridor(self.teach_path_xy, scenario.planner.q_max_m,
                                  scenario.planner.window_m)
         self.T_cam_sensor = T_cam_vehicle()
-        self.sim: Simulator | None = None
-        self.robot: Robot | None = None
-        self.truth: TruthObserver | None = None
         self.timer = StageTimer()
         self.done = True
         self.end_reason: str | None = None
@@ -202,41 +203,23 @@ class RepeatSession:
     # ----------------------------------------------------------------- views
     @property
     def world(self) -> World:
-        """The repeat world (built by :meth:`reset`)."""
-        return self._sim.world
+        """The repeat world."""
+        return self.sim.world
 
     @property
     def lidar(self) -> Lidar:
-        """The repeat LiDAR (built by :meth:`reset`)."""
-        return self._sim.lidar
+        """The repeat LiDAR."""
+        return self.sim.lidar
 
     @property
     def plan(self) -> PlanResult | None:
         """The current plan (None before the first)."""
-        return None if self.robot is None else self.robot.planning.plan
+        return self.robot.planning.plan if hasattr(self, "robot") else None
 
     @property
     def tracker(self) -> PathTracker:
-        """The robot's path tracker (built by :meth:`reset`)."""
-        return self._robot.planning.tracker
-
-    @property
-    def _sim(self) -> Simulator:
-        if self.sim is None:
-            raise EpisodeError("call reset() first")
-        return self.sim
-
-    @property
-    def _robot(self) -> Robot:
-        if self.robot is None:
-            raise EpisodeError("call reset() first")
-        return self.robot
-
-    @property
-    def _truth(self) -> TruthObserver:
-        if self.truth is None:
-            raise EpisodeError("call reset() first")
-        return self.truth
+        """The robot's path tracker."""
+        return self.robot.planning.tracker
 
     # ----------------------------------------------------------------- setup
     def reset(self) -> StepInfo:
@@ -287,32 +270,35 @@ class RepeatSession:
     def step(self, command: tuple[float, float] | None = None) -> StepInfo:
         """Advance one LiDAR period; ``command`` (v [m/s], omega [rad/s]) overrides the tracker."""
         command = self._checked(command)
-        sim, timer = self._sim, self.timer.new_step()
-        reason, frame, obstacles_xy = "non_finite", None, np.zeros((0, 2))
-        with timer("step"):
-            T_ws_start, t0 = self._vehicle_sensor_pose(), sim.physics.time
-            with timer("physics"):
-                collision = self._drive(command)                      # tracker + physics
-            self.time = sim.physics.time
-            if sim.physics.is_finite() and self._truth.is_finite():
-                with timer("lidar"):                                  # columns over the period
-                    scan = sim.lidar.scan(T_ws_start, self._vehicle_sensor_pose(), t0)
-                self.last_scan = scan
-                with timer("localization"):
-                    estimate = self._localize(scan)                   # odometry, then GICP
-                frame = self._detect_changes(scan, estimate)          # LaserSAM at its rate
-                obstacles_xy = self._update_obstacles(frame)          # gate -> latency -> memory
-                self._plan()                                          # corridor planner
+        frame, obstacles_xy = None, np.zeros((0, 2))
+        self.timer.new_step()
+        with self.timer("step"):
+            T_ws_start, t_start = self._sensor_pose(), self.time
+            collision = self._drive(command)                  # tracker + physics
+            scan = self._scan(T_ws_start, t_start)            # None: the physics broke down
+            if scan is not None:
+                estimate = self._localize(scan)               # odometry, then the mode (GICP)
+                frame = self._detect_changes(scan, estimate)  # LaserSAM at its rate
+                obstacles_xy = self._update_obstacles(frame)  # gate -> latency -> memory
+                self._plan()                                  # corridor planner at its rate
                 # track: the tracker follows the plan during the next period's drive
-                self.frame_index += 1
-                self._truth.metrics.frames = self.frame_index
-                planning = self._robot.planning
-                reason = self._truth.end_reason(self.time, collision, planning.outside_corridor,
-                                                planning.blocked_since is not None)
+        return self._end_step(scan, frame, collision, obstacles_xy)
+
+    def _end_step(self, scan: Scan | None, frame: ChangeFrame | None, collision: bool,
+                  obstacles_xy: np.ndarray) -> StepInfo:
+        """Count the frame, decide whether the episode ends, report the step."""
         self.last_frame = frame
+        if scan is None:
+            reason: str | None = "non_finite"
+        else:
+            self.frame_index += 1
+            self.truth.metrics.frames = self.frame_index
+            planning = self.robot.planning
+            reason = self.truth.end_reason(self.time, collision, planning.outside_corridor,
+                                           planning.blocked_since is not None)
         if reason is not None:
             self.stop(reason)
-            sim.world.vehicle.set_command(0.0, 0.0)
+            self.sim.world.vehicle.set_command(0.0, 0.0)
         self.wall_s = time.perf_counter() - self._wall_start
         return self._info(collision, obstacles_xy)
 
@@ -334,7 +320,13 @@ class RepeatSession:
     # ----------------------------------------------------------------- stages
     def _drive(self, command: tuple[float, float] | None) -> bool:
         """Tracker ticks and physics steps over one LiDAR period; True if a collision started."""
-        physics, vehicle, robot = self._sim.physics, self._sim.world.vehicle, self._robot
+        with self.timer("physics"):
+            collision = self._drive_period(command)
+        self.time = self.sim.physics.time
+        return collision
+
+    def _drive_period(self, command: tuple[float, float] | None) -> bool:
+        physics, vehicle, robot = self.sim.physics, self.sim.world.vehicle, self.robot
         period = 1.0 / self.scenario.lidar.rate_hz
         tracker_dt = 1.0 / self.scenario.repeat.tracker_hz
         n_track = max(1, int(round(period / tracker_dt)))
@@ -352,28 +344,38 @@ class RepeatSession:
                 n = min(CONTACT_CHECK_STEPS, steps)
                 physics.step(n)
                 steps -= n
-                collision |= self._truth.record_contacts()
-            self._truth.sample(physics.time)
+                collision |= self.truth.record_contacts()
+            self.truth.sample(physics.time)
         return collision
+
+    def _scan(self, T_world_sensor_start: np.ndarray, t_start: float) -> Scan | None:
+        """The LiDAR's columns over the period just driven (None when the physics went NaN)."""
+        if not (self.sim.physics.is_finite() and self.truth.is_finite()):
+            return None
+        with self.timer("lidar"):
+            self.last_scan = self.sim.lidar.scan(T_world_sensor_start, self._sensor_pose(),
+                                                 t_start)
+        return self.last_scan
 
     def _localize(self, scan: Scan) -> PoseEstimate:
         """Update the estimate: odometry prior, then the localization mode (scored by truth)."""
-        robot = self._robot
+        robot = self.robot
         prior = robot.odometry.propagate(robot.T_est)
-        robot.estimate = robot.localization.localize(scan, prior)
+        with self.timer("localization"):
+            robot.estimate = robot.localization.localize(scan, prior)
         robot.T_est = robot.estimate.T_world_vehicle
-        self._truth.score_localization(robot.T_est, robot.estimate.fallback)
+        self.truth.score_localization(robot.T_est, robot.estimate.fallback)
         return robot.estimate
 
     def _detect_changes(self, scan: Scan, estimate: PoseEstimate) -> ChangeFrame | None:
         """Run LaserSAM when due (scored against the scan's ground truth by the observer)."""
-        robot = self._robot
+        robot = self.robot
         if not robot.perception.due(self.time):
             return None
         with self.timer("perception"):
             frame = robot.perception.detect(scan, estimate.T_world_vehicle,
                                             estimate.T_end_start)
-        self._truth.score_perception(frame, scan, self.teach.T_vehicle_sensor)
+        self.truth.score_perception(frame, scan, self.teach.T_vehicle_sensor)
         return frame
 
     def _update_obstacles(self, frame: ChangeFrame | None) -> np.ndarray:
@@ -381,7 +383,7 @@ class RepeatSession:
 
         Returns the frame's obstacle points (K, 2) world frame [m] (empty without a frame).
         """
-        robot = self._robot
+        robot = self.robot
         points = np.zeros((0, 2))
         if frame is not None:
             points = robot.perception.obstacle_points(frame)  # off the map, world frame
@@ -392,21 +394,21 @@ class RepeatSession:
 
     def _plan(self, force: bool = False) -> None:
         """Replan when due (the tracker gets the new path)."""
-        planning = self._robot.planning
+        planning = self.robot.planning
         if not (force or planning.due(self.time)):
             return
         with self.timer("planner"):
-            plan = planning.replan(self.time, self._robot.T_est)
+            plan = planning.replan(self.time, self.robot.T_est)
         if plan is not None:
-            self._truth.metrics.plan_status_counts[plan.status] += 1
+            self.truth.metrics.plan_status_counts[plan.status] += 1
 
-    def _vehicle_sensor_pose(self) -> np.ndarray:
+    def _sensor_pose(self) -> np.ndarray:
         """The LiDAR's true pose (the simulator hands it to the LiDAR model)."""
-        return self._sim.world.vehicle.sensor_pose()
+        return self.sim.world.vehicle.sensor_pose()
 
     # ----------------------------------------------------------------- bookkeeping
     def _info(self, collision: bool, changed_xy: np.ndarray) -> StepInfo:
-        truth, robot = self._truth, self._robot
+        truth, robot = self.truth, self.robot
         return StepInfo(
             time=self.time,
             pose2d=truth.pose2d(),
@@ -414,7 +416,7 @@ class RepeatSession:
             p=truth.p,
             q=truth.q,
             heading_error=truth.heading_error(),
-            speed=self._sim.world.vehicle.velocity()[0],
+            speed=self.sim.world.vehicle.velocity()[0],
             collision=bool(collision),
             collisions=truth.metrics.collisions,
             changes_passed=len(truth.metrics.passed),
@@ -427,5 +429,5 @@ class RepeatSession:
 
     def metrics(self, complete: bool = True) -> dict:
         """Metrics of the episode so far (see :mod:`sim.loop.metrics`)."""
-        return self._truth.metrics.result(complete=complete, end_reason=self.end_reason,
+        return self.truth.metrics.result(complete=complete, end_reason=self.end_reason,
                                           wall_time_s=self.wall_s)
