@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -25,7 +25,9 @@ from sim.config import LocalizationConfig
 from sim.robot.pose import pose2d_to_matrix
 from sim.robot.preprocess import deskew_to_end
 from sim.robot.registration import LocalizationResult, Localizer
-from sim.sensors.lidar import Scan
+
+if TYPE_CHECKING:  # the robot reads scans; it need not import the LiDAR simulator (mujoco)
+    from sim.sensors.lidar import Scan
 
 PoseReader = Callable[[], np.ndarray]  # () -> (4, 4) float64 T_world_vehicle
 

@@ -20,14 +20,16 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud
 from sim.robot.preprocess import camera_points
-from sim.sensors.lidar import Scan
 from sim.teach.record import TeachRecord
+
+if TYPE_CHECKING:  # the robot reads scans; it need not import the LiDAR simulator (mujoco)
+    from sim.sensors.lidar import Scan
 
 RELEASE_TOL_S = 1e-9  # a result due at t is released at t despite float rounding
 

@@ -6,12 +6,15 @@ Arrays in, arrays out; nothing here reads a scan's ground-truth fields.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from lasersam.config import CameraConfig
 from sim.robot.pose import matrix_to_pose2d
-from sim.sensors.lidar import Scan
+
+if TYPE_CHECKING:  # the robot reads scans; it need not import the LiDAR simulator (mujoco)
+    from sim.sensors.lidar import Scan
 
 FRUSTUM_MOTION_MARGIN = 0.15  # > the yaw a scan can turn (0.1 s at <= 1 rad/s), in tan units
 FRUSTUM_FOV_SLACK = 1.02  # the half-angle tangents are widened 2% (points on the image edge)

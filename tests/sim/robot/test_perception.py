@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig
+from lasersam.types import T_cam_vehicle
 from sim.robot.perception import (
     ChangeDetection,
     ChangeFrame,
@@ -13,6 +14,7 @@ from sim.robot.perception import (
     off_map,
 )
 from sim.robot.pose import pose2d_to_matrix
+from sim.sensors.lidar import Scan
 from sim.teach.record import TeachRecord
 
 
@@ -103,3 +105,46 @@ def test_make_detector_fails_with_one_line():
     with pytest.raises(PerceptionSetupError, match="perception: .*missing.pth"):
         make_detector(LaserSAMConfig(segmenter="sam_vit_b", checkpoint="/nonexistent/missing.pth"))
     assert isinstance(make_detector(LaserSAMConfig()), LaserSAM)
+
+
+class _Poison:
+    """Stands in for a ground-truth field: any use of it fails the test."""
+
+    def __getattr__(self, name):
+        raise AssertionError(f"the robot read ground truth ({name})")
+
+    def __getitem__(self, key):
+        raise AssertionError("the robot read ground truth (indexing)")
+
+    def __array__(self, *a, **k):
+        raise AssertionError("the robot read ground truth (as an array)")
+
+
+def test_a_perception_frame_reads_no_ground_truth():
+    # a box 1 m tall standing on the taught ground 5 m ahead, seen from 1 m above the ground
+    g = np.arange(2.0, 8.0, 0.1)
+    gx, gy = np.meshgrid(g, np.arange(-2.0, 2.0, 0.1))
+    ground = np.c_[gx.ravel(), gy.ravel(), np.full(gx.size, -1.0)]
+    bz, by = np.meshgrid(np.arange(-1.0, 0.0, 0.05), np.arange(-0.5, 0.5, 0.05))
+    box = np.c_[np.full(bz.size, 5.0), by.ravel(), bz.ravel()]
+    xyz = np.vstack([ground, box]).astype(np.float32)
+    n = len(xyz)
+    poison = _Poison()
+    scan = Scan(xyz=xyz, range=np.linalg.norm(xyz, axis=1).astype(np.float32),
+                intensity=np.ones(n, np.float32), ambient=np.zeros(n, np.float32),
+                ring=(np.arange(n) // 64).astype(np.int16), column=(np.arange(n) % 64).astype(
+                    np.int16), time=np.full(n, 0.1), instance=poison, cls=poison, changed=poison,
+                stamp=0.0, T_world_sensor_start=poison, T_world_sensor_end=poison,
+                beams=n // 64 + 1, columns=64)
+    T_vs = np.eye(4)
+    T_vs[2, 3] = 1.0  # the taught ground (z = 0 in the vertex frame) is 1 m below the sensor
+    teach = _teach()
+    teach.T_vehicle_sensor = T_vs
+    perception = ChangeDetection(LaserSAM(LaserSAMConfig(method="3d_baseline")), teach,
+                                 lambda xy: 0, T_cam_vehicle(), 0.1, 5.0, 0.0)
+    frame = perception.detect(scan, np.eye(4), np.eye(4))
+    pts = perception.obstacle_points(frame)
+    assert frame.detection.changed.shape == (n,)
+    # the 3D difference finds the box (off the map), not the ground; all at x = 5 m
+    assert len(pts) > 0 and np.allclose(pts[:, 0], 5.0, atol=1e-5)
+    assert not frame.detection.changed[: len(ground)].any()
