@@ -113,7 +113,7 @@ def _strip_frames(path):
 
 
 @pytest.mark.slow
-def test_same_seed_gives_same_metrics(small_scenario, teach_cache, tmp_path):
+def test_determinism_same_seed_gives_same_metrics(small_scenario, teach_cache, tmp_path):
     from sim.loop.metrics import strip_wall_time
     from sim.loop.runner import run_episode
     from tests.sim.loop.conftest import Recorder
