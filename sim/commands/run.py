@@ -85,7 +85,8 @@ def summary_table(m: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
-    from sim.loop.session import EpisodeError, run_episode
+    from sim.loop.runner import run_episode
+    from sim.loop.session import EpisodeError
 
     if args.rerun is not None:  # fails before any work without the extra
         from sim.viz.rerun_log import RerunLogger, RerunUnavailable, require_rerun

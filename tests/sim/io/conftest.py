@@ -20,7 +20,7 @@ def short_scenario() -> Scenario:
 def short_run(tmp_path_factory, short_scenario):
     """(run folder, metrics, frames seen by an observer) of one recorded short run."""
     from sim.io.scan_record import ScanRecorder
-    from sim.loop.session import run_episode
+    from sim.loop.runner import run_episode
 
     class Tap:  # keeps what the loop handed to observers, to compare the file against
         def __init__(self):
