@@ -1,16 +1,27 @@
 """The ``lasersam`` command line: one sub-command per job, each in ``sim/commands/<name>.py``.
 
 Each command module defines ``add_arguments(parser)`` and ``run(args) -> int`` and is imported
-only when its command runs, so ``--help`` stays fast. Bad input (a
-:class:`~sim.config.ScenarioError` or :class:`UsageError`) prints one line and exits with
-status 2, never a traceback.
+only when its command runs, so ``--help`` stays fast. Every failure prints one line, never a
+traceback. Exit status:
+
+- 0: done; 1: some work failed (a sweep episode), or a write failed mid-run (disk full: the
+  files written so far stay readable);
+- 2: bad input, checked before any work: a :class:`~sim.config.ScenarioError`, a
+  :class:`UsageError` (a flag), an :class:`~sim.io.outdir.OutputPathError` (an output or cache
+  folder that cannot be used, or is locked by another run);
+- 130: Ctrl-C (SIGINT); 143: SIGTERM; 129: SIGHUP (see :mod:`sim.signals`). Partial results
+  are left readable (``metrics.json`` with ``complete: false``), finished work is kept.
 """
 
 from __future__ import annotations
 
 import argparse
+import errno
 import importlib
 import sys
+
+from sim.io.outdir import OutputPathError
+from sim.signals import Terminated, handle_termination
 
 # command -> (module, one-line help). Order is the order shown by --help.
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -48,24 +59,39 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``lasersam`` console script."""
+    """Entry point of the ``lasersam`` console script (exit codes: see the module docstring)."""
     from sim.config import ScenarioError
 
-    if argv is not None:
-        sys.argv = [sys.argv[0], *argv]
-    parser = build_parser()
-    args = parser.parse_args(sys.argv[1:])
-    if args.command is None:
-        parser.print_help()
-        return 0
-    try:
-        return int(importlib.import_module(args._module).run(args) or 0)
-    except (ScenarioError, UsageError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    with handle_termination():
+        try:
+            if argv is not None:
+                sys.argv = [sys.argv[0], *argv]
+            parser = build_parser()
+            args = parser.parse_args(sys.argv[1:])
+            if args.command is None:
+                parser.print_help()
+                return 0
+            return int(importlib.import_module(args._module).run(args) or 0)
+        except (ScenarioError, UsageError, OutputPathError) as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except Terminated as exc:
+            print(exc, file=sys.stderr)
+            return exc.exit_code
+        except KeyboardInterrupt:
+            print("interrupted", file=sys.stderr)
+            return 130
+        except OSError as exc:  # a failed write mid-run (disk full, ...): files so far are kept
+            print(f"error: {os_error_line(exc)}", file=sys.stderr)
+            return 1
+
+
+def os_error_line(exc: OSError) -> str:
+    """``OSError`` as one line: ``<file>: <reason> (ENOSPC)``."""
+    code = errno.errorcode.get(exc.errno or 0)
+    text = exc.strerror or str(exc)
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{text}" + (f" ({code})" if code else "")
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,7 +3,9 @@
 Runs the pixel-difference baseline, LaserSAM with pixel-difference prompts, the 3D-difference
 baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario, and writes
 ``DIR/table.md`` and ``DIR/table.json`` with the paper's Table I figures beside ours.
-``--segmenter sam_vit_b --checkpoint PATH`` adds the two LaserSAM rows with SAM.
+``--segmenter sam_vit_b --checkpoint PATH`` adds the two LaserSAM rows with SAM. ``--out`` and
+``--cache-dir`` are checked before any work, and ``--out`` is locked (``DIR/.lock``) while the
+evaluation runs.
 """
 
 from __future__ import annotations
@@ -18,6 +20,7 @@ from sim.experiments.table1 import (
     evaluate,
     frames_note,
 )
+from sim.io.outdir import locked_dir, prepare_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -59,23 +62,31 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
-    try:
-        result = evaluate(
-            args.scenarios,
-            frames_per_scenario=args.frames_per_scenario,
-            segmenter=args.segmenter,
-            checkpoint=args.checkpoint,
-            seed=args.seed,
-            cache_dir=args.cache_dir,
-            progress=not args.no_progress,
-            teach_workers=args.teach_workers,
-            clutter_filter=not args.no_clutter_filter,
-        )
-    except EvaluationError as exc:
-        raise UsageError(str(exc)) from None
-    except LaserSAMError as exc:  # unknown segmenter, missing or bad checkpoint
-        raise UsageError(" ".join(str(exc).split())) from None
-    md, js = write_tables(result, args.out)
+    from sim.config import load_scenario
+    from sim.scenarios import find_scenario
+    from sim.teach.cache import cache_root
+
+    for path in args.scenarios:  # bad scenario files fail before --out is created
+        load_scenario(find_scenario(path))
+    prepare_dir(cache_root(args.cache_dir), "--cache-dir")
+    with locked_dir(args.out, "--out"):
+        try:
+            result = evaluate(
+                args.scenarios,
+                frames_per_scenario=args.frames_per_scenario,
+                segmenter=args.segmenter,
+                checkpoint=args.checkpoint,
+                seed=args.seed,
+                cache_dir=args.cache_dir,
+                progress=not args.no_progress,
+                teach_workers=args.teach_workers,
+                clutter_filter=not args.no_clutter_filter,
+            )
+        except EvaluationError as exc:
+            raise UsageError(str(exc)) from None
+        except LaserSAMError as exc:  # unknown segmenter, missing or bad checkpoint
+            raise UsageError(" ".join(str(exc).split())) from None
+        md, js = write_tables(result, args.out)
     print(format_rows_markdown(result["rows"]))
     print(
         f"{frames_note(args.frames_per_scenario)}; {result['frames']} frames from "

@@ -2,9 +2,11 @@
 
 Writes into ``--out`` (default ``runs/<scenario>-seed<N>``): ``config.json`` (the resolved
 scenario), ``frames.jsonl``, ``metrics.json``, ``trajectory.png`` and ``panels/*.png``, and prints
-a summary table. Bad input exits with status 2 and one line: a malformed scenario, an unknown
-segmenter or a missing checkpoint (checked before the teach starts). Ctrl-C leaves readable
-partial files (``metrics.json`` with ``complete: false``) and exits with status 130.
+a summary table. Bad input exits with status 2 and one line, checked before the teach starts: a
+malformed scenario, an unknown segmenter, a missing checkpoint, an ``--out`` or ``--cache-dir``
+that cannot be used, or an ``--out`` another run is writing (``<out>/.lock``). Ctrl-C, SIGTERM
+and SIGHUP leave readable partial files (``metrics.json`` with ``complete: false`` and
+``end_reason`` ``"interrupted"`` or ``"terminated"``) and exit with status 130, 143 or 129.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from pathlib import Path
 
 from sim.cli import UsageError
 from sim.config import Scenario, load_scenario
+from sim.io.outdir import locked_dir, prepare_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -82,18 +85,19 @@ def summary_table(m: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
     from sim.loop.session import EpisodeError, run_episode
+    from sim.teach.cache import cache_root
 
     sc = resolve(args)
     out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {out} exists and is not a folder")
-    print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
-          f"localization {sc.localization.mode}) -> {out}", flush=True)
-    try:
-        metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
-                              frame_panels=not args.no_panels, cache_dir=args.cache)
-    except EpisodeError as exc:
-        raise UsageError(str(exc)) from None
+    prepare_dir(cache_root(args.cache), "--cache-dir")
+    with locked_dir(out, "--out"):
+        print(f"lasersam run: {sc.name} (seed {sc.seed}, segmenter {sc.perception.segmenter}, "
+              f"localization {sc.localization.mode}) -> {out}", flush=True)
+        try:
+            metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
+                                  frame_panels=not args.no_panels, cache_dir=args.cache)
+        except EpisodeError as exc:
+            raise UsageError(str(exc)) from None
     print(summary_table(metrics))
     print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png", file=sys.stderr)
     return 0

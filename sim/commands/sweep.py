@@ -3,7 +3,10 @@
 Results go to ``<out>/episodes/<scenario>/seed_<n>.json`` as each episode finishes; a rerun with
 the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). The
 aggregate (success rate, changes avoided, collisions, perception IoU, each with a 95%
-interval) is written to ``<out>/aggregate.json`` and printed.
+interval) is written to ``<out>/aggregate.json`` and printed. ``--out`` and ``--cache-dir`` are
+checked before any work and ``--out`` is locked (``<out>/.lock``) while the sweep runs, so two
+sweeps never write one folder. Ctrl-C, SIGTERM or SIGHUP stop the workers, keep the finished
+episodes and exit 130, 143 or 129.
 """
 
 from __future__ import annotations
@@ -15,9 +18,12 @@ from sim.experiments.sweep import (
     DEFAULT_EPISODE_FN,
     SweepError,
     format_aggregate,
+    make_jobs,
     parse_seeds,
     run_sweep,
 )
+from sim.io.outdir import locked_dir, prepare_dir
+from sim.signals import Terminated
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -45,9 +51,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     """Run the sweep; exit 0 if every episode has a result, 1 if some failed, 130 on Ctrl-C."""
     from sim.cli import UsageError
+    from sim.teach.cache import cache_root
 
     try:
         seeds = parse_seeds(args.seeds)
+        make_jobs(args.scenarios, seeds)  # bad scenario files fail before --out is created
+    except SweepError as exc:
+        raise UsageError(str(exc)) from None
+    prepare_dir(cache_root(args.cache_dir), "--cache-dir")
+    with locked_dir(args.out, "--out"):
+        return _sweep(args, seeds)
+
+
+def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
+    from sim.cli import UsageError
+
+    try:
         outcome = run_sweep(
             args.scenarios,
             seeds,
@@ -63,13 +82,13 @@ def run(args: argparse.Namespace) -> int:
         )
     except SweepError as exc:
         raise UsageError(str(exc)) from None
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:  # Ctrl-C, or sim.signals.Terminated (SIGTERM, SIGHUP)
         print(
-            f"interrupted: finished episodes are saved under {args.out}/episodes; "
-            "rerun the same command to resume",
+            f"{exc if isinstance(exc, Terminated) else 'interrupted'}: finished episodes are "
+            f"saved under {args.out}/episodes; rerun the same command to resume",
             file=sys.stderr,
         )
-        return 130
+        return getattr(exc, "exit_code", 130)
     print(format_aggregate(outcome.aggregate))
     print(
         f"ran {len(outcome.ran)}, skipped {len(outcome.skipped)} already done, "

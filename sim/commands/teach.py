@@ -1,10 +1,15 @@
-"""``lasersam teach SCENARIO --out DIR [--seed N]``: run the teach pass and save its record."""
+"""``lasersam teach SCENARIO --out DIR [--seed N]``: run the teach pass and save its record.
+
+``--out`` is checked (created, writable, free space) and locked (``DIR/.lock``) before the
+teach starts; a second ``teach`` into the same folder refuses with status 2.
+"""
 
 from __future__ import annotations
 
 import argparse
 
 from sim.commands.check import check_file
+from sim.io.outdir import locked_dir
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,8 +30,9 @@ def run(args: argparse.Namespace) -> int:
     sc = check_file(args.scenario)  # validates the file and that its worlds build
     if args.seed is not None:
         sc = sc.model_copy(update={"seed": args.seed})
-    rec = run_teach(sc, progress=not args.no_progress)
-    out = rec.save(args.out)
+    with locked_dir(args.out, "--out"):
+        rec = run_teach(sc, progress=not args.no_progress)
+        out = rec.save(args.out)
     m = rec.manifest
     print(f"sim {m['sim_time_s']:.1f} s in {m['wall_time_s']:.1f} s wall "
           f"({m['sim_time_s'] / max(m['wall_time_s'], 1e-9):.1f}x real time)")

@@ -510,9 +510,17 @@ def teach_in_parallel(
         return 0
     cache = None if cache_dir is None else str(cache_dir)
     ctx = get_context("spawn")  # MuJoCo state is never forked
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx)
+    try:
         for fut in [pool.submit(_teach_one, s.model_dump_json(), cache) for s in todo.values()]:
             fut.result()
+    except BaseException:  # Ctrl-C, SIGTERM: stop the teaches now (finished ones stay cached)
+        procs = list((getattr(pool, "_processes", None) or {}).values())  # no public API for this
+        pool.shutdown(wait=False, cancel_futures=True)
+        for p in procs:
+            p.terminate()
+        raise
+    pool.shutdown(wait=True)
     return len(todo)
 
 

@@ -1,13 +1,15 @@
-"""Result files of a run: atomic JSON writes and a line-flushed JSON-lines appender.
+"""Result files of a run: atomic JSON writes and a whole-line JSON-lines appender.
 
-A run killed at any moment (Ctrl-C, a crashed worker) leaves files that parse: JSON files are
-written to a temporary file in the same folder and moved into place with ``os.replace``
-(atomic on POSIX), and every JSON-lines record is one ``write`` followed by ``flush``.
+A run killed at any moment (Ctrl-C, SIGTERM, a crashed worker) or stopped by a full disk
+leaves files that parse: JSON files are written to a temporary file in the same folder and
+moved into place with ``os.replace`` (atomic on POSIX), and every JSON-lines record is one
+unbuffered ``write``; a line that fails part-way is cut off again (:class:`JsonlWriter`).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import math
 import os
@@ -78,22 +80,40 @@ def write_text_atomic(path: str | Path, text: str) -> Path:
 
 
 class JsonlWriter:
-    """Append one JSON object per line to a file, flushed after each line.
+    """Append one JSON object per line to a file; each line reaches the OS whole or not at all.
 
-    Truncates the file on open. Use as a context manager or call :meth:`close`.
+    Truncates the file on open. Each record is handed to the OS in one unbuffered write (no
+    flush needed). If a write fails part-way (disk full: ``OSError`` ``ENOSPC``) or is
+    interrupted (Ctrl-C, SIGTERM), the file is cut back to its last complete line, so it always
+    parses; the ``OSError`` is raised again with the file's name. Use as a context manager or
+    call :meth:`close`.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._f = open(self.path, "w", encoding="utf-8")  # noqa: SIM115 - closed in close()
+        self._f = open(self.path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
+        self._size = 0  # bytes of complete lines
         self.count = 0
 
     def write(self, record: dict[str, Any]) -> None:
-        """Append ``record`` as one line and flush it to the OS."""
+        """Append ``record`` as one line (see the class docstring for failures)."""
         line = json.dumps(to_jsonable(record), allow_nan=False, separators=(",", ":"))
-        self._f.write(line + "\n")
-        self._f.flush()
+        data = memoryview((line + "\n").encode("utf-8"))
+        try:
+            while data:
+                n = self._f.write(data)
+                if not n:  # a regular file never accepts 0 bytes unless it cannot grow
+                    raise OSError(errno.EIO, "write accepted no bytes")
+                data = data[n:]
+        except BaseException as exc:
+            with contextlib.suppress(OSError):  # drop the partial line
+                self._f.truncate(self._size)
+                self._f.seek(self._size)
+            if isinstance(exc, OSError) and exc.filename is None:
+                raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
+            raise
+        self._size = self._f.tell()
         self.count += 1
 
     def close(self) -> None:

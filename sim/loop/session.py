@@ -790,8 +790,8 @@ def run_episode(
                 bar.n = round(min(max(info.p, 0.0), session.frame.length), 1)
                 bar.set_postfix_str(f"t={info.time:.1f}s {info.plan_status}", refresh=False)
                 bar.refresh()
-    except KeyboardInterrupt:
-        session.end_reason = "interrupted"
+    except KeyboardInterrupt as exc:
+        session.end_reason = getattr(exc, "end_reason", "interrupted")
         session.done = True
         if out is not None:
             write_json_atomic(out / "metrics.json", session.metrics(complete=False))
