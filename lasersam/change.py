@@ -29,9 +29,12 @@ the same object for the same submap.
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pydantic import ValidationError
 
 from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.config import LaserSAMConfig
@@ -69,14 +72,57 @@ def _as_cloud(name: str, cloud: object, check: bool = True) -> PointCloud:
     raise LaserSAMError(f"{name} must be a lasersam.PointCloud, got {type(cloud).__name__}")
 
 
+def as_config(config: object) -> LaserSAMConfig:
+    """``config`` as a :class:`LaserSAMConfig` (see :class:`LaserSAM`'s constructor)."""
+    if config is None:
+        return LaserSAMConfig()
+    if isinstance(config, LaserSAMConfig):
+        return config
+    if isinstance(config, Mapping):
+        try:
+            return LaserSAMConfig.model_validate(dict(config))
+        except ValidationError as exc:
+            raise LaserSAMError(f"LaserSAM config: {_first_error(exc)}") from None
+    raise TypeError(
+        f"LaserSAM config must be a LaserSAMConfig, a mapping or None, got {type(config).__name__}"
+    )
+
+
+def _first_error(exc: ValidationError) -> str:
+    """The first of pydantic's errors as one line naming the key (``camera.width: ...``)."""
+    errors = exc.errors()
+    err = errors[0]
+    key = ".".join(str(part) for part in err["loc"]) or "config"
+    if err["type"] == "extra_forbidden":
+        text = f"unknown key {key!r}"
+    else:
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        text = f"{key}: {msg} (got {err['input']!r})" if "input" in err else f"{key}: {msg}"
+    more = len(errors) - 1
+    return " ".join(text.split()) + (f" (and {more} more)" if more else "")
+
+
 class LaserSAM:
     """The change detector. ``LaserSAM(config).detect(map, live, T_cam_map, T_cam_live)``."""
 
     def __init__(
-        self, config: LaserSAMConfig | None = None, segmenter: Segmenter | None = None
+        self,
+        config: LaserSAMConfig | Mapping[str, Any] | None = None,
+        segmenter: Segmenter | None = None,
     ) -> None:
-        """Set up from a config; ``segmenter`` overrides ``config.segmenter`` (built lazily)."""
-        self.config = config or LaserSAMConfig()
+        """Set up from a config; ``segmenter`` overrides ``config.segmenter`` (built lazily).
+
+        ``config`` is a :class:`LaserSAMConfig`, a mapping of its fields (validated into one;
+        a bad or unknown key raises :class:`LaserSAMError`, a ``ValueError``, naming it) or
+        None (the defaults). Anything else, or a ``segmenter`` that is not a
+        :class:`~lasersam.segmenters.base.Segmenter`, raises ``TypeError``.
+        """
+        self.config = as_config(config)
+        if segmenter is not None and not isinstance(segmenter, Segmenter):
+            raise TypeError(
+                f"LaserSAM segmenter must be a lasersam Segmenter or None, "
+                f"got {type(segmenter).__name__}"
+            )
         c = self.config.camera
         self.camera = PinholeCamera(c.width, c.height, c.fov_u_deg, c.fov_v_deg)
         self._segmenter = segmenter

@@ -18,18 +18,45 @@ class LaserSAMError(ValueError):
     """Bad input to the perception library (a shape, a value, a missing resource)."""
 
 
-def _as_finite(name: str, a: NDArray, shape_tail: tuple[int, ...], dtype: type) -> NDArray:
-    arr = np.asarray(a)
+_INT64_MAX = np.iinfo(np.int64).max
+
+
+def _checked(name: str, a: object, shape_tail: tuple[int, ...], kinds: str) -> NDArray:
+    """``a`` as an array of shape (N, *shape_tail) and a dtype kind in ``kinds``; floats finite."""
+    want = "(N, " + ", ".join(map(str, shape_tail)) + ")" if shape_tail else "(N,)"
+    try:
+        arr = np.asarray(a)
+    except (ValueError, TypeError) as exc:  # ragged nested lists
+        raise LaserSAMError(f"{name} must be an array of shape {want}: {exc}") from None
     if arr.ndim != 1 + len(shape_tail) or arr.shape[1:] != shape_tail:
-        want = "(N, " + ", ".join(map(str, shape_tail)) + ")" if shape_tail else "(N,)"
         raise LaserSAMError(f"{name} must have shape {want}, got {arr.shape}")
-    if arr.dtype.kind not in "fiub":
-        raise LaserSAMError(f"{name} must be numeric, got dtype {arr.dtype}")
-    arr = np.ascontiguousarray(arr, dtype=dtype)
+    if arr.dtype.kind not in kinds:
+        what = {"fiu": "numeric (float or int)", "fiub": "integer (int, bool or whole floats)"}
+        raise LaserSAMError(f"{name} must be {what.get(kinds, kinds)}, got dtype {arr.dtype}")
     if arr.dtype.kind == "f" and not np.isfinite(arr).all():
         bad = int(np.count_nonzero(~np.isfinite(arr).reshape(len(arr), -1).all(axis=1)))
         raise LaserSAMError(f"{name} holds {bad} NaN/inf entries; drop invalid returns first")
     return arr
+
+
+def _as_finite(name: str, a: object, shape_tail: tuple[int, ...], dtype: type) -> NDArray:
+    """A finite float array of shape (N, *shape_tail) in ``dtype`` (copied only if needed)."""
+    arr = _checked(name, a, shape_tail, "fiu")
+    with np.errstate(over="ignore"):
+        out = np.ascontiguousarray(arr, dtype=dtype)
+    if not np.isfinite(out).all():
+        raise LaserSAMError(f"{name} holds values beyond the range of {np.dtype(dtype).name}")
+    return out
+
+
+def _as_labels(name: str, a: object) -> NDArray[np.int64]:
+    """(N,) int64 labels from ints, bools or whole-number floats, within the int64 range."""
+    arr = _checked(name, a, (), "fiub")
+    if arr.dtype.kind == "f" and (np.any(arr != np.round(arr)) or np.any(np.abs(arr) >= 2.0**63)):
+        raise LaserSAMError(f"{name} must be whole numbers within the int64 range")
+    if arr.dtype.kind == "u" and arr.size and int(arr.max()) > _INT64_MAX:
+        raise LaserSAMError(f"{name} holds values beyond the int64 range")
+    return np.ascontiguousarray(arr, dtype=np.int64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,8 +68,11 @@ class PointCloud:
         intensity: (N,) float32 return intensity (Ouster signal units, >= 0); zeros if absent.
         labels: optional (N,) int64 per-point labels (e.g. ground-truth instance ids).
 
-    Construction validates shapes, lengths and finiteness and raises :class:`LaserSAMError`
-    naming the offending field. An empty cloud (N = 0) is allowed.
+    Construction validates shapes, dtypes, lengths and values and raises
+    :class:`LaserSAMError` naming the offending field: ``xyz`` (N, 3) and ``intensity`` (N,)
+    must be float or int (not bool), finite and within their dtype's range, ``intensity``
+    >= 0; ``labels`` (N,) ints, bools or whole-number floats within int64. An empty cloud
+    (N = 0) is allowed.
     """
 
     xyz: NDArray[np.float64]
@@ -65,7 +95,7 @@ class PointCloud:
                 raise LaserSAMError("PointCloud.intensity must be >= 0")
         labels = self.labels
         if labels is not None:
-            labels = _as_finite("PointCloud.labels", labels, (), np.int64)
+            labels = _as_labels("PointCloud.labels", labels)
             if len(labels) != n:
                 raise LaserSAMError(
                     f"PointCloud.labels has {len(labels)} entries but xyz has {n} points"
