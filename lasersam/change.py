@@ -72,7 +72,7 @@ def _as_cloud(name: str, cloud: object, check: bool = True) -> PointCloud:
     raise LaserSAMError(f"{name} must be a lasersam.PointCloud, got {type(cloud).__name__}")
 
 
-def as_config(config: object) -> LaserSAMConfig:
+def _as_config(config: object) -> LaserSAMConfig:
     """``config`` as a :class:`LaserSAMConfig` (see :class:`LaserSAM`'s constructor)."""
     if config is None:
         return LaserSAMConfig()
@@ -97,7 +97,8 @@ def _first_error(exc: ValidationError) -> str:
         text = f"unknown key {key!r}"
     else:
         msg = str(err["msg"]).removeprefix("Value error, ")
-        text = f"{key}: {msg} (got {err['input']!r})" if "input" in err else f"{key}: {msg}"
+        got = repr(err.get("input"))
+        text = f"{key}: {msg} (got {got if len(got) <= 60 else got[:57] + '...'})"
     more = len(errors) - 1
     return " ".join(text.split()) + (f" (and {more} more)" if more else "")
 
@@ -117,7 +118,7 @@ class LaserSAM:
         None (the defaults). Anything else, or a ``segmenter`` that is not a
         :class:`~lasersam.segmenters.base.Segmenter`, raises ``TypeError``.
         """
-        self.config = as_config(config)
+        self.config = _as_config(config)
         if segmenter is not None and not isinstance(segmenter, Segmenter):
             raise TypeError(
                 f"LaserSAM segmenter must be a lasersam Segmenter or None, "
