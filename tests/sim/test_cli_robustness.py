@@ -335,6 +335,19 @@ def test_disk_full_mid_run_ends_with_one_line_and_readable_files(
     assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json", "frames.jsonl"]
 
 
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full (Linux)")
+def test_real_enospc_from_dev_full_is_one_line(tmp_path: Path, tiny_toml: Path, cache: Path,
+                                               capsys, monkeypatch: pytest.MonkeyPatch) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "frames.jsonl").symlink_to("/dev/full")  # every write there fails with ENOSPC
+    monkeypatch.setattr(sys, "argv", ["lasersam"])
+    assert main([str(a) for a in _run_args(tiny_toml, out, cache)]) == 1
+    err = capsys.readouterr().err
+    assert err == f"error: {out / 'frames.jsonl'}: No space left on device (ENOSPC)\n"
+    assert json.loads((out / "config.json").read_text())["name"] == "tiny"
+
+
 class _HalfThenFull:
     """A file that takes half of the next write, then reports a full disk (unit-test fake)."""
 
