@@ -14,6 +14,7 @@ import argparse
 import os
 import sys
 
+from sim.config import load_scenario
 from sim.experiments.table1 import (
     DEFAULT_FRAMES_PER_SCENARIO,
     EvaluationError,
@@ -21,6 +22,8 @@ from sim.experiments.table1 import (
     frames_note,
 )
 from sim.io.outdir import locked_dir, prepare_dir
+from sim.scenarios import find_scenario
+from sim.teach.cache import cache_root
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,9 +65,6 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
-    from sim.config import load_scenario
-    from sim.scenarios import find_scenario
-    from sim.teach.cache import cache_root
 
     for path in args.scenarios:  # bad scenario files fail before --out is created
         load_scenario(find_scenario(path))

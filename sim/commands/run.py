@@ -18,6 +18,7 @@ from pathlib import Path
 from sim.cli import UsageError
 from sim.config import Scenario, load_scenario
 from sim.io.outdir import locked_dir, prepare_dir
+from sim.teach.cache import cache_root
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -85,7 +86,6 @@ def summary_table(m: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
     from sim.loop.session import EpisodeError, run_episode
-    from sim.teach.cache import cache_root
 
     sc = resolve(args)
     out = args.out if args.out is not None else Path("runs") / f"{sc.name}-seed{sc.seed}"

@@ -24,6 +24,7 @@ from sim.experiments.sweep import (
 )
 from sim.io.outdir import locked_dir, prepare_dir
 from sim.signals import Terminated
+from sim.teach.cache import cache_root
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -49,9 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the sweep; exit 0 if every episode has a result, 1 if some failed, 130 on Ctrl-C."""
+    """Run the sweep; exit 0: every episode has a result, 1: some failed, 130/143/129: stopped."""
     from sim.cli import UsageError
-    from sim.teach.cache import cache_root
 
     try:
         seeds = parse_seeds(args.seeds)
