@@ -62,8 +62,10 @@ def run_benchmark(
 
     Returns:
         ``episodes``, ``rss_mb`` (after each episode), ``rss_first_mb``, ``rss_last_mb``,
-        ``growth_mb`` (last - first), ``slope_kb_per_episode`` (least-squares over the second
-        half), ``target_growth_mb``, ``ok``, ``wall_s``.
+        ``growth_mb`` (last - first), ``median_growth_mb`` (median of the last fifth of the
+        episodes - median of the first fifth), ``slope_kb_per_episode`` (least-squares over
+        the second half), ``target_growth_mb``, ``ok`` (``growth_mb`` below the target),
+        ``wall_s``.
     """
     from sim.loop.session import run_episode
     from sim.teach.cache import load_or_teach
@@ -91,6 +93,8 @@ def run_benchmark(
     half = np.arange(episodes // 2, episodes)
     slope = float(np.polyfit(half, np.asarray(rss)[half], 1)[0]) if len(half) >= 2 else 0.0
     growth = round(rss[-1] - rss[0], 1)
+    k = max(1, episodes // 5)  # medians of the first and last fifth: robust to one-off buffers
+    median_growth = round(float(np.median(rss[-k:]) - np.median(rss[:k])), 1)
     return {
         "episodes": episodes,
         "scenario": sc.name,
@@ -98,6 +102,7 @@ def run_benchmark(
         "rss_first_mb": rss[0],
         "rss_last_mb": rss[-1],
         "growth_mb": growth,
+        "median_growth_mb": median_growth,
         "slope_kb_per_episode": round(slope * 1024.0, 1),
         "target_growth_mb": TARGET_GROWTH_MB,
         "ok": growth < TARGET_GROWTH_MB,

@@ -21,6 +21,7 @@ def test_three_episodes_report_memory_after_each(tiny_scenario: Scenario, tmp_pa
     assert r["episodes"] == 3 and r["scenario"] == "tiny" and len(r["rss_mb"]) == 3
     assert r["rss_first_mb"] == r["rss_mb"][0] and r["rss_last_mb"] == r["rss_mb"][-1]
     assert r["growth_mb"] == round(r["rss_mb"][-1] - r["rss_mb"][0], 1)
+    assert r["median_growth_mb"] == round(r["rss_mb"][-1] - r["rss_mb"][0], 1)  # fifths of 1
     assert r["ok"] == (r["growth_mb"] < 50.0)
     assert all(v > 0 for v in r["rss_mb"])
     assert list(tmp_path.glob("teach-*/manifest.json"))  # taught once into the given cache
