@@ -81,7 +81,7 @@ class _Scans:
 
 def test_run_recording_reads_back(short_scenario, cache, tmp_path):
     pytest.importorskip("rerun")
-    from sim.loop.session import run_episode
+    from sim.loop.runner import run_episode
     from sim.viz.rerun_log import RerunLogger
 
     path = tmp_path / "run.rrd"
