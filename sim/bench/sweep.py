@@ -27,12 +27,13 @@ from typing import Any
 from sim.config import load_scenario
 from sim.experiments.sweep import (
     DEFAULT_EPISODE_FN,
+    episode_scenario,
     make_jobs,
     parse_seeds,
-    prepare_teach,
     run_sweep,
-    strip_wall_time,
 )
+from sim.loop.metrics import strip_wall_time
+from sim.teach.cache import teach_all
 from sim.scenarios import find_scenario
 
 DEFAULT_SCENARIO = "cones_lot"
@@ -71,8 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     seeds = parse_seeds(args.seeds)
     jobs = make_jobs([scenario], seeds)
     if args.episode_fn == DEFAULT_EPISODE_FN:
-        for job in jobs:  # each seed has its own world and teach: not part of either timing
-            prepare_teach(job, args.cache_dir)
+        # each seed has its own world and teach: not part of either timing
+        teach_all([episode_scenario(j) for j in jobs], 2, args.cache_dir)
     common = dict(
         episode_fn=args.episode_fn, cache_dir=args.cache_dir, progress=False, prefetch_teach=False
     )

@@ -22,10 +22,26 @@ from __future__ import annotations
 
 from collections import defaultdict
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-WALL_TIME_KEYS: tuple[str, ...] = ("timing_ms", "realtime_factor", "wall_time_s")
+# Keys of results that hold wall-clock or host facts, at any depth: two runs of the same seed
+# differ only in these. metrics.json (this module's ``result``, the episode runner):
+# timing_ms, wall_time_s, realtime_factor, teach_from_cache (whether this run found its teach
+# cached); a sweep's episode record (sim.experiments.sweep): wall_s, worker_pid; its aggregate:
+# timing.
+WALL_TIME_KEYS: frozenset[str] = frozenset(
+    {
+        "timing_ms",
+        "wall_time_s",
+        "realtime_factor",
+        "teach_from_cache",
+        "wall_s",
+        "worker_pid",
+        "timing",
+    }
+)
 
 
 @dataclass
@@ -284,9 +300,17 @@ class EpisodeMetrics:
         }
 
 
-def strip_wall_time(metrics: dict) -> dict:
-    """Copy of a metrics dict without the wall-clock fields (for determinism comparisons)."""
-    return {k: v for k, v in metrics.items() if k not in WALL_TIME_KEYS}
+def strip_wall_time(value: Any) -> Any:
+    """A copy of a result without its :data:`WALL_TIME_KEYS`, at any depth.
+
+    ``value``: a metrics dict, a sweep's episode record or aggregate (JSON types). Determinism
+    comparisons compare what is left.
+    """
+    if isinstance(value, dict):
+        return {k: strip_wall_time(v) for k, v in value.items() if k not in WALL_TIME_KEYS}
+    if isinstance(value, list):
+        return [strip_wall_time(v) for v in value]
+    return value
 
 
 def check_criteria(metrics: dict, criteria: object) -> list[str]:

@@ -6,6 +6,8 @@ directory. Two processes may ask for the same teach at once: an exclusive ``floc
 ``teach-<hash>.lock`` makes the second wait for the first instead of teaching twice, and the
 record is written into a private temporary folder that is renamed into place (atomic), so a
 reader never sees a half-written record. A record that fails to load is taught again.
+:func:`teach_all` fills the cache for many scenarios at once on spawned worker processes
+(:mod:`sim.experiments.workers`: they exit when the caller dies).
 
 The teach always runs in clear weather (weather is repeat-only and not part of the hash).
 """
@@ -16,11 +18,14 @@ import fcntl
 import os
 import shutil
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from tqdm import tqdm
+
 from sim.config import Scenario, WeatherConfig
+from sim.experiments.workers import worker_pool
 
 if TYPE_CHECKING:
     from sim.teach.record import TeachRecord
@@ -98,3 +103,43 @@ def _try_load(path: Path, cls: type) -> TeachRecord | None:
         return cls.load(path)
     except Exception:  # noqa: BLE001 - any unreadable record is re-taught
         return None
+
+
+def _teach_in_worker(scenario_json: str, cache_dir: str | None) -> None:
+    """Worker body of :func:`teach_all` (the scenario travels as JSON: nothing heavy pickled)."""
+    load_or_teach(Scenario.model_validate_json(scenario_json), cache_dir=cache_dir)
+
+
+def teach_all(
+    scenarios: Sequence[Scenario],
+    workers: int = 1,
+    cache_dir: str | Path | None = None,
+    progress: bool = False,
+) -> int:
+    """Teach the scenarios whose teach is not in the cache yet; returns how many were taught.
+
+    Scenarios with the same ``teach_hash()`` are taught once. With ``workers`` > 1 (and more than
+    one teach to do) the teaches run on that many spawned processes
+    (:func:`sim.experiments.workers.worker_pool`), else one after the other in this process.
+    The cache's lock and atomic rename make concurrent teaches safe (of the same scenario too:
+    the second waits for the first). ``progress`` shows a bar over the teaches (stderr).
+    """
+    if workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    todo = {s.teach_hash(): s for s in scenarios if not cached_teach_dir(s, cache_dir).is_dir()}
+    if not todo:
+        return 0
+    cache = None if cache_dir is None else str(cache_dir)
+    with tqdm(total=len(todo), unit="teach", desc="teach", disable=not progress) as bar:
+        if workers == 1 or len(todo) == 1:
+            for sc in todo.values():
+                load_or_teach(sc, cache_dir=cache)
+                bar.update(1)
+        else:
+            with worker_pool(min(workers, len(todo))) as pool:
+                futures = [pool.submit(_teach_in_worker, s.model_dump_json(), cache)
+                           for s in todo.values()]
+                for fut in futures:
+                    fut.result()
+                    bar.update(1)
+    return len(todo)

@@ -28,11 +28,11 @@ from sim.experiments.sweep import (
     parse_seeds,
     run_job,
     run_sweep,
-    strip_wall_time,
     summarize,
     t_interval,
     wilson_interval,
 )
+from sim.loop.metrics import strip_wall_time
 
 SCENARIO_TOML = """
 name = "{name}"

@@ -1,0 +1,212 @@
+"""A sweep's jobs: seed selections, (scenario, seed) jobs, their result files and the worker body.
+
+A job's result lives at ``<out>/episodes/<scenario name>/seed_<n>.json``; a valid file there
+means the job is done (resume). :func:`run_job` is what a worker runs for one job, on either
+backend: it returns the result record and writes nothing (the driver writes it).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib
+import json
+import os
+import re
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from sim.config import Scenario, load_scenario
+from sim.experiments.workers import THREAD_ENV
+from sim.io.results import to_jsonable
+from sim.scenarios import find_scenario
+
+DEFAULT_EPISODE_FN = "sim.loop.session:run_episode"
+RESULT_VERSION = 1
+
+
+class SweepError(ValueError):
+    """Bad sweep input (seed range, duplicate scenario names, unknown backend). Exit code 2."""
+
+
+@dataclass(frozen=True, order=True)
+class EpisodeJob:
+    """One episode to run: a scenario file and a seed.
+
+    ``scenario_name`` is the scenario's ``name`` field (it names the result folder);
+    ``scenario_digest`` is a hash of the resolved scenario, stored with the result so that a
+    rerun after the scenario file changed runs the job again instead of reusing a stale result.
+    """
+
+    scenario_name: str
+    seed: int
+    scenario_path: str = field(compare=False)
+    scenario_digest: str = field(compare=False, default="")
+
+    def result_path(self, out_dir: str | Path) -> Path:
+        """``<out_dir>/episodes/<scenario_name>/seed_<seed>.json``."""
+        return Path(out_dir) / "episodes" / self.scenario_name / f"seed_{self.seed}.json"
+
+
+def parse_seeds(text: str) -> list[int]:
+    """Parse a seed selection: ``"A:B"`` (``range(A, B)``, B excluded), ``"N"`` or ``"1,4,9"``.
+
+    Raises :class:`SweepError` (one line) on anything else, on negative seeds, on an empty
+    range and on duplicates.
+    """
+    s = text.strip()
+    if re.fullmatch(r"\d+:\d+", s):
+        a, b = (int(x) for x in s.split(":"))
+        if b <= a:
+            raise SweepError(f"--seeds {text!r}: empty range (A:B runs seeds A..B-1, so B > A)")
+        return list(range(a, b))
+    if re.fullmatch(r"\d+(,\d+)*", s):
+        seeds = [int(x) for x in s.split(",")]
+        if len(set(seeds)) != len(seeds):
+            raise SweepError(f"--seeds {text!r}: repeated seed")
+        return seeds
+    raise SweepError(f"--seeds {text!r}: expected A:B (seeds A..B-1), N, or a list like 1,4,9")
+
+
+def scenario_digest(scenario: Scenario) -> str:
+    """SHA-256 (16 hex digits) of the resolved scenario, as JSON with sorted keys."""
+    blob = json.dumps(scenario.model_dump(mode="json"), sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int]) -> list[EpisodeJob]:
+    """One job per (scenario, seed), sorted by (scenario name, seed).
+
+    Each file is loaded and validated first (a :class:`~sim.config.ScenarioError` names a bad
+    one); two files with the same scenario ``name`` are an error (they would share a folder).
+    """
+    if not scenario_paths:
+        raise SweepError("no scenario files given")
+    if not seeds:
+        raise SweepError("no seeds given")
+    jobs: list[EpisodeJob] = []
+    names: dict[str, str] = {}
+    for arg in scenario_paths:
+        path = find_scenario(arg)  # a file, or the name of a shipped scenario
+        sc = load_scenario(path)
+        if sc.name in names and names[sc.name] != str(path):
+            raise SweepError(
+                f"scenario name {sc.name!r} is used by both {names[sc.name]} and {path}"
+            )
+        if sc.name in names:
+            continue
+        names[sc.name] = str(path)
+        digest = scenario_digest(sc)
+        jobs += [EpisodeJob(sc.name, int(s), str(path), digest) for s in seeds]
+    return sorted(jobs)
+
+
+def load_result(job: EpisodeJob, out_dir: str | Path) -> dict[str, Any] | None:
+    """The stored result of ``job`` if its file exists and is valid, else None.
+
+    Valid: parses as JSON, names the same scenario, seed and scenario digest, and holds a
+    complete metrics dict (an episode marked ``"complete": false`` is run again).
+    """
+    path = job.result_path(out_dir)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(data, dict) or not isinstance(data.get("metrics"), dict):
+        return None
+    if (data.get("scenario"), data.get("seed")) != (job.scenario_name, job.seed):
+        return None
+    if job.scenario_digest and data.get("scenario_digest") != job.scenario_digest:
+        return None
+    if data["metrics"].get("complete") is False:
+        return None
+    return data
+
+
+def pending_jobs(jobs: Sequence[EpisodeJob], out_dir: str | Path) -> list[EpisodeJob]:
+    """The jobs that have no valid result file under ``out_dir`` yet."""
+    return [j for j in jobs if load_result(j, out_dir) is None]
+
+
+def episode_scenario(job: EpisodeJob) -> Scenario:
+    """The scenario the episode of ``job`` runs: ``run_episode(seed=n)`` sets ``seed = n``."""
+    return load_scenario(job.scenario_path).model_copy(update={"seed": job.seed})
+
+
+def shared_teaches(jobs: Sequence[EpisodeJob]) -> list[EpisodeJob]:
+    """One job per teach that two or more of ``jobs`` need (same ``teach_hash``).
+
+    Those teaches are computed once before dispatch so that workers do not wait on each
+    other's teach (the cache's lock would make them). A teach needed by one job only is left to
+    its worker, where it runs in parallel with the others.
+    """
+    by_hash: dict[str, list[EpisodeJob]] = {}
+    for job in jobs:
+        by_hash.setdefault(episode_scenario(job).teach_hash(), []).append(job)
+    return [group[0] for group in by_hash.values() if len(group) > 1]
+
+
+def resolve_episode_fn(spec: str) -> Callable[..., dict[str, Any]]:
+    """Import ``"package.module:function"`` and return the function (SweepError if not found)."""
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise SweepError(f"episode function {spec!r}: expected 'module:function'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise SweepError(
+            f"episode function {spec!r}: cannot import {module_name} ({exc})"
+        ) from None
+    fn = getattr(module, attr, None)
+    if not callable(fn):
+        raise SweepError(f"episode function {spec!r}: {module_name} has no function {attr!r}")
+    return fn
+
+
+def run_job(
+    job: EpisodeJob,
+    episode_fn: str = DEFAULT_EPISODE_FN,
+    cache_dir: str | None = None,
+    runs_dir: str | None = None,
+) -> dict[str, Any]:
+    """Run one episode and return its result record (JSON types only; nothing is written here).
+
+    Args:
+        job: the scenario file and seed.
+        episode_fn: import spec of the episode function (signature of ``run_episode``).
+        cache_dir: teach cache folder passed through to the episode function.
+        runs_dir: if given, the episode's own output folder is ``<runs_dir>/<name>/seed_<n>``
+            (frames.jsonl, metrics.json, trajectory.png); else the episode writes nothing.
+
+    Returns:
+        ``{"version", "scenario", "seed", "scenario_path", "scenario_digest", "metrics",
+        "wall_s", "worker_pid"}``; ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
+    """
+    os.environ.update(THREAD_ENV)
+    fn = resolve_episode_fn(episode_fn)
+    scenario = load_scenario(job.scenario_path)
+    out = None if runs_dir is None else Path(runs_dir) / job.scenario_name / f"seed_{job.seed}"
+    t0 = time.perf_counter()
+    metrics = fn(
+        scenario,
+        seed=job.seed,
+        out_dir=out,
+        progress=False,
+        frame_panels=False,
+        cache_dir=cache_dir,
+    )
+    wall = time.perf_counter() - t0
+    if not isinstance(metrics, dict):
+        raise TypeError(f"{episode_fn} returned {type(metrics).__name__}, expected a metrics dict")
+    return {
+        "version": RESULT_VERSION,
+        "scenario": job.scenario_name,
+        "seed": job.seed,
+        "scenario_path": job.scenario_path,
+        "scenario_digest": job.scenario_digest,
+        "metrics": to_jsonable(metrics),
+        "wall_s": wall,
+        "worker_pid": os.getpid(),
+    }

@@ -1,0 +1,46 @@
+"""The sweep aggregate as a plain-text table (what ``lasersam sweep`` prints)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def _fmt_rate(r: dict[str, Any]) -> str:
+    if r["rate"] is None:
+        return "-"
+    lo, hi = r["ci"]
+    return f"{100 * r['rate']:.0f}% [{100 * lo:.0f}-{100 * hi:.0f}] ({r['k']}/{r['n']})"
+
+
+def _fmt_mean(m: dict[str, Any], scale: float = 1.0, unit: str = "") -> str:
+    if m["mean"] is None:
+        return "-"
+    if m["ci"] is None:
+        return f"{scale * m['mean']:.2f}{unit}"
+    lo, hi = m["ci"]
+    return f"{scale * m['mean']:.2f}{unit} [{scale * lo:.2f}-{scale * hi:.2f}]"
+
+
+def format_aggregate(agg: dict[str, Any]) -> str:
+    """A plain-text table of the aggregate: one row per scenario and one overall row."""
+    header = ("scenario", "n", "success", "changes avoided", "collisions/ep", "IoU")
+    rows = [header]
+    items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
+    for name, s in items:
+        rows.append(
+            (
+                name,
+                str(s["episodes"]),
+                _fmt_rate(s["success"]),
+                _fmt_rate(s["changes_avoided"]),
+                _fmt_mean(s["collisions"]),
+                _fmt_mean(s["iou"]),
+            )
+        )
+    widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    note = f"{int(100 * agg['confidence'])}% intervals in brackets ({agg['intervals']})"
+    if agg["missing"]:
+        note += f"; {len(agg['missing'])} of {agg['expected']} episodes missing (rerun to resume)"
+    return "\n".join([*lines, note])

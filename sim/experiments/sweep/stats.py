@@ -1,0 +1,196 @@
+"""A sweep's statistics: confidence intervals and the aggregate of its episode results.
+
+Rates get Wilson score intervals, means a seeded percentile bootstrap over episodes (a Student-t
+interval is also provided). The aggregate is computed from the records sorted by (scenario,
+seed), so it depends only on the set of results, not on completion order, backend or reruns.
+Wall-clock figures go under ``"timing"`` (one of :data:`~sim.loop.metrics.WALL_TIME_KEYS`).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from scipy.stats import norm
+from scipy.stats import t as student_t
+
+from lasersam.metrics import scores
+from sim.experiments.sweep.jobs import RESULT_VERSION, EpisodeJob
+
+CONFIDENCE = 0.95
+
+
+def _z_value(confidence: float) -> float:
+    return float(norm.ppf(0.5 + confidence / 2))
+
+
+def wilson_interval(
+    successes: int, n: int, confidence: float = CONFIDENCE
+) -> tuple[float, float] | None:
+    """Wilson score interval of a binomial rate ``successes / n``; None when ``n == 0``.
+
+    ``centre = (p + z^2/2n) / (1 + z^2/n)``, ``half = z/(1 + z^2/n) sqrt(p(1-p)/n + z^2/4n^2)``.
+    """
+    if n < 0 or not 0 <= successes <= n:
+        raise ValueError(f"need 0 <= successes <= n, got successes={successes}, n={n}")
+    if n == 0:
+        return None
+    z = _z_value(confidence)
+    p = successes / n
+    denom = 1 + z * z / n
+    centre = (p + z * z / (2 * n)) / denom
+    half = z / denom * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def t_interval(
+    values: Sequence[float], confidence: float = CONFIDENCE
+) -> tuple[float, float] | None:
+    """Student-t interval of the mean: ``mean +- t_{n-1} s / sqrt(n)``; None when n < 2."""
+    x = np.asarray(values, dtype=np.float64)
+    if x.size < 2:
+        return None
+    t_crit = float(student_t.ppf(0.5 + confidence / 2, x.size - 1))
+    half = t_crit * float(x.std(ddof=1)) / math.sqrt(x.size)
+    m = float(x.mean())
+    return m - half, m + half
+
+
+def bootstrap_interval(
+    values: Sequence[float],
+    confidence: float = CONFIDENCE,
+    *,
+    resamples: int = 2000,
+    seed: int = 0,
+) -> tuple[float, float] | None:
+    """Percentile bootstrap interval of the mean, from a seeded generator; None when n < 2."""
+    x = np.asarray(values, dtype=np.float64)
+    if x.size < 2:
+        return None
+    rng = np.random.default_rng(seed)
+    means = x[rng.integers(0, x.size, size=(resamples, x.size))].mean(axis=1)
+    lo, hi = np.quantile(means, [0.5 - confidence / 2, 0.5 + confidence / 2])
+    return float(lo), float(hi)
+
+
+def _rate(k: int, n: int) -> dict[str, Any]:
+    ci = wilson_interval(k, n)
+    return {"k": k, "n": n, "rate": (k / n) if n else None, "ci": list(ci) if ci else None}
+
+
+def _mean(values: list[float], seed: int) -> dict[str, Any]:
+    ci = bootstrap_interval(values, seed=seed)
+    return {
+        "n": len(values),
+        "mean": float(np.mean(values)) if values else None,
+        "ci": list(ci) if ci else None,
+    }
+
+
+def _get(d: dict[str, Any], *keys: str) -> Any:
+    for k in keys:
+        if not isinstance(d, dict):
+            return None
+        d = d.get(k)  # type: ignore[assignment]
+    return d
+
+
+def _numbers(metrics: list[dict[str, Any]], *keys: str) -> list[float]:
+    out = []
+    for m in metrics:
+        v = _get(m, *keys)
+        if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v):
+            out.append(float(v))
+    return out
+
+
+def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
+    """Figures with 95% intervals over a list of episode metrics dicts (metrics.json content).
+
+    Rates (Wilson): ``success``, ``reached_goal``, ``changes_avoided`` (pooled avoided/total over
+    episodes), ``collision_free`` (episodes with zero collisions). Means (seeded percentile
+    bootstrap over episodes): ``collisions`` per episode, perception ``iou``, ``precision``,
+    ``recall``, ``corridor_iou``, ``min_clearance_m``, ``max_lateral_deviation_m``,
+    ``false_evasions``. Perception means skip episodes whose figure is undefined (None).
+    Also ``perception_pooled`` (point counts TP/FP/FN summed over episodes, then the ratios)
+    and ``end_reasons`` (count per reason).
+    """
+    n = len(metrics)
+    collisions = [int(_get(m, "collisions") or 0) for m in metrics]
+    avoided = sum(int(_get(m, "changes", "avoided") or 0) for m in metrics)
+    total = sum(int(_get(m, "changes", "total") or 0) for m in metrics)
+    reasons: dict[str, int] = {}
+    for m in metrics:
+        r = str(_get(m, "end_reason"))
+        reasons[r] = reasons.get(r, 0) + 1
+    means = {
+        "collisions": [float(c) for c in collisions],
+        "iou": _numbers(metrics, "perception", "iou"),
+        "precision": _numbers(metrics, "perception", "precision"),
+        "recall": _numbers(metrics, "perception", "recall"),
+        "corridor_iou": _numbers(metrics, "perception", "corridor", "iou"),
+        "min_clearance_m": _numbers(metrics, "min_clearance_m"),
+        "max_lateral_deviation_m": _numbers(metrics, "max_lateral_deviation_m"),
+        "false_evasions": _numbers(metrics, "false_evasions"),
+    }
+    out: dict[str, Any] = {
+        "episodes": n,
+        "success": _rate(sum(bool(_get(m, "success")) for m in metrics), n),
+        "reached_goal": _rate(sum(bool(_get(m, "reached_goal")) for m in metrics), n),
+        "changes_avoided": _rate(avoided, total),
+        "collision_free": _rate(sum(c == 0 for c in collisions), n),
+    }
+    for i, (k, v) in enumerate(means.items()):
+        out[k] = _mean(v, seed=i)  # fixed seeds: the aggregate is reproducible
+    tp, fp, fn = (
+        sum(int(_get(m, "perception", k) or 0) for m in metrics) for k in ("tp", "fp", "fn")
+    )
+    out["perception_pooled"] = {"tp": tp, "fp": fp, "fn": fn, **scores(tp, fp, fn)}
+    out["end_reasons"] = dict(sorted(reasons.items()))
+    return out
+
+
+def aggregate(
+    results: Sequence[dict[str, Any]], expected: Sequence[EpisodeJob] | None = None
+) -> dict[str, Any]:
+    """Aggregate of result records (``run_job`` output): per scenario and overall.
+
+    Records are sorted by (scenario, seed) first, so the aggregate depends only on the set of
+    results. Wall-clock figures (realtime factor, episode wall time) go under ``"timing"``,
+    kept apart because they differ between identical runs.
+    """
+    recs = sorted(results, key=lambda r: (str(r["scenario"]), int(r["seed"])))
+    by_name: dict[str, list[dict[str, Any]]] = {}
+    for r in recs:
+        by_name.setdefault(str(r["scenario"]), []).append(r)
+    have = {(str(r["scenario"]), int(r["seed"])) for r in recs}
+    missing = [
+        {"scenario": j.scenario_name, "seed": j.seed}
+        for j in (expected or [])
+        if (j.scenario_name, j.seed) not in have
+    ]
+    timing: dict[str, Any] = {}
+    for name, rs in by_name.items():
+        ms = [r["metrics"] for r in rs]
+        timing[name] = {
+            "realtime_factor_mean": _mean_or_none(_numbers(ms, "realtime_factor")),
+            "episode_wall_s_mean": _mean_or_none([float(r.get("wall_s", 0.0)) for r in rs]),
+        }
+    return {
+        "version": RESULT_VERSION,
+        "confidence": CONFIDENCE,
+        "intervals": "rates: Wilson score; means: percentile bootstrap over episodes (seeded)",
+        "episodes": len(recs),
+        "expected": len(expected) if expected is not None else len(recs),
+        "missing": missing,
+        "seeds": {name: [int(r["seed"]) for r in rs] for name, rs in by_name.items()},
+        "scenarios": {name: summarize([r["metrics"] for r in rs]) for name, rs in by_name.items()},
+        "overall": summarize([r["metrics"] for r in recs]),
+        "timing": timing,
+    }
+
+
+def _mean_or_none(values: list[float]) -> float | None:
+    return float(np.mean(values)) if values else None
