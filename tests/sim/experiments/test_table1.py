@@ -17,7 +17,6 @@ from sim.experiments.table1 import (
     poses_along,
     sam_methods,
     select_evenly,
-    simplify_polyline,
 )
 
 
@@ -35,21 +34,6 @@ def test_select_evenly_takes_bin_midpoints() -> None:
     assert select_evenly(3, 10).tolist() == [0, 1, 2]
     with pytest.raises(EvaluationError):
         select_evenly(10, 0)
-
-
-def test_simplify_polyline_keeps_corners_only() -> None:
-    x = np.arange(0.0, 10.25, 0.25)
-    line = np.stack([x, np.zeros_like(x)], 1)
-    assert simplify_polyline(line, 0.01).tolist() == [[0.0, 0.0], [10.0, 0.0]]
-    ell = np.concatenate([line, np.stack([np.full(20, 10.0), 0.25 * np.arange(1, 21)], 1)])
-    assert simplify_polyline(ell, 0.01).tolist() == [[0.0, 0.0], [10.0, 0.0], [10.0, 5.0]]
-    arc = np.stack([np.cos(np.linspace(0, 1, 50)), np.sin(np.linspace(0, 1, 50))], 1)
-    simple = simplify_polyline(arc, 0.01)
-    assert 2 < len(simple) < 50
-    # every dropped vertex lies within the tolerance of the simplified polyline
-    from lasersam.crop import project_onto_polyline
-
-    assert project_onto_polyline(arc, simple)[1].max() <= 0.01
 
 
 def test_poses_along_interpolates_between_vertices() -> None:
@@ -287,6 +271,24 @@ def test_frames_never_stand_inside_a_change(tiny_eval: tuple[dict, list[Path], P
     assert np.diff([f.s for f in frames]).min() == pytest.approx(0.1)  # LiDAR rate at 1 m/s
 
 
+def test_corridor_is_the_route_ahead_of_the_frame(tiny_eval: tuple[dict, list[Path], Path]) -> None:
+    from sim.config import load_scenario
+    from sim.experiments.table1 import ScenarioEvaluator
+    from sim.teach.cache import load_or_teach
+
+    _, paths, d = tiny_eval
+    sc = load_scenario(paths[1])
+    teach, _ = load_or_teach(sc, cache_dir=d / "cache")
+    ev = ScenarioEvaluator(sc, teach, TABLE_METHODS[:1])
+    # route (-6, 0) -> (6, 0); q_max 2.5 m, window 14 m; the robot at x = -2 (s = 4 m)
+    T_ws = _pose(-2.0, 0.0, 0.0)
+    world = np.array([[0.0, 1.0], [0.0, 2.4], [0.0, 2.6], [-3.0, 0.0], [5.9, 0.0], [1.0, 0.0]])
+    xyz = np.column_stack([world - [-2.0, 0.0], np.zeros(len(world))])  # sensor frame
+    in_view = np.array([True, True, True, True, True, False])
+    got = ev.in_corridor(xyz, in_view, T_ws, robot_s=4.0)
+    assert got.tolist() == [True, True, False, False, True, False]
+
+
 def test_eval_with_sam_rows(tiny_eval: tuple[dict, list[Path], Path]) -> None:
     torch = pytest.importorskip("torch")
     pytest.importorskip("segment_anything")
@@ -350,23 +352,6 @@ def test_eval_is_deterministic(tiny_eval: tuple[dict, list[Path], Path]) -> None
         return [{k: v for k, v in r.items() if k != "runtime_ms"} for r in res["rows"]]
 
     assert figures(again) == figures(result)
-
-
-def test_teach_in_parallel_fills_the_cache(tmp_path: Path) -> None:
-    from sim.config import load_scenario
-    from sim.experiments.table1 import teach_in_parallel
-    from sim.teach.cache import cached_teach_dir, load_or_teach
-
-    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
-    a.write_text(TINY_EVAL.format(name="a", changes=""))
-    b.write_text(TINY_EVAL.format(name="b", changes="").replace("[-6.0, 0.0]", "[-5.0, 0.0]"))
-    scs = [load_scenario(a), load_scenario(b), load_scenario(a)]
-    cache = tmp_path / "cache"
-    assert teach_in_parallel(scs, 2, cache) == 2  # two distinct teaches
-    assert all(cached_teach_dir(s, cache).is_dir() for s in scs)
-    assert teach_in_parallel(scs, 2, cache) == 0
-    record, cached = load_or_teach(scs[1], cache_dir=cache)
-    assert cached and record.num_vertices >= 10
 
 
 def test_clutter_filter_spares_false_alarms_only(tiny_eval: tuple[dict, list[Path], Path]) -> None:

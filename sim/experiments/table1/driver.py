@@ -1,0 +1,146 @@
+"""Table I over many scenarios: :func:`evaluate` (what ``lasersam eval`` runs)."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from tqdm import tqdm
+
+from lasersam import LaserSAM, Segmenter
+from sim.config import Scenario, ScenarioError, load_scenario
+from sim.experiments.table1.evaluator import ScenarioEvaluator
+from sim.experiments.table1.frames import make_frames
+from sim.experiments.table1.methods import (
+    TABLE_METHODS,
+    EvaluationError,
+    MethodSpec,
+    sam_methods,
+)
+from sim.experiments.table1.tally import MethodTally
+from sim.scenarios import find_scenario
+from sim.teach.cache import load_or_teach, teach_all
+
+DEFAULT_FRAMES_PER_SCENARIO = 20
+
+NOTES = [
+    "Figures are pooled over frames: TP/FP/FN summed over all frames and scenarios.",
+    "Undefined ratios (zero denominator) are shown as '-'.",
+    "Run time: wall time of LaserSAM.detect per frame on this machine's CPU.",
+    "The paper's figures (in brackets) come from SAM on real OS1-128 data; ours are "
+    "simulated scans with the segmenter named in each row.",
+]
+
+
+def _load_scenarios(scenario_paths: Sequence[str | Path]) -> list[Scenario]:
+    if not scenario_paths:
+        raise EvaluationError("no scenario files given")
+    scenarios = [load_scenario(find_scenario(p)) for p in scenario_paths]
+    names = [s.name for s in scenarios]
+    if len(set(names)) != len(names):
+        raise ScenarioError(scenario_paths[0], "name", f"duplicate scenario names in {names}")
+    return scenarios
+
+
+def _evaluate_scenario(ev: ScenarioEvaluator, frames_per_scenario: int, bar: tqdm) -> int:
+    """Run every frame of one scenario (tallies kept in ``ev``); returns the frame count."""
+    frames = make_frames(ev.teach, ev.scenario, frames_per_scenario, ev.is_clear)
+    bar.total += len(frames) - 1
+    bar.set_description(f"eval {ev.scenario.name}")
+    bar.refresh()
+    for fr in frames:
+        ev.run_frame(fr)
+        bar.update(1)
+    return len(frames)
+
+
+def evaluate(
+    scenario_paths: Sequence[str | Path],
+    *,
+    frames_per_scenario: int = DEFAULT_FRAMES_PER_SCENARIO,
+    segmenter: str | None = None,
+    checkpoint: str | None = None,
+    seed: int | None = None,
+    cache_dir: str | Path | None = None,
+    progress: bool = True,
+    teach_workers: int = 1,
+    clutter_filter: bool = True,
+) -> dict[str, Any]:
+    """Table I over the repeat frames of each scenario (see :mod:`sim.experiments.table1`).
+
+    Args:
+        scenario_paths: scenario files (or names of shipped scenarios).
+        frames_per_scenario: frames per scenario (0: every LiDAR period of the repeat).
+        segmenter: also run the two LaserSAM rows with this segmenter (e.g. ``sam_vit_b``).
+        checkpoint: checkpoint file for ``segmenter``.
+        seed: LiDAR noise seed for every scenario (default: each scenario's seed).
+        cache_dir: teach cache folder (default: the runner's).
+        progress: show a progress bar (stderr).
+        teach_workers: teach the scenarios that are not cached yet in this many processes
+            first (the evaluation itself then runs in this process, so run times are not
+            measured beside other work of ours).
+        clutter_filter: drop isolated near-range returns before detection, as the loop does.
+
+    Returns:
+        The evaluation result dict described in :mod:`sim.experiments.paper_table` (pooled
+        rows, per-scenario rows, settings, notes); write it with
+        :func:`sim.experiments.paper_table.write_tables`.
+    """
+    if frames_per_scenario < 0:
+        raise EvaluationError(f"--frames-per-scenario must be >= 0, got {frames_per_scenario}")
+    scenarios = _load_scenarios(scenario_paths)
+    methods: list[MethodSpec] = list(TABLE_METHODS)
+    shared: dict[str, Segmenter] = {}
+    if segmenter:  # built once, before any teach: an unknown name or bad checkpoint fails now
+        methods += sam_methods(segmenter)
+        spec = sam_methods(segmenter)[0]
+        shared[segmenter] = LaserSAM(spec.config(scenarios[0].perception, checkpoint)).segmenter
+    if teach_workers > 1:
+        teach_all(scenarios, teach_workers, cache_dir)
+    pooled = {m.key: MethodTally() for m in methods}
+    per_scenario: dict[str, Any] = {}
+    segmenters: dict[str, str] = {}
+    total_frames = 0
+    t_start = time.perf_counter()
+    with tqdm(
+        total=len(scenarios), unit="frame", desc="eval", dynamic_ncols=True, disable=not progress
+    ) as bar:
+        for sc in scenarios:
+            bar.set_description(f"eval {sc.name}: teach")
+            teach, _ = load_or_teach(sc, cache_dir=cache_dir, progress=False)
+            ev = ScenarioEvaluator(
+                sc, teach, methods, seed=seed, checkpoint=checkpoint, segmenters=shared,
+                clutter_filter=clutter_filter,
+            )
+            n = _evaluate_scenario(ev, frames_per_scenario, bar)
+            total_frames += n
+            rows = []
+            for m in methods:
+                segmenters.setdefault(m.key, ev.configs[m.key].segmenter)
+                rows.append(ev.tallies[m.key].row(m, ev.configs[m.key].segmenter))
+                pooled[m.key].merge(ev.tallies[m.key])
+            per_scenario[sc.name] = {"frames": n, "rows": rows}
+    return {
+        "rows": [pooled[m.key].row(m, segmenters.get(m.key, "-")) for m in methods],
+        "scenarios": per_scenario,
+        "frames": total_frames,
+        "settings": {
+            "frames_per_scenario": frames_per_scenario or "LiDAR rate",
+            "frame_poses": "evenly spaced along the teach path, between vertices; truth poses",
+            "map": "nearest teach vertex submap",
+            "corridor": "|q| <= planner.q_max_m, at most planner.window_m ahead",
+            "clutter_filter": clutter_filter,
+            "seed": "scenario seed" if seed is None else seed,
+            "wall_s": round(time.perf_counter() - t_start, 1),
+        },
+        "notes": list(NOTES),
+    }
+
+
+def frames_note(frames_per_scenario: int) -> str:
+    """One line saying how frames were subsampled (for the CLI)."""
+    if frames_per_scenario == 0:
+        return "frames: every LiDAR period along the teach path"
+    return f"frames: {frames_per_scenario} per scenario, evenly spaced along the teach path"

@@ -1,0 +1,193 @@
+"""One scenario's Table I frames: the repeat world, its LiDAR, and every method on each frame.
+
+At each frame the vehicle is put at the pose kinematically (free-joint ``qpos`` + ``mj_forward``:
+an open-loop evaluation, no physics and no localization error: truth poses), pedestrians are
+moved to where they are at that time (the repeat driven at the target speed), and a live LiDAR
+scan is cast in the repeat world. Every method then runs on the same frame: map cloud = the
+nearest teach vertex's submap (vertex frame), live cloud = the scan (sensor frame), camera at
+the live sensor pose looking forward. As in the loop, isolated near-range returns
+(precipitation) are dropped before detection (``clutter_filter``; they count as unchanged).
+
+Scores are point-wise against the scan's ground-truth ``changed`` flags
+(:func:`lasersam.metrics.pointwise_metrics`), over the live points inside the virtual camera's
+view ("full") and over those also inside the corridor (:class:`lasersam.metrics.Corridor` of
+the taught route, half-width ``planner.q_max_m``, horizon ``planner.window_m``, the robot at the
+frame's arc length).
+"""
+
+from __future__ import annotations
+
+import time
+import zlib
+from collections.abc import Sequence
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from lasersam import LaserSAM, Segmenter
+from lasersam.metrics import Corridor, pointwise_metrics
+from lasersam.types import PointCloud, T_cam_vehicle, invert_pose
+from sim.config import Scenario
+from sim.experiments.table1.frames import EvalFrame
+from sim.experiments.table1.methods import MethodSpec
+from sim.experiments.table1.tally import MethodTally
+from sim.loop.session import isolated_returns
+from sim.sensors.lidar import Lidar
+from sim.teach.record import TeachRecord
+from sim.world import constants as C
+from sim.world.build import build_world, set_mocap_poses
+
+CLEARANCE_M = 0.3  # frames closer than this to a change (footprint to footprint) are skipped
+PEDESTRIAN_RADIUS_M = 0.35
+
+
+class ScenarioEvaluator:
+    """The repeat world of one scenario, its LiDAR and one detector per method.
+
+    Args:
+        scenario: the scenario.
+        teach: its teach record.
+        methods: the table rows to run.
+        seed: LiDAR noise seed (default ``scenario.seed``).
+        checkpoint: SAM checkpoint for rows with a SAM segmenter.
+        segmenters: already built segmenters by name (a SAM model is loaded once per run).
+        clutter_filter: drop isolated near-range returns before detection, as the loop does
+            (:func:`sim.loop.session.isolated_returns`).
+    """
+
+    def __init__(
+        self,
+        scenario: Scenario,
+        teach: TeachRecord,
+        methods: Sequence[MethodSpec],
+        *,
+        seed: int | None = None,
+        checkpoint: str | None = None,
+        segmenters: dict[str, Segmenter] | None = None,
+        clutter_filter: bool = True,
+    ) -> None:
+        self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
+        self.clutter_filter = clutter_filter
+        self.world = build_world(scenario, "repeat")  # the LiDAR applies repeat.time_of_day
+        self.model, self.data = self.world.model, self.world.data
+        jid = mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_JOINT, C.VEHICLE_JOINT)
+        self._qpos = int(self.model.jnt_qposadr[jid])
+        self._qvel = int(self.model.jnt_dofadr[jid])
+        rng_seed = scenario.seed if seed is None else seed
+        rng = np.random.default_rng([rng_seed, zlib.crc32(scenario.name.encode())])
+        self.lidar = Lidar(self.world, scenario.lidar, rng)
+        self.configs = {m.key: m.config(scenario.perception, checkpoint) for m in self.methods}
+        shared = segmenters or {}
+        self.detectors = {
+            k: LaserSAM(cfg, segmenter=shared.get(cfg.segmenter)) for k, cfg in self.configs.items()
+        }
+        self.T_cam_sensor = T_cam_vehicle()  # camera at the LiDAR, looking along its x axis
+        self.corridor = Corridor(
+            teach.route_xy, scenario.planner.q_max_m, scenario.planner.window_m
+        )
+        self.tallies = {m.key: MethodTally() for m in self.methods}
+        self._map: tuple[int, PointCloud] | None = None
+        labels = self.world.info.labels
+        moving_ids = {int(labels.instance[g]) for m in self.world.info.movers for g in m.geom_ids}
+        self._changes = [
+            i for i in self.world.info.instances if i.changed and i.id not in moving_ids
+        ]
+        vc = scenario.vehicle
+        self._vehicle_radius = 0.5 * float(np.hypot(vc.length_m, vc.width_m))
+
+    def is_clear(self, T_world_vehicle: np.ndarray, t: float) -> bool:
+        """False when the vehicle at this pose would overlap a change (static or walking).
+
+        Overlap: the vehicle's centre closer than its half-diagonal + :data:`CLEARANCE_M` to a
+        change's footprint circle (pedestrians at their position at time ``t`` [s]).
+        """
+        xy = T_world_vehicle[:2, 3]
+        reach = self._vehicle_radius + CLEARANCE_M
+        for inst in self._changes:
+            if np.hypot(*(xy - np.asarray(inst.xy))) < inst.radius_m + reach:
+                return False
+        for mover in self.world.info.movers:
+            p = mover.pose_at(np.array([t]))[0][:2, 3]
+            if np.hypot(*(xy - p)) < PEDESTRIAN_RADIUS_M + reach:
+                return False
+        return True
+
+    def place_vehicle(self, T_world_vehicle: np.ndarray, t: float) -> np.ndarray:
+        """Put the vehicle at rest at the pose (kinematically), movers at time ``t`` [s].
+
+        Returns T_world_sensor (4,4) of the LiDAR at that pose.
+        """
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, np.ascontiguousarray(T_world_vehicle[:3, :3]).ravel())
+        self.data.qpos[self._qpos : self._qpos + 3] = T_world_vehicle[:3, 3]
+        self.data.qpos[self._qpos + 3 : self._qpos + 7] = quat
+        self.data.qvel[self._qvel : self._qvel + 6] = 0.0
+        self.data.time = t
+        set_mocap_poses(self.world, t)
+        mujoco.mj_forward(self.model, self.data)
+        return self.lidar.T_world_sensor_now()
+
+    def _map_cloud(self, k: int) -> PointCloud:
+        """The submap of vertex ``k`` as a map cloud (vertex frame), kept while k repeats.
+
+        Each detector caches its own map index on the cloud's identity, so keeping the object
+        lets consecutive frames at the same vertex reuse it, as in the closed loop.
+        """
+        if self._map is None or self._map[0] != k:
+            xyz, inten = self.teach.submap(k)
+            self._map = (k, PointCloud(xyz.astype(np.float64), inten))
+        return self._map[1]
+
+    def run_frame(self, frame: EvalFrame) -> dict[str, dict[str, Any]]:
+        """Scan at ``frame`` and score every method; returns per-method frame metrics."""
+        T_ws = self.place_vehicle(frame.T_world_vehicle, frame.time)
+        scan = self.lidar.scan(T_ws, T_ws, frame.time)
+        n = len(scan)
+        truth = np.asarray(scan.changed, bool)
+        # The loop's pre-filter: isolated near-range returns (snow, rain) never reach a detector
+        # (they count as "unchanged"; their truth is unchanged, so they only spare false alarms).
+        keep = np.arange(n)
+        if self.clutter_filter:
+            clutter = isolated_returns(scan.ring, scan.column, scan.range, scan.beams, scan.columns)
+            keep = np.flatnonzero(~clutter)
+        live = PointCloud(scan.xyz[keep].astype(np.float64), scan.intensity[keep])
+        T_cam_map = self.T_cam_sensor @ invert_pose(T_ws) @ self.teach.vertex_poses[frame.vertex]
+        dets = {}
+        for spec in self.methods:
+            map_cloud = self._map_cloud(frame.vertex)
+            t0 = time.perf_counter()
+            dets[spec.key] = self.detectors[spec.key].detect(
+                map_cloud, live, T_cam_map, self.T_cam_sensor
+            )
+            self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
+        # Live points in the virtual camera's view: the same for every method (same live cloud,
+        # same camera); taken from the library's own projection.
+        in_view = np.zeros(n, bool)
+        in_view[keep] = dets[self.methods[0].key].in_view
+        corridor = self.in_corridor(scan.xyz, in_view, T_ws, frame.s)
+        out: dict[str, dict[str, Any]] = {}
+        for spec in self.methods:
+            pred = np.zeros(n, bool)
+            pred[keep] = dets[spec.key].changed
+            full_m = pointwise_metrics(pred, truth, in_view)
+            corr_m = pointwise_metrics(pred, truth, corridor)
+            tally = self.tallies[spec.key]
+            tally.add("full", full_m)
+            tally.add("corridor", corr_m)
+            out[spec.key] = {"full": full_m, "corridor": corr_m, "ms": tally.runtimes_ms[-1]}
+        return out
+
+    def in_corridor(
+        self, xyz_sensor: np.ndarray, in_view: np.ndarray, T_ws: np.ndarray, robot_s: float
+    ) -> np.ndarray:
+        """(N,) bool: in-view points (sensor frame, (N,3)) inside the scenario's corridor.
+
+        The robot is at ``robot_s`` [m], the frame's arc length along the teach path (the
+        teach drove the route: it matches the projection onto the route to ~2 cm).
+        """
+        out = np.zeros(len(xyz_sensor), bool)
+        near = np.flatnonzero(in_view)
+        xy = xyz_sensor[near].astype(np.float64) @ T_ws[:3, :3].T[:, :2] + T_ws[:2, 3]
+        out[near] = self.corridor.mask(xy, robot_s=robot_s)
+        return out

@@ -1,0 +1,60 @@
+"""Per-method tallies of Table I: TP/FP/FN pooled over frames, and run times."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from lasersam.metrics import scores
+from sim.experiments.table1.methods import MethodSpec
+
+VIEWS = ("full", "corridor")
+
+
+def _row_scores(tp: int, fp: int, fn: int) -> dict[str, Any]:
+    """IoU, precision, recall (:func:`lasersam.metrics.scores`) and the counts they come from."""
+    return {**scores(tp, fp, fn), "tp": tp, "fp": fp, "fn": fn}
+
+
+@dataclass
+class MethodTally:
+    """Pooled TP/FP/FN (full view and corridor) and per-frame run times [ms] of one method."""
+
+    counts: dict[str, list[int]] = field(default_factory=lambda: {v: [0, 0, 0] for v in VIEWS})
+    runtimes_ms: list[float] = field(default_factory=list)
+
+    def add(self, view: str, m: dict[str, Any]) -> None:
+        """Add one frame's counts (``pointwise_metrics`` output: tp, fp, fn) to ``view``."""
+        c = self.counts[view]
+        c[0] += int(m["tp"])
+        c[1] += int(m["fp"])
+        c[2] += int(m["fn"])
+
+    def merge(self, other: MethodTally) -> None:
+        """Add another tally's counts and run times (pooling over scenarios)."""
+        for view in self.counts:
+            self.counts[view] = [
+                a + b for a, b in zip(self.counts[view], other.counts[view], strict=True)
+            ]
+        self.runtimes_ms += other.runtimes_ms
+
+    def row(self, spec: MethodSpec, segmenter: str) -> dict[str, Any]:
+        """The table row (see :mod:`sim.experiments.paper_table` for its fields)."""
+        rt = np.asarray(self.runtimes_ms, np.float64)
+        return {
+            "key": spec.key,
+            "label": spec.label,
+            "method": spec.method,
+            "prompts": spec.prompts,
+            "segmenter": segmenter if spec.method == "lasersam" else "-",
+            "frames": len(rt),
+            "full": _row_scores(*self.counts["full"]),
+            "corridor": _row_scores(*self.counts["corridor"]),
+            "runtime_ms": {
+                "mean": float(rt.mean()) if len(rt) else None,
+                "std": float(rt.std(ddof=1)) if len(rt) > 1 else None,
+                "n": len(rt),
+            },
+        }
