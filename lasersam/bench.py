@@ -11,7 +11,6 @@ the median process CPU time per detection). Pin to one core for the one-core fig
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 from typing import Any
@@ -60,12 +59,27 @@ def bench_scene(seed: int = 0) -> dict[str, Any]:
     }
 
 
-def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
-    """Time LaserSAM on the bench scene; medians per stage [ms] and the point IoU."""
-    seed = int(getattr(args, "seed", 0) or 0)
-    repeats = getattr(args, "repeats", None) or 30
-    segmenter = getattr(args, "segmenter", None) or "geometric"
-    checkpoint = getattr(args, "checkpoint", None) or os.environ.get("LASERSAM_SAM_CHECKPOINT")
+DEFAULT_REPEATS = 30
+
+
+def run_benchmark(
+    *,
+    repeats: int | None = None,
+    seed: int = 0,
+    segmenter: str | None = None,
+    checkpoint: str | None = None,
+) -> dict[str, Any]:
+    """Time LaserSAM on the bench scene; medians per stage [ms] and the point IoU.
+
+    Args:
+        repeats: timed detections after the warm-up (default :data:`DEFAULT_REPEATS`).
+        seed: seed of the bench scene.
+        segmenter: segmenter name (default ``geometric``).
+        checkpoint: its checkpoint (default ``$LASERSAM_SAM_CHECKPOINT``).
+    """
+    repeats = repeats or DEFAULT_REPEATS
+    segmenter = segmenter or "geometric"
+    checkpoint = checkpoint or os.environ.get("LASERSAM_SAM_CHECKPOINT")
     scene = bench_scene(seed)
     map_cloud: PointCloud = scene["map"]
     live: PointCloud = scene["live"]

@@ -16,7 +16,6 @@ blocked -> status "blocked" with the stop point at least that radius from every 
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
@@ -187,8 +186,8 @@ def run_layouts(
     }
 
 
-def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
-    """Entry point of ``lasersam bench planner``; ``args.repeats`` = number of layouts."""
-    n = int(args.repeats) if getattr(args, "repeats", None) else DEFAULT_LAYOUTS
-    algorithm = getattr(args, "algorithm", None) or "bitstar"
-    return run_layouts(max(n, 1), int(getattr(args, "seed", 0) or 0), algorithm=algorithm)
+def run_benchmark(
+    *, repeats: int | None = None, seed: int = 0, algorithm: str = "bitstar"
+) -> dict[str, Any]:
+    """Entry point of ``lasersam bench planner``: ``repeats`` layouts (default 60) from ``seed``."""
+    return run_layouts(max(repeats or DEFAULT_LAYOUTS, 1), seed, algorithm=algorithm)

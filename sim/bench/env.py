@@ -8,7 +8,6 @@ randomised by each seed) and counts those that reach the goal with zero collisio
 
 from __future__ import annotations
 
-import argparse
 import time
 from typing import Any
 
@@ -61,27 +60,34 @@ def run_episode_with(env: Any, policy: Any, seed: int) -> dict[str, Any]:
     }
 
 
-def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
-    """Measure steps/s (random, reference) and, with ``args.repeats``, the goal count."""
+def run_benchmark(
+    *, repeats: int | None = None, seed: int = 0, steps: int = STEPS
+) -> dict[str, Any]:
+    """Measure steps/s (random, reference) and, with ``repeats``, the goal count.
+
+    Args:
+        repeats: full reference-policy episodes to run after the timing (default none).
+        seed: seed of the first reset (episode ``k`` uses ``seed + k``).
+        steps: timed env steps per policy.
+    """
     import gymnasium as gym
 
     import sim  # noqa: F401  (registers lasersam/Repeat-v0)
     from sim.envs.reference_policy import ReferencePolicy
 
-    seed = int(getattr(args, "seed", 0) or 0)
     env = gym.make("lasersam/Repeat-v0")
     t0 = time.perf_counter()
     env.reset(seed=seed)  # the first reset may run the teach pass (then cached)
     first_reset_s = time.perf_counter() - t0
     env.action_space.seed(seed)
-    random_sps, random_ms, random_runner_ms = _time_steps(env, env.action_space.sample, STEPS, seed)
+    random_sps, random_ms, random_runner_ms = _time_steps(env, env.action_space.sample, steps, seed)
     ref = ReferencePolicy(env)
-    ref_sps, ref_ms, ref_runner_ms = _time_steps(env, ref, STEPS, seed)
+    ref_sps, ref_ms, ref_runner_ms = _time_steps(env, ref, steps, seed)
     base = env.unwrapped
     out: dict[str, Any] = {
         "scenario": base.scenario.name,
         "lidar": f"{base.scenario.lidar.beams}x{base.scenario.lidar.columns}",
-        "steps_timed": STEPS,
+        "steps_timed": steps,
         "steps_per_s_random": round(random_sps, 2),
         "steps_per_s_reference": round(ref_sps, 2),
         "sim_seconds_per_wall_second_reference": round(ref_sps * base.dt, 2),
@@ -93,9 +99,8 @@ def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
         ),
         "first_reset_s": round(first_reset_s, 2),
     }
-    repeats = getattr(args, "repeats", None)
     if repeats:
-        episodes = [run_episode_with(env, ref, seed + k) for k in range(int(repeats))]
+        episodes = [run_episode_with(env, ref, seed + k) for k in range(repeats)]
         out["reference_episodes"] = len(episodes)
         out["reference_goal_no_collision"] = int(sum(e["success"] for e in episodes))
         out["reference_end_reasons"] = {

@@ -16,10 +16,10 @@ thread; ``*_cpu_ms`` is process CPU time, less inflated than wall time on a shar
 
 from __future__ import annotations
 
-import argparse
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,10 +45,15 @@ def _median_ms(fn: Callable[[], object], repeats: int, warmup: int) -> tuple[flo
     return float(np.median(wall) * 1e3), float(np.median(cpu) * 1e3)
 
 
-def run_benchmark(args: argparse.Namespace) -> dict:
-    """Run the LiDAR benchmark; returns a flat dict of figures (see the module docstring)."""
-    repeats = int(getattr(args, "repeats", None) or 20)
-    seed = int(getattr(args, "seed", 0) or 0)
+DEFAULT_REPEATS = 20
+
+
+def run_benchmark(*, repeats: int | None = None, seed: int = 0) -> dict[str, Any]:
+    """Run the LiDAR benchmark; returns a flat dict of figures (see the module docstring).
+
+    ``repeats``: timed Embree scans (default :data:`DEFAULT_REPEATS`); ``seed``: LiDAR noise.
+    """
+    repeats = repeats or DEFAULT_REPEATS
     sc = load_scenario(FOREST)
     world = build_world(sc, "repeat")
     t0 = time.perf_counter()

@@ -1,0 +1,109 @@
+"""The speed and quality targets of the benchmarks: one table, shown by ``lasersam bench``.
+
+Each :class:`Target` names a figure of one benchmark's result dict and what it must reach
+(``op`` and ``value``); a target without ``op`` is a figure reported only (env steps/s).
+Figures are medians where the benchmark repeats a measurement (see each benchmark's module),
+and a ratio of two timings taken in the same run where the target is a speed-up.
+"""
+
+from __future__ import annotations
+
+import operator
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Literal
+
+Op = Literal["<=", ">=", "=="]
+_OPS: dict[str, Callable[[Any, Any], bool]] = {
+    "<=": operator.le,
+    ">=": operator.ge,
+    "==": operator.eq,
+}
+
+
+@dataclass(frozen=True)
+class Target:
+    """One figure of a benchmark and its target.
+
+    ``benchmark``: the ``lasersam bench`` target that measures it; ``figure``: the key in its
+    result dict; ``label``: what it is, for the table; ``op``/``value``: the target (None: the
+    figure is reported only); ``unit``: printed after the numbers.
+    """
+
+    benchmark: str
+    figure: str
+    label: str
+    op: Op | None = None
+    value: float | bool | None = None
+    unit: str = ""
+
+    def met(self, measured: Any) -> bool | None:
+        """Whether ``measured`` meets the target; None if there is no target or no figure."""
+        if self.op is None or measured is None:
+            return None
+        return bool(_OPS[self.op](measured, self.value))
+
+    def text(self) -> str:
+        """The target as text, e.g. ``<= 8 ms``; ``-`` when the figure is reported only."""
+        if self.op is None:
+            return "-"
+        return f"{self.op} {self.value}{' ' + self.unit if self.unit else ''}"
+
+
+TARGETS: tuple[Target, ...] = (
+    Target("lidar", "scan_ms", "LiDAR scan, 128 x 1024 rays (Embree)", "<=", 8.0, "ms"),
+    Target("lidar", "speedup", "LiDAR scan vs MuJoCo mj_multiRay, same run", ">=", 50.0, "x"),
+    Target("lidar", "agreement", "LiDAR rays agreeing with mj_multiRay (1 cm)", ">=", 0.995),
+    Target("perception", "total_ms", "perception (geometric) per frame", "<=", 20.0, "ms"),
+    Target("planner", "replan_ms_median", "planner replan, median", "<=", 30.0, "ms"),
+    Target("planner", "replan_ms_p90", "planner replan, p90", "<=", 60.0, "ms"),
+    Target("planner", "success_rate", "planner success over seeded layouts", ">=", 0.98),
+    Target("env", "steps_per_s_random", "gym env steps/s, random actions", unit="/s"),
+    Target("env", "steps_per_s_reference", "gym env steps/s, reference policy", unit="/s"),
+    Target("sweep", "speedup", "sweep of 8 episodes, 2 workers vs 1", ">=", 1.8, "x"),
+    Target("sweep", "identical_results", "sweep results identical on 1 and 2 workers", "==", True),
+)
+
+
+def target_rows(results: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """One row per target of the benchmarks in ``results`` (benchmark name -> result dict).
+
+    Row: ``benchmark``, ``figure``, ``label``, ``measured`` (None if the result lacks it),
+    ``target`` (text), ``met`` (True/False, None when reported only).
+    """
+    rows = []
+    for t in TARGETS:
+        if t.benchmark not in results:
+            continue
+        measured = results[t.benchmark].get(t.figure)
+        rows.append({
+            "benchmark": t.benchmark,
+            "figure": t.figure,
+            "label": t.label,
+            "measured": measured,
+            "unit": t.unit,
+            "target": t.text(),
+            "met": t.met(measured),
+        })
+    return rows
+
+
+def format_target_table(rows: list[dict[str, Any]]) -> str:
+    """The rows of :func:`target_rows` as a plain-text table: figure, measured, target, met."""
+    def cell(v: Any, unit: str) -> str:
+        if v is None:
+            return "-"
+        return f"{v}{' ' + unit if unit and not isinstance(v, bool) else ''}"
+
+    def verdict(r: dict[str, Any]) -> str:
+        if r["measured"] is None:
+            return "missing"  # the benchmark did not report this figure
+        return {True: "met", False: "NOT MET", None: "reported"}[r["met"]]
+
+    table = [("figure", "measured", "target", "met")]
+    table += [(r["label"], cell(r["measured"], r["unit"]), r["target"], verdict(r)) for r in rows]
+    widths = [max(len(r[i]) for r in table) for i in range(4)]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in table]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    return "\n".join(lines)

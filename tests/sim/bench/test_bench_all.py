@@ -1,0 +1,137 @@
+"""``lasersam bench``: the target table, ``bench all`` plumbing (fakes), one real target, sweep."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from sim.bench import suite
+from sim.bench.sweep import run_benchmark as run_sweep_benchmark
+from sim.bench.targets import TARGETS, Target, format_target_table, target_rows
+from sim.cli import main as cli_main
+from sim.config import Scenario
+
+
+def test_target_met_hand_computed() -> None:
+    at_most = Target("lidar", "scan_ms", "scan", "<=", 8.0, "ms")
+    assert at_most.met(7.9) is True and at_most.met(8.0) is True and at_most.met(8.1) is False
+    assert at_most.met(None) is None and at_most.text() == "<= 8.0 ms"
+    assert Target("env", "steps_per_s_random", "steps").met(37.0) is None  # reported only
+    assert Target("sweep", "identical_results", "same", "==", True).met(False) is False
+
+
+def test_targets_are_the_briefs() -> None:
+    by = {(t.benchmark, t.figure): (t.op, t.value) for t in TARGETS}
+    assert by[("lidar", "scan_ms")] == ("<=", 8.0) and by[("lidar", "speedup")] == (">=", 50.0)
+    assert by[("lidar", "agreement")] == (">=", 0.995)
+    assert by[("perception", "total_ms")] == ("<=", 20.0)
+    assert by[("planner", "replan_ms_median")] == ("<=", 30.0)
+    assert by[("planner", "replan_ms_p90")] == ("<=", 60.0)
+    assert by[("planner", "success_rate")] == (">=", 0.98)
+    assert by[("sweep", "speedup")] == (">=", 1.8)
+    assert by[("env", "steps_per_s_random")] == (None, None)
+    assert {t.benchmark for t in TARGETS} == set(suite.BENCHMARKS)
+
+
+FAKE_RESULTS: dict[str, dict[str, Any]] = {
+    "lidar": {"scan_ms": 7.5, "speedup": 40.0, "agreement": 0.999},
+    "perception": {"total_ms": 19.0},
+    "planner": {"replan_ms_median": 3.5, "replan_ms_p90": 9.9, "success_rate": 0.97},
+    "env": {"steps_per_s_random": 37.0, "steps_per_s_reference": 33.0},
+    "sweep": {"speedup": 1.9, "identical_results": True, "failed": 0},
+}
+
+
+@pytest.fixture
+def fake_benchmarks(monkeypatch: pytest.MonkeyPatch) -> list[tuple[str, dict[str, Any]]]:
+    calls: list[tuple[str, dict[str, Any]]] = []
+
+    def fake_runner(name: str) -> suite.Runner:
+        def run(**kwargs: Any) -> dict[str, Any]:
+            calls.append((name, kwargs))
+            return dict(FAKE_RESULTS[name])
+
+        return run
+
+    monkeypatch.setattr(suite, "runner", fake_runner)
+    return calls
+
+
+def test_bench_all_runs_each_benchmark_once_with_light_repeats(
+    fake_benchmarks: list[tuple[str, dict[str, Any]]],
+) -> None:
+    out = suite.run_all(seed=4)
+    assert [name for name, _ in fake_benchmarks] == list(suite.BENCHMARKS)
+    assert all(kw == {"repeats": suite.ALL_REPEATS[n], "seed": 4} for n, kw in fake_benchmarks)
+    assert out["results"] == FAKE_RESULTS
+    met = {(r["benchmark"], r["figure"]): r["met"] for r in out["targets"]}
+    assert len(out["targets"]) == len(TARGETS)
+    assert met[("lidar", "scan_ms")] is True and met[("lidar", "speedup")] is False  # 40 < 50
+    assert met[("planner", "success_rate")] is False and met[("sweep", "speedup")] is True
+    assert met[("env", "steps_per_s_random")] is None
+    suite.run_all(repeats=1)
+    assert all(kw["repeats"] == 1 for _, kw in fake_benchmarks[len(suite.BENCHMARKS):])
+
+
+def test_cli_bench_all_prints_one_table(
+    fake_benchmarks: list[tuple[str, dict[str, Any]]], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert cli_main(["bench", "all"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].split() == ["figure", "measured", "target", "met"]
+    assert len(lines) == 2 + len(TARGETS)
+    assert any("LiDAR scan vs MuJoCo" in ln and ln.endswith("NOT MET") for ln in lines)
+    assert any(ln.startswith("gym env steps/s, random") and "37.0 /s" in ln for ln in lines)
+    assert cli_main(["bench", "all", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert set(data) == {"results", "targets", "wall_s"} and data["results"] == FAKE_RESULTS
+    assert data["targets"] == target_rows(FAKE_RESULTS)
+
+
+def test_cli_bench_fails_when_sweep_results_differ(
+    fake_benchmarks: list[tuple[str, dict[str, Any]]],
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    monkeypatch.setitem(FAKE_RESULTS, "sweep", {"speedup": 2.0, "identical_results": False})
+    assert cli_main(["bench", "sweep"]) == 1
+    assert "results differ" in capsys.readouterr().err
+    assert fake_benchmarks[-1] == ("sweep", {"repeats": None, "seed": 0, "scenario": None,
+                                             "ray": False})
+
+
+def test_format_target_table_marks_missing_figures() -> None:
+    rows = target_rows({"perception": {"render_ms": 1.0}})  # no total_ms
+    assert len(rows) == 1 and rows[0]["measured"] is None and rows[0]["met"] is None
+    last = format_target_table(rows).splitlines()[-1].split()
+    assert last[-5:] == ["-", "<=", "20.0", "ms", "missing"]
+
+
+def test_cli_bench_planner_real_run(capsys: pytest.CaptureFixture[str]) -> None:
+    assert cli_main(["bench", "planner", "--repeats", "1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["n_layouts"] == 1 and data["n_free"] + data["n_avoid"] + data["n_blocked"] == 1
+    assert [r["figure"] for r in data["targets"]] == [
+        "replan_ms_median", "replan_ms_p90", "success_rate"
+    ]
+    assert data["targets"][0]["measured"] == data["replan_ms_median"]
+
+
+# --------------------------------------------------------------------------- sweep benchmark
+def counting_episode(scenario: Scenario, *, seed: int | None, **_: Any) -> dict[str, Any]:
+    """A cheap deterministic episode: its metrics depend on the seed only."""
+    return {"scenario": scenario.name, "seed": seed, "success": bool(seed and seed % 2),
+            "collisions": 0, "complete": True, "wall_time_s": 0.0}
+
+
+def test_sweep_benchmark_compares_one_and_two_workers(tmp_path: Path) -> None:
+    sc = tmp_path / "alpha.toml"
+    sc.write_text('name = "alpha"\nseed = 3\n[route]\nwaypoints = [[0.0, 0.0], [10.0, 0.0]]\n')
+    out = run_sweep_benchmark(repeats=3, seed=5, scenario=str(sc),
+                              episode_fn=f"{__name__}:counting_episode")
+    assert (out["scenario"], out["episodes"], out["failed"]) == ("alpha", 3, 0)
+    assert out["identical_results"] is True
+    assert out["speedup"] == pytest.approx(out["workers_1_s"] / out["workers_2_s"], rel=0.01)
