@@ -102,7 +102,6 @@ def evaluate(
     pooled = {m.key: MethodTally() for m in methods}
     per_scenario: dict[str, Any] = {}
     segmenters: dict[str, str] = {}
-    total_frames = 0
     t_start = time.perf_counter()
     with tqdm(
         total=len(scenarios), unit="frame", desc="eval", dynamic_ncols=True, disable=not progress
@@ -115,26 +114,26 @@ def evaluate(
                 clutter_filter=clutter_filter,
             )
             n = _evaluate_scenario(ev, frames_per_scenario, bar)
-            total_frames += n
             rows = []
             for m in methods:
                 segmenters.setdefault(m.key, ev.configs[m.key].segmenter)
                 rows.append(ev.tallies[m.key].row(m, ev.configs[m.key].segmenter))
                 pooled[m.key].merge(ev.tallies[m.key])
             per_scenario[sc.name] = {"frames": n, "rows": rows}
+    settings = {
+        "frames_per_scenario": frames_per_scenario or "LiDAR rate",
+        "frame_poses": "evenly spaced along the teach path, between vertices; truth poses",
+        "map": "nearest teach vertex submap",
+        "corridor": "|q| <= planner.q_max_m, at most planner.window_m ahead",
+        "clutter_filter": clutter_filter,
+        "seed": "scenario seed" if seed is None else seed,
+        "wall_s": round(time.perf_counter() - t_start, 1),
+    }
     return {
         "rows": [pooled[m.key].row(m, segmenters.get(m.key, "-")) for m in methods],
         "scenarios": per_scenario,
-        "frames": total_frames,
-        "settings": {
-            "frames_per_scenario": frames_per_scenario or "LiDAR rate",
-            "frame_poses": "evenly spaced along the teach path, between vertices; truth poses",
-            "map": "nearest teach vertex submap",
-            "corridor": "|q| <= planner.q_max_m, at most planner.window_m ahead",
-            "clutter_filter": clutter_filter,
-            "seed": "scenario seed" if seed is None else seed,
-            "wall_s": round(time.perf_counter() - t_start, 1),
-        },
+        "frames": sum(s["frames"] for s in per_scenario.values()),
+        "settings": settings,
         "notes": list(NOTES),
     }
 
