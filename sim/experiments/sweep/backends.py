@@ -10,12 +10,13 @@ worker died); the driver writes the results.
   jobs are retried on a fresh pool, then alone, so only the guilty job is reported failed.
 - ``ray``: an optional extra (``pip install -e ".[ray]"``); one ``@ray.remote`` task per job,
   results collected with ``ray.wait``, so a sweep runs unchanged on a cluster (``--ray-address``).
-  When the driver dies Ray ends its work itself: a local Ray started by ``ray.init()`` here
-  runs its own processes (GCS, raylet) fate-shared with the driver (Ray starts them with
-  ``PR_SET_PDEATHSIG`` on Linux, or under a reaper process), and their workers exit with the
-  raylet; on a cluster, the GCS marks the dead driver's job finished and the raylets kill that
-  job's workers, which cancels its tasks. What survives is only Ray's own (the cluster's
-  processes and its idle pooled workers), not work of this sweep.
+  When the driver dies, Ray ends its work itself: a local Ray started here by ``ray.init()``
+  runs its GCS and raylet fate-shared with the driver (Ray starts them with
+  ``PR_SET_PDEATHSIG`` on Linux), and the task workers exit with the raylet; on a cluster, the
+  GCS marks the dead driver's job finished and the raylets kill that job's workers, which
+  cancels its tasks. Checked with Ray 2.61 (local, SIGKILL to the driver mid-task): both task
+  workers were gone within 15 s; Ray's own ``DashboardAgent`` and ``RuntimeEnvAgent`` processes
+  were still alive 60 s later (Ray's, not this sweep's work: they hold no task).
 """
 
 from __future__ import annotations
