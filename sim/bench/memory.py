@@ -46,7 +46,8 @@ def rss_mb() -> float:
 
 def run_benchmark(
     *,
-    episodes: int = 50,
+    repeats: int | None = None,
+    seed: int = 0,
     scenario: Scenario | str | Path | None = None,
     write_files: bool = True,
     cache_dir: str | Path | None = None,
@@ -54,7 +55,8 @@ def run_benchmark(
     """Run ``episodes`` episodes in this process and report its memory after each.
 
     Args:
-        episodes: episodes to run (>= 2).
+        repeats: episodes to run (>= 2; default 50).
+        seed: seed of the first episode (episode i runs with seed ``seed + i``).
         scenario: the scenario, a scenario file, or None for :data:`TINY_SCENARIO`.
         write_files: each episode writes its ``--out`` files (frames, metrics, trajectory and
             panel figures) into one temporary folder, as ``lasersam run`` does.
@@ -70,6 +72,7 @@ def run_benchmark(
     from sim.loop.runner import run_episode
     from sim.teach.cache import load_or_teach
 
+    episodes = 50 if repeats is None else int(repeats)
     if episodes < 2:
         raise ValueError(f"episodes must be >= 2, got {episodes}")
     if scenario is None:
@@ -85,7 +88,7 @@ def run_benchmark(
         rss: list[float] = []
         t0 = time.perf_counter()
         for i in range(episodes):
-            run_episode(sc, seed=i, out_dir=out, progress=False, frame_panels=write_files,
+            run_episode(sc, seed=seed + i, out_dir=out, progress=False, frame_panels=write_files,
                         cache_dir=cache)
             gc.collect()
             rss.append(round(rss_mb(), 1))
@@ -109,11 +112,3 @@ def run_benchmark(
         "wall_s": round(wall, 1),
         "rss_mb": rss,
     }
-
-
-if __name__ == "__main__":  # pragma: no cover - python -m sim.bench.memory [EPISODES]
-    import json
-    import sys
-
-    n = int(sys.argv[1]) if len(sys.argv) > 1 else 50
-    print(json.dumps(run_benchmark(episodes=n)))

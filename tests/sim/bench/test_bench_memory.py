@@ -17,7 +17,7 @@ def test_rss_is_read_from_proc() -> None:
 
 
 def test_three_episodes_report_memory_after_each(tiny_scenario: Scenario, tmp_path: Path) -> None:
-    r = run_benchmark(episodes=3, scenario=tiny_scenario, write_files=False, cache_dir=tmp_path)
+    r = run_benchmark(repeats=3, scenario=tiny_scenario, write_files=False, cache_dir=tmp_path)
     assert r["episodes"] == 3 and r["scenario"] == "tiny" and len(r["rss_mb"]) == 3
     assert r["rss_first_mb"] == r["rss_mb"][0] and r["rss_last_mb"] == r["rss_mb"][-1]
     assert r["growth_mb"] == round(r["rss_mb"][-1] - r["rss_mb"][0], 1)
