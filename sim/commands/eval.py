@@ -67,17 +67,21 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
+    if args.rerun is not None:  # fails before any work without the extra
+        from sim.viz.rerun_log import RerunUnavailable, require_rerun
+
+        try:
+            require_rerun()
+        except RerunUnavailable as exc:
+            raise UsageError(str(exc)) from None
     for path in args.scenarios:  # bad scenario files fail before --out is created
         load_scenario(find_scenario(path))
     prepare_dir(cache_root(args.cache_dir), "--cache-dir")
     hook = None
-    if args.rerun is not None:  # fails before any work without the extra
-        from sim.viz.rerun_log import RerunEvalLogger, RerunUnavailable
+    if args.rerun is not None:
+        from sim.viz.rerun_log import RerunEvalLogger
 
-        try:
-            hook = RerunEvalLogger(args.rerun)
-        except RerunUnavailable as exc:
-            raise UsageError(str(exc)) from None
+        hook = RerunEvalLogger(args.rerun)
     with locked_dir(args.out, "--out"):
         try:
             result = evaluate(

@@ -235,7 +235,11 @@ def write_run_bag(scans: RecordedScans, out: str | Path, storage: str = "mcap",
 
 def write_teach_bag(teach: TeachRecord, out: str | Path, storage: str = "mcap",
                     progress: bool = False) -> Path:
-    """Write a teach record's vertex scans and poses as a rosbag2 folder ``out``."""
+    """Write a teach record's keyframe scans and vertex poses as a rosbag2 folder ``out``.
+
+    The record keeps each vertex's scan voxel-filtered (no per-point times, rings or labels),
+    so the teach bag has ``/ouster/points`` with t = 0 and ring = 0, and no labels topic.
+    """
     out = Path(out)
     rng = range(teach.num_vertices)
     if progress:
@@ -246,17 +250,12 @@ def write_teach_bag(teach: TeachRecord, out: str | Path, storage: str = "mcap",
         bag.tf_static(teach.T_vehicle_sensor, ROBOT_FRAME, LIDAR_FRAME)
         for k in rng:
             t = _ns(k * TEACH_VERTEX_PERIOD_S)
-            xyz, inten, inst = teach.scan(k)
+            xyz, inten = teach.keyframe(k)
             n = len(xyz)
             zeros = np.zeros(n)
             cols = ouster_columns(xyz, inten, zeros, zeros, zeros)
             bag.cloud(POINTS_TOPIC, t, t, LIDAR_FRAME,
                       pack_points(OUSTER_FIELDS, OUSTER_POINT_STEP, cols), n, OUSTER_FIELDS,
                       OUSTER_POINT_STEP)
-            labels = {"x": cols["x"], "y": cols["y"], "z": cols["z"], "instance": inst,
-                      "class": zeros, "changed": zeros, "detected": zeros}
-            bag.cloud(LABELS_TOPIC, t, t, LIDAR_FRAME,
-                      pack_points(LABEL_FIELDS, LABEL_POINT_STEP, labels), n, LABEL_FIELDS,
-                      LABEL_POINT_STEP)
             bag.odometry(t, teach.vertex_poses[k], 0.0, 0.0)
     return out

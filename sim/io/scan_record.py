@@ -78,7 +78,7 @@ class ScanRecorder:
             return
         self._last_stamp = scan.stamp
         f = len(self._frames["stamp"])
-        det = session.last_detection
+        det = session.last_frame.detection if session.last_frame is not None else None
         detected = np.zeros(len(scan), bool)
         if info.perception_ran and det is not None and len(det.changed) == len(scan):
             detected = np.asarray(det.changed, bool)
@@ -98,10 +98,10 @@ class ScanRecorder:
         fr["end_time"].append(np.float64(info.time))
         fr["T_world_sensor_start"].append(scan.T_world_sensor_start)
         fr["T_world_sensor_end"].append(scan.T_world_sensor_end)
-        fr["T_world_vehicle"].append(session.T_truth.copy())
-        fr["T_world_vehicle_est"].append(session.T_est.copy())
-        fr["cmd"].append(np.asarray(session.vehicle.command, np.float64))
-        fr["velocity"].append(np.asarray(session.vehicle.velocity(), np.float64))
+        fr["T_world_vehicle"].append(session.truth.T_world_vehicle.copy())
+        fr["T_world_vehicle_est"].append(session.robot.T_est.copy())
+        fr["cmd"].append(np.asarray(session.world.vehicle.command, np.float64))
+        fr["velocity"].append(np.asarray(session.world.vehicle.velocity(), np.float64))
         fr["perception_ran"].append(np.bool_(info.perception_ran))
 
     def on_end(self, session: RepeatSession, metrics: dict) -> None:
@@ -118,7 +118,7 @@ class ScanRecorder:
                 _write_member(self._zip, name, np.zeros(shape))
         lid = session.scenario.lidar
         meta = {"frames": np.int64(n), "T_vehicle_sensor": session.teach.T_vehicle_sensor,
-                "period_s": np.float64(session.period), "beams": np.int64(lid.beams),
+                "period_s": np.float64(1.0 / lid.rate_hz), "beams": np.int64(lid.beams),
                 "columns": np.int64(lid.columns), "scenario": np.str_(session.scenario.name),
                 "seed": np.int64(session.seed)}
         for name, arr in meta.items():

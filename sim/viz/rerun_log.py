@@ -191,20 +191,21 @@ class RerunLogger:
         rr = self.rr
         rr.set_time("sim_time", duration=info.time, recording=self.rec)
         v = session.scenario.vehicle
-        self.log_vehicle(session.T_truth, (v.length_m, v.width_m, 0.8))
-        det = session.last_detection if info.perception_ran else None
+        self.log_vehicle(session.truth.T_world_vehicle, (v.length_m, v.width_m, 0.8))
+        frame = session.last_frame if info.perception_ran else None
+        det = frame.detection if frame is not None else None
         scan = session.last_scan
         if scan is not None:
             detected = det.changed if det is not None and len(det.changed) == len(scan) else None
-            self.log_scan(scan, detected, session.period)
+            self.log_scan(scan, detected, (1.0 / session.scenario.lidar.rate_hz))
         if det is not None:
             self.log_detection(det)
         if session.plan is not None:
             self._log("world/planned_path", rr.LineStrips3D(
                 [_z(session.plan.path_xy, 0.1)], colors=[(30, 200, 200)]))
         # a copy: querying the memory updates its blind-spot store, which the loop owns
-        robot_xy = session.T_est[:2, 3].copy()
-        obstacles = copy.deepcopy(session.memory).points(session.time, robot_xy)
+        robot_xy = session.robot.T_est[:2, 3].copy()
+        obstacles = copy.deepcopy(session.robot.planning.memory).points(session.time, robot_xy)
         self._log("world/obstacles", rr.Points3D(_z(obstacles, 0.3), colors=[(220, 0, 220)],
                                                  radii=0.08))
 

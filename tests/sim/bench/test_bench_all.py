@@ -25,7 +25,9 @@ def test_target_met_hand_computed() -> None:
 
 def test_targets_are_the_briefs() -> None:
     by = {(t.benchmark, t.figure): (t.op, t.value) for t in TARGETS}
-    assert by[("lidar", "scan_ms")] == ("<=", 8.0) and by[("lidar", "speedup")] == (">=", 50.0)
+    assert by[("lidar", "lidar_scan_ms")] == ("<=", 8.0)
+    assert by[("lidar", "scan_speedup_vs_mujoco")] == (">=", 50.0)
+    assert by[("memory", "growth_mb")] == ("<=", 50.0)
     assert by[("lidar", "agreement")] == (">=", 0.995)
     assert by[("perception", "total_ms")] == ("<=", 20.0)
     assert by[("planner", "replan_ms_median")] == ("<=", 30.0)
@@ -37,11 +39,12 @@ def test_targets_are_the_briefs() -> None:
 
 
 FAKE_RESULTS: dict[str, dict[str, Any]] = {
-    "lidar": {"scan_ms": 7.5, "speedup": 40.0, "agreement": 0.999},
+    "lidar": {"lidar_scan_ms": 7.5, "scan_speedup_vs_mujoco": 40.0, "agreement": 0.999},
     "perception": {"total_ms": 19.0},
     "planner": {"replan_ms_median": 3.5, "replan_ms_p90": 9.9, "success_rate": 0.97},
     "env": {"steps_per_s_random": 37.0, "steps_per_s_reference": 33.0},
     "sweep": {"speedup": 1.9, "identical_results": True, "failed": 0},
+    "memory": {"growth_mb": 12.0},
 }
 
 
@@ -69,7 +72,8 @@ def test_bench_all_runs_each_benchmark_once_with_light_repeats(
     assert out["results"] == FAKE_RESULTS
     met = {(r["benchmark"], r["figure"]): r["met"] for r in out["targets"]}
     assert len(out["targets"]) == len(TARGETS)
-    assert met[("lidar", "scan_ms")] is True and met[("lidar", "speedup")] is False  # 40 < 50
+    assert met[("lidar", "lidar_scan_ms")] is True
+    assert met[("lidar", "scan_speedup_vs_mujoco")] is False  # 40 < 50
     assert met[("planner", "success_rate")] is False and met[("sweep", "speedup")] is True
     assert met[("env", "steps_per_s_random")] is None
     suite.run_all(repeats=1)

@@ -31,8 +31,8 @@ def short_run(tmp_path_factory, short_scenario):
 
         def on_step(self, session, info):
             self.scans.append(session.last_scan)
-            self.truth.append(session.T_truth.copy())
-            self.cmd.append(tuple(session.vehicle.command))
+            self.truth.append(session.truth.T_world_vehicle.copy())
+            self.cmd.append(tuple(session.world.vehicle.command))
 
         def on_end(self, session, metrics):
             self.metrics = metrics

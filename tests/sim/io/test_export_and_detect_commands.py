@@ -68,11 +68,11 @@ def test_export_refuses_a_folder_without_records(short_run, tmp_path, capsys):
 
 
 def _files_from_teach(teach, folder, k=2):
-    """Map = submap k (vertex frame), live = scan k (LiDAR frame) plus a 0.6 m box 5 m ahead."""
+    """Map = submap k (vertex frame), live = keyframe k (LiDAR frame) + a 0.6 m box 5 m ahead."""
     xyz, inten = teach.submap(k)
     write_pcd(folder / "map.pcd", {"x": xyz[:, 0], "y": xyz[:, 1], "z": xyz[:, 2],
                                    "intensity": inten})
-    sx, si, _ = teach.scan(k)
+    sx, si = teach.keyframe(k)
     g = np.linspace(-0.3, 0.3, 13)
     box = np.array([[5.0, y, z] for y in g for z in np.linspace(-0.8, -0.2, 13)], np.float32)
     live = np.vstack([sx, box]).astype(np.float32)

@@ -168,7 +168,7 @@ def test_teach_bag_has_one_cloud_per_vertex(short_run, short_scenario, tmp_path)
     clouds = read_rosbag2_messages(bag, "/ouster/points")
     assert len(clouds) == teach.num_vertices
     c = decode_pointcloud2(clouds[1][1])
-    xyz, inten, _ = teach.scan(1)
+    xyz, inten = teach.keyframe(1)
     np.testing.assert_array_equal(np.stack([c["x"], c["y"], c["z"]], 1), xyz)
     np.testing.assert_array_equal(c["intensity"], inten)
     with pytest.raises(BagExportError, match="exists"):

@@ -24,11 +24,12 @@ def _teach() -> TeachRecord:
     gx, gy = np.meshgrid(g, g - 5.0)
     ground = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
     wall = np.c_[np.full(50, 3.0), np.linspace(-1, 1, 50), np.linspace(0, 2, 50)]
-    empty = (np.zeros((0, 3)), np.zeros(0), np.zeros(0, np.int32))
+    # one keyframe per vertex and no neighbours: submap k is keyframe k (1 cm voxels)
     return TeachRecord.from_parts(
         np.stack([pose2d_to_matrix(0, 0, 0), pose2d_to_matrix(10, 0, 0)]), np.eye(4),
-        [empty, empty], [(ground, np.ones(len(ground))), (wall, np.ones(len(wall)))],
-        np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 0.0], [10.0, 0.0]]), {})
+        [(ground, np.ones(len(ground))), (wall, np.ones(len(wall)))],
+        np.array([[0.0, 0.0], [10.0, 0.0]]), np.array([[0.0, 0.0], [10.0, 0.0]]),
+        {"submap_neighbours": 0, "submap_voxel_m": 0.01})
 
 
 def test_latency_queue_releases_after_the_latency():

@@ -204,7 +204,7 @@ def test_same_seed_same_scan_whatever_the_thread_count(monkeypatch) -> None:
 
 def test_intensity_formula_range_and_incidence() -> None:
     cfg = LidarConfig(**SMALL, range_noise_std_m=0.0, dropout_intensity=0.0,
-                      intensity_scale=1000.0, intensity_max=1e9)
+                      intensity_scale=1000.0, intensity_max=1e6)
     # walls at 10 m ahead and 20 m behind, same reflectivity 0.5
     world = _world(WALL_X + '<geom type="box" size="0.1 30 30" pos="-20.1 0 0"/>')
     scan = Lidar(world, cfg, np.random.default_rng(0)).scan(np.eye(4), np.eye(4), 0.0)
