@@ -165,8 +165,10 @@ class MetricsAccumulator:
         return {"tp": tp, "fp": fp, "fn": fn, "frames": len(self.frames), **scores(tp, fp, fn)}
 
     def mean_per_frame(self) -> dict[str, float]:
-        """Unweighted mean of the per-frame IoU, precision and recall over the frames where
-        each is defined (``None`` if it is defined in none)."""
+        """Unweighted mean of the per-frame IoU, precision and recall.
+
+        Each is averaged over the frames where it is defined (``None`` if in none).
+        """
         out: dict[str, float | None] = {}
         for k in ("iou", "precision", "recall"):
             vals = [f[k] for f in self.frames if f[k] is not None]
