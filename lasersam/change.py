@@ -32,11 +32,18 @@ import time
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.config import LaserSAMConfig
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
-from lasersam.prompts import MapIndex, component_prompts, diff_3d, pixel_difference_prompts
+from lasersam.prompts import (
+    MapIndex,
+    component_prompts,
+    connected_point_components,
+    diff_3d,
+    pixel_difference_prompts,
+)
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
     LaserSAMError,
@@ -46,7 +53,8 @@ from lasersam.types import (
     invert_pose,
     transform_points,
 )
-from lasersam.views import render_virtual_view
+from lasersam.views import VirtualView, render_virtual_view
+from lasersam.visibility import Visibility, visibility_evidence
 
 
 def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
@@ -154,11 +162,17 @@ class LaserSAM:
             return Detection(cfg.method, changed, live.in_view, inst, timings=timings, **base)
         assert index is not None
 
-        # 2. Prompts.
+        # 2. Evidence and prompts.
         diff = None
+        vis = None
+        if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
+            vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index)
         if cfg.method == "3d_baseline" or cfg.prompts == "3d":
+            use = vis is not None and cfg.visibility.enabled
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
-                           cfg.min_cluster_points, cfg.max_diff_depth_m)
+                           cfg.min_cluster_points, cfg.max_diff_depth_m,
+                           also_off_map=vis.short if use else None,
+                           never_off_map=vis.revealed if use else None)
         if cfg.method == "3d_baseline":
             assert diff is not None
             changed, inst = diff3d_baseline(diff, n)
@@ -166,9 +180,10 @@ class LaserSAM:
             timings.update(prompts=0.0, segment=0.0, compare=(t2 - t1) * 1e3,
                            total=(t2 - t0) * 1e3)
             return Detection(cfg.method, changed, live.in_view, inst, timings=timings, **base)
+        sources = np.zeros(0, np.int64)
         if diff is not None:
-            prompts = component_prompts(diff.components, live, cfg.num_prompts,
-                                        live_cloud.xyz, T_cam_live)
+            prompts, sources = component_prompts(diff.components, live, cfg.num_prompts,
+                                                 live_cloud.xyz, T_cam_live, with_sources=True)
         else:
             prompts = pixel_difference_prompts(live, mview, cfg.num_prompts,
                                                cfg.prompt_window_px)
@@ -190,19 +205,28 @@ class LaserSAM:
 
         # 4. Compare masks, 3D check, back-project.
         off_map = diff.off_map(n) if diff is not None else None
+        if off_map is None and vis is not None and cfg.visibility.enabled:
+            off_map = vis.short  # pixel prompts: the 3D check still sees short returns
         ious = np.array([mask_iou(a, b) for a, b in zip(live_masks, map_masks, strict=True)])
         decided = np.zeros(len(prompts), bool)
         changed = np.zeros(n, bool)
         inst: list[ChangeInstance] = []
         for i in range(len(prompts)):
             area = float(live_masks[i].sum()) / (H * W)
-            if ious[i] >= cfg.iou_threshold or area >= cfg.max_mask_area_fraction or area == 0:
+            if ious[i] >= cfg.iou_threshold or area == 0:
+                continue
+            large = area >= cfg.max_mask_area_fraction
+            if large and (cfg.large_masks == "reject" or i >= len(sources)):
                 continue
             if any(inst_k.mask is not None and mask_iou(inst_k.mask, live_masks[i]) > 0.9
                    for inst_k in inst):
                 decided[i] = True
                 continue
             pts = backproject_mask(live_masks[i], live, cfg.depth_tolerance_m)
+            if large:  # near, large object or a leak into ground/wall: cut back to evidence
+                assert diff is not None
+                pts = cut_to_evidence(pts, diff.components[sources[i]], live_cloud.xyz,
+                                      cfg.cluster_radius_m)
             if len(pts) == 0:
                 continue
             if off_map is None:
@@ -216,8 +240,94 @@ class LaserSAM:
             changed[pts] = True
             inst.append(ChangeInstance(pts, live_masks[i], prompts[i], float(ious[i]), area,
                                        frac))
+        removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
         t4 = time.perf_counter()
         timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
         return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
                          live_masks=live_masks, map_masks=map_masks, ious=ious,
-                         mask_changed=decided, timings=timings, **base)
+                         mask_changed=decided, timings=timings, removed=removed,
+                         removed_instances=removed_inst, **base)
+
+    def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
+                    mview: VirtualView, T_map_live: NDArray, index: MapIndex) -> Visibility:
+        """Visibility evidence over the in-view points of both clouds (live sensor frame).
+
+        Returns a :class:`Visibility` whose arrays span the whole live and map clouds.
+        """
+        cfg = self.config
+        lsel = np.flatnonzero(live.in_view & (live.point_depth <= cfg.max_diff_depth_m))
+        msel = np.flatnonzero(mview.in_view & (mview.point_depth <= cfg.max_diff_depth_m))
+        T_live_map = invert_pose(T_map_live)
+        surface = cfg.visibility.surface_m
+
+        def map_distance(p: NDArray) -> NDArray:
+            assert index.tree is not None
+            return index.tree.query(transform_points(T_map_live, p),
+                                    distance_upper_bound=surface)[0]
+
+        sub = visibility_evidence(live_cloud.xyz[lsel],
+                                  transform_points(T_live_map, map_cloud.xyz[msel]),
+                                  cfg.visibility, map_distance if index.tree is not None else None)
+        short = np.zeros(len(live_cloud), bool)
+        short[lsel] = sub.short
+        through = np.zeros(len(map_cloud), bool)
+        through[msel] = sub.seen_through
+        predicted = np.full(len(live_cloud), np.inf, np.float32)
+        predicted[lsel] = sub.predicted_m
+        revealed = np.zeros(len(live_cloud), bool)
+        revealed[lsel] = sub.revealed
+        return Visibility(short, through, predicted, revealed)
+
+    def _removed(self, vis: Visibility | None, map_cloud: PointCloud, live_cloud: PointCloud,
+                 T_map_live: NDArray, index: MapIndex
+                 ) -> tuple[NDArray[np.bool_], list[ChangeInstance]]:
+        """Map points of removed objects.
+
+        Seen-through map points are grouped into connected components; each component grows
+        to the map points within ``cluster_radius_m`` of it that no live point lies near
+        (within ``visibility.surface_m``): the parts of the object whose rays cannot tell
+        (its base against the ground behind it, its edges) but that the live scan does not
+        show either.
+        """
+        cfg = self.config
+        removed = np.zeros(len(map_cloud), bool)
+        if vis is None or not cfg.visibility.removed or not vis.seen_through.any():
+            return removed, []
+        cand = np.flatnonzero(vis.seen_through)
+        comps = connected_point_components(map_cloud.xyz[cand], cfg.cluster_radius_m,
+                                           cfg.min_cluster_points)
+        if not comps or index.tree is None:
+            return removed, []
+        mxyz = map_cloud.xyz
+        seeds = np.concatenate([cand[c] for c in comps])
+        lo, hi = mxyz[seeds].min(0) - 1.0, mxyz[seeds].max(0) + 1.0
+        live_map = transform_points(T_map_live, live_cloud.xyz)
+        near_live = live_map[np.all((live_map >= lo) & (live_map <= hi), axis=1)]
+        live_tree = cKDTree(near_live) if len(near_live) else None
+        inst = []
+        for c in comps:
+            pts = cand[c]
+            grown = np.unique(np.concatenate(
+                index.tree.query_ball_point(mxyz[pts], cfg.cluster_radius_m))).astype(np.int64)
+            if live_tree is not None and len(grown):
+                d, _ = live_tree.query(mxyz[grown], distance_upper_bound=cfg.visibility.surface_m)
+                grown = grown[~np.isfinite(d)]
+            pts = np.union1d(pts, grown).astype(np.int64)
+            removed[pts] = True
+            inst.append(ChangeInstance(pts, off_map_fraction=1.0))
+        return removed, inst
+
+
+def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live_xyz: NDArray,
+                    radius_m: float) -> NDArray[np.int64]:
+    """The mask points within ``radius_m`` [m] (3D) of the evidence points, ascending.
+
+    ``points`` and ``evidence`` index ``live_xyz`` (N, 3). A large mask (a near object filling
+    the view, or one that leaked into the ground or a wall) is cut back to the object that the
+    evidence (its prompt's 3D-difference component) shows, plus its parts within ``radius_m``
+    (the object's own low points, which lie within the 3D threshold of the map's ground).
+    """
+    if not len(points) or not len(evidence):
+        return np.zeros(0, np.int64)
+    d, _ = cKDTree(live_xyz[evidence]).query(live_xyz[points], distance_upper_bound=radius_m)
+    return np.union1d(points[np.isfinite(d)], evidence).astype(np.int64)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
+import numpy as np
+from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 PosFloat = Annotated[float, Field(gt=0)]
@@ -31,6 +33,28 @@ class GeometricConfig(BaseModel):
     ground_step_m: PosFloat = 0.3
     ground_min_fraction: Fraction = 0.02
     intensity_edge: Annotated[float, Field(ge=0, le=255)] = 50.0
+
+
+class VisibilityConfig(BaseModel):
+    """Visibility (free-space) evidence of change (see :mod:`lasersam.visibility`).
+
+    Lengths [m], angles [deg], windows in cells each side of a cell.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    enabled: bool = True  # short returns count as off the map (prompts and the 3D check)
+    removed: bool = True  # report map points the live rays passed through (removed objects)
+    bin_deg: Annotated[float, Field(ge=0.05, le=5.0)] = 0.5
+    window_az: Annotated[int, Field(ge=0, le=20)] = 2  # ~1 deg of yaw error at 0.5 deg cells
+    window_el: Annotated[int, Field(ge=0, le=20)] = 1
+    margin_m: Annotated[float, Field(gt=0, le=10.0)] = 0.4
+    rel_margin: Annotated[float, Field(ge=0, le=1.0)] = 0.05
+    surface_m: Annotated[float, Field(gt=0, le=2.0)] = 0.12  # within this of the map: on it
+
+    def margin(self, r: NDArray) -> NDArray:
+        """(N,) range margin [m] for ranges ``r`` [m]: ``max(margin_m, rel_margin * r)``."""
+        return np.maximum(self.margin_m, self.rel_margin * np.asarray(r))
 
 
 class LaserSAMConfig(BaseModel):
@@ -64,6 +88,10 @@ class LaserSAMConfig(BaseModel):
     iou_threshold: Fraction = 0.5  # live/map mask IoU below this -> candidate change (paper)
     max_mask_area_fraction: Fraction = 0.2  # live masks this large are background, not objects
     check_3d: bool = True  # secondary 3D check on candidate changes
+    # a changed-looking live mask over max_mask_area_fraction: "reject" it (paper), or "cut" it
+    # back to the live points near its prompt's evidence (near, large objects; leaks)
+    large_masks: Literal["reject", "cut"] = "cut"
+    visibility: VisibilityConfig = VisibilityConfig()
     # 3D check: at least this fraction of a mask's live points must be off the map (objects
     # on the ground keep their lowest ~0.3 m within the threshold of the map's ground)
     min_off_map_fraction: Fraction = 0.3

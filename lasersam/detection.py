@@ -49,6 +49,9 @@ class Detection:
         ious: (k,) float mask IoUs; mask_changed: (k,) bool decision per prompt.
         timings: per-stage wall time [ms]: render, prompts, segment, compare, total.
         reason: why the result is empty (empty cloud, nothing in view), else None.
+        removed: (N_map,) bool, map point of an object that is gone (live rays passed
+            through it; :mod:`lasersam.visibility`), or None when not computed.
+        removed_instances: removed objects; their ``points`` index the map cloud.
     """
 
     method: str
@@ -64,6 +67,8 @@ class Detection:
     mask_changed: NDArray[np.bool_] = field(default_factory=lambda: np.zeros(0, bool))
     timings: dict[str, float] = field(default_factory=lambda: dict.fromkeys(STAGES, 0.0))
     reason: str | None = None
+    removed: NDArray[np.bool_] | None = None
+    removed_instances: list[ChangeInstance] = field(default_factory=list)
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

@@ -203,6 +203,8 @@ def diff_3d(
     cluster_radius_m: float = 0.5,
     min_points: int = 5,
     max_depth_m: float = np.inf,
+    also_off_map: NDArray[np.bool_] | None = None,
+    never_off_map: NDArray[np.bool_] | None = None,
 ) -> Diff3D:
     """3D difference of the in-view live points against the map index.
 
@@ -215,11 +217,19 @@ def diff_3d(
             (:func:`connected_point_components`).
         min_points: smallest component kept.
         max_depth_m: only in-view points up to this camera depth [m] are compared.
+        also_off_map: (N,) bool live points that count as off the map whatever their
+            distance (other evidence, e.g. :mod:`lasersam.visibility`'s short returns).
+        never_off_map: (N,) bool live points that never count as off the map (e.g. ground
+            revealed behind a removed object); applied after ``also_off_map``.
     """
     cand = np.flatnonzero((live_view.point_pixel >= 0) & (live_view.point_depth <= max_depth_m))
     xyz_map = transform_points(T_map_live, live_xyz[cand])
     dist = index.distance(xyz_map)
     changed = dist > index.threshold_m
+    if also_off_map is not None:
+        changed |= np.asarray(also_off_map, bool)[cand]
+    if never_off_map is not None:
+        changed &= ~np.asarray(never_off_map, bool)[cand]
     comps = [cand[changed][c] for c in connected_point_components(
         xyz_map[changed], cluster_radius_m, min_points)]
     return Diff3D(cand, dist, changed, comps)
@@ -231,19 +241,22 @@ def component_prompts(
     k: int = 5,
     live_xyz: NDArray | None = None,
     T_cam_live: NDArray | None = None,
-) -> NDArray[np.int64]:
+    with_sources: bool = False,
+) -> NDArray[np.int64] | tuple[NDArray[np.int64], NDArray[np.int64]]:
     """Prompts at the k largest components: the visible point nearest the centroid's pixel.
 
     The centroid is the mean of the component's points, projected into the image when the
     live points ``live_xyz`` (N, 3, sensor frame) and ``T_cam_live`` (4, 4) are given, else
     the mean of the points' pixel coordinates. The prompt is the pixel of the component point
     that wins its pixel (is visible in the live view) nearest that centroid, so it lands on
-    the object. Components with no visible point are skipped. Returns (k', 2) int64 (x, y).
+    the object. Components with no visible point are skipped. Returns (k', 2) int64 (x, y),
+    and with ``with_sources`` also (k',) int64: the component index of each prompt.
     """
     W = live_view.camera.width
     cam = live_view.camera
     out: list[tuple[int, int]] = []
-    for comp in components:  # a loop over the few components, not over points
+    src: list[int] = []
+    for ci, comp in enumerate(components):  # a loop over the few components, not over points
         if len(out) >= k:
             break
         pix = live_view.point_pixel[comp]
@@ -262,4 +275,6 @@ def component_prompts(
         p = (int(vc[j]), int(vr[j]))
         if p not in out:
             out.append(p)
-    return np.array(out, np.int64).reshape(-1, 2)
+            src.append(ci)
+    prompts = np.array(out, np.int64).reshape(-1, 2)
+    return (prompts, np.array(src, np.int64)) if with_sources else prompts

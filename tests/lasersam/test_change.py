@@ -99,15 +99,21 @@ def test_map_index_cached_per_map_object(forest, changed_scan):
 
 def test_empty_map_everything_in_view_is_new(changed_scan, forest):
     _, live = changed_scan
-    det = LaserSAM().detect(PointCloud(np.zeros((0, 3))), live, forest.T_cam_map,
-                            forest.T_cam_live)
+    cfg = LaserSAMConfig(large_masks="reject")
+    det = LaserSAM(cfg).detect(PointCloud(np.zeros((0, 3))), live, forest.T_cam_map,
+                               forest.T_cam_live)
     assert det.reason is None and det.changed.shape == (len(live),)
     assert det.map_view.is_empty and not det.map_masks.any()
-    # nothing in the map at any prompt: every mask IoU is 0; the ground-sized masks are not
-    # changes (area limit)
+    # nothing in the map at any prompt: every mask IoU is 0; with "reject" (the paper's rule)
+    # the ground-sized masks are not changes (area limit)
     assert len(det.prompts) and (det.ious == 0.0).all()
     big = det.live_masks.reshape(len(det.prompts), -1).mean(axis=1) >= 0.2
     assert big.any() and not det.mask_changed[big].any()
+    # with "cut" (default) a large mask is cut back to its evidence: with no map, every
+    # in-view point is evidence, so the big masks are changes
+    det = LaserSAM().detect(PointCloud(np.zeros((0, 3))), live, forest.T_cam_map,
+                            forest.T_cam_live)
+    assert det.mask_changed[big].all()
 
 
 def test_same_input_same_result(forest, changed_scan):

@@ -1,0 +1,150 @@
+"""Visibility (free-space) evidence of change: where the map says a live ray should have ended.
+
+The 3D nearest-neighbour difference misses objects lower than its threshold (a 0.3 m cone's
+points lie within 0.3 m of the map's ground) and cannot see what is *gone*. Along a LiDAR ray
+the map predicts more: the ray should travel through known free space until it reaches the
+map's first surface. Both clouds are binned into one angular grid around the live sensor
+(azimuth x elevation, ``bin_deg`` per cell); each cell keeps its nearest range (a z-buffer).
+
+* **Short returns (new matter).** A live return at range ``r`` is *short* when the map's
+  predicted range in its cell, taken as the minimum over a window of neighbouring cells
+  (``window_az`` x ``window_el``, so an angular pose error or a grazing ground surface cannot
+  make the prediction too long), exceeds ``r`` by more than ``max(margin_m, rel_margin * r)``,
+  and the return does not lie on a map surface (nearest map point farther than
+  ``surface_m``, i.e. not merely map ground seen at a slightly different angle). A cell the map
+  never reached predicts nothing (unknown space is no evidence).
+* **See-through (removed matter).** A map point at range ``r_m`` is *seen through* when the
+  live returns around its cell (the window, at least half of its cells holding a return) all
+  lie beyond ``r_m + max(margin_m, rel_margin * r_m)`` (the live rays passed where the map had
+  a surface), and no live point lies within ``surface_m`` of it. Cells without a live return
+  (sky, dropouts) say nothing. Live returns behind such a surface are *revealed*: matter the
+  removed object used to hide from the teach, which the map never held but which is not new.
+
+Frames: every input is in the live sensor frame (x forward, y left, z up) [m].
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.ndimage import minimum_filter, uniform_filter
+from scipy.spatial import cKDTree
+
+from lasersam.config import VisibilityConfig
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """Result of :func:`visibility_evidence`.
+
+    Attributes:
+        short: (N_live,) bool, live return well in front of the map's predicted surface.
+        seen_through: (N_map,) bool, map point that live rays passed through.
+        predicted_m: (N_live,) float32 map-predicted range per live point [m] (``inf`` where
+            the map predicts nothing).
+        revealed: (N_live,) bool, live return behind a seen-through map surface: what a
+            removed object used to hide (old, unmapped matter, not new matter).
+    """
+
+    short: NDArray[np.bool_]
+    seen_through: NDArray[np.bool_]
+    predicted_m: NDArray[np.float32]
+    revealed: NDArray[np.bool_]
+
+
+class _AngularGrid:
+    """Azimuth x elevation cells of ``bin_rad`` covering given directions (sensor frame)."""
+
+    def __init__(self, az: NDArray, el: NDArray, bin_rad: float) -> None:
+        self.bin = bin_rad
+        self.az0 = float(az.min()) - 2 * bin_rad
+        self.el0 = float(el.min()) - 2 * bin_rad
+        self.n_az = int((float(az.max()) - self.az0) / bin_rad) + 3
+        self.n_el = int((float(el.max()) - self.el0) / bin_rad) + 3
+
+    def cells(self, az: NDArray, el: NDArray) -> NDArray[np.int64]:
+        """Flat cell index (row = elevation, column = azimuth) per direction."""
+        ia = np.clip(np.floor((az - self.az0) / self.bin).astype(np.int64), 0, self.n_az - 1)
+        ie = np.clip(np.floor((el - self.el0) / self.bin).astype(np.int64), 0, self.n_el - 1)
+        return ie * self.n_az + ia
+
+    def zbuffer(self, cell: NDArray[np.int64], r: NDArray) -> NDArray[np.float32]:
+        """(n_el, n_az) nearest range per cell [m], ``inf`` where empty."""
+        z = np.full(self.n_el * self.n_az, np.inf, np.float32)
+        np.minimum.at(z, cell, r.astype(np.float32))
+        return z.reshape(self.n_el, self.n_az)
+
+
+def _spherical(xyz: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Azimuth, elevation [rad] and range [m] of (N, 3) sensor-frame points."""
+    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
+    rho = np.hypot(x, y)
+    return np.arctan2(y, x), np.arctan2(z, rho), np.sqrt(rho * rho + z * z)
+
+
+def visibility_evidence(
+    live_xyz: NDArray,
+    map_xyz: NDArray,
+    settings: VisibilityConfig | None = None,
+    map_distance: Callable[[NDArray], NDArray] | None = None,
+) -> Visibility:
+    """Short live returns and seen-through map points (see the module docstring).
+
+    Args:
+        live_xyz: (N, 3) live points, sensor frame [m] (e.g. the ones in the camera view).
+        map_xyz: (M, 3) map points in the same live sensor frame [m] (e.g. those in view).
+        settings: thresholds; defaults if None.
+        map_distance: ``f(points (K, 3), live frame) -> (K,)`` distance to the map [m] (any
+            value > ``surface_m`` for "far"), when the caller has a map index; else a
+            KD-tree over ``map_xyz`` is built here.
+
+    Returns:
+        A :class:`Visibility` over these points.
+    """
+    s = settings or VisibilityConfig()
+    live = np.asarray(live_xyz, np.float64).reshape(-1, 3)
+    mp = np.asarray(map_xyz, np.float64).reshape(-1, 3)
+    n, m = len(live), len(mp)
+    short = np.zeros(n, bool)
+    through = np.zeros(m, bool)
+    if n == 0 or m == 0:
+        return Visibility(short, through, np.full(n, np.inf, np.float32), np.zeros(n, bool))
+    az_l, el_l, r_l = _spherical(live)
+    az_m, el_m, r_m = _spherical(mp)
+    grid = _AngularGrid(np.concatenate([az_l, az_m]), np.concatenate([el_l, el_m]),
+                        float(np.deg2rad(s.bin_deg)))
+    size = (2 * s.window_el + 1, 2 * s.window_az + 1)
+    cell_l = grid.cells(az_l, el_l)
+    cell_m = grid.cells(az_m, el_m)
+
+    # short returns: in front of the nearest map surface anywhere in the window
+    pred = minimum_filter(grid.zbuffer(cell_m, r_m), size=size, mode="nearest").reshape(-1)
+    predicted = pred[cell_l]
+    cand = np.flatnonzero(np.isfinite(predicted) & (r_l < predicted - s.margin(r_l)))
+    if len(cand):
+        if map_distance is None:
+            d = cKDTree(mp).query(live[cand], distance_upper_bound=s.surface_m)[0]
+        else:
+            d = np.asarray(map_distance(live[cand]), np.float64)
+        short[cand[d > s.surface_m]] = True
+
+    # see-through: the live returns around the map point's cell all lie well beyond it; a
+    # window needs live returns in at least half its cells (empty cells say nothing)
+    live_near = grid.zbuffer(cell_l, r_l)
+    occupied = np.isfinite(live_near).astype(np.float32)
+    live_min = minimum_filter(live_near, size=size, mode="nearest").reshape(-1)
+    support = uniform_filter(occupied, size=size, mode="nearest").reshape(-1)
+    lm = live_min[cell_m]
+    cand = np.flatnonzero((support[cell_m] >= 0.5) & np.isfinite(lm) & (lm > r_m + s.margin(r_m)))
+    if len(cand):
+        d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
+        through[cand[~np.isfinite(d)]] = True
+    revealed = np.zeros(n, bool)
+    if through.any():  # behind a surface that is gone (the window's nearest such surface)
+        gone = minimum_filter(grid.zbuffer(cell_m[through], r_m[through]), size=size,
+                              mode="nearest").reshape(-1)[cell_l]
+        revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone))
+    return Visibility(short, through, predicted.astype(np.float32), revealed)
