@@ -67,8 +67,9 @@ class _AngularGrid:
 
     def cells(self, az: NDArray, el: NDArray) -> NDArray[np.int64]:
         """Flat cell index (row = elevation, column = azimuth) per direction."""
-        ia = np.clip(np.floor((az - self.az0) / self.bin).astype(np.int64), 0, self.n_az - 1)
-        ie = np.clip(np.floor((el - self.el0) / self.bin).astype(np.int64), 0, self.n_el - 1)
+        inv = np.float32(1.0 / self.bin)
+        ia = np.clip(((az - np.float32(self.az0)) * inv).astype(np.int64), 0, self.n_az - 1)
+        ie = np.clip(((el - np.float32(self.el0)) * inv).astype(np.int64), 0, self.n_el - 1)
         return ie * self.n_az + ia
 
     def zbuffer(self, cell: NDArray[np.int64], r: NDArray) -> NDArray[np.float32]:
@@ -81,8 +82,8 @@ class _AngularGrid:
 def _spherical(xyz: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     """Azimuth, elevation [rad] and range [m] of (N, 3) sensor-frame points."""
     x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    rho = np.hypot(x, y)
-    return np.arctan2(y, x), np.arctan2(z, rho), np.sqrt(rho * rho + z * z)
+    rho2 = x * x + y * y
+    return np.arctan2(y, x), np.arctan2(z, np.sqrt(rho2)), np.sqrt(rho2 + z * z)
 
 
 def visibility_evidence(
@@ -105,8 +106,9 @@ def visibility_evidence(
         A :class:`Visibility` over these points.
     """
     s = settings or VisibilityConfig()
-    live = np.asarray(live_xyz, np.float64).reshape(-1, 3)
-    mp = np.asarray(map_xyz, np.float64).reshape(-1, 3)
+    # float32: angles to ~1e-7 rad and ranges to ~1e-5 m are far finer than any cell/margin
+    live = np.asarray(live_xyz, np.float32).reshape(-1, 3)
+    mp = np.asarray(map_xyz, np.float32).reshape(-1, 3)
     n, m = len(live), len(mp)
     short = np.zeros(n, bool)
     through = np.zeros(m, bool)
