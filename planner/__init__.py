@@ -12,8 +12,11 @@ Public API (lazy: importing the package imports neither OMPL nor scipy):
   (``status`` in free/avoid/blocked, ``path_xy``, ``stop_p``, ``solve_ms``, ``cost``).
 * ``PathTracker(path_xy, target_speed, max_speed, max_omega, ...)``: ``.set_path``,
   ``.command(x, y, yaw, v_measured, t=None) -> (v, omega)``, ``.progress_s``, ``.at_goal``.
+* ``SafetyMonitor(...)``: ``.check(pose, v, omega, v_measured, obstacles_xy, yaw_rate_ratio)
+  -> SafetyDecision`` (``v``, ``omega``, ``action`` in ok/slow/stop, ``replan``).
 * ``make_planner(config, teach_path_xy)``, ``make_tracker(config, path_xy, control_dt=None)``,
-  ``make_obstacle_memory(config)``; ``PlannerConfig`` is the ``[planner]`` section.
+  ``make_obstacle_memory(config)``, ``make_safety_monitor(config)``; ``PlannerConfig`` is the
+  ``[planner]`` section.
 * ``planner.unicycle``: the kinematic test harness; ``planner.bench``: ``lasersam bench planner``.
 """
 
@@ -29,6 +32,9 @@ _EXPORTS = {
     "PlanResult": "planner.corridor_planner",
     "PathTracker": "planner.tracker",
     "Footprint": "planner.collision",
+    "SafetyMonitor": "planner.safety",
+    "SafetyDecision": "planner.safety",
+    "make_safety_monitor": "planner.factory",
     "make_planner": "planner.factory",
     "make_tracker": "planner.factory",
     "make_obstacle_memory": "planner.factory",

@@ -4,13 +4,23 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel, ConfigDict, Field, PositiveFloat, PositiveInt
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    PositiveFloat,
+    PositiveInt,
+    field_validator,
+    model_validator,
+)
+
+from planner.safety import stopping_distance
 
 
 class PlannerConfig(BaseModel):
     """Corridor planner + obstacle memory + tracker settings. Every field has a default."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, use_attribute_docstrings=True)
 
     # planner
     algorithm: Literal["bitstar", "rrtstar", "informed_rrtstar"] = "bitstar"
@@ -25,6 +35,10 @@ class PlannerConfig(BaseModel):
     rejoin_m: PositiveFloat = 4.0
     outside_tol_m: float = Field(0.5, ge=0.0)
     seed: int = 0
+    homotopy_hysteresis: float = Field(0.15, ge=0.0, le=2.0)
+    """Detour commitment: the side chosen around an obstacle is kept unless the other side's
+    window cost is lower by more than this fraction (0.15: 15% cheaper), or the chosen side
+    is blocked. 0 = always take the cheapest side."""
     refine_iterations: int = Field(50, ge=0)
     samples_per_batch: PositiveInt = 50
     max_iterations: PositiveInt = 3000
@@ -46,3 +60,35 @@ class PlannerConfig(BaseModel):
     max_accel_mps2: PositiveFloat = 0.5
     yaw_rate_ratio: float = Field(1.0, ge=0.05, le=1.5)
     adapt_slip: bool = True
+    # safety monitor (planner/safety.py): between the tracker and the wheels
+    safety_enabled: bool = True
+    """Check each wheel command against the obstacle memory; slow down or stop before contact."""
+    safety_decel_mps2: float = Field(1.0, le=10.0)
+    """Braking deceleration the monitor assumes [m/s^2], in (0, 10]. The MuJoCo Warthog brakes
+    harder (its wheels are friction-limited); a lower figure stops earlier."""
+    safety_latency_s: float = Field(0.15, ge=0.0, le=1.0)
+    """Command-to-wheel latency plus one control period [s], in [0, 1]."""
+    safety_margin_m: float = Field(0.1, ge=0.0, le=0.5)
+    """Clearance [m] the footprint rectangle keeps to every obstacle point, in [0, 0.5]."""
+    safety_min_speed_mps: float = Field(0.05, ge=0.0, le=0.5)
+    """Below this safe speed [m/s] the monitor stops instead of creeping, in [0, 0.5]."""
+
+    @field_validator("safety_decel_mps2")
+    @classmethod
+    def _positive_decel(cls, v: float) -> float:
+        if v <= 0.0:
+            raise ValueError(
+                f"safety_decel_mps2 must be a positive braking deceleration [m/s^2], got {v}"
+            )
+        return v
+
+    @model_validator(mode="after")
+    def _stopping_fits_window(self) -> PlannerConfig:
+        d = stopping_distance(self.max_speed_mps, self.safety_decel_mps2, self.safety_latency_s)
+        if d + self.safety_margin_m >= self.window_m:
+            raise ValueError(
+                f"the safety stopping distance at max_speed_mps={self.max_speed_mps} "
+                f"({d:.2f} m = v*safety_latency_s + v^2/(2*safety_decel_mps2), plus the "
+                f"{self.safety_margin_m} m margin) must be shorter than window_m={self.window_m}"
+            )
+        return self

@@ -9,6 +9,7 @@ from planner.config import PlannerConfig
 from planner.corridor_planner import CorridorPlanner
 from planner.curvilinear import CurvilinearFrame
 from planner.obstacles import ObstacleMemory
+from planner.safety import SafetyMonitor
 from planner.tracker import PathTracker
 
 
@@ -61,4 +62,18 @@ def make_obstacle_memory(config: PlannerConfig) -> ObstacleMemory:
         max_age_s=config.memory_max_age_s,
         blind_radius_m=config.blind_radius_m,
         blind_max_age_s=config.blind_max_age_s,
+    )
+
+
+def make_safety_monitor(config: PlannerConfig) -> SafetyMonitor | None:
+    """Safety monitor for the configured footprint and braking figures (None if disabled)."""
+    if not config.safety_enabled:
+        return None
+    return SafetyMonitor(
+        length_m=config.footprint_length_m,
+        width_m=config.footprint_width_m,
+        margin_m=config.safety_margin_m,
+        decel_mps2=config.safety_decel_mps2,
+        latency_s=config.safety_latency_s,
+        min_speed_mps=config.safety_min_speed_mps,
     )

@@ -2,7 +2,9 @@
 
 State ``(x, y, yaw)`` in the map frame [m, m, rad]. Commands ``(v, omega)`` [m/s, rad/s] are
 integrated exactly (arc motion) over each step. ``yaw_rate_ratio`` < 1 models skid-steer yaw
-slip: only that fraction of the commanded yaw rate is realised.
+slip: only that fraction of the commanded yaw rate is realised. Optionally, ``delay_s`` holds
+each command back before it acts and ``max_accel`` limits the rate of change of the speed
+(both 0 / None by default: an ideal unicycle), so that braking can be tested.
 """
 
 from __future__ import annotations
@@ -25,6 +27,8 @@ class Unicycle:
         yaw_rate_ratio: realised / commanded yaw rate (1 = ideal unicycle).
         v: last applied forward speed [m/s].
         t: simulated time [s].
+        delay_s: command latency [s]: a command acts this long after it is given.
+        max_accel: limit on ``|dv/dt|`` [m/s^2]; None: speed changes at once.
     """
 
     x: float = 0.0
@@ -33,12 +37,19 @@ class Unicycle:
     yaw_rate_ratio: float = 1.0
     v: float = 0.0
     t: float = 0.0
+    delay_s: float = 0.0
+    max_accel: float | None = None
     history: list[tuple[float, float, float]] = field(default_factory=list)
+    _queue: list[tuple[float, float, float]] = field(default_factory=list, repr=False)
 
     def step(self, v: float, omega: float, dt: float) -> None:
         """Advance by ``dt`` [s] under command ``(v [m/s], omega [rad/s])``."""
         if not (math.isfinite(v) and math.isfinite(omega) and dt > 0):
             raise PlannerInputError(f"bad unicycle step v={v} omega={omega} dt={dt}")
+        if self.delay_s > 0.0 or self.max_accel is not None:
+            v, omega = self._actuate(v, omega, dt)
+        else:
+            self.v = v
         w = omega * self.yaw_rate_ratio
         if abs(w) < 1e-9:
             self.x += v * dt * math.cos(self.yaw)
@@ -49,9 +60,27 @@ class Unicycle:
             self.x += r * (math.sin(y1) - math.sin(self.yaw))
             self.y -= r * (math.cos(y1) - math.cos(self.yaw))
         self.yaw = (self.yaw + w * dt + math.pi) % (2 * math.pi) - math.pi
-        self.v = v
         self.t += dt
         self.history.append((self.x, self.y, self.yaw))
+
+    def _actuate(self, v: float, omega: float, dt: float) -> tuple[float, float]:
+        """Delay the command, limit the speed change; the step's mean (v, omega)."""
+        self._queue.append((self.t + self.delay_s, v, omega))
+        while len(self._queue) > 1 and self._queue[1][0] <= self.t + 1e-9:
+            self._queue.pop(0)
+        t_act, v_cmd, om_cmd = self._queue[0]
+        if t_act > self.t + 1e-9:  # nothing acts yet: keep the current speed, no turn
+            v_cmd, om_cmd = self.v, 0.0
+        v0 = self.v
+        v1 = v_cmd
+        if self.max_accel is not None:
+            dv = self.max_accel * dt
+            v1 = min(max(v_cmd, v0 - dv), v0 + dv)
+        self.v = v1
+        v_mean = 0.5 * (v0 + v1)
+        # keep the commanded curvature while the speed ramps
+        om = om_cmd * (v_mean / v_cmd) if abs(v_cmd) > 1e-9 else om_cmd
+        return v_mean, om
 
     @property
     def pose(self) -> tuple[float, float, float]:

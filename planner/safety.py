@@ -1,0 +1,209 @@
+"""Safety monitor between the tracker and the wheels: never drive into a known obstacle.
+
+Before each wheel command the monitor sweeps the vehicle footprint (a rectangle, plus
+``margin_m``) along the arc the command would drive, over the *stopping distance*
+
+    d_stop(v) = v^2 / (2 a) + v * latency
+
+(``a`` = the braking deceleration the vehicle is assumed to reach, ``latency`` = the time from
+this command to the wheels acting on it, *plus one control period*, since the next check comes
+one period later), with
+``v = max(|v_commanded|, |v_measured|)``. The arc is the *realised* one: the commanded yaw rate
+times the yaw-rate ratio the tracker has estimated (a skid steer turns less than commanded).
+Obstacle points are the obstacle memory's, pre-filtered to those within the swept reach of the
+robot, then tested against all sampled poses at once (``(S, K)`` arrays).
+
+Decision, from the arc length ``s_hit`` [m] of the first sampled pose whose footprint clearance
+drops below ``margin_m`` (and below the current clearance: motion away from, or parallel to, a
+point that is already inside the margin is allowed, so the robot can always back off):
+
+* no hit within ``d_stop``: the command passes unchanged (``"ok"``);
+* otherwise the largest speed whose stopping distance fits, ``v_safe`` with
+  ``d_stop(v_safe) = s_hit``, i.e. ``v_safe = a (sqrt(latency^2 + 2 s_hit / a) - latency)``:
+  the command is scaled by ``v_safe / v`` (``v`` and ``omega`` alike, so the checked arc is
+  kept; ``"slow"``), or zeroed when ``v_safe < min_speed_mps`` (``"stop"``). Both ask for a
+  replan (``SafetyDecision.replan``).
+
+With ``a`` and ``latency`` no better than the vehicle's, a point that is in the memory for at
+least one stopping time is never hit: the speed is always one from which the vehicle can stop
+before reaching it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from planner.errors import PlannerInputError
+
+Action = Literal["ok", "slow", "stop"]
+
+
+def stopping_distance(v: float, decel_mps2: float, latency_s: float) -> float:
+    """Distance [m] travelled from speed ``v`` [m/s]: ``v latency + v^2 / (2 decel)``."""
+    v = abs(float(v))
+    return v * latency_s + v * v / (2.0 * decel_mps2)
+
+
+def safe_speed(distance_m: float, decel_mps2: float, latency_s: float) -> float:
+    """Largest speed [m/s] whose :func:`stopping_distance` is ``distance_m`` (0 if <= 0)."""
+    if distance_m <= 0.0:
+        return 0.0
+    a, lat = decel_mps2, latency_s
+    return a * (math.sqrt(lat * lat + 2.0 * distance_m / a) - lat)
+
+
+@dataclass(frozen=True)
+class SafetyDecision:
+    """Outcome of one :meth:`SafetyMonitor.check`.
+
+    Attributes:
+        v: forward speed to command [m/s].
+        omega: yaw rate to command [rad/s].
+        action: ``"ok"`` (unchanged), ``"slow"`` (scaled) or ``"stop"`` (zeroed).
+        stop_distance_m: stopping distance the sweep covered [m].
+        hit_distance_m: arc length to the first footprint-margin violation [m], inf if none.
+    """
+
+    v: float
+    omega: float
+    action: Action
+    stop_distance_m: float
+    hit_distance_m: float
+
+    @property
+    def replan(self) -> bool:
+        """The monitor intervened: the plan should be recomputed from the current pose."""
+        return self.action != "ok"
+
+
+class SafetyMonitor:
+    """Sweep the footprint over the stopping distance; slow or stop before a known obstacle.
+
+    Args:
+        length_m: footprint length along the heading [m].
+        width_m: footprint width [m].
+        margin_m: clearance [m] the footprint must keep to every obstacle point.
+        decel_mps2: braking deceleration assumed [m/s^2] (> 0).
+        latency_s: command-to-wheel latency [s] (>= 0).
+        min_speed_mps: below this safe speed the monitor stops instead of creeping [m/s].
+        step_m: arc-length spacing of the sampled poses [m].
+    """
+
+    def __init__(
+        self,
+        length_m: float = 1.52,
+        width_m: float = 1.38,
+        margin_m: float = 0.1,
+        decel_mps2: float = 1.0,
+        latency_s: float = 0.15,
+        min_speed_mps: float = 0.05,
+        step_m: float = 0.05,
+    ) -> None:
+        for name, val in (("length_m", length_m), ("width_m", width_m),
+                          ("decel_mps2", decel_mps2), ("step_m", step_m)):
+            if not (math.isfinite(val) and val > 0):
+                raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
+        for name, val in (("margin_m", margin_m), ("latency_s", latency_s),
+                          ("min_speed_mps", min_speed_mps)):
+            if not (math.isfinite(val) and val >= 0):
+                raise PlannerInputError(f"{name} must be a finite number >= 0, got {val}")
+        self.half_length = 0.5 * float(length_m)
+        self.half_width = 0.5 * float(width_m)
+        self.margin_m = float(margin_m)
+        self.decel_mps2 = float(decel_mps2)
+        self.latency_s = float(latency_s)
+        self.min_speed_mps = float(min_speed_mps)
+        self.step_m = float(step_m)
+        self._reach = math.hypot(self.half_length, self.half_width) + self.margin_m
+
+    def stopping_distance(self, v: float) -> float:
+        """:func:`stopping_distance` with this monitor's deceleration and latency [m]."""
+        return stopping_distance(v, self.decel_mps2, self.latency_s)
+
+    def check(
+        self,
+        pose: tuple[float, float, float],
+        v: float,
+        omega: float,
+        v_measured: float,
+        obstacles_xy: np.ndarray,
+        yaw_rate_ratio: float = 1.0,
+    ) -> SafetyDecision:
+        """Check one command.
+
+        Args:
+            pose: ``(x [m], y [m], yaw [rad])``, map frame (the robot's own estimate).
+            v: commanded forward speed [m/s].
+            omega: commanded yaw rate [rad/s].
+            v_measured: measured forward speed [m/s].
+            obstacles_xy: ``(K, 2)`` obstacle points, map frame [m] (K may be 0).
+            yaw_rate_ratio: realised / commanded yaw rate (the tracker's slip estimate).
+
+        Returns:
+            A :class:`SafetyDecision`.
+        """
+        speed = max(abs(v), abs(v_measured))
+        d_stop = self.stopping_distance(speed)
+        obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
+        if v == 0.0 or obs.shape[0] == 0 or d_stop <= 0.0:
+            return SafetyDecision(v, omega, "ok", d_stop, math.inf)
+        x, y, yaw = (float(c) for c in pose)
+        direction = math.copysign(1.0, v)
+        curvature = omega * yaw_rate_ratio / abs(v)
+        # only points the sweep can reach: a box around the swept arc, in the vehicle frame
+        reach = self._reach + self.step_m
+        c, sn = math.cos(yaw), math.sin(yaw)
+        dx, dy = obs[:, 0] - x, obs[:, 1] - y
+        fwd = direction * (c * dx + sn * dy)
+        side = -sn * dx + c * dy
+        bend = min(abs(curvature) * d_stop * d_stop / 2.0, d_stop)  # the arc's lateral offset
+        near = (fwd >= -reach) & (fwd <= d_stop + reach) & (np.abs(side) <= reach + bend)
+        obs = obs[near]
+        if obs.shape[0] == 0:
+            return SafetyDecision(v, omega, "ok", d_stop, math.inf)
+        s_hit = self._first_hit(x, y, yaw, direction, curvature, d_stop, obs)
+        if not math.isfinite(s_hit):
+            return SafetyDecision(v, omega, "ok", d_stop, s_hit)
+        v_safe = safe_speed(s_hit, self.decel_mps2, self.latency_s)
+        if v_safe < self.min_speed_mps:
+            return SafetyDecision(0.0, 0.0, "stop", d_stop, s_hit)
+        if v_safe >= abs(v):
+            return SafetyDecision(v, omega, "ok", d_stop, s_hit)
+        k = v_safe / abs(v)
+        return SafetyDecision(v * k, omega * k, "slow", d_stop, s_hit)
+
+    def _first_hit(
+        self,
+        x: float,
+        y: float,
+        yaw: float,
+        direction: float,
+        curvature: float,
+        d_stop: float,
+        obs: np.ndarray,
+    ) -> float:
+        """Arc length [m] of the first sampled pose that violates the margin, inf if none."""
+        n = int(math.ceil(d_stop / self.step_m))
+        s = np.linspace(0.0, n * self.step_m, n + 1)  # s[0] = 0: the current pose
+        ds = direction * s
+        th = yaw + curvature * ds
+        if abs(curvature) < 1e-9:
+            px = x + ds * math.cos(yaw)
+            py = y + ds * math.sin(yaw)
+        else:
+            px = x + (np.sin(th) - math.sin(yaw)) / curvature
+            py = y - (np.cos(th) - math.cos(yaw)) / curvature
+        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        dx = obs[None, :, 0] - px[:, None]
+        dy = obs[None, :, 1] - py[:, None]
+        lx = np.abs(c * dx + sn * dy) - self.half_length  # (S, K) outside distances per axis
+        ly = np.abs(-sn * dx + c * dy) - self.half_width
+        clear = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)).min(axis=1)  # (S,)
+        bad = (clear[1:] < self.margin_m) & (clear[1:] < clear[0] - 1e-3)
+        idx = np.flatnonzero(bad)
+        # the violation starts somewhere after the last good sample: count from that one
+        return float(s[idx[0]]) if idx.size else math.inf

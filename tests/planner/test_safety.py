@@ -1,0 +1,124 @@
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.errors import PlannerInputError
+from planner.obstacles import ObstacleMemory
+from planner.safety import SafetyMonitor, safe_speed, stopping_distance
+from planner.tracker import PathTracker
+from planner.unicycle import Unicycle
+
+HALF_LENGTH = 0.76  # Warthog 1.52 m / 2
+
+
+def box(x0: float, x1: float, y0: float, y1: float, step: float = 0.05) -> np.ndarray:
+    """Obstacle points filling an axis-aligned box [m]."""
+    xs, ys = np.meshgrid(np.arange(x0, x1 + 1e-9, step), np.arange(y0, y1 + 1e-9, step))
+    return np.stack([xs.ravel(), ys.ravel()], axis=1)
+
+
+def footprint_clearance(pose: tuple[float, float, float], pts: np.ndarray) -> float:
+    """Distance [m] from the 1.52 x 1.38 m rectangle at ``pose`` to the nearest point."""
+    x, y, yaw = pose
+    c, s = math.cos(yaw), math.sin(yaw)
+    d = pts - (x, y)
+    lx = np.abs(c * d[:, 0] + s * d[:, 1]) - HALF_LENGTH
+    ly = np.abs(-s * d[:, 0] + c * d[:, 1]) - 0.69
+    inside = (lx < 0) & (ly < 0)
+    if np.any(inside):
+        return -1.0
+    return float(np.min(np.hypot(np.maximum(lx, 0), np.maximum(ly, 0))))
+
+
+def test_stopping_distance_hand_computed() -> None:
+    # 1 m/s, 1 m/s^2, 0.15 s: 0.15 + 0.5 = 0.65 m; 1.5 m/s: 0.225 + 1.125 = 1.35 m
+    assert stopping_distance(1.0, 1.0, 0.15) == pytest.approx(0.65)
+    assert stopping_distance(1.5, 1.0, 0.15) == pytest.approx(1.35)
+    assert stopping_distance(-1.0, 2.0, 0.0) == pytest.approx(0.25)
+    # safe_speed inverts it
+    assert safe_speed(0.65, 1.0, 0.15) == pytest.approx(1.0)
+    assert safe_speed(0.5, 1.0, 0.15) == pytest.approx(math.sqrt(0.0225 + 1.0) - 0.15)
+    assert safe_speed(0.0, 1.0, 0.15) == 0.0
+
+
+def test_decisions_ahead_of_a_box() -> None:
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    pts = box(6.0, 6.5, -0.5, 0.5)
+    # the margin boundary is at x = 5.9; the front bumper at x + 0.76
+    far = mon.check((0.0, 0.0, 0.0), 1.0, 0.0, 1.0, pts)
+    assert far.action == "ok" and (far.v, far.omega) == (1.0, 0.0) and not far.replan
+    assert far.stop_distance_m == pytest.approx(0.65)
+    # 0.52 m to the margin: the last clear sample (5 cm spacing) is at 0.50 m -> slow down
+    slow = mon.check((5.9 - 0.52 - HALF_LENGTH, 0.0, 0.0), 1.0, 0.0, 1.0, pts)
+    assert slow.action == "slow" and slow.replan
+    assert slow.hit_distance_m == pytest.approx(0.5)
+    assert slow.v == pytest.approx(math.sqrt(0.0225 + 1.0) - 0.15)
+    turning = mon.check((5.9 - 0.52 - HALF_LENGTH, 0.0, 0.0), 1.0, 0.1, 1.0, pts)
+    assert turning.action == "slow" and turning.omega == pytest.approx(0.1 * turning.v)  # same arc
+    # 2 cm to the margin: stop
+    stop = mon.check((5.9 - 0.02 - HALF_LENGTH, 0.0, 0.0), 1.0, 0.0, 1.0, pts)
+    assert stop.action == "stop" and (stop.v, stop.omega) == (0.0, 0.0)
+    # reversing away from it is allowed
+    back = mon.check((5.9 - 0.02 - HALF_LENGTH, 0.0, 0.0), -0.5, 0.0, 0.0, pts)
+    assert back.action == "ok"
+
+
+def test_arc_and_side_points() -> None:
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    # a post 1.0 m ahead of the bumper, 1.2 m to the left of the centre line: a straight
+    # command passes it (0.51 m beside the 0.69 m half width), a sharp left turn hits it
+    post = np.array([[HALF_LENGTH + 1.0, 1.2]])
+    mon_far = SafetyMonitor(margin_m=0.1, decel_mps2=0.25, latency_s=0.15)  # d_stop = 2.15 m
+    assert mon_far.check((0.0, 0.0, 0.0), 1.0, 0.0, 1.0, post).action == "ok"
+    assert mon_far.check((0.0, 0.0, 0.0), 1.0, 0.8, 1.0, post).action != "ok"
+    # the same turn under yaw slip (ratio 0.1: realised curvature 0.08 1/m) misses it
+    assert mon_far.check((0.0, 0.0, 0.0), 1.0, 0.8, 1.0, post, yaw_rate_ratio=0.1).action == "ok"
+    # driving parallel to a wall already inside the margin (5 cm beside) is allowed
+    wall = box(-2.0, 4.0, 0.74, 0.76)
+    assert mon.check((0.0, 0.0, 0.0), 1.0, 0.0, 1.0, wall).action == "ok"
+    with pytest.raises(PlannerInputError, match="decel_mps2"):
+        SafetyMonitor(decel_mps2=-1.0)
+
+
+def test_stops_before_a_box_the_planner_never_saw() -> None:
+    """A stale straight plan drives at a box; the monitor stops the robot short of it.
+
+    The unicycle reacts 0.1 s after each command and brakes at 1 m/s^2 at most; the monitor
+    assumes the same deceleration and 0.1 s + one 0.05 s control period of latency.
+    """
+    dt = 0.05
+    pts = box(6.0, 6.5, -0.5, 0.5)
+    memory = ObstacleMemory(n_frames=3, min_support=2)
+    memory.add(pts, 0.0, (0.0, 0.0))
+    memory.add(pts, 0.1, (0.0, 0.0))
+    known = memory.points(0.1, (0.0, 0.0))
+    assert known.shape[0] >= 50  # 10 cm voxels of the box, known long before the stop
+    path = np.array([[0.0, 0.0], [20.0, 0.0]])
+
+    def run(monitor: SafetyMonitor | None) -> tuple[Unicycle, int]:
+        tracker = PathTracker(path, target_speed=1.0, max_accel=0.5)
+        robot = Unicycle(0.0, 0.0, 0.0, v=1.0, delay_s=0.1, max_accel=1.0)
+        stops = 0
+        for _ in range(400):
+            v, om = tracker.command(robot.x, robot.y, robot.yaw, robot.v, t=robot.t)
+            if monitor is not None:
+                dec = monitor.check(robot.pose, v, om, robot.v, known)
+                stops += dec.action == "stop"
+                v, om = dec.v, dec.omega
+            robot.step(v, om, dt)
+            if footprint_clearance(robot.pose, pts) < 0:
+                break
+        return robot, stops
+
+    blind, _ = run(None)
+    assert footprint_clearance(blind.pose, pts) < 0  # without the monitor: contact
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    robot, stops = run(mon)
+    assert stops > 0 and robot.v == pytest.approx(0.0, abs=1e-9)
+    clearance = footprint_clearance(robot.pose, pts)
+    assert clearance > 0.0
+    # it got close: within the margin plus the stopping distance at the trigger speed
+    assert clearance <= 0.1 + mon.stopping_distance(1.0)
