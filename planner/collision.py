@@ -15,6 +15,7 @@ corridor?" with a connected-component labelling of its free nodes.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -107,6 +108,15 @@ class ClearanceGrid:
                 self.clearance = np.minimum(d, cap).reshape(self.n_p, self.n_q)
         self.free = self.clearance > self.inflation_m
         self._free_list = self.free.tolist()  # nested lists: fastest scalar lookup from Python
+
+    def with_free(self, free: np.ndarray) -> ClearanceGrid:
+        """A shallow copy of this grid with another ``(n_p, n_q)`` bool free mask."""
+        if free.shape != self.free.shape:
+            raise ValueError(f"free mask must have shape {self.free.shape}, got {free.shape}")
+        out = copy.copy(self)
+        out.free = free
+        out._free_list = free.tolist()
+        return out
 
     # -- lookups ----------------------------------------------------------------------------
     def node(self, p: float, q: float) -> tuple[int, int]:

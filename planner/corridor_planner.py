@@ -13,22 +13,19 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
    (``scipy.ndimage.label``), no path exists inside the corridor. The plan is a straight stop
    path to ``stop_p``, ``stop_buffer_m`` before the first blocked node ahead; no planning time.
-5. Reuse: the previous avoidance path, trimmed at the robot and extended to the new goal, is
-   kept if it is still collision-free.
-6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable) plans from the robot to
-   the goal at the window's end on ``q = 0`` (or the reachable free ``q`` nearest to 0).
+5. Reuse: the previous avoidance path, trimmed ahead of the robot (far enough to rejoin it
+   smoothly from the robot's actual pose) and extended to the new goal, is kept if it is
+   still collision-free and keeps the committed sides.
+6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable, see
+   :mod:`planner.ompl_solver`) plans from the robot to the goal at the window's end on
+   ``q = 0`` (or the reachable free ``q`` nearest to 0).
 
-Cost: ``integral (1 + alpha q^2) ds`` in (p, q), the closed form per straight motion
-``L (1 + alpha (q0^2 + q0 q1 + q1^2) / 3)``: OMPL's C++ path-length objective (the ``L`` part,
-which also gives BIT* its admissible heuristics) plus a Python ``OptimizationObjective`` whose
-``motionCost`` is the ``alpha`` part, combined in a ``MultiOptimizationObjective``. Measured on
-this machine (2 loaded cores): ~35% faster than one Python objective with a Python heuristic;
-a Python ``stateCost`` integral is ~4x slower (DESIGN).
-
-Determinism: OMPL's global seed is reset before each solve (``seed`` plus a solve counter),
-and the solve ends by a counted termination condition (``refine_iterations`` after the first
-exact solution, at most ``max_iterations``), not by wall time, so the same inputs give the
-same plan. ``time_budget_ms`` is only enforced when ``deterministic=False``.
+Detour commitment (:mod:`planner.homotopy`): every plan's side of each obstacle cluster is
+remembered. When a new plan (the rejoin curve included) passes a remembered cluster on the
+other side, the planner also plans on a grid where the committed sides are forced, and keeps
+that plan unless the other one is cheaper by more than ``homotopy_hysteresis`` (a fraction of
+the cost), or the committed side has no passage any more. A detour therefore does not flip
+sides between replans because the obstacle points moved a little.
 
 The raw OMPL path is shortcut (a chord replaces a stretch when free and no more costly), then
 smoothed by Chaikin corner cutting in (p, q), re-checked on the grid
@@ -40,7 +37,6 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -49,9 +45,17 @@ import numpy as np
 from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost, resample
 from planner.curvilinear import CurvilinearFrame
 from planner.errors import OutsideCorridorError, PlannerInputError
+from planner.homotopy import (
+    Cluster,
+    DetourCommitment,
+    conflicts,
+    constrain,
+    obstacle_clusters,
+    path_sides,
+)
+from planner.ompl_solver import ALGORITHMS, OmplSolver
 
 Status = Literal["free", "avoid", "blocked"]
-ALGORITHMS = ("bitstar", "rrtstar", "informed_rrtstar")
 
 
 @dataclass
@@ -72,6 +76,9 @@ class PlanResult:
         planner_called: OMPL ran for this result.
         fallback: OMPL found no path within its iterations although the grid has a passage;
             the path is the grid's Dijkstra path, shortcut.
+        sides: side (+1 left, -1 right) the window path passes each obstacle cluster it spans,
+            keyed by the cluster's ``(p, q)`` [m] (rounded to 0.1 m).
+        kept_side: the committed sides were kept against a cheaper plan on another side.
     """
 
     status: Status
@@ -83,52 +90,8 @@ class PlanResult:
     reused: bool = False
     planner_called: bool = False
     fallback: bool = False
-
-
-def _import_ompl() -> tuple[Any, Any, Any]:
-    """Import OMPL lazily, with an install hint."""
-    try:
-        from ompl import base as ob
-        from ompl import geometric as og
-        from ompl import util as ou
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise ImportError("the corridor planner needs OMPL: pip install ompl") from exc
-    return ob, og, ou
-
-
-def _make_objective_builder(ob: Any) -> Callable[[Any, float], tuple[Any, list[Any]]]:
-    """Builder of the lateral-cost objective (needs the imported ``ompl.base``).
-
-    The objective is OMPL's C++ path length (weight 1) plus a Python term with the closed-form
-    ``alpha`` part of each motion. BIT*'s heuristics then come from the C++ path length (the
-    Python term keeps the default zero heuristic, still admissible), which measured ~35%
-    faster than one Python objective that also implements ``motionCostHeuristic``.
-    """
-
-    class LateralTermObjective(ob.OptimizationObjective):  # type: ignore[misc, name-defined]
-        """``integral alpha q^2 ds`` over straight motions in (p, q), closed form."""
-
-        def __init__(self, si: Any, alpha: float) -> None:
-            super().__init__(si)
-            self.alpha = alpha
-
-        def stateCost(self, s: Any) -> Any:  # noqa: N802 - OMPL API name
-            return ob.Cost(0.0)
-
-        def motionCost(self, s1: Any, s2: Any) -> Any:  # noqa: N802
-            p0, q0, p1, q1 = s1[0], s1[1], s2[0], s2[1]
-            length = math.sqrt((p1 - p0) ** 2 + (q1 - q0) ** 2)
-            return ob.Cost(length * self.alpha * (q0 * q0 + q0 * q1 + q1 * q1) / 3.0)
-
-    def build(si: Any, alpha: float) -> tuple[Any, list[Any]]:
-        length = ob.PathLengthOptimizationObjective(si)
-        lateral = LateralTermObjective(si, alpha)
-        total = ob.MultiOptimizationObjective(si)
-        total.addObjective(length, 1.0)
-        total.addObjective(lateral, 1.0)
-        return total, [length, lateral]  # the parts are kept alive by the caller
-
-    return build
+    sides: dict[tuple[float, float], int] = field(default_factory=dict)
+    kept_side: bool = False
 
 
 def shortcut(grid: ClearanceGrid, pq: np.ndarray, alpha: float) -> np.ndarray:
@@ -192,6 +155,8 @@ class CorridorPlanner:
         time_budget_ms: wall-clock cap per solve [ms] when not deterministic.
         splice_step_m: spacing of the output path points [m].
         samples_per_batch: BIT* batch size.
+        homotopy_hysteresis: keep a committed detour side unless the other is cheaper by more
+            than this fraction of the cost (0: no commitment).
     """
 
     def __init__(
@@ -213,6 +178,7 @@ class CorridorPlanner:
         time_budget_ms: float = 50.0,
         splice_step_m: float = 0.25,
         samples_per_batch: int = 50,
+        homotopy_hysteresis: float = 0.15,
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise PlannerInputError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -238,18 +204,20 @@ class CorridorPlanner:
         self.time_budget_ms = float(time_budget_ms)
         self.splice_step_m = float(splice_step_m)
         self.samples_per_batch = int(samples_per_batch)
-        self._ob, self._og, self._ou = _import_ompl()
-        self._build_objective = _make_objective_builder(self._ob)
-        self._objective_parts: list[Any] = []
+        self._solver = OmplSolver(
+            algorithm, self.q_max, self.alpha, self.seed, self.refine_iterations,
+            self.max_iterations, self.deterministic, self.time_budget_ms, self.samples_per_batch,
+        )
+        self.commitment = DetourCommitment(homotopy_hysteresis)
         self._last_p: float | None = None
         self._prev_pq: np.ndarray | None = None
-        self._n_solves = 0
         self.last_grid: ClearanceGrid | None = None
 
     def reset(self) -> None:
-        """Forget the previous solution and the projection hint."""
+        """Forget the previous solution, the committed sides and the projection hint."""
         self._last_p = None
         self._prev_pq = None
+        self.commitment.clear()
 
     # -- main entry -------------------------------------------------------------------------
     def plan(
@@ -305,9 +273,15 @@ class CorridorPlanner:
         # inside the margin (a tracking error) is not a collision: relax the start's neighbourhood
         grid.relax_around(p0, q0, self.footprint.margin_m + grid.res, self.footprint.radius_m)
 
+        clusters, cluster_labels = obstacle_clusters(grid)
+        committed = self.commitment.sides_for(grid, clusters, cluster_labels)
+
         def done(
             status: Status, pq: np.ndarray, stop_p: float | None = None, **kw: Any
         ) -> PlanResult:
+            sides = {} if status == "blocked" else path_sides(pq, clusters)
+            self.commitment.update(clusters, sides)
+            self._prev_pq = pq if status == "avoid" else None
             if status == "blocked":
                 path_xy = self.frame.to_xy(densify(pq, self.splice_step_m))
             else:
@@ -319,60 +293,123 @@ class CorridorPlanner:
                 solve_ms=1e3 * (time.perf_counter() - t_start),
                 cost=lateral_cost(pq, self.alpha),
                 path_pq=pq,
+                sides={(round(c.p, 1), round(c.q_mid, 1)): sides[c.label]
+                       for c in clusters if c.label in sides},
                 **kw,
             )
 
-        # 3. free window: rejoin the teach path
+        # 3. free window: rejoin the teach path (unless it passes an obstacle on the other side)
         rejoin = self._rejoin_curve(p0, q0, p_hi)
-        if grid.polyline_free(rejoin):
-            self._prev_pq = None
+        if grid.polyline_free(rejoin) and not conflicts(path_sides(rejoin, clusters), committed):
             return done("free", rejoin)
 
         # 4. any passage? connected free region from the robot to the window end
         si, sj = grid.node(p0, q0)
         if not grid.free[si, sj]:
-            self._prev_pq = None
             return done("blocked", self._stop_path(p0, q0, p0), stop_p=p0)
-        labels = grid.components(connectivity=8)
-        region = labels == labels[si, sj]
-        goal_js = np.flatnonzero(region[-1])
-        if goal_js.size == 0:
-            self._prev_pq = None
+        region = self._region(grid, si, sj)
+        q_goal = self._goal_q(grid, region)
+        if q_goal is None:
             stop_p = self._stop_p(grid, region, p0, sj)
             return done("blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p)
-        q_goal = float(grid.qs[goal_js[np.argmin(np.abs(grid.qs[goal_js]))]])
 
-        # 5. reuse the previous detour if it still holds
+        # 5. reuse the previous detour if it still holds (and keeps the committed sides)
         reused = self._reuse(grid, p0, q0, p_hi, q_goal)
-        if reused is not None:
-            self._prev_pq = reused
+        if reused is not None and not conflicts(path_sides(reused, clusters), committed):
             return done("avoid", reused, reused=True)
 
-        # 6. OMPL
-        raw = self._solve(grid, p0, q0, p_hi, q_goal)
+        # 6. OMPL, in the committed class unless another is clearly cheaper or it is blocked
+        plan_grid, kept = grid, False
+        if committed:
+            plan_grid, q_goal, kept = self._class_grid(
+                grid, clusters, committed, (si, sj), q_goal
+            )
+        pq, fallback = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj))
+        if pq is None:  # cannot happen when the labelling found a region; stay safe
+            stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
+            return done(
+                "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
+            )
+        return done("avoid", pq, planner_called=True, fallback=fallback, kept_side=kept)
+
+    # -- detours ----------------------------------------------------------------------------
+    @staticmethod
+    def _region(grid: ClearanceGrid, si: int, sj: int) -> np.ndarray:
+        """``(n_p, n_q)`` bool: the free nodes 8-connected to the start node."""
+        labels = grid.components(connectivity=8)
+        return labels == labels[si, sj]
+
+    @staticmethod
+    def _goal_q(grid: ClearanceGrid, region: np.ndarray) -> float | None:
+        """The reachable ``q`` [m] at the window's end nearest to 0, None if none is reachable."""
+        goal_js = np.flatnonzero(region[-1])
+        if goal_js.size == 0:
+            return None
+        return float(grid.qs[goal_js[np.argmin(np.abs(grid.qs[goal_js]))]])
+
+    def _detour(
+        self,
+        grid: ClearanceGrid,
+        p0: float,
+        q0: float,
+        p_hi: float,
+        q_goal: float,
+        start: tuple[int, int],
+    ) -> tuple[np.ndarray | None, bool]:
+        """OMPL path on ``grid`` (grid Dijkstra if OMPL finds none), shortcut and smoothed.
+
+        Returns ``(pq, fallback)``: ``(L, 2)`` (p, q) [m] or None, and whether the Dijkstra
+        fallback gave it.
+        """
+        raw = self._solver.solve(grid, p0, q0, p_hi, q_goal)
         fallback = raw is None
-        if fallback:
+        if raw is None:
             # a passage exists (the grid says so) but the sampler found none within its
             # iterations (a narrow gap): take the grid's own lowest-cost path, shortcut
             gj = int(np.argmin(np.abs(grid.qs - q_goal)))
-            nodes = grid.shortest_path((si, sj), (grid.n_p - 1, gj), self.alpha)
-            if nodes is None:  # cannot happen when the labelling found a region; stay safe
-                self._prev_pq = None
-                stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
-                return done(
-                    "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
-                )
-            nodes[0] = (p0, q0)
-            raw = nodes
+            raw = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
+            if raw is None:
+                return None, True
+            raw[0] = (p0, q0)
         raw = shortcut(grid, raw, self.alpha)
-        pq = raw
         for passes in (3, 2, 1):
             cand = chaikin(raw, passes)
             if grid.polyline_free(cand):
-                pq = cand
-                break
-        self._prev_pq = pq
-        return done("avoid", pq, planner_called=True, fallback=fallback)
+                return cand, fallback
+        return raw, fallback
+
+    def _class_grid(
+        self,
+        grid: ClearanceGrid,
+        clusters: list[Cluster],
+        committed: dict[int, int],
+        start: tuple[int, int],
+        q_goal: float,
+    ) -> tuple[ClearanceGrid, float, bool]:
+        """The grid of the homotopy class to plan in, its goal ``q`` [m], and a kept flag.
+
+        The flag is True when the committed class was kept against a cheaper one.
+
+        The classes are compared by their grid Dijkstra costs (deterministic, unlike a sampled
+        path's): the committed class unless the best path over all classes passes a committed
+        cluster on the other side and is cheaper by more than the hysteresis, or the committed
+        class has no passage. The plan is then made on a grid closed to every other class.
+        """
+        gj = int(np.argmin(np.abs(grid.qs - q_goal)))
+        best = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
+        best_sides = {} if best is None else path_sides(best, clusters)
+        cgrid = constrain(grid, clusters, committed)
+        cq = self._goal_q(cgrid, self._region(cgrid, *start)) if cgrid.free[start] else None
+        if cq is not None:
+            if best is None or not conflicts(best_sides, committed):
+                return cgrid, cq, False
+            cj = int(np.argmin(np.abs(cgrid.qs - cq)))
+            alt = cgrid.shortest_path(start, (cgrid.n_p - 1, cj), self.alpha)
+            if alt is not None and self.commitment.keep(
+                lateral_cost(alt, self.alpha), lateral_cost(best, self.alpha)
+            ):
+                return cgrid, cq, True
+        return constrain(grid, clusters, best_sides), q_goal, False
 
     # -- helpers ----------------------------------------------------------------------------
     def _rejoin_curve(self, p0: float, q0: float, p_hi: float) -> np.ndarray:
@@ -415,86 +452,16 @@ class CorridorPlanner:
         q_prev = float(np.interp(p0, prev[:, 0], prev[:, 1]))
         if p0 < prev[0, 0] - 0.5 or abs(q_prev - q0) > 0.5:
             return None
-        ahead = prev[prev[:, 0] > p0 + 0.05]
+        # rejoin the old path from where the robot actually is, not with a sideways jump
+        dq = abs(q_prev - q0)
+        join_m = 0.05 if dq < 0.1 else max(1.0, 4.0 * dq)
+        ahead = prev[prev[:, 0] > p0 + join_m]
         if ahead.shape[0] == 0:
             return None
         cand = np.vstack([[p0, q0], ahead])
         if cand[-1, 0] < p_hi - 1e-6:
             cand = np.vstack([cand, [p_hi, q_goal]])
         return cand if grid.polyline_free(cand) else None
-
-    def _solve(
-        self, grid: ClearanceGrid, p0: float, q0: float, p_hi: float, q_goal: float
-    ) -> np.ndarray | None:
-        """Run OMPL once; ``(L, 2)`` raw (p, q) path or None."""
-        ob, og, ou = self._ob, self._og, self._ou
-        level = ou.getLogLevel()
-        ou.setLogLevel(ou.LOG_NONE)
-        try:
-            ou.RNG.setSeed(int(self.seed * 100_003 + self._n_solves) % (2**31 - 1) + 1)
-            self._n_solves += 1
-            space = ob.RealVectorStateSpace(2)
-            bounds = ob.RealVectorBounds(2)
-            bounds.setLow(0, p0)
-            bounds.setHigh(0, p_hi)
-            bounds.setLow(1, -self.q_max)
-            bounds.setHigh(1, self.q_max)
-            space.setBounds(bounds)
-            si = ob.SpaceInformation(space)
-            si.setStateValidityChecker(grid.is_state_free)
-            extent = math.hypot(p_hi - p0, 2.0 * self.q_max)
-            si.setStateValidityCheckingResolution(grid.res / extent)
-            si.setup()
-            start = space.allocState()
-            start[0], start[1] = p0, q0
-            goal = space.allocState()
-            goal[0], goal[1] = p_hi, q_goal
-            pdef = ob.ProblemDefinition(si)
-            pdef.setStartAndGoalStates(start, goal, 0.5 * grid.res)
-            objective, self._objective_parts = self._build_objective(si, self.alpha)
-            pdef.setOptimizationObjective(objective)
-            planner = {
-                "bitstar": og.BITstar,
-                "rrtstar": og.RRTstar,
-                "informed_rrtstar": og.InformedRRTstar,
-            }[self.algorithm](si)
-            if self.algorithm == "bitstar":
-                planner.setSamplesPerBatch(self.samples_per_batch)
-            planner.setProblemDefinition(pdef)
-            planner.setup()
-
-            count = [0, -1]  # iterations, iteration of the first exact solution
-            t_end = time.perf_counter() + 1e-3 * self.time_budget_ms
-            refine, cap, wall = self.refine_iterations, self.max_iterations, not self.deterministic
-
-            # BIT* publishes its solution only when solve() returns: ask the planner
-            best_cost = getattr(planner, "bestCost", None)
-
-            def solved() -> bool:
-                if best_cost is not None:
-                    return math.isfinite(best_cost().value())
-                return pdef.hasExactSolution()
-
-            def terminate() -> bool:
-                count[0] += 1
-                if count[1] < 0 and solved():
-                    count[1] = count[0]
-                if count[1] >= 0 and count[0] - count[1] >= refine:
-                    return True
-                return count[0] >= cap or (wall and time.perf_counter() > t_end)
-
-            planner.solve(ob.PlannerTerminationCondition(terminate))
-            if not pdef.hasExactSolution():
-                return None
-            path = pdef.getSolutionPath()
-            pq = np.array(
-                [[path.getState(k)[0], path.getState(k)[1]] for k in range(path.getStateCount())]
-            )
-        finally:
-            ou.setLogLevel(level)
-        pq[0] = (p0, q0)
-        pq[-1] = (p_hi, q_goal)
-        return pq
 
     def _splice(self, pq: np.ndarray) -> np.ndarray:
         """Window (p, q) path -> map frame, followed by the teach path after the window."""

@@ -32,6 +32,7 @@ def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPl
         deterministic=config.deterministic,
         time_budget_ms=config.time_budget_ms,
         samples_per_batch=config.samples_per_batch,
+        homotopy_hysteresis=config.homotopy_hysteresis,
     )
 
 
