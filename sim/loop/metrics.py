@@ -115,6 +115,8 @@ class EpisodeMetrics:
     false_evasions: int = 0
     evasions: int = 0
     stops: int = 0
+    safety_stops: int = 0  # the safety monitor zeroed the command (onsets), planner/safety.py
+    safety_stop_xy: list[tuple[float, float]] = field(default_factory=list)
     frames: int = 0
     perception_frames: int = 0
     sim_time_s: float = 0.0
@@ -227,6 +229,11 @@ class EpisodeMetrics:
         m = in_view & in_corridor
         self.corridor_counts.add(pred[m], truth[m])
 
+    def record_safety_stop(self, xy: tuple[float, float]) -> None:
+        """Count one safety-monitor stop at the robot's position ``xy`` (world frame) [m]."""
+        self.safety_stops += 1
+        self.safety_stop_xy.append((float(xy[0]), float(xy[1])))
+
     def record_timing(self, key: str, ms: float) -> None:
         """Add a wall-clock stage time [ms]."""
         self.timings[key].append(float(ms))
@@ -269,6 +276,7 @@ class EpisodeMetrics:
             "false_evasions": false_ev,
             "evasions": self.evasions,
             "stops": self.stops,
+            "safety_stops": self.safety_stops,
             "frames": self.frames,
             "sim_time_s": self.sim_time_s,
             "perception": perception,

@@ -259,7 +259,12 @@ class RepeatSession:
     # ----------------------------------------------------------------- setup
     def reset(self) -> StepInfo:
         """Build the repeat world, put the vehicle at the route start, clear memory and plan."""
-        from planner.factory import make_obstacle_memory, make_planner, make_tracker
+        from planner.factory import (
+            make_obstacle_memory,
+            make_planner,
+            make_safety_monitor,
+            make_tracker,
+        )
         from sim.sensors.lidar import Lidar
         from sim.world.build import build_world
         from sim.world.physics import Simulation
@@ -289,6 +294,10 @@ class RepeatSession:
         self.memory = make_obstacle_memory(pc)
         self.planner = make_planner(pc, self.teach_path_xy)
         self.tracker = make_tracker(pc, self.teach_path_xy)
+        # issue 16: safety monitor between tracker and wheels (see _safety_check)
+        self.safety = make_safety_monitor(pc)
+        self._safety_obstacles = np.zeros((0, 2))  # the obstacle memory at the last replan
+        self._safety_stopped = False
         self.plan = None
         self.last_scan = None
         self.last_detection = None
@@ -396,6 +405,7 @@ class RepeatSession:
                 x, y, yaw = matrix_to_pose2d(self.T_est)
                 v_meas = self.vehicle.velocity()[0]
                 v, w = self.tracker.command(x, y, yaw, v_meas, t=self.sim.time)
+                v, w = self._safety_check((x, y, yaw), v, w, v_meas)  # issue 16
             else:
                 self._propagate_estimate()
                 v, w = command
@@ -413,6 +423,21 @@ class RepeatSession:
             self._record_state()
         timings["physics"] = _ms(t_wall)
         return new_collision
+
+    def _safety_check(self, pose: tuple[float, float, float], v: float, w: float,
+                      v_meas: float) -> tuple[float, float]:
+        """Issue 16: slow or stop before known obstacles; count stops, ask for a replan."""
+        if self.safety is None:
+            return v, w
+        dec = self.safety.check(pose, v, w, v_meas, self._safety_obstacles,
+                                self.tracker.yaw_rate_ratio)
+        stopped = dec.action == "stop"
+        if stopped and not self._safety_stopped:
+            self.metrics_acc.record_safety_stop(pose[:2])
+        self._safety_stopped = stopped
+        if dec.replan:
+            self._next_plan = min(self._next_plan, self.sim.time)
+        return dec.v, dec.omega
 
     def _change_positions(self, t: float) -> np.ndarray:
         xy = self._static_change_xy.copy()
@@ -616,6 +641,7 @@ class RepeatSession:
         t = time.perf_counter()
         robot_xy = self.T_est[:2, 3].copy()
         obstacles = self.memory.points(self.time, robot_xy)
+        self._safety_obstacles = obstacles  # issue 16: what the safety monitor checks against
         pose = matrix_to_pose2d(self.T_est)
         try:
             plan = self.planner.plan(pose, obstacles, self.time)
@@ -876,6 +902,7 @@ def _write_trajectory(session: RepeatSession, path: Path, metrics: dict) -> None
         changes=changes,
         detected_xy=det[:MAX_DETECTED_POINTS],
         corridor_half_width_m=session.scenario.planner.q_max_m,
+        safety_stops_xy=np.array(acc.safety_stop_xy).reshape(-1, 2),  # issue 16
         title=(f"{metrics['scenario']}: {metrics['end_reason']}, "
                f"{metrics['changes']['avoided']}/{metrics['changes']['total']} avoided, "
                f"{metrics['collisions']} collisions"),

@@ -48,6 +48,7 @@ def plot_trajectory(
     detected_xy: np.ndarray,
     corridor_half_width_m: float | None = None,
     title: str = "",
+    safety_stops_xy: np.ndarray | None = None,
 ) -> Path:
     """Write the closed-loop trajectory figure.
 
@@ -59,6 +60,7 @@ def plot_trajectory(
         detected_xy: (K, 2) change points detected over the run, world frame [m] (K may be 0).
         corridor_half_width_m: draw the corridor bounds when given.
         title: figure title.
+        safety_stops_xy: (S, 2) positions where the safety monitor stopped the robot [m].
 
     Returns:
         The written path.
@@ -85,6 +87,10 @@ def plot_trajectory(
         ax.add_patch(Circle(c.xy, c.radius_m, color="tab:green" if c.avoided else "tab:red",
                             alpha=0.6, zorder=4))
         ax.annotate(c.cls, c.xy, xytext=(4, 4), textcoords="offset points", fontsize=7)
+    if safety_stops_xy is not None and len(safety_stops_xy):
+        st = np.asarray(safety_stops_xy, dtype=np.float64).reshape(-1, 2)
+        ax.scatter(st[:, 0], st[:, 1], marker="X", s=60, color="crimson", edgecolor="k",
+                   label=f"safety stop ({len(st)})", zorder=5)
     ax.plot(*teach_xy[0], "k^", label="start")
     ax.plot(*teach_xy[-1], "k*", ms=10, label="goal")
     ax.set_aspect("equal")
