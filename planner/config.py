@@ -54,11 +54,15 @@ class PlannerConfig(BaseModel):
     # tracker
     target_speed_mps: PositiveFloat = 1.0
     max_speed_mps: PositiveFloat = 1.5
-    max_omega_radps: PositiveFloat = 0.85
+    max_omega_radps: PositiveFloat = 1.9
+    """Limit on the *commanded* yaw rate [rad/s]. The MuJoCo Warthog (250 N m wheels) realises
+    ~0.45 of it: 1.9 commanded gives vtr3's ~0.85 rad/s."""
     k_lateral: float = Field(1.0, ge=0.0)
     k_heading: float = Field(1.8, ge=0.0)
     max_accel_mps2: PositiveFloat = 0.5
-    yaw_rate_ratio: float = Field(1.0, ge=0.05, le=1.5)
+    yaw_rate_ratio: float = Field(0.45, ge=0.05, le=1.5)
+    """Realised / commanded yaw rate the tracker starts from (skid-steer scrub; MuJoCo Warthog
+    ~0.45); with ``adapt_slip`` it is re-estimated online while turning."""
     adapt_slip: bool = True
     # safety monitor (planner/safety.py): between the tracker and the wheels
     safety_enabled: bool = True

@@ -56,6 +56,13 @@ from planner.homotopy import (
 from planner.ompl_solver import ALGORITHMS, OmplSolver
 
 Status = Literal["free", "avoid", "blocked"]
+LEAD_M = 1.0  # a detour leaves the robot straight along its heading for this long [m]
+MAX_START_SLOPE = 0.5  # |dq/dp| of the robot's heading used for a plan's start, at most
+
+
+def _wrap(a: float) -> float:
+    """Angle wrapped to [-pi, pi) [rad]."""
+    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 @dataclass
@@ -299,7 +306,10 @@ class CorridorPlanner:
             )
 
         # 3. free window: rejoin the teach path (unless it passes an obstacle on the other side)
-        rejoin = self._rejoin_curve(p0, q0, p_hi)
+        # the robot's heading relative to the teach path: plans leave the robot along it
+        slope = float(np.clip(math.tan(_wrap(pose[2] - float(self.frame.heading_at(p0)))),
+                              -MAX_START_SLOPE, MAX_START_SLOPE))
+        rejoin = self._rejoin_curve(p0, q0, p_hi, slope)
         if grid.polyline_free(rejoin) and not conflicts(path_sides(rejoin, clusters), committed):
             return done("free", rejoin)
 
@@ -324,7 +334,7 @@ class CorridorPlanner:
             plan_grid, q_goal, kept = self._class_grid(
                 grid, clusters, committed, (si, sj), q_goal
             )
-        pq, fallback = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj))
+        pq, fallback = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj), slope)
         if pq is None:  # cannot happen when the labelling found a region; stay safe
             stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
             return done(
@@ -355,23 +365,36 @@ class CorridorPlanner:
         p_hi: float,
         q_goal: float,
         start: tuple[int, int],
+        slope: float = 0.0,
     ) -> tuple[np.ndarray | None, bool]:
         """OMPL path on ``grid`` (grid Dijkstra if OMPL finds none), shortcut and smoothed.
+
+        The path leaves the robot along its heading (``slope`` = dq/dp): OMPL starts at a lead
+        point ``LEAD_M`` ahead on that line when the segment to it is free, so the smoothed
+        path has no corner at the robot that a skid steer could not follow.
 
         Returns ``(pq, fallback)``: ``(L, 2)`` (p, q) [m] or None, and whether the Dijkstra
         fallback gave it.
         """
-        raw = self._solver.solve(grid, p0, q0, p_hi, q_goal)
+        d = LEAD_M / math.hypot(1.0, slope)
+        lead = np.array([[p0, q0], [p0 + d, q0 + slope * d]])
+        if lead[1, 0] >= p_hi - 2.0 * grid.res or not grid.polyline_free(lead):
+            lead = lead[:1]
+        s_p, s_q = lead[-1]
+        raw = self._solver.solve(grid, s_p, s_q, p_hi, q_goal)
         fallback = raw is None
         if raw is None:
             # a passage exists (the grid says so) but the sampler found none within its
             # iterations (a narrow gap): take the grid's own lowest-cost path, shortcut
             gj = int(np.argmin(np.abs(grid.qs - q_goal)))
-            raw = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
+            raw = grid.shortest_path(grid.node(s_p, s_q), (grid.n_p - 1, gj), self.alpha)
+            if raw is None and lead.shape[0] > 1:
+                raw = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
+                lead = lead[:1]
             if raw is None:
                 return None, True
-            raw[0] = (p0, q0)
-        raw = shortcut(grid, raw, self.alpha)
+        raw[0] = lead[-1]
+        raw = np.vstack([lead[:-1], shortcut(grid, raw, self.alpha)])
         for passes in (3, 2, 1):
             cand = chaikin(raw, passes)
             if grid.polyline_free(cand):
@@ -412,13 +435,17 @@ class CorridorPlanner:
         return constrain(grid, clusters, best_sides), q_goal, False
 
     # -- helpers ----------------------------------------------------------------------------
-    def _rejoin_curve(self, p0: float, q0: float, p_hi: float) -> np.ndarray:
-        """(p, q) polyline from the robot smoothly back to q = 0, then along it to p_hi."""
+    def _rejoin_curve(self, p0: float, q0: float, p_hi: float, slope: float = 0.0) -> np.ndarray:
+        """(p, q) polyline from the robot smoothly back to q = 0, then along it to p_hi.
+
+        A cubic Hermite curve over ``max(rejoin_m, 3 |q0|)``: it starts at ``q0`` with the
+        robot's heading (``slope`` = dq/dp) and ends at ``q = 0`` parallel to the path.
+        """
         length = max(self.rejoin_m, 3.0 * abs(q0))
         n = max(int(math.ceil((p_hi - p0) / self.splice_step_m)), 1)
         ps = np.linspace(p0, p_hi, n + 1)
         s = np.clip((ps - p0) / length, 0.0, 1.0)
-        qs = q0 * (1.0 - s * s * (3.0 - 2.0 * s))  # smoothstep
+        qs = q0 * (1.0 - s * s * (3.0 - 2.0 * s)) + slope * length * s * (1.0 - s) ** 2
         return np.stack([ps, qs], axis=1)
 
     def _stop_p(

@@ -17,9 +17,11 @@ commanded yaw rate, low-pass filtered, only while turning) and divides its yaw-r
 it, so the curvature feedforward is realised too. ``yaw_rate_ratio`` sets the initial value
 (1.0 = a kinematic unicycle).
 
-Speed: the target speed, capped by ``max_omega_share * max_omega / |kappa|`` ahead, by the
-lateral acceleration limit, and by a braking profile ``sqrt(2 a (d - tol))`` to the end of the
-path, so the robot stops at the path end (e.g. a stop point before an obstacle).
+Speed: the target speed, capped by ``max_omega_share * max_omega * ratio / |kappa|`` and by the
+lateral acceleration limit at each point of the preview ahead, relaxed by the distance to it
+(``sqrt(v_kappa^2 + 2 a d)``: slow down in time for a curve, not long before it), and by a
+braking profile ``sqrt(2 a (d - tol))`` to the end of the path, so the robot stops at the path
+end (e.g. a stop point before an obstacle).
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ class PathTracker:
         max_lat_accel: lateral acceleration limit for slowing in curves [m/s^2].
         max_omega_share: share of ``max_omega`` the curvature feedforward may use, the rest
             is kept for feedback.
-        preview_m: distance ahead [m] over which the curvature limits the speed.
+        preview_m: distance ahead [m] over which the curvature limits the speed (braking at
+            ``max_accel`` in time for it).
         stop_tol_m: the robot stops this far before the path end [m].
         yaw_rate_ratio: initial realised / commanded yaw rate ratio (1 = no slip).
         adapt_slip: estimate the ratio online when ``command`` receives ``t``.
@@ -71,7 +74,7 @@ class PathTracker:
         max_accel: float = 0.5,
         max_lat_accel: float = 0.5,
         max_omega_share: float = 0.7,
-        preview_m: float = 2.0,
+        preview_m: float = 3.0,
         stop_tol_m: float = 0.05,
         yaw_rate_ratio: float = 1.0,
         adapt_slip: bool = True,
@@ -168,17 +171,9 @@ class PathTracker:
             self._last = (t, yaw, 0.0) if t is not None else None
             return 0.0, 0.0
 
-        # speed: target, curvature ahead, braking to the path end, heading alignment
-        ks = self._curvature(np.linspace(p, p + self.preview_m, 9))
-        kmax = float(np.max(np.abs(ks)))
-        v = min(self.target_speed, self.max_speed)
-        if kmax > 1e-6:
-            v = min(
-                v,
-                # the realised yaw-rate limit: commands are divided by the slip ratio
-                self.max_omega_share * self.max_omega * min(self.yaw_rate_ratio, 1.0) / kmax,
-                math.sqrt(self.max_lat_accel / kmax),
-            )
+        # speed: target, curvature ahead (braking in time for it), braking to the path end,
+        # heading alignment
+        v = min(self.target_speed, self.max_speed, self._curve_speed(p))
         v = min(v, math.sqrt(2.0 * self.max_accel * max(remaining - self.stop_tol_m, 0.0)))
         v *= max(math.cos(e), 0.0) ** 2  # turn towards the path first when badly misaligned
         v_fb = max(abs(v_measured), 0.5 * v)
@@ -201,6 +196,22 @@ class PathTracker:
         if t is not None:
             self._last = (float(t), float(yaw), float(omega))
         return v, float(omega)
+
+    def _curve_speed(self, p: float) -> float:
+        """Speed [m/s] from which the curves within ``preview_m`` ahead can be reached in time.
+
+        At each preview point at distance d with curvature k the speed may be at most
+        ``v_k = min(share * max_omega * ratio / |k|, sqrt(max_lat_accel / |k|))`` (the realised
+        yaw-rate limit: commands are divided by the slip ratio; the lateral acceleration);
+        the robot only has to be slow enough now to brake to it: ``sqrt(v_k^2 + 2 a d)``.
+        """
+        d = np.linspace(0.0, self.preview_m, 13)
+        k = np.maximum(np.abs(self._curvature(p + d)), 1e-6)
+        v_k = np.minimum(
+            self.max_omega_share * self.max_omega * min(self.yaw_rate_ratio, 1.0) / k,
+            np.sqrt(self.max_lat_accel / k),
+        )
+        return float(np.min(np.sqrt(v_k * v_k + 2.0 * self.max_accel * d)))
 
     def _curvature(self, p: np.ndarray) -> np.ndarray:
         """Curvature [1/m] at arc lengths p, from the heading change over +-0.5 m.
