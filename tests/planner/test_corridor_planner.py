@@ -146,3 +146,20 @@ def test_robot_inside_the_margin_is_not_frozen(straight_frame: CurvilinearFrame)
     away = np.linalg.norm(xy - [5.0, 0.0], axis=1) > FP.margin_m + 0.1 + GRID_TOL
     assert away.any()
     assert cKDTree(obstacles).query(xy[away])[0].min() >= FP.inflation_m - GRID_TOL
+
+
+def test_plans_leave_the_robot_along_its_heading(straight_frame: CurvilinearFrame) -> None:
+    # a detour (cone ahead) with the robot turned 0.2 rad left: the first 1 m lead-in is
+    # straight along the heading, so the path has no corner at the robot
+    pl = CorridorPlanner(straight_frame)
+    res = pl.plan((2.0, 0.0, 0.2), disc((9.0, 0.0)))
+    assert res.status == "avoid"
+    d = res.path_pq[1] - res.path_pq[0]
+    assert np.arctan2(d[1], d[0]) == pytest.approx(0.2, abs=1e-6)
+    # the free rejoin from q = 1 with the robot heading 0.1 rad right starts along it too
+    free = CorridorPlanner(straight_frame).plan((5.0, 1.0, -0.1), np.zeros((0, 2)))
+    assert free.status == "free"
+    d = free.path_pq[1] - free.path_pq[0]
+    # Hermite start slope: dq/dp = tan(-0.1) at p0 (first 0.25 m chord: within 1 cm)
+    assert d[1] / d[0] == pytest.approx(np.tan(-0.1), abs=0.04)
+    assert free.path_pq[-1, 1] == pytest.approx(0.0, abs=1e-9)

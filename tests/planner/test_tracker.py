@@ -71,3 +71,24 @@ def test_bad_input() -> None:
     tracker = PathTracker(np.array([[0.0, 0.0], [1.0, 0.0]]))
     with pytest.raises(PlannerInputError, match="finite"):
         tracker.command(np.nan, 0.0, 0.0, 0.0)
+
+
+def test_brakes_in_time_for_a_curve_not_long_before_it() -> None:
+    # 10 m straight then a quarter circle of radius 0.5 m (curvature 2 1/m): there the speed
+    # may be at most v_k = min(0.7 * 0.85 / 2, sqrt(0.5 / 2)) = 0.2975 m/s
+    s = np.linspace(0.0, 10.0, 201)
+    th = np.linspace(0.0, np.pi / 2, 40)[1:]
+    path = np.vstack([np.c_[s, 0 * s], np.c_[10 + 0.5 * np.sin(th), 0.5 - 0.5 * np.cos(th)],
+                      np.c_[np.full(20, 10.5), 0.5 + np.linspace(0.1, 5.0, 20)]])
+    tracker = PathTracker(path, target_speed=1.0, max_accel=0.5, preview_m=3.0)
+    v_k = min(0.7 * 0.85 / 2.0, np.sqrt(0.5 / 2.0))
+    far, _ = tracker.command(5.0, 0.0, 0.0, 1.0)  # 5 m before the curve: cruise
+    assert far == pytest.approx(1.0)
+    tracker.set_path(path)
+    # 2 m before it: sqrt(v_k^2 + 2 a d) > 1.4 with d >= 1.5 m (the curvature estimate looks
+    # 0.5 m either side): still cruising (a cap on the largest curvature ahead would crawl)
+    assert tracker.command(8.0, 0.0, 0.0, 1.0)[0] == pytest.approx(1.0)
+    # 0.4 m before it: braking (0.5 m/s^2 from 1 m/s to the curve's speed takes ~0.9 m), but
+    # not yet down to the curve's own speed
+    near, _ = tracker.command(9.6, 0.0, 0.0, 1.0)
+    assert v_k < near < 1.0
