@@ -180,6 +180,18 @@ class ClearanceGrid:
         labels, _ = ndimage.label(self.free, structure=structure)
         return labels
 
+    def region(self, start: tuple[int, int]) -> np.ndarray:
+        """``(n_p, n_q)`` bool: the free nodes 8-connected to node ``start`` (i, j)."""
+        labels = self.components(connectivity=8)
+        return labels == labels[start]
+
+    def goal_q(self, region: np.ndarray) -> float | None:
+        """The ``q`` [m] of ``region`` at the window's end nearest to 0 (None: not reached)."""
+        goal_js = np.flatnonzero(region[-1])
+        if goal_js.size == 0:
+            return None
+        return float(self.qs[goal_js[np.argmin(np.abs(self.qs[goal_js]))]])
+
     def shortest_path(
         self, start: tuple[int, int], goal: tuple[int, int], alpha: float
     ) -> np.ndarray | None:

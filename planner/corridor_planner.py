@@ -45,15 +45,9 @@ import numpy as np
 from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost, resample
 from planner.curvilinear import CurvilinearFrame
 from planner.errors import OutsideCorridorError, PlannerInputError
-from planner.homotopy import (
-    Cluster,
-    DetourCommitment,
-    conflicts,
-    constrain,
-    obstacle_clusters,
-    path_sides,
-)
+from planner.homotopy import DetourCommitment, conflicts, obstacle_clusters, path_sides
 from planner.ompl_solver import ALGORITHMS, OmplSolver
+from planner.smoothing import chaikin, shortcut
 
 Status = Literal["free", "avoid", "blocked"]
 LEAD_M = 1.0  # a detour leaves the robot straight along its heading for this long [m]
@@ -99,45 +93,6 @@ class PlanResult:
     fallback: bool = False
     sides: dict[tuple[float, float], int] = field(default_factory=dict)
     kept_side: bool = False
-
-
-def shortcut(grid: ClearanceGrid, pq: np.ndarray, alpha: float) -> np.ndarray:
-    """Greedy, deterministic shortcutting of an ``(L, 2)`` (p, q) polyline.
-
-    From each kept vertex, jump to the farthest later vertex whose chord is collision-free and
-    no more costly (lateral cost) than the stretch of path it replaces.
-    """
-    n = pq.shape[0]
-    if n < 3:
-        return pq
-    seg_cost = np.array([lateral_cost(pq[k : k + 2], alpha) for k in range(n - 1)])
-    cum = np.concatenate([[0.0], np.cumsum(seg_cost)])
-    out = [pq[0]]
-    i = 0
-    while i < n - 1:
-        j = i + 1
-        for k in range(n - 1, i + 1, -1):
-            chord = pq[[i, k]]
-            if lateral_cost(chord, alpha) <= cum[k] - cum[i] + 1e-9 and grid.polyline_free(chord):
-                j = k
-                break
-        out.append(pq[j])
-        i = j
-    return np.asarray(out)
-
-
-def chaikin(pq: np.ndarray, passes: int) -> np.ndarray:
-    """Chaikin corner cutting of an ``(L, 2)`` polyline, end points kept."""
-    out = pq
-    for _ in range(passes):
-        if out.shape[0] < 3:
-            return out
-        a, b = out[:-1], out[1:]
-        mid = np.empty((2 * len(a), 2))
-        mid[0::2] = 0.75 * a + 0.25 * b
-        mid[1::2] = 0.25 * a + 0.75 * b
-        out = np.vstack([out[:1], mid[1:-1], out[-1:]])
-    return out
 
 
 class CorridorPlanner:
@@ -317,8 +272,8 @@ class CorridorPlanner:
         si, sj = grid.node(p0, q0)
         if not grid.free[si, sj]:
             return done("blocked", self._stop_path(p0, q0, p0), stop_p=p0)
-        region = self._region(grid, si, sj)
-        q_goal = self._goal_q(grid, region)
+        region = grid.region((si, sj))
+        q_goal = grid.goal_q(region)
         if q_goal is None:
             stop_p = self._stop_p(grid, region, p0, sj)
             return done("blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p)
@@ -331,8 +286,8 @@ class CorridorPlanner:
         # 6. OMPL, in the committed class unless another is clearly cheaper or it is blocked
         plan_grid, kept = grid, False
         if committed:
-            plan_grid, q_goal, kept = self._class_grid(
-                grid, clusters, committed, (si, sj), q_goal
+            plan_grid, q_goal, kept = self.commitment.class_grid(
+                grid, clusters, committed, (si, sj), q_goal, self.alpha
             )
         pq, fallback = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj), slope)
         if pq is None:  # cannot happen when the labelling found a region; stay safe
@@ -343,20 +298,6 @@ class CorridorPlanner:
         return done("avoid", pq, planner_called=True, fallback=fallback, kept_side=kept)
 
     # -- detours ----------------------------------------------------------------------------
-    @staticmethod
-    def _region(grid: ClearanceGrid, si: int, sj: int) -> np.ndarray:
-        """``(n_p, n_q)`` bool: the free nodes 8-connected to the start node."""
-        labels = grid.components(connectivity=8)
-        return labels == labels[si, sj]
-
-    @staticmethod
-    def _goal_q(grid: ClearanceGrid, region: np.ndarray) -> float | None:
-        """The reachable ``q`` [m] at the window's end nearest to 0, None if none is reachable."""
-        goal_js = np.flatnonzero(region[-1])
-        if goal_js.size == 0:
-            return None
-        return float(grid.qs[goal_js[np.argmin(np.abs(grid.qs[goal_js]))]])
-
     def _detour(
         self,
         grid: ClearanceGrid,
@@ -400,39 +341,6 @@ class CorridorPlanner:
             if grid.polyline_free(cand):
                 return cand, fallback
         return raw, fallback
-
-    def _class_grid(
-        self,
-        grid: ClearanceGrid,
-        clusters: list[Cluster],
-        committed: dict[int, int],
-        start: tuple[int, int],
-        q_goal: float,
-    ) -> tuple[ClearanceGrid, float, bool]:
-        """The grid of the homotopy class to plan in, its goal ``q`` [m], and a kept flag.
-
-        The flag is True when the committed class was kept against a cheaper one.
-
-        The classes are compared by their grid Dijkstra costs (deterministic, unlike a sampled
-        path's): the committed class unless the best path over all classes passes a committed
-        cluster on the other side and is cheaper by more than the hysteresis, or the committed
-        class has no passage. The plan is then made on a grid closed to every other class.
-        """
-        gj = int(np.argmin(np.abs(grid.qs - q_goal)))
-        best = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
-        best_sides = {} if best is None else path_sides(best, clusters)
-        cgrid = constrain(grid, clusters, committed)
-        cq = self._goal_q(cgrid, self._region(cgrid, *start)) if cgrid.free[start] else None
-        if cq is not None:
-            if best is None or not conflicts(best_sides, committed):
-                return cgrid, cq, False
-            cj = int(np.argmin(np.abs(cgrid.qs - cq)))
-            alt = cgrid.shortest_path(start, (cgrid.n_p - 1, cj), self.alpha)
-            if alt is not None and self.commitment.keep(
-                lateral_cost(alt, self.alpha), lateral_cost(best, self.alpha)
-            ):
-                return cgrid, cq, True
-        return constrain(grid, clusters, best_sides), q_goal, False
 
     # -- helpers ----------------------------------------------------------------------------
     def _rejoin_curve(self, p0: float, q0: float, p_hi: float, slope: float = 0.0) -> np.ndarray:

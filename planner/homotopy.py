@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from planner.collision import ClearanceGrid
+from planner.collision import ClearanceGrid, lateral_cost
 
 
 @dataclass(frozen=True)
@@ -142,6 +142,37 @@ class DetourCommitment:
     def keep(self, cost_committed: float, cost_other: float) -> bool:
         """True unless the other class is cheaper by more than the hysteresis fraction."""
         return cost_committed <= (1.0 + self.hysteresis) * cost_other
+
+    def class_grid(
+        self,
+        grid: ClearanceGrid,
+        clusters: list[Cluster],
+        committed: dict[int, int],
+        start: tuple[int, int],
+        q_goal: float,
+        alpha: float,
+    ) -> tuple[ClearanceGrid, float, bool]:
+        """The grid of the homotopy class to plan in, its goal ``q`` [m], and a kept flag.
+
+        The classes are compared by their grid Dijkstra costs (deterministic, unlike a sampled
+        path's): the committed class, unless the best path over all classes passes a committed
+        cluster on the other side and is cheaper by more than the hysteresis, or the committed
+        class has no passage. The grid returned is closed to every other class. The flag is
+        True when the committed class was kept against a cheaper one.
+        """
+        gj = int(np.argmin(np.abs(grid.qs - q_goal)))
+        best = grid.shortest_path(start, (grid.n_p - 1, gj), alpha)
+        best_sides = {} if best is None else path_sides(best, clusters)
+        cgrid = constrain(grid, clusters, committed)
+        cq = cgrid.goal_q(cgrid.region(start)) if cgrid.free[start] else None
+        if cq is not None:
+            if best is None or not conflicts(best_sides, committed):
+                return cgrid, cq, False
+            cj = int(np.argmin(np.abs(cgrid.qs - cq)))
+            alt = cgrid.shortest_path(start, (cgrid.n_p - 1, cj), alpha)
+            if alt is not None and self.keep(lateral_cost(alt, alpha), lateral_cost(best, alpha)):
+                return cgrid, cq, True
+        return constrain(grid, clusters, best_sides), q_goal, False
 
     def update(self, clusters: list[Cluster], sides: dict[int, int]) -> None:
         """Remember the sides of the plan just made (clusters it does not span are dropped)."""
