@@ -9,7 +9,8 @@ Public API (lazy: importing the package imports neither OMPL nor scipy):
   ``.to_xy(pq)``, ``.heading_at(p)``, ``.curvature_at(p)``.
 * ``ObstacleMemory(...)``: ``.add(points_xy (M, 2), t, robot_xy)``, ``.points(t, robot_xy)``.
 * ``CorridorPlanner(frame, ...)``: ``.plan((x, y, yaw), obstacles_xy (K, 2), t) -> PlanResult``
-  (``status`` in free/avoid/blocked, ``path_xy``, ``stop_p``, ``solve_ms``, ``cost``).
+  (``status`` in free/avoid/blocked, ``path_xy``, ``stop_p``, ``solve_ms``, ``cost``, ``sides``);
+  detours keep their side of each obstacle cluster between replans (``planner.homotopy``).
 * ``PathTracker(path_xy, target_speed, max_speed, max_omega, ...)``: ``.set_path``,
   ``.command(x, y, yaw, v_measured, t=None) -> (v, omega)``, ``.progress_s``, ``.at_goal``.
 * ``SafetyMonitor(...)``: ``.check(pose, v, omega, v_measured, obstacles_xy, yaw_rate_ratio)
