@@ -34,6 +34,10 @@ import numpy as np
 from planner.config import PlannerConfig
 from planner.curvilinear import CurvilinearFrame
 from planner.factory import make_planner, make_tracker
+from sim.config import parse_scenario
+from sim.loop.metrics import footprint_clearance
+from sim.world.build import build_world
+from sim.world.physics import Simulation
 
 SPEEDS = (1.0, 1.5)
 DEFAULT_REPEATS = 3
@@ -76,31 +80,15 @@ def _disc(p: float, q: float, r: float, n: int = 16) -> np.ndarray:
     return np.vstack([c + r * np.stack([np.cos(a), np.sin(a)], axis=1), c[None]])
 
 
-def _footprint_clearance(pose: tuple[float, float, float], length: float, width: float,
-                         pts: np.ndarray) -> float:
-    """Distance [m] from the vehicle rectangle to the nearest point (negative inside)."""
-    x, y, yaw = pose
-    c, s = math.cos(yaw), math.sin(yaw)
-    d = pts - (x, y)
-    lx = np.abs(c * d[:, 0] + s * d[:, 1]) - length / 2
-    ly = np.abs(-s * d[:, 0] + c * d[:, 1]) - width / 2
-    out = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0))
-    inside = np.minimum(np.maximum(lx, ly), 0.0)
-    return float(np.min(np.where((lx < 0) & (ly < 0), inside, out)))
-
-
 def drive_detour(speed: float, layout: list[tuple[float, float, float]],
                  settings: Settings = "default", seed: int = 0) -> dict[str, Any]:
     """Plan one detour around ``layout`` and drive it; errors and clearances of the run."""
-    from sim.config import parse_scenario
-    from sim.world.build import build_world
-    from sim.world.physics import Simulation
-
     sc = parse_scenario(scenario_dict(speed, settings, seed))
     world = build_world(sc, "repeat")
     sim, vehicle = Simulation(world), world.vehicle
     route_xy = world.route.xy
     obstacles = np.vstack([_disc(*o) for o in layout])
+    radii = np.zeros(len(obstacles))  # points: the footprint's distance to each
     pc: PlannerConfig = sc.planner
     plan = make_planner(pc, route_xy).plan(vehicle.pose2d(), obstacles, 0.0)
     if plan.status == "blocked":
@@ -119,8 +107,8 @@ def drive_detour(speed: float, layout: list[tuple[float, float, float]],
         p, q = frame.to_pq(np.array([[x, y]]), p_hint=hint)[0]
         hint = float(p)
         errors.append(abs(float(q)))
-        clearance = min(clearance, _footprint_clearance((x, y, yaw), sc.vehicle.length_m,
-                                                        sc.vehicle.width_m, obstacles))
+        clearance = min(clearance, float(np.min(footprint_clearance(
+            (x, y, yaw), sc.vehicle.length_m, sc.vehicle.width_m, obstacles, radii))))
         v, w = tracker.command(x, y, yaw, vehicle.velocity()[0], t=sim.time)
         vehicle.set_command(v, w)
         sim.step(n_phys)
