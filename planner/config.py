@@ -72,8 +72,11 @@ class PlannerConfig(BaseModel):
     harder (its wheels are friction-limited); a lower figure stops earlier."""
     safety_latency_s: float = Field(0.15, ge=0.0, le=1.0)
     """Command-to-wheel latency plus one control period [s], in [0, 1]."""
-    safety_margin_m: float = Field(0.1, ge=0.0, le=0.5)
-    """Clearance [m] the footprint rectangle keeps to every obstacle point, in [0, 0.5]."""
+    safety_margin_m: float = Field(0.25, ge=0.0, le=0.5)
+    """Clearance [m] the footprint rectangle keeps to every obstacle point, in [0, 0.5]: the
+    wheels overhang the 1.52 m chassis by 4 cm, a cone's base is ~0.1 m wider than where its
+    points lie, plus pose error. (The planner keeps >= 0.47 m: inflation 1.23 m from the
+    centre.)"""
     safety_min_speed_mps: float = Field(0.05, ge=0.0, le=0.5)
     """Below this safe speed [m/s] the monitor stops instead of creeping, in [0, 0.5]."""
 

@@ -7,9 +7,10 @@ Before each wheel command the monitor sweeps the vehicle footprint (a rectangle,
 
 (``a`` = the braking deceleration the vehicle is assumed to reach, ``latency`` = the time from
 this command to the wheels acting on it, *plus one control period*, since the next check comes
-one period later), with
-``v = max(|v_commanded|, |v_measured|)``. The arc is the *realised* one: the commanded yaw rate
-times the yaw-rate ratio the tracker has estimated (a skid steer turns less than commanded).
+one period later), with ``v = max(|v_commanded|, |v_measured|)``. The arc is the *realised*
+one: curvature = commanded yaw rate times the yaw-rate ratio the tracker has estimated (a skid
+steer turns less than commanded), over ``v``; for a turn-in-place command (``|v| <
+min_speed_mps``) the measured motion is checked, since the vehicle coasts on.
 Obstacle points are the obstacle memory's, pre-filtered to those within the swept reach of the
 robot, then tested against all sampled poses at once (``(S, K)`` arrays).
 
@@ -21,8 +22,12 @@ point that is already inside the margin is allowed, so the robot can always back
 * otherwise the largest speed whose stopping distance fits, ``v_safe`` with
   ``d_stop(v_safe) = s_hit``, i.e. ``v_safe = a (sqrt(latency^2 + 2 s_hit / a) - latency)``:
   the command is scaled by ``v_safe / v`` (``v`` and ``omega`` alike, so the checked arc is
-  kept; ``"slow"``), or zeroed when ``v_safe < min_speed_mps`` (``"stop"``). Both ask for a
-  replan (``SafetyDecision.replan``).
+  kept; ``"slow"``), or zeroed (``"stop"``: the wheels brake) when ``v_safe < min_speed_mps``
+  or the command was a turn in place. Both ask for a replan (``SafetyDecision.replan``).
+
+The margin covers what the rectangle and the points leave out: the wheels stand a few cm
+beyond the chassis, a cone's base is wider than the surface its LiDAR points lie on, and the
+pose estimate has centimetres of error.
 
 With ``a`` and ``latency`` no better than the vehicle's, a point that is in the memory for at
 least one stopping time is never hit: the speed is always one from which the vehicle can stop
@@ -97,7 +102,7 @@ class SafetyMonitor:
         self,
         length_m: float = 1.52,
         width_m: float = 1.38,
-        margin_m: float = 0.1,
+        margin_m: float = 0.25,
         decel_mps2: float = 1.0,
         latency_s: float = 0.15,
         min_speed_mps: float = 0.05,
@@ -149,11 +154,14 @@ class SafetyMonitor:
         speed = max(abs(v), abs(v_measured))
         d_stop = self.stopping_distance(speed)
         obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
-        if v == 0.0 or obs.shape[0] == 0 or d_stop <= 0.0:
+        if speed < 1e-3 or obs.shape[0] == 0:
             return SafetyDecision(v, omega, "ok", d_stop, math.inf)
         x, y, yaw = (float(c) for c in pose)
-        direction = math.copysign(1.0, v)
-        curvature = omega * yaw_rate_ratio / abs(v)
+        # the motion to check: the commanded one, or the measured one while the command is a
+        # turn in place (a skid steer coasts on for a while)
+        creeping = abs(v) < self.min_speed_mps
+        direction = math.copysign(1.0, v_measured if creeping else v)
+        curvature = omega * yaw_rate_ratio / speed
         # only points the sweep can reach: a box around the swept arc, in the vehicle frame
         reach = self._reach + self.step_m
         c, sn = math.cos(yaw), math.sin(yaw)
@@ -169,7 +177,7 @@ class SafetyMonitor:
         if not math.isfinite(s_hit):
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)
         v_safe = safe_speed(s_hit, self.decel_mps2, self.latency_s)
-        if v_safe < self.min_speed_mps:
+        if v_safe < self.min_speed_mps or creeping:
             return SafetyDecision(0.0, 0.0, "stop", d_stop, s_hit)
         if v_safe >= abs(v):
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)

@@ -66,6 +66,19 @@ def test_decisions_ahead_of_a_box() -> None:
     assert back.action == "ok"
 
 
+def test_turn_in_place_while_coasting_brakes() -> None:
+    # the tracker asks to turn in place (v = 0) while the vehicle still moves at 0.5 m/s with
+    # the box 0.1 m beyond the margin: d_stop(0.5) = 0.075 + 0.125 = 0.2 m > 0.1 m: brake
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    pts = box(6.0, 6.5, -0.5, 0.5)
+    pose = (5.9 - 0.1 - HALF_LENGTH, 0.0, 0.0)
+    dec = mon.check(pose, 0.0, 1.5, 0.5, pts, yaw_rate_ratio=0.1)
+    assert dec.action == "stop" and (dec.v, dec.omega) == (0.0, 0.0)
+    assert dec.stop_distance_m == pytest.approx(0.2)
+    # standing still, a turn in place is not checked (nothing moves towards the box)
+    assert mon.check(pose, 0.0, 1.5, 0.0, pts).action == "ok"
+
+
 def test_arc_and_side_points() -> None:
     mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
     # a post 1.0 m ahead of the bumper, 1.2 m to the left of the centre line: a straight
