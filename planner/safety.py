@@ -178,11 +178,35 @@ class SafetyMonitor:
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)
         v_safe = safe_speed(s_hit, self.decel_mps2, self.latency_s)
         if v_safe < self.min_speed_mps or creeping:
-            return SafetyDecision(0.0, 0.0, "stop", d_stop, s_hit)
+            # standing, the robot may still turn on the spot towards its path if that keeps the
+            # margin (or does not bring a point already inside it closer): no deadlock
+            w = omega if abs(v_measured) < self.min_speed_mps and self._can_turn(
+                x, y, yaw, omega * yaw_rate_ratio, obs) else 0.0
+            return SafetyDecision(0.0, w, "stop", d_stop, s_hit)
         if v_safe >= abs(v):
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)
         k = v_safe / abs(v)
         return SafetyDecision(v * k, omega * k, "slow", d_stop, s_hit)
+
+    def _clearance(self, px: np.ndarray, py: np.ndarray, th: np.ndarray,
+                   obs: np.ndarray) -> np.ndarray:
+        """``(S,)`` distance [m] from the footprint at each pose to the nearest point."""
+        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
+        dx = obs[None, :, 0] - px[:, None]
+        dy = obs[None, :, 1] - py[:, None]
+        lx = np.abs(c * dx + sn * dy) - self.half_length  # (S, K) outside distances per axis
+        ly = np.abs(-sn * dx + c * dy) - self.half_width
+        return np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)).min(axis=1)
+
+    def _can_turn(self, x: float, y: float, yaw: float, yaw_rate: float,
+                  obs: np.ndarray) -> bool:
+        """True if turning on the spot at ``yaw_rate`` [rad/s] over the latency keeps clear."""
+        if yaw_rate == 0.0:
+            return False
+        angle = abs(yaw_rate) * self.latency_s + 0.05
+        th = yaw + math.copysign(1.0, yaw_rate) * np.linspace(0.0, angle, 6)
+        clear = self._clearance(np.full(6, x), np.full(6, y), th, obs)
+        return bool(np.all((clear[1:] >= self.margin_m) | (clear[1:] >= clear[0] - 1e-3)))
 
     def _first_hit(
         self,
@@ -205,12 +229,7 @@ class SafetyMonitor:
         else:
             px = x + (np.sin(th) - math.sin(yaw)) / curvature
             py = y - (np.cos(th) - math.cos(yaw)) / curvature
-        c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
-        dx = obs[None, :, 0] - px[:, None]
-        dy = obs[None, :, 1] - py[:, None]
-        lx = np.abs(c * dx + sn * dy) - self.half_length  # (S, K) outside distances per axis
-        ly = np.abs(-sn * dx + c * dy) - self.half_width
-        clear = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)).min(axis=1)  # (S,)
+        clear = self._clearance(px, py, th, obs)
         bad = (clear[1:] < self.margin_m) & (clear[1:] < clear[0] - 1e-3)
         idx = np.flatnonzero(bad)
         # the violation starts somewhere after the last good sample: count from that one

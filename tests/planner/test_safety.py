@@ -79,6 +79,17 @@ def test_turn_in_place_while_coasting_brakes() -> None:
     assert mon.check(pose, 0.0, 1.5, 0.0, pts).action == "ok"
 
 
+def test_standing_robot_may_turn_away_but_not_towards() -> None:
+    # a post 2 cm ahead of the bumper, 0.6 m left of the centre line: driving on is stopped;
+    # turning left on the spot moves the bumper away from it (allowed), turning right towards it
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    post = np.array([[HALF_LENGTH + 0.02, 0.6]])
+    left = mon.check((0.0, 0.0, 0.0), 0.3, 0.5, 0.0, post)
+    assert left.action == "stop" and (left.v, left.omega) == (0.0, 0.5)
+    right = mon.check((0.0, 0.0, 0.0), 0.3, -0.5, 0.0, post)
+    assert right.action == "stop" and (right.v, right.omega) == (0.0, 0.0)
+
+
 def test_arc_and_side_points() -> None:
     mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
     # a post 1.0 m ahead of the bumper, 1.2 m to the left of the centre line: a straight
