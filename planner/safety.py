@@ -45,6 +45,7 @@ import numpy as np
 from planner.errors import PlannerInputError
 
 Action = Literal["ok", "slow", "stop"]
+_CHUNK = 8  # poses evaluated per batch in the sweep
 
 
 def stopping_distance(v: float, decel_mps2: float, latency_s: float) -> float:
@@ -229,8 +230,16 @@ class SafetyMonitor:
         else:
             px = x + (np.sin(th) - math.sin(yaw)) / curvature
             py = y - (np.cos(th) - math.cos(yaw)) / curvature
-        clear = self._clearance(px, py, th, obs)
-        bad = (clear[1:] < self.margin_m) & (clear[1:] < clear[0] - 1e-3)
-        idx = np.flatnonzero(bad)
-        # the violation starts somewhere after the last good sample: count from that one
-        return float(s[idx[0]]) if idx.size else math.inf
+        px, py = np.broadcast_to(px, s.shape), np.broadcast_to(py, s.shape)
+        clear0 = None
+        for lo in range(0, n + 1, _CHUNK):  # near poses first: a hit ends the sweep early
+            clear = self._clearance(px[lo:lo + _CHUNK], py[lo:lo + _CHUNK],
+                                    th[lo:lo + _CHUNK], obs)
+            if clear0 is None:
+                clear0 = float(clear[0])
+            bad = (clear < self.margin_m) & (clear < clear0 - 1e-3)
+            idx = np.flatnonzero(bad)
+            if idx.size:
+                # the violation starts somewhere after the last good sample: count from it
+                return float(s[lo + idx[0] - 1])
+        return math.inf
