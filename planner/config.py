@@ -68,8 +68,9 @@ class PlannerConfig(BaseModel):
     safety_enabled: bool = True
     """Check each wheel command against the obstacle memory; slow down or stop before contact."""
     safety_decel_mps2: float = Field(1.0, le=10.0)
-    """Braking deceleration the monitor assumes [m/s^2], in (0, 10]. The MuJoCo Warthog brakes
-    harder (its wheels are friction-limited); a lower figure stops earlier."""
+    """Braking deceleration the monitor assumes [m/s^2], in (0, 10]. The MuJoCo Warthog (250 N m
+    wheels) brakes at ~8-9 m/s^2 on a (0, 0) command from 1-1.5 m/s (measured); a lower figure
+    stops earlier."""
     safety_latency_s: float = Field(0.15, ge=0.0, le=1.0)
     """Command-to-wheel latency plus one control period [s], in [0, 1]."""
     safety_margin_m: float = Field(0.25, ge=0.0, le=0.5)
