@@ -15,6 +15,7 @@ corridor?" with a connected-component labelling of its free nodes.
 
 from __future__ import annotations
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -108,6 +109,15 @@ class ClearanceGrid:
         self.free = self.clearance > self.inflation_m
         self._free_list = self.free.tolist()  # nested lists: fastest scalar lookup from Python
 
+    def with_free(self, free: np.ndarray) -> ClearanceGrid:
+        """A shallow copy of this grid with another ``(n_p, n_q)`` bool free mask."""
+        if free.shape != self.free.shape:
+            raise ValueError(f"free mask must have shape {self.free.shape}, got {free.shape}")
+        out = copy.copy(self)
+        out.free = free
+        out._free_list = free.tolist()
+        return out
+
     # -- lookups ----------------------------------------------------------------------------
     def node(self, p: float, q: float) -> tuple[int, int]:
         """Nearest node index (i along p, j along q), clipped to the grid."""
@@ -169,6 +179,18 @@ class ClearanceGrid:
         structure = np.ones((3, 3), bool) if connectivity == 8 else None
         labels, _ = ndimage.label(self.free, structure=structure)
         return labels
+
+    def region(self, start: tuple[int, int]) -> np.ndarray:
+        """``(n_p, n_q)`` bool: the free nodes 8-connected to node ``start`` (i, j)."""
+        labels = self.components(connectivity=8)
+        return labels == labels[start]
+
+    def goal_q(self, region: np.ndarray) -> float | None:
+        """The ``q`` [m] of ``region`` at the window's end nearest to 0 (None: not reached)."""
+        goal_js = np.flatnonzero(region[-1])
+        if goal_js.size == 0:
+            return None
+        return float(self.qs[goal_js[np.argmin(np.abs(self.qs[goal_js]))]])
 
     def shortest_path(
         self, start: tuple[int, int], goal: tuple[int, int], alpha: float

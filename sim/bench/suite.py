@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "env": "sim.bench.env",
     "sweep": "sim.bench.sweep",
     "memory": "sim.bench.memory",
+    "tracking": "sim.bench.tracking",
 }
 
 # repeats of each benchmark in `bench all` (None: the benchmark's own default)
@@ -34,6 +35,7 @@ ALL_REPEATS: dict[str, int | None] = {
     "env": None,  # timing steps only, no full episodes
     "sweep": 8,  # episodes: the target is stated for 8
     "memory": 50,  # episodes in one process: the target is stated for 50
+    "tracking": 1,  # jittered copies of each detour layout per speed
 }
 
 Runner = Callable[..., dict[str, Any]]

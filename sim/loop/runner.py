@@ -346,6 +346,7 @@ def write_trajectory(session: RepeatSession, path: Path, metrics: dict,
         changes=changes,
         detected_xy=det[:MAX_DETECTED_POINTS],
         corridor_half_width_m=session.scenario.planner.q_max_m,
+        safety_stops_xy=np.array(session.truth.metrics.safety_stop_xy).reshape(-1, 2),
         title=(f"{metrics['scenario']}: {metrics['end_reason']}, "
                f"{metrics['changes']['avoided']}/{metrics['changes']['total']} avoided, "
                f"{metrics['collisions']} collisions"),

@@ -338,6 +338,8 @@ class RepeatSession:
             robot.T_est = robot.odometry.propagate(robot.T_est)   # dead-reckon since last tick
             v, w = command if command is not None else \
                 robot.planning.command(robot.T_est, vehicle.velocity()[0], physics.time)
+            if command is None and robot.planning.safety_stop_started:
+                self.truth.record_safety_stop()
             vehicle.set_command(v, w)
             steps = n_phys if i < n_track - 1 else \
                 max(0, int(round((t_end - physics.time) / physics.dt)))

@@ -124,6 +124,10 @@ class TruthObserver:
                 for g in self.vehicle.contact_geoms()}
         return self.metrics.record_contacts(inst)
 
+    def record_safety_stop(self) -> None:
+        """Record a safety-monitor stop at the true vehicle position."""
+        self.metrics.record_safety_stop(tuple(self.T_world_vehicle[:2, 3]))
+
     def score_localization(self, T_world_vehicle_est: np.ndarray, fallback: bool) -> None:
         """Record the estimate's position error against the true pose."""
         err = float(np.linalg.norm(T_world_vehicle_est[:2, 3] - self.T_world_vehicle[:2, 3]))

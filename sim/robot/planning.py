@@ -1,8 +1,11 @@
-"""Planning on the robot: obstacle memory -> corridor planner at its rate -> path tracker.
+"""Planning on the robot: obstacle memory -> corridor planner -> path tracker -> safety monitor.
 
 The planner replans every ``1 / rate_hz`` s of sim time from the estimated pose over the
 obstacle memory's points; a new path goes to the tracker unless both the old and the new plan
-follow the teach path (``"free"``), so the tracker keeps its progress along it.
+follow the teach path (``"free"``), so the tracker keeps its progress along it. Every tracker
+command then passes the safety monitor (:mod:`planner.safety`): the footprint swept over the
+stopping distance is checked against the obstacles of the last replan; the command is kept,
+slowed or stopped, and an intervention brings the next replan forward.
 """
 
 from __future__ import annotations
@@ -12,7 +15,12 @@ import numpy as np
 from planner.config import PlannerConfig
 from planner.corridor_planner import PlanResult
 from planner.errors import OutsideCorridorError
-from planner.factory import make_obstacle_memory, make_planner, make_tracker
+from planner.factory import (
+    make_obstacle_memory,
+    make_planner,
+    make_safety_monitor,
+    make_tracker,
+)
 from sim.robot.pose import matrix_to_pose2d
 
 SCHEDULE_TOL_S = 1e-9  # a replan due at t runs at t despite float rounding
@@ -37,6 +45,10 @@ class Planning:
         self.plan: PlanResult | None = None
         self.outside_corridor = False  # the last replan found the robot outside the corridor
         self.blocked_since: float | None = None  # sim time the plan became blocked [s]
+        self.safety = make_safety_monitor(config)  # None when disabled
+        self.safety_obstacles = np.zeros((0, 2))  # the obstacle memory at the last replan
+        self.safety_stopped = False  # the last command was a safety stop
+        self.safety_stop_started = False  # ... and the one before it was not (a stop onset)
 
     @property
     def window_m(self) -> float:
@@ -60,6 +72,7 @@ class Planning:
         """
         self.next_t = max(self.next_t, t) + 1.0 / self.rate_hz
         obstacles = self.memory.points(t, T_world_vehicle[:2, 3].copy())
+        self.safety_obstacles = obstacles  # what the safety monitor checks against
         try:
             plan = self.planner.plan(matrix_to_pose2d(T_world_vehicle), obstacles, t)
         except OutsideCorridorError:
@@ -77,6 +90,21 @@ class Planning:
 
     def command(self, T_world_vehicle: np.ndarray, speed_mps: float, t: float
                 ) -> tuple[float, float]:
-        """The tracker's (v [m/s], omega [rad/s]) from the estimated pose and measured speed."""
+        """The (v [m/s], omega [rad/s]) command for the wheels at sim time ``t`` [s].
+
+        The tracker's command from the estimated pose and measured speed, through the safety
+        monitor. Sets :attr:`safety_stop_started` when this command starts a safety stop.
+        """
         x, y, yaw = matrix_to_pose2d(T_world_vehicle)
-        return self.tracker.command(x, y, yaw, speed_mps, t=t)
+        v, w = self.tracker.command(x, y, yaw, speed_mps, t=t)
+        self.safety_stop_started = False
+        if self.safety is None:
+            return v, w
+        dec = self.safety.check((x, y, yaw), v, w, speed_mps, self.safety_obstacles,
+                                self.tracker.yaw_rate_ratio)
+        stopped = dec.action == "stop"
+        self.safety_stop_started = stopped and not self.safety_stopped
+        self.safety_stopped = stopped
+        if dec.replan:
+            self.next_t = min(self.next_t, t)
+        return dec.v, dec.omega

@@ -45,6 +45,7 @@ FAKE_RESULTS: dict[str, dict[str, Any]] = {
     "env": {"steps_per_s_random": 37.0, "steps_per_s_reference": 33.0},
     "sweep": {"speedup": 1.9, "identical_results": True, "failed": 0},
     "memory": {"growth_mb": 12.0},
+    "tracking": {"lateral_median_m_at_1.0": 0.01, "lateral_p95_m_at_1.0": 0.05},
 }
 
 
