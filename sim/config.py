@@ -79,6 +79,54 @@ Coord = Annotated[float, Field(ge=-COORD_MAX_M, le=COORD_MAX_M)]
 Vec2 = Annotated[tuple[Coord, Coord], Strict(False)]
 YawDeg = Annotated[float, Field(ge=-360.0, le=360.0)]
 Scale = Annotated[float, Field(gt=0.0, le=10.0)]
+#: Bounds of every object dimension (bounding box, after scaling) [m]: a check states them.
+SIZE_MIN_M, SIZE_MAX_M = 0.05, 20.0
+SizeAxis = Annotated[float, Field(ge=SIZE_MIN_M, le=SIZE_MAX_M)]
+Size3 = Annotated[tuple[SizeAxis, SizeAxis, SizeAxis], Strict(False)]
+TiltDeg = Annotated[float, Field(ge=-180.0, le=180.0)]
+OBJECT_ID_PATTERN = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
+
+
+def _scale(v: object) -> float | tuple[float, float, float]:
+    """A uniform factor, or per-axis [sx, sy, sz]: each a number in (0, 10]."""
+    def one(x: object) -> float:
+        if isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) \
+                and 0 < x <= 10:
+            return float(x)
+        raise ValueError(f"a scale factor must be a number in (0, 10], got {show_value(x)}")
+    if isinstance(v, (list, tuple)):
+        if len(v) != 3:
+            raise ValueError(f"a per-axis scale is [sx, sy, sz], got {len(v)} values")
+        return (one(v[0]), one(v[1]), one(v[2]))
+    if isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and v > 10:
+        raise ValueError(f"must be at most 10, got {show_value(v)}")
+    return one(v)
+
+
+ScaleSpec = Annotated[float | tuple[float, float, float], PlainValidator(_scale)]
+
+
+def _object_id(v: str) -> str:
+    if not OBJECT_ID_PATTERN.match(v):
+        raise ValueError(f"must be 1-64 letters, digits, '_' or '-', got {show_value(v)}")
+    return v
+
+
+ObjectId = Annotated[str, AfterValidator(_object_id)]
+SHAPE_DOC = {
+    "scale": "size factor: a number in (0, 10], or per axis [sx, sy, sz] (object frame: x "
+             "forward, y left, z up); round types (cylinders, capsules) need sx = sy",
+    "size_m": "bounding box [x, y, z] [m], each 0.05-20 (instead of scale): the type's shape "
+              "stretched to it",
+    "roll_deg": "[deg], -180-180, about the object's x axis (a tipped-over cone: 90); a "
+                "tilted object rests its bounding box on the ground",
+    "pitch_deg": "[deg], -180-180, about the object's y axis",
+}
+
+
+def _shape_ok(item: PlacedObject | ChangeConfig) -> None:
+    if item.size_m is not None and item.scale != 1.0:
+        raise FieldProblem("size_m", "give either 'size_m' or 'scale', not both")
 
 
 def _f(default: Any, description: str, **bounds: Any) -> Any:
@@ -154,12 +202,18 @@ class PlacedObject(Section):
     position: Vec2 | None = _f(None, "world xy [m] (or give along)")
     along: Vec2 | None = _f(None, "(arc length s [m], lateral offset q [m], left positive)")
     yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
-    scale: Scale = _f(1.0, "size factor, (0, 10]")
+    scale: ScaleSpec = _f(1.0, SHAPE_DOC["scale"])
+    size_m: Size3 | None = _f(None, SHAPE_DOC["size_m"])
+    roll_deg: TiltDeg = _f(0.0, SHAPE_DOC["roll_deg"])
+    pitch_deg: TiltDeg = _f(0.0, SHAPE_DOC["pitch_deg"])
+    id: ObjectId | None = _f(None, "a name for [[removals]] / [[moves]]: 1-64 of A-Z a-z 0-9 _ -, "
+                                   "unique")
 
     @model_validator(mode="after")
     def _one_placement(self) -> PlacedObject:
         if (self.position is None) == (self.along is None):
             raise ValueError("give exactly one of 'position' or 'along'")
+        _shape_ok(self)
         return self
 
 
@@ -252,39 +306,128 @@ class LidarConfig(Section):
 
 # --------------------------------------------------------------------------- changes
 ChangeType = Literal["cone", "mannequin", "sign", "pedestrian", "box", "barrel"]
-WALK_FIELDS = ("waypoints", "speed_mps", "start_time_s", "loop")
+WALK_FIELDS = ("waypoints", "speed_mps", "start_time_s", "loop", "route_waypoints",
+               "trigger_distance_m", "trigger_s_m", "dwell_s", "leg_speeds_mps",
+               "waypoint_dwell_s")
 
 
 class ChangeConfig(Section):
-    """An object present only in the repeat. Pedestrians walk ``waypoints`` at ``speed_mps``."""
+    """An object present only in the repeat. Pedestrians walk ``waypoints`` at ``speed_mps``.
+
+    A pedestrian's walk is either ``waypoints`` (offsets from its position) or
+    ``route_waypoints`` ((s, q) route points; the first is where it stands, no position or
+    along). It starts at ``start_time_s``, or when its trigger first holds (the robot's true
+    pose, checked by the world at the tracker rate), then stands ``dwell_s`` before walking.
+    """
 
     type: ChangeType = Field(description="object kind")
     position: Vec2 | None = _f(None, "world xy [m] (or give along)")
     along: Vec2 | None = _f(None, "(s, q) on the route [m]")
     yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
-    scale: Scale = _f(1.0, "size factor, (0, 10]")
+    scale: ScaleSpec = _f(1.0, SHAPE_DOC["scale"])
+    size_m: Size3 | None = _f(None, SHAPE_DOC["size_m"])
+    roll_deg: TiltDeg = _f(0.0, SHAPE_DOC["roll_deg"] + "; not on pedestrians")
+    pitch_deg: TiltDeg = _f(0.0, SHAPE_DOC["pitch_deg"] + "; not on pedestrians")
     jitter_m: float = _f(0.0, "gym resets randomise the placement within this [m], 0-10",
                          ge=0, le=10)
     waypoints: list[Vec2] = _f([], "pedestrians only: 1-1000 xy offsets from the start [m]; "
                                    "the walk stays inside the world", max_length=1000)
+    route_waypoints: list[Vec2] = _f(
+        [], "pedestrians only, instead of position/along + waypoints: 2-1000 (s [m] along "
+            "the taught route, q [m] lateral, left positive); the first is the start",
+        max_length=1000)
     speed_mps: float = _f(1.2, "pedestrians only: walking speed [m/s], (0, 10]", ge=0, le=10)
+    leg_speeds_mps: list[Annotated[float, Field(gt=0, le=10)]] = _f(
+        [], "pedestrians only: one speed per leg [m/s], each (0, 10] (instead of speed_mps; "
+            "loop = \"stop\")", max_length=1000)
     start_time_s: float = _f(0.0, "pedestrians only: start of the walk [s]", ge=0, le=36_000)
+    trigger_distance_m: float | None = _f(
+        None, "pedestrians only: start when the robot is within this of the start [m], "
+              "(0, 1000] (instead of start_time_s)", gt=0, le=1000)
+    trigger_s_m: float | None = _f(
+        None, "pedestrians only: start when the robot's arc length passes this [m], within "
+              "the route", ge=0, le=COORD_MAX_M)
+    dwell_s: float = _f(0.0, "pedestrians only: stand this long after the start or trigger "
+                             "before walking [s], 0-3600", ge=0, le=3600)
+    waypoint_dwell_s: list[Annotated[float, Field(ge=0, le=3600)]] = _f(
+        [], "pedestrians only: a pause at each waypoint after the start [s], one per waypoint, "
+            "each 0-3600 (loop = \"stop\")", max_length=1000)
     loop: Literal["stop", "pingpong", "loop"] = _f("stop", "pedestrians only: at the end")
+
+    @property
+    def start_along(self) -> tuple[float, float] | None:
+        """The (s, q) placement: ``along``, or a route-relative walk's first point."""
+        return self.route_waypoints[0] if self.route_waypoints else self.along
+
+    @property
+    def legs(self) -> int:
+        """Number of walk segments."""
+        return max(len(self.route_waypoints) - 1, 0) if self.route_waypoints else \
+            len(self.waypoints)
 
     @model_validator(mode="after")
     def _placement(self) -> ChangeConfig:
-        if (self.position is None) == (self.along is None):
+        if self.route_waypoints and self.type == "pedestrian":
+            if self.position is not None or self.along is not None:
+                raise FieldProblem("route_waypoints", "a route-relative walk starts at its first "
+                                                      "point: remove 'position' / 'along'")
+            if self.waypoints:
+                raise FieldProblem("waypoints", "give 'waypoints' or 'route_waypoints', not both")
+            if len(self.route_waypoints) < 2:
+                raise FieldProblem("route_waypoints", "needs a start and at least one more point")
+        elif (self.position is None) == (self.along is None):
             raise ValueError("give exactly one of 'position' or 'along'")
+        _shape_ok(self)
         if self.type != "pedestrian":
             for name in WALK_FIELDS:  # a default value is harmless (and in resolved dumps)
                 if getattr(self, name) != ChangeConfig.model_fields[name].default:
                     raise FieldProblem(name, f"only a pedestrian walks; a {self.type} would "
                                              f"ignore it (remove it or use type = "
                                              f"\"pedestrian\")")
-        elif not self.waypoints:
+            return self
+        if not self.waypoints and not self.route_waypoints:
             raise FieldProblem("waypoints", "a pedestrian needs 'waypoints' to walk")
-        elif self.speed_mps <= 0:
+        if self.speed_mps <= 0:
             raise FieldProblem("speed_mps", "a pedestrian needs a speed > 0")
+        for name in ("roll_deg", "pitch_deg"):
+            if getattr(self, name) != 0:
+                raise FieldProblem(name, "a pedestrian walks upright")
+        if self.trigger_distance_m is not None and self.trigger_s_m is not None:
+            raise FieldProblem("trigger_s_m", "give one trigger: trigger_distance_m or "
+                                              "trigger_s_m")
+        if self.start_time_s > 0 and (self.trigger_distance_m is not None
+                                      or self.trigger_s_m is not None):
+            raise FieldProblem("start_time_s", "a triggered walk starts at its trigger (use "
+                                               "dwell_s for a wait after it)")
+        for name in ("leg_speeds_mps", "waypoint_dwell_s"):
+            values = getattr(self, name)
+            if values and len(values) != self.legs:
+                raise FieldProblem(name, f"{len(values)} values for {self.legs} "
+                                         f"leg{'s' * (self.legs != 1)} (one per waypoint after "
+                                         f"the start)")
+            if values and self.loop != "stop":
+                raise FieldProblem(name, f"only with loop = \"stop\" (got \"{self.loop}\")")
+        return self
+
+
+class RemovalConfig(Section):
+    """A teach object (``[[world.objects]]`` with this ``id``) absent in the repeat."""
+
+    id: ObjectId = Field(description="the id of a [[world.objects]] entry")
+
+
+class MoveConfig(Section):
+    """A teach object moved in the repeat: a removal of it plus the same object at a new pose."""
+
+    id: ObjectId = Field(description="the id of a [[world.objects]] entry")
+    position: Vec2 | None = _f(None, "new world xy [m] (or give along)")
+    along: Vec2 | None = _f(None, "new (s, q) on the route [m]")
+    yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
+
+    @model_validator(mode="after")
+    def _one_placement(self) -> MoveConfig:
+        if (self.position is None) == (self.along is None):
+            raise ValueError("give exactly one of 'position' or 'along'")
         return self
 
 
@@ -465,11 +608,38 @@ class Scenario(Section):
     lidar: LidarConfig = LidarConfig()
     teach: TeachConfig = TeachConfig()
     changes: list[ChangeConfig] = _f([], "at most 500", max_length=500)
+    removals: list[RemovalConfig] = _f([], "teach objects absent in the repeat, at most 500",
+                                       max_length=500)
+    moves: list[MoveConfig] = _f([], "teach objects moved in the repeat (each one removal + "
+                                     "one change), at most 500", max_length=500)
     perception: PerceptionSection = PerceptionSection()
     localization: LocalizationConfig = LocalizationConfig()
     planner: PlannerSection = PlannerSection()
     repeat: RepeatConfig = RepeatConfig()
     criteria: CriteriaConfig = CriteriaConfig()
+
+    def moved_changes(self) -> list[tuple[str, ChangeConfig]]:
+        """Each move as (field path, the change it inserts): the object at its new pose.
+
+        Built without validation (a moved rock or pole is no :data:`ChangeType`); an unknown
+        id is skipped (reported by the semantic checks).
+        """
+        by_id = {o.id: o for o in self.world.objects if o.id is not None}
+        out = []
+        for i, m in enumerate(self.moves):
+            o = by_id.get(m.id)
+            if o is not None:
+                out.append((f"moves[{i}]", ChangeConfig.model_construct(
+                    type=o.type, position=m.position, along=m.along, yaw_deg=m.yaw_deg,
+                    scale=o.scale, size_m=o.size_m, roll_deg=o.roll_deg, pitch_deg=o.pitch_deg,
+                    jitter_m=0.0, waypoints=[], route_waypoints=[], speed_mps=1.2,
+                    leg_speeds_mps=[], start_time_s=0.0, trigger_distance_m=None,
+                    trigger_s_m=None, dwell_s=0.0, waypoint_dwell_s=[], loop="stop")))
+        return out
+
+    def removed_ids(self) -> set[str]:
+        """Ids of the teach objects absent in the repeat (removals and moves)."""
+        return {r.id for r in self.removals} | {m.id for m in self.moves}
 
     def teach_hash(self) -> str:
         """Hash of everything the teach pass depends on (cache key)."""

@@ -15,6 +15,9 @@ Definitions (all distances in metres, world frame; p/q in the teach path's curvi
   moved, except a final stop at the goal.
 - perception: TP/FP/FN pooled over frames (point-wise, live points in the camera view), and the
   same restricted to the corridor (|q| <= half-width, within the planning horizon ahead).
+- perception.removed (only when the detector reports ``Detection.removed``): teach map points
+  of objects removed in the repeat, pooled over frames, over the map points in the camera view.
+- drivable changes (lower than the ground clearance) and removed teach objects are not changes.
 - timing_ms: medians of wall-clock stage times (excluded from determinism checks).
 """
 
@@ -136,6 +139,7 @@ class EpisodeMetrics:
     timings: dict[str, list[float]] = field(default_factory=lambda: defaultdict(list))
     counts: Counts = field(default_factory=Counts)
     corridor_counts: Counts = field(default_factory=Counts)
+    removed_counts: Counts | None = None  # only when the detector reports removed map points
     plan_status_counts: dict[str, int] = field(default_factory=lambda: defaultdict(int))
     _contacts: set[int] = field(default_factory=set)
     _evasion: _Interval = field(default_factory=_Interval)
@@ -237,6 +241,12 @@ class EpisodeMetrics:
         self.counts.add(pred, truth, in_view)
         self.corridor_counts.add(pred, truth, in_view & in_corridor)
 
+    def record_removed(self, pred: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> None:
+        """Pool one frame's removed-map-point scores: (M,) bool arrays over the map points."""
+        if self.removed_counts is None:
+            self.removed_counts = Counts()
+        self.removed_counts.add(pred, truth, valid)
+
     def record_timing(self, key: str, ms: float) -> None:
         """Add a wall-clock stage time [ms]."""
         self.timings[key].append(float(ms))
@@ -260,6 +270,8 @@ class EpisodeMetrics:
             **{k: v for k, v in self.counts.summary().items()},
             "corridor": self.corridor_counts.summary(),
         }
+        if self.removed_counts is not None:
+            perception["removed"] = self.removed_counts.summary()
         timing = {
             k: float(np.median(self.timings.get(k, [np.nan])))
             for k in ("lidar", "localization", "perception", "planner", "physics", "step")

@@ -232,7 +232,8 @@ class RepeatSession:
         self.sim = Simulator(world, Simulation(world), Lidar(world, sc.lidar, rng_lidar))
         self.time = self.sim.physics.time
         self.robot = self._build_robot(world, rng_odo, rng_loc, rng_plan)
-        self.truth = TruthObserver(sc, world, self.frame, self.corridor, self.seed)
+        self.truth = TruthObserver(sc, world, self.frame, self.corridor, self.seed,
+                                   teach=self.teach)
         self.timer = StageTimer(self.truth.metrics.record_timing)
         self.done, self.end_reason, self.frame_index = False, None, 0
         self.last_scan, self.last_frame = None, None

@@ -10,6 +10,14 @@ positions, the scan's per-point ``changed`` flags) and feeds the episode's metri
   points in the camera view, also restricted to the scoring corridor
   (:class:`lasersam.metrics.Corridor`: the teach path's ``q_max`` half-width over the planning
   window ahead of the robot's true arc length).
+- removed objects: teach objects absent in the repeat (``removed`` instances) are no changes to
+  avoid; :meth:`TruthObserver.removed_map_mask` marks the teach map points that belong to one
+  (from the teach record's per-point instance labels), for scoring ``Detection.removed`` over
+  the map points in the camera view (``perception.removed`` in the metrics).
+- drivable changes (lower than the vehicle's ground clearance) are no changes to avoid, and a
+  contact with one is no collision (they have no contacts in the world either).
+- triggered pedestrians: the world's side of the loop; :meth:`TruthObserver.sample` fires a
+  pedestrian's trigger the first time its condition holds for the robot's true pose.
 - end reasons: see :mod:`sim.loop.session`.
 """
 
@@ -20,12 +28,14 @@ import math
 import numpy as np
 
 from lasersam.metrics import Corridor, confusion
+from lasersam.types import PinholeCamera
 from planner.curvilinear import CurvilinearFrame
 from sim.config import Scenario
 from sim.loop.metrics import EpisodeMetrics
 from sim.robot.perception import ChangeFrame
 from sim.robot.pose import matrix_to_pose2d, wrap_angle
 from sim.sensors.lidar import Scan
+from sim.teach.record import TeachRecord
 from sim.world.build import World
 
 BLOCKED_STOP_S = 10.0  # standing still this long with a blocked plan ends the episode
@@ -43,16 +53,25 @@ class TruthObserver:
         frame: curvilinear frame of the teach path.
         corridor: the scoring corridor.
         seed: the episode seed (reported in the metrics).
+        teach: the teach record (its per-point instance labels give the removed map points);
+            None: removals are not scored.
     """
 
     def __init__(self, scenario: Scenario, world: World, frame: CurvilinearFrame,
-                 corridor: Corridor, seed: int) -> None:
+                 corridor: Corridor, seed: int, teach: TeachRecord | None = None) -> None:
         self.scenario = scenario
         self.vehicle = world.vehicle
         self.frame = frame
         self.corridor = corridor
+        self.teach = teach
         self._labels_instance = world.info.labels.instance
-        changes = [i for i in world.info.instances if i.changed]
+        self.removed_ids = np.array([i.id for i in world.info.instances if i.removed], np.int64)
+        self._drivable = {i.id for i in world.info.instances if i.drivable}
+        self._triggered = [m for m in world.info.movers
+                           if getattr(m, "waits_for_trigger", False)]
+        cam = scenario.perception.camera
+        self._camera = PinholeCamera(cam.width, cam.height, cam.fov_u_deg, cam.fov_v_deg)
+        changes = [i for i in world.info.instances if i.changed and not i.drivable]
         self.change_ids = [c.id for c in changes]
         self._static_change_xy = np.array([c.xy for c in changes], np.float64).reshape(-1, 2)
         self._movers = {m.instance_id: m for m in world.info.movers if hasattr(m, "instance_id")}
@@ -86,6 +105,7 @@ class TruthObserver:
         """Sample the truth for the metrics at sim time ``t`` [s] (at the tracker rate)."""
         self._observe()
         pose = matrix_to_pose2d(self.T_world_vehicle)
+        self._fire_triggers(t, pose)
         cxy = self.change_positions(t)
         cp = self._static_change_p.copy()
         for j, cid in enumerate(self.change_ids):
@@ -93,6 +113,15 @@ class TruthObserver:
                 cp[j] = self.frame.to_pq(cxy[j:j + 1])[0, 0]
         self.metrics.record_step(t, pose, self.p, self.q, self.vehicle.velocity()[0], None,
                                  cxy, cp)
+
+    def _fire_triggers(self, t: float, pose: tuple[float, float, float]) -> None:
+        """Start each waiting pedestrian whose trigger holds for the true pose now."""
+        if not self._triggered:
+            return
+        for m in self._triggered:
+            if m.trigger_holds(np.asarray(pose[:2]), self.p):  # type: ignore[attr-defined]
+                m.trigger(t)  # type: ignore[attr-defined]
+        self._triggered = [m for m in self._triggered if m.waits_for_trigger]  # type: ignore
 
     def pose2d(self) -> tuple[float, float, float]:
         """True (x, y, yaw) [m, m, rad]."""
@@ -122,7 +151,7 @@ class TruthObserver:
         # a geom without an instance (id 0) is still an obstacle: key it by geom id
         inst = {int(self._labels_instance[g]) or UNLABELLED_GEOM_ID + g
                 for g in self.vehicle.contact_geoms()}
-        return self.metrics.record_contacts(inst)
+        return self.metrics.record_contacts(inst - self._drivable)
 
     def score_localization(self, T_world_vehicle_est: np.ndarray, fallback: bool) -> None:
         """Record the estimate's position error against the true pose."""
@@ -144,6 +173,27 @@ class TruthObserver:
         in_corridor[sub[scored]] = self.corridor.mask(xy_true[scored], robot_s=self.p)
         self.metrics.record_perception(det.changed, scan.changed, det.in_view, in_corridor)
         self.frame_counts = confusion(det.changed, scan.changed, det.in_view)
+        removed = getattr(det, "removed", None)
+        vertex = getattr(frame, "vertex", None)
+        if removed is not None and vertex is not None and self.teach is not None:
+            truth = self.removed_map_mask(vertex)
+            xyz = np.asarray(frame.map_cloud.xyz, np.float64)
+            self.metrics.record_removed(np.asarray(removed, bool), truth,
+                                        self.map_in_view(xyz, frame.T_cam_map))
+
+    def removed_map_mask(self, k: int) -> np.ndarray:
+        """(M,) bool: point m of vertex k's submap (the perception frame's map cloud, vertex
+        frame) belongs to a teach object that is removed in this repeat."""
+        if self.teach is None:
+            raise ValueError("the observer has no teach record")
+        return np.isin(self.teach.submap_instances(k), self.removed_ids)
+
+    def map_in_view(self, xyz_map: np.ndarray, T_cam_map: np.ndarray) -> np.ndarray:
+        """(M,) bool: map points (M,3) [m] that project into the virtual camera."""
+        p = xyz_map @ T_cam_map[:3, :3].T + T_cam_map[:3, 3]
+        front = p[:, 2] > self.scenario.perception.min_depth_m
+        u, v = self._camera.project(np.where(front[:, None], p, 1.0))
+        return front & (u >= 0) & (u < self._camera.width) & (v >= 0) & (v < self._camera.height)
 
     def end_reason(self, t: float, new_collision: bool, outside_corridor: bool,
                    blocked: bool) -> str | None:

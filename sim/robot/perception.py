@@ -87,7 +87,8 @@ class ChangeFrame:
     whole scan ((N,) bool each; its views, masks and prompts are those of the subset).
     index: (M,) int64 scan indices handed to the detector; xyz: (M, 3) float32 their deskewed
     points, end-of-scan sensor frame [m]. T_world_sensor: (4, 4) estimated sensor pose at the
-    scan end; T_cam_map: the camera chain; map_cloud: the teach vertex's map cloud.
+    scan end; T_cam_map: the camera chain; map_cloud: the teach vertex's map cloud; vertex:
+    that vertex's index.
     """
 
     detection: Detection
@@ -96,6 +97,7 @@ class ChangeFrame:
     T_world_sensor: np.ndarray
     T_cam_map: np.ndarray
     map_cloud: PointCloud
+    vertex: int | None = None
 
 
 class ChangeDetection:
@@ -159,7 +161,7 @@ class ChangeDetection:
         )
         det.changed = _scatter(det.changed, index, len(scan))
         det.in_view = _scatter(det.in_view, index, len(scan))
-        return ChangeFrame(det, index, xyz, T_world_sensor, T_cam_map, map_cloud)
+        return ChangeFrame(det, index, xyz, T_world_sensor, T_cam_map, map_cloud, k)
 
     def obstacle_points(self, frame: ChangeFrame) -> np.ndarray:
         """(K, 2) float64 changed points off the map, world frame via the estimated pose [m].

@@ -23,7 +23,7 @@ from sim.config import Scenario
 from sim.sensors.lidar import Lidar
 from sim.sensors.scan import Scan
 from sim.teach.record import TeachRecord
-from sim.teach.submap import voxel_downsample
+from sim.teach.submap import voxel_downsample_labelled
 from sim.world.build import World, build_world
 from sim.world.stepping import Simulation, SimulationError
 
@@ -40,13 +40,20 @@ def _default_scan_fn(scenario: Scenario, world: World) -> ScanFn:
     return lambda sim: lidar.scan_now(sim.time)
 
 
-def _keyframe(scan: Scan, voxel_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """The scan's points voxel-filtered in the sensor frame: (n,3) float32, (n,) float32."""
+def _keyframe(scan: Scan, voxel_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The scan's points voxel-filtered in the sensor frame: (n,3) float32, (n,) float32, and
+    (n,) int32 ground-truth instance labels (zeros when the scan has none)."""
     xyz = np.asarray(scan.xyz, dtype=np.float32).reshape(-1, 3)
     inten = np.asarray(scan.intensity, dtype=np.float32).reshape(-1)
     if len(xyz) != len(inten):
         raise TeachError(f"scan arrays disagree: {len(xyz)} xyz, {len(inten)} intensity")
-    return voxel_downsample(xyz, inten, voxel_m)
+    inst = getattr(scan, "instance", None)
+    labels = np.zeros(len(xyz), np.int64) if inst is None else np.asarray(inst).reshape(-1)
+    if len(labels) != len(xyz):
+        raise TeachError(f"scan arrays disagree: {len(xyz)} xyz, {len(labels)} instances")
+    p, i, lab = voxel_downsample_labelled(xyz, inten, labels, voxel_m)
+    assert lab is not None
+    return p, i, lab
 
 
 def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | None = None,
@@ -84,7 +91,7 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
     }
     return TeachRecord.from_parts(np.stack(drive.poses), world.vehicle.T_vehicle_sensor,
                                   drive.keyframes, np.asarray(drive.path_xy), world.route.xy,
-                                  manifest)
+                                  manifest, drive.instances)
 
 
 @dataclass
@@ -93,6 +100,7 @@ class _Drive:
 
     poses: list[np.ndarray] = field(default_factory=list)
     keyframes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
+    instances: list[np.ndarray] = field(default_factory=list)  # per keyframe point
     path_xy: list[tuple[float, float]] = field(default_factory=list)
     reached: bool = False
 
@@ -117,7 +125,9 @@ def _drive_route(scenario: Scenario, sim: Simulation, scan_fn: ScanFn,
             out.path_xy.append((x, y))
             if travelled_since_kf >= tc.keyframe_spacing_m:
                 out.poses.append(vehicle.base_pose())
-                out.keyframes.append(_keyframe(scan_fn(sim), tc.submap_voxel_m))
+                xyz, inten, inst = _keyframe(scan_fn(sim), tc.submap_voxel_m)
+                out.keyframes.append((xyz, inten))
+                out.instances.append(inst)
                 # keep the overshoot so that the mean spacing is the configured one
                 travelled_since_kf = (0.0 if not np.isfinite(travelled_since_kf)
                                       else travelled_since_kf - tc.keyframe_spacing_m)

@@ -5,7 +5,10 @@ frame (``T_vehicle_sensor`` maps them to the vehicle frame); submap k is in vert
 frame, built from the keyframes on first use (:class:`~sim.teach.submap.Submaps`) with the
 ``submap_neighbours`` and ``submap_voxel_m`` of the manifest. Ragged per-vertex arrays are
 stored concatenated with ``offsets`` (K+1,) so that vertex k owns rows
-``offsets[k]:offsets[k+1]``. Saved compressed; full scans are not kept (the repeat needs only
+``offsets[k]:offsets[k+1]``. Each keyframe point carries the ground-truth instance id of what
+it hit (``keyframe_instance``, the voxel's most frequent one; the repeat's scoring reads it,
+the robot never does), so submap points carry instances too (:meth:`TeachRecord.submap_instances`).
+Saved compressed; full scans are not kept (the repeat needs only
 submaps). A record of another ``FORMAT_VERSION`` fails to load (the cache then re-teaches).
 """
 
@@ -23,7 +26,7 @@ from sim.teach.submap import Submaps
 
 ARRAYS_FILE = "teach.npz"
 MANIFEST_FILE = "manifest.json"
-FORMAT_VERSION = 2  # 2: voxel-filtered keyframes instead of full scans and stored submaps
+FORMAT_VERSION = 3  # 2: voxel-filtered keyframes, no stored submaps; 3: per-point instances
 
 
 class TeachRecordError(ValueError):
@@ -40,7 +43,8 @@ class TeachRecord:
 
     vertex_poses: (K,4,4) float64 T_world_vehicle; T_vehicle_sensor: (4,4) float64;
     keyframe_xyz (S,3) float32 voxel-filtered keyframe scans, sensor frame [m],
-    keyframe_intensity (S,) float32, keyframe_offsets (K+1,) int64; path_xy (P,2) float64
+    keyframe_intensity (S,) float32, keyframe_offsets (K+1,) int64; keyframe_instance (S,)
+    int32 ground-truth instance id per keyframe point (0: ground/none); path_xy (P,2) float64
     driven path, world [m]; route_xy (R,2) float64 smoothed route; manifest: JSON-able dict
     with ``submap_neighbours`` and ``submap_voxel_m``.
     """
@@ -53,10 +57,11 @@ class TeachRecord:
     path_xy: np.ndarray
     route_xy: np.ndarray
     manifest: dict[str, Any] = field(default_factory=dict)
+    keyframe_instance: np.ndarray | None = None  # None: all zeros
     _submaps: Submaps = field(init=False, repr=False, compare=False)
 
     ARRAY_FIELDS = ("vertex_poses", "T_vehicle_sensor", "keyframe_xyz", "keyframe_intensity",
-                    "keyframe_offsets", "path_xy", "route_xy")
+                    "keyframe_offsets", "path_xy", "route_xy", "keyframe_instance")
 
     def __post_init__(self) -> None:
         k = self.num_vertices
@@ -67,8 +72,15 @@ class TeachRecord:
             voxel_m = float(self.manifest["submap_voxel_m"])
         except (KeyError, TypeError, ValueError):
             raise TeachRecordError("manifest lacks submap_neighbours / submap_voxel_m") from None
+        if self.keyframe_instance is None:
+            self.keyframe_instance = np.zeros(len(self.keyframe_xyz), np.int32)
+        self.keyframe_instance = np.asarray(self.keyframe_instance, np.int32).reshape(-1)
+        if len(self.keyframe_instance) != len(self.keyframe_xyz):
+            raise TeachRecordError(f"{len(self.keyframe_instance)} keyframe instance labels for "
+                                   f"{len(self.keyframe_xyz)} points")
         self._submaps = Submaps(self.vertex_poses, self.T_vehicle_sensor,
-                                [self.keyframe(j) for j in range(k)], neighbours, voxel_m)
+                                [self.keyframe(j) for j in range(k)], neighbours, voxel_m,
+                                [self.keyframe_instances(j) for j in range(k)])
 
     @classmethod
     def from_parts(
@@ -79,10 +91,18 @@ class TeachRecord:
         path_xy: np.ndarray,
         route_xy: np.ndarray,
         manifest: dict[str, Any],
+        keyframe_instances: list[np.ndarray] | None = None,
     ) -> TeachRecord:
-        """Build from per-vertex voxel-filtered keyframe scans (xyz, intensity)."""
+        """Build from per-vertex voxel-filtered keyframe scans (xyz, intensity).
+
+        ``keyframe_instances``: per vertex (n,) int instance ids of the keyframe points
+        (None: zeros).
+        """
         if len(vertex_poses) != len(keyframes):
             raise TeachRecordError(f"{len(vertex_poses)} poses but {len(keyframes)} keyframes")
+        if keyframe_instances is not None and len(keyframe_instances) != len(keyframes):
+            raise TeachRecordError(f"{len(keyframe_instances)} instance arrays for "
+                                   f"{len(keyframes)} keyframes")
         return cls(
             vertex_poses=np.asarray(vertex_poses, np.float64).reshape(-1, 4, 4),
             T_vehicle_sensor=np.asarray(T_vehicle_sensor, np.float64),
@@ -94,6 +114,9 @@ class TeachRecord:
             path_xy=np.asarray(path_xy, np.float64).reshape(-1, 2),
             route_xy=np.asarray(route_xy, np.float64).reshape(-1, 2),
             manifest=dict(manifest),
+            keyframe_instance=None if keyframe_instances is None else np.concatenate(
+                [np.asarray(a, np.int32).reshape(-1) for a in keyframe_instances]
+                or [np.zeros(0, np.int32)]),
         )
 
     @property
@@ -117,9 +140,19 @@ class TeachRecord:
         a, b = self.keyframe_offsets[k], self.keyframe_offsets[k + 1]
         return self.keyframe_xyz[a:b], self.keyframe_intensity[a:b]
 
+    def keyframe_instances(self, k: int) -> np.ndarray:
+        """(n,) int32 instance ids of vertex k's keyframe points (as :meth:`keyframe`)."""
+        k = self._check_k(k)
+        assert self.keyframe_instance is not None
+        return self.keyframe_instance[self.keyframe_offsets[k]:self.keyframe_offsets[k + 1]]
+
     def submap(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Submap of vertex k: xyz (m,3) float32 in vertex k's vehicle frame, intensity (m,)."""
         return self._submaps[self._check_k(k)]
+
+    def submap_instances(self, k: int) -> np.ndarray:
+        """(m,) int32 ground-truth instance id per point of :meth:`submap` (k) (scoring only)."""
+        return self._submaps.instances(self._check_k(k))
 
     @property
     def submaps(self) -> list[tuple[np.ndarray, np.ndarray]]:

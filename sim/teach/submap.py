@@ -18,14 +18,31 @@ def voxel_downsample(xyz: np.ndarray, intensity: np.ndarray, voxel_m: float
     xyz: (n,3) any frame [m]; intensity: (n,). Returns (m,3) float32 and (m,) float32, in
     the order of sorted voxel keys (deterministic).
     """
+    xyz_out, inten_out, _ = voxel_downsample_labelled(xyz, intensity, None, voxel_m)
+    return xyz_out, inten_out
+
+
+def voxel_downsample_labelled(xyz: np.ndarray, intensity: np.ndarray,
+                              labels: np.ndarray | None, voxel_m: float
+                              ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """:func:`voxel_downsample` that also keeps a per-point int label per voxel.
+
+    labels: (n,) int (instance ids) or None. The voxel's label is its most frequent one (the
+    smallest id on a tie); returns (m,) int32, or None without labels.
+    """
     if voxel_m <= 0:
         raise ValueError(f"voxel_m must be > 0, got {voxel_m}")
     xyz = np.asarray(xyz, dtype=np.float64).reshape(-1, 3)
     intensity = np.asarray(intensity, dtype=np.float64).reshape(-1)
     if len(xyz) != len(intensity):
         raise ValueError(f"xyz has {len(xyz)} points but intensity has {len(intensity)}")
+    if labels is not None:
+        labels = np.asarray(labels, dtype=np.int64).reshape(-1)
+        if len(labels) != len(xyz):
+            raise ValueError(f"xyz has {len(xyz)} points but labels has {len(labels)}")
     if len(xyz) == 0:
-        return np.zeros((0, 3), np.float32), np.zeros(0, np.float32)
+        return (np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
+                None if labels is None else np.zeros(0, np.int32))
     keys = np.floor(xyz / voxel_m).astype(np.int64)
     keys -= keys.min(axis=0)
     span = keys.max(axis=0) + 1
@@ -38,7 +55,20 @@ def voxel_downsample(xyz: np.ndarray, intensity: np.ndarray, voxel_m: float
     sums = np.stack([np.bincount(inv, weights=vals[:, j], minlength=len(counts))
                      for j in range(4)], axis=1)
     means = sums / counts[:, None]
-    return means[:, :3].astype(np.float32), means[:, 3].astype(np.float32)
+    out_labels = None if labels is None else _mode_per_voxel(inv, labels, len(counts))
+    return means[:, :3].astype(np.float32), means[:, 3].astype(np.float32), out_labels
+
+
+def _mode_per_voxel(inv: np.ndarray, labels: np.ndarray, m: int) -> np.ndarray:
+    """(m,) int32 most frequent label per voxel (smallest label on a tie)."""
+    pairs, pair_counts = np.unique(np.stack([inv, labels], axis=1), axis=0, return_counts=True)
+    # pairs are sorted by voxel, then label: order each voxel's pairs by count, descending
+    order = np.lexsort((pairs[:, 1], -pair_counts, pairs[:, 0]))
+    first = np.ones(len(order), bool)
+    first[1:] = pairs[order[1:], 0] != pairs[order[:-1], 0]
+    out = np.zeros(m, np.int32)
+    out[pairs[order[first], 0]] = pairs[order[first], 1]
+    return out
 
 
 class Submaps:
@@ -46,18 +76,24 @@ class Submaps:
 
     vertex_poses: (K,4,4) T_world_vehicle; T_vehicle_sensor: (4,4); keyframes: per vertex
     (xyz (n,3) float32 sensor frame, intensity (n,) float32), already voxel-filtered;
-    ``neighbours`` keyframes each side go into a submap, filtered at ``voxel_m`` [m].
+    ``neighbours`` keyframes each side go into a submap, filtered at ``voxel_m`` [m];
+    ``instances``: per vertex (n,) int32 instance labels of the keyframe points, or None
+    (:meth:`instances` then gives zeros).
     """
 
     def __init__(self, vertex_poses: np.ndarray, T_vehicle_sensor: np.ndarray,
                  keyframes: list[tuple[np.ndarray, np.ndarray]], neighbours: int,
-                 voxel_m: float) -> None:
+                 voxel_m: float, instances: list[np.ndarray] | None = None) -> None:
         if len(vertex_poses) != len(keyframes):
             raise ValueError(f"{len(vertex_poses)} poses but {len(keyframes)} keyframes")
+        if instances is not None and len(instances) != len(keyframes):
+            raise ValueError(f"{len(instances)} instance arrays for {len(keyframes)} keyframes")
         self.vertex_poses, self.T_vehicle_sensor = vertex_poses, T_vehicle_sensor
         self.keyframes, self.neighbours, self.voxel_m = keyframes, int(neighbours), voxel_m
+        self.keyframe_instances = instances
         self._world: dict[int, tuple[np.ndarray, np.ndarray]] = {}
         self._maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._instances: dict[int, np.ndarray] = {}
 
     def __len__(self) -> int:
         return len(self.keyframes)
@@ -78,7 +114,16 @@ class Submaps:
             parts = [self._world_points(j) for j in range(lo, hi)]
             pts = np.concatenate([p for p, _ in parts])
             inten = np.concatenate([i for _, i in parts])
+            labels = (None if self.keyframe_instances is None else
+                      np.concatenate([self.keyframe_instances[j] for j in range(lo, hi)]))
             T_inv = np.linalg.inv(self.vertex_poses[k])
             local = pts @ T_inv[:3, :3].T + T_inv[:3, 3]
-            self._maps[k] = voxel_downsample(local, inten, self.voxel_m)
+            xyz, inten_out, inst = voxel_downsample_labelled(local, inten, labels, self.voxel_m)
+            self._maps[k] = (xyz, inten_out)
+            self._instances[k] = np.zeros(len(xyz), np.int32) if inst is None else inst
         return self._maps[k]
+
+    def instances(self, k: int) -> np.ndarray:
+        """(m,) int32 instance id per point of submap k (the points of ``self[k]``)."""
+        self[k]
+        return self._instances[k]

@@ -6,7 +6,10 @@ procedural scatter of trees, rocks and poles that keeps out of the route corrido
 :mod:`sim.world.scatter`), the vehicle, and, in the repeat phase only, the changes (static
 objects and kinematic pedestrians); then the MJCF text (:mod:`sim.world.mjcf`) is compiled and
 each geom gets its label. Geom order is: terrain and static scene, vehicle, then changes, so the
-teach world's geoms are a prefix of the repeat world's and share ids.
+teach world's geoms are a prefix of the repeat world's and share ids (instance ids too, which
+the teach record's per-point instance labels rely on: a removed or moved teach object stays in
+the repeat world as invisible, contact-free geoms marked ``removed``; a move adds its object at
+the new pose as a change, after the scenario's changes).
 
 Contacts (values in :mod:`sim.world.constants`): condim 3 (sliding friction only), friction 1.0
 tire/ground, solref (0.02 s, 1.0), implicitfast integration at ``repeat.physics_hz``; each wheel
@@ -30,6 +33,7 @@ from sim.world.mjcf import (
     MjcfBuilder,
     WorldBuildError,
     document,
+    ground_clearance_m,
     vehicle_body,
 )
 from sim.world.objects import (
@@ -90,9 +94,11 @@ def build_world(scenario: Scenario, phase: Phase, *, path: str = "<scenario>") -
     terrain = Terrain(sc.world.terrain, rng)
     b = MjcfBuilder()
     placer = Placer(b, terrain, route, sc.world.extent_m, path)
+    placer.clearance_m = ground_clearance_m(sc.vehicle)
     ground = ground_mjcf(b, terrain, placer.half)
-    objects, avoid = explicit_objects(placer, sc.world.objects)
-    changes = locate_changes(placer, sc.changes)
+    removed = sc.removed_ids() if phase == "repeat" else set()
+    objects, avoid = explicit_objects(placer, sc.world.objects, removed)
+    changes = locate_changes(placer, [*sc.changes, *sc.moved_changes()])
     walls = [placer.wall(i, w) for i, w in enumerate(sc.world.walls)]
     buildings = [placer.building(i, bl) for i, bl in enumerate(sc.world.buildings)]
     trees_rocks_poles = scatter(placer, rng, sc.world, avoid + [c.xy for c in changes])
@@ -101,7 +107,7 @@ def build_world(scenario: Scenario, phase: Phase, *, path: str = "<scenario>") -
     static = [ground.geom, *objects, *walls, *buildings, *trees_rocks_poles]
     xml = document(sc, ground.assets, static, vehicle, change_xml)
     model, data = _compile(xml, ground.hfield)
-    movers = _pedestrians(model, peds, terrain)
+    movers = _pedestrians(model, peds, terrain, route)
     info = WorldInfo(labels=_geom_labels(model, b.labels), instances=b.instances, movers=movers)
     world = World(model, data, info, route, Vehicle(model, data, sc.vehicle), terrain, sc,
                   phase, xml)
@@ -144,16 +150,33 @@ def _geom_labels(model: mujoco.MjModel, labels: list[GeomLabel]) -> GeomLabels:
 
 
 def _pedestrians(model: mujoco.MjModel, specs: list[PedestrianSpec],
-                 terrain: Terrain) -> list[Pedestrian]:
-    """The kinematic movers: each pedestrian's walk, mocap body and geoms."""
+                 terrain: Terrain, route: Route) -> list[Pedestrian]:
+    """The kinematic movers: each pedestrian's walk, mocap body, geoms and trigger.
+
+    A route-relative walk (``route_waypoints``) is converted to world xy on the smoothed route.
+    """
     movers = []
     for spec in specs:
         c, xy = spec.placed.config, spec.placed.xy
         bid = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, spec.body)
-        walk = PedestrianPath.from_relative(xy, c.waypoints, c.speed_mps, c.start_time_s,
-                                            c.loop, terrain.height)
+        triggered = c.trigger_distance_m is not None or c.trigger_s_m is not None
+        start = None if triggered else c.start_time_s + c.dwell_s
+        if c.route_waypoints:
+            sq = np.asarray(c.route_waypoints, dtype=np.float64)
+            points = route.point_at(sq[:, 0], sq[:, 1])
+        else:
+            points = np.vstack([xy, xy + np.asarray(c.waypoints, np.float64).reshape(-1, 2)])
+        if c.leg_speeds_mps or c.waypoint_dwell_s or c.dwell_s or triggered:
+            walk = PedestrianPath(points, c.speed_mps, start, c.loop, terrain.height,
+                                  leg_speeds_mps=c.leg_speeds_mps or None,
+                                  waypoint_dwell_s=c.waypoint_dwell_s or None)
+        else:  # the original constant-speed walk
+            walk = PedestrianPath.from_relative(xy, c.waypoints, c.speed_mps, c.start_time_s,
+                                                c.loop, terrain.height)
         gids = np.flatnonzero(model.geom_bodyid == bid)
-        movers.append(Pedestrian(walk, bid, int(model.body_mocapid[bid]), gids, spec.instance))
+        movers.append(Pedestrian(walk, bid, int(model.body_mocapid[bid]), gids, spec.instance,
+                                 trigger_distance_m=c.trigger_distance_m,
+                                 trigger_s_m=c.trigger_s_m, dwell_s=c.dwell_s))
     return movers
 
 

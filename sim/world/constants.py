@@ -42,7 +42,9 @@ CONDIM = 3
 # Vehicle body parts (besides the dimensions in VehicleConfig).
 WHEEL_WIDTH_M = 0.28
 WHEEL_MASS_KG = 10.0
-CHASSIS_BOTTOM_M = 0.25  # ground clearance
+CHASSIS_BOTTOM_M = 0.25  # chassis bottom above the vehicle frame origin (see ground_clearance_m)
+#: A change lower than the ground clearance minus this is drivable (suspension sag, pitching).
+DRIVE_OVER_MARGIN_M = 0.05
 SUSPENSION_STIFFNESS_NPM = 30000.0  # per wheel, ~2 cm static sag
 SUSPENSION_DAMPING_RATIO = 0.7
 WHEEL_KV = 2000.0  # velocity-actuator gain [N m / (rad/s)]; the torque limit dominates
@@ -57,7 +59,8 @@ class Part:
     """One primitive of an object, in the object frame at scale 1.
 
     kind: MuJoCo geom type; size: MuJoCo size [m]; pos: centre (x, y, z) [m]; retro:
-    retroreflective face; euler: optional rotation (x, y, z) [rad] of the part.
+    retroreflective face; euler: optional rotation (x, y, z) [rad] of the part; quat: a
+    rotation (w, x, y, z) that replaces ``euler`` (set by shaping, :func:`sim.world.objects.shape`).
     """
 
     kind: str
@@ -65,6 +68,7 @@ class Part:
     pos: tuple[float, float, float]
     retro: bool = False
     euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    quat: tuple[float, float, float, float] | None = None
 
 
 # Traffic cone, 0.70 m: weighted square base, three stacked tapering cylinders (MuJoCo has no cone
@@ -105,6 +109,9 @@ OBJECT_PARTS: dict[str, tuple[Part, ...]] = {
     "box": BOX_PARTS,
     "barrel": BARREL_PARTS,
 }
+
+# Types made of round parts (cylinders, capsules): a per-axis scale needs sx = sy.
+ROUND_TYPES = frozenset({"cone", "mannequin", "pedestrian", "sign", "barrel", "pole", "tree"})
 
 # Footprint radius [m] at scale 1 (clearance metrics, scatter keep-out).
 OBJECT_RADIUS_M: dict[str, float] = {

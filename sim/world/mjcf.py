@@ -64,12 +64,17 @@ class MjcfBuilder:
         self.instances: list[InstanceInfo] = []
         self.next_instance = VEHICLE_INSTANCE + 1
 
-    def new_instance(self, cls: str, name: str, changed: bool, xy: np.ndarray, r: float) -> int:
-        """Register an object instance (footprint centre ``xy`` world [m], radius ``r``)."""
+    def new_instance(self, cls: str, name: str, changed: bool, xy: np.ndarray, r: float,
+                     **extra: float | bool) -> int:
+        """Register an object instance (footprint centre ``xy`` world [m], radius ``r``).
+
+        ``extra``: the :class:`InstanceInfo` fields height_m, removed, drivable.
+        """
         iid = self.next_instance
         self.next_instance += 1
         self.instances.append(
-            InstanceInfo(iid, cls, name, changed, (float(xy[0]), float(xy[1])), float(r))
+            InstanceInfo(iid, cls, name, changed, (float(xy[0]), float(xy[1])), float(r),
+                         **extra)  # type: ignore[arg-type]
         )
         return iid
 
@@ -87,18 +92,25 @@ class MjcfBuilder:
     def parts(self, parts: tuple[C.Part, ...], prefix: str, iid: int, cls: str, changed: bool,
               origin: np.ndarray, yaw: float, scale: float, world_frame: bool = True,
               contype: int = C.BIT_STATIC, conaffinity: int = C.BIT_STATIC,
-              moving: bool = False) -> list[str]:
-        """Geoms of a part list placed at ``origin`` (3,) with ``yaw``; body frame if not world."""
+              moving: bool = False, visible: bool = True) -> list[str]:
+        """Geoms of a part list placed at ``origin`` (3,) with ``yaw``; body frame if not world.
+
+        ``visible`` False: the LiDAR does not see the geoms (a removed object).
+        """
         R = _rotz(yaw) if world_frame else np.eye(3)
         out = []
         for k, p in enumerate(parts):
             pos = (origin if world_frame else np.zeros(3)) + R @ (np.asarray(p.pos) * scale)
             q = np.zeros(4)
-            mujoco.mju_euler2Quat(q, np.asarray(p.euler, dtype=np.float64), "xyz")
+            if p.quat is not None:
+                q[:] = p.quat
+            else:
+                mujoco.mju_euler2Quat(q, np.asarray(p.euler, dtype=np.float64), "xyz")
             qz = np.asarray(yaw_quat(yaw if world_frame else 0.0))
             qq = np.zeros(4)
             mujoco.mju_mulQuat(qq, qz, q)
-            label = GeomLabel(f"{prefix}_{k}", iid, cls, changed, retro=p.retro, moving=moving)
+            label = GeomLabel(f"{prefix}_{k}", iid, cls, changed, retro=p.retro, moving=moving,
+                              visible=visible)
             size = tuple(v * scale for v in p.size)
             out.append(self.geom(label, p.kind, size, pos, tuple(qq), contype, conaffinity))
         return out
@@ -143,6 +155,22 @@ def vehicle_body(b: MjcfBuilder, v: VehicleConfig, start: np.ndarray, yaw: float
     return "\n".join(lines)
 
 
+def _wheel_centre_z(v: VehicleConfig) -> float:
+    """Height of the wheel axles in the vehicle frame [m] (the wheels touch z = 0)."""
+    return v.wheel_radius_m
+
+
+def ground_clearance_m(v: VehicleConfig) -> float:
+    """Height of the chassis bottom above flat ground [m] with the wheels on the ground.
+
+    The chassis box starts :data:`~sim.world.constants.CHASSIS_BOTTOM_M` above the vehicle
+    frame origin; the wheels' lowest point is ``axle height - wheel radius`` above it (0: the
+    origin is on the ground). Objects lower than this minus
+    :data:`~sim.world.constants.DRIVE_OVER_MARGIN_M` fit under the chassis.
+    """
+    return C.CHASSIS_BOTTOM_M - (_wheel_centre_z(v) - v.wheel_radius_m)
+
+
 def _vehicle_label(name: str, visible: bool = False) -> GeomLabel:
     return GeomLabel(name, VEHICLE_INSTANCE, "vehicle", False, visible=visible)
 
@@ -159,7 +187,7 @@ def _wheels(b: MjcfBuilder, v: VehicleConfig, chassis_mass: float) -> list[str]:
         x = v.wheelbase_m / 2 * (1 if name[-2] == "f" else -1)
         y = v.track_width_m / 2 * (1 if name[-1] == "l" else -1)
         lines += [
-            f'<body name="{name}" pos="{fmt(x)} {fmt(y)} {fmt(r)}">',
+            f'<body name="{name}" pos="{fmt(x)} {fmt(y)} {fmt(_wheel_centre_z(v))}">',
             f'<joint name="{name}_susp" type="slide" axis="0 0 1" stiffness="{fmt(k)}"'
             f' damping="{fmt(damp)}" springref="{fmt(-sag)}" range="-0.08 0.08" limited="true"/>',
             f'<joint name="{name}_joint" type="hinge" axis="0 1 0" damping="0.5"'

@@ -86,7 +86,13 @@ class GeomLabels:
 
 @dataclass(frozen=True)
 class InstanceInfo:
-    """One object instance in the world (for metrics and plots). xy in world frame [m]."""
+    """One object instance in the world (for metrics and plots). xy in world frame [m].
+
+    height_m: top above the ground [m] (0: not computed, e.g. walls); removed: a teach object
+    absent in this (repeat) world, kept as LiDAR-invisible, contact-free geoms so that geom and
+    instance ids match the teach world's; drivable: a change lower than the vehicle's ground
+    clearance (not an obstacle, no contacts).
+    """
 
     id: int
     cls: str
@@ -94,6 +100,9 @@ class InstanceInfo:
     changed: bool
     xy: tuple[float, float]
     radius_m: float
+    height_m: float = 0.0
+    removed: bool = False
+    drivable: bool = False
 
 
 class Mover(Protocol):
