@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from sim.config import ChangeConfig, PlacedObject, Scenario
+from sim.config import SIZE_MAX_M, SIZE_MIN_M, ChangeConfig, PlacedObject, Scenario
 from sim.world import constants as C
 
 if TYPE_CHECKING:
@@ -211,17 +211,27 @@ def _placed(ctx: Context, item: ChangeConfig | PlacedObject, where: str
     """(field of the placement, world xy or None, problem or None)."""
     if item.position is not None:
         return f"{where}.position", np.asarray(item.position, dtype=np.float64), None
-    assert item.along is not None
-    s, q = item.along
-    field = f"{where}.along"
+    along = item.start_along if isinstance(item, ChangeConfig) else item.along
+    assert along is not None
+    s, q = along
+    field = f"{where}.along" if along is item.along else f"{where}.route_waypoints[0]"
     if not 0.0 <= s <= ctx.route.length + 1e-9:
         return field, None, (field, f"s = {s:g} m is outside the route [0, "
                                     f"{ctx.route.length:.1f}] m")
     return field, np.asarray(ctx.route.point_at(s, q), dtype=np.float64), None
 
 
-def _radius(kind: str, scale: float) -> float:
-    return C.OBJECT_RADIUS_M.get(kind, 0.5) * scale
+def _radius(kind: str, scale: float | tuple[float, float, float],
+            size_m: tuple[float, float, float] | None = None) -> float:
+    """Footprint radius [m]: the type's radius times its largest horizontal scale."""
+    if size_m is not None:
+        return max(size_m[0], size_m[1]) / 2
+    s = scale if isinstance(scale, (int, float)) else max(scale[0], scale[1])
+    return C.OBJECT_RADIUS_M.get(kind, 0.5) * s
+
+
+def _item_radius(item: ChangeConfig | PlacedObject) -> float:
+    return _radius(item.type, item.scale, item.size_m)
 
 
 # --------------------------------------------------------------------------- budgets
@@ -343,7 +353,7 @@ def _placements(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     overlaps: dict[int, _Solid] = {}
     if ok and ctx.solids:  # one vectorised test per solid, over every placement
         pts = np.array([placed[k][2] for k in ok])
-        radii = np.array([_radius(placed[k][1].type, placed[k][1].scale) for k in ok])
+        radii = np.array([_item_radius(placed[k][1]) for k in ok])
         for solid in ctx.solids:
             for j in np.flatnonzero(_box_distance(pts, solid.center, solid.half, solid.yaw)
                                     < radii):
@@ -375,7 +385,7 @@ def _route_corridor(sc: Scenario, ctx: Context) -> Iterator[Problem]:
         _, xy, problem = _placed(ctx, o, f"world.objects[{i}]")
         if problem is not None or xy is None:
             continue  # reported by _placements
-        r = _radius(o.type, o.scale)
+        r = _item_radius(o)
         near = ctx.route_segments_near(xy, r + clear)
         if len(near) and _point_segments_distance(xy, a[near], b[near]) - r < clear:
             yield f"world.objects[{i}]", f"the {o.type} {why}"
@@ -394,17 +404,40 @@ def _pedestrians(sc: Scenario, ctx: Context) -> Iterator[Problem]:
         _, start, problem = _placed(ctx, c, f"changes[{i}]")
         if start is None or problem is not None or not ctx.inside(start):
             continue  # reported by _placements
-        pts = np.vstack([start, start + np.asarray(c.waypoints, dtype=np.float64)])
-        outside = [k for k, p in enumerate(pts[1:]) if not ctx.inside(p)]
+        key = "route_waypoints" if c.route_waypoints else "waypoints"
+        if c.route_waypoints:
+            sq = np.asarray(c.route_waypoints, dtype=np.float64)
+            beyond = np.flatnonzero((sq[:, 0] < 0) | (sq[:, 0] > ctx.route.length + 1e-9))
+            if len(beyond):
+                k = int(beyond[0])
+                yield (f"changes[{i}].route_waypoints[{k}]", f"s = {sq[k, 0]:g} m is outside "
+                       f"the route [0, {ctx.route.length:.1f}] m")
+                continue
+            pts = np.asarray(ctx.route.point_at(sq[:, 0], sq[:, 1]), dtype=np.float64)
+            first = 1
+        else:
+            pts = np.vstack([start, start + np.asarray(c.waypoints, dtype=np.float64)])
+            first = 1
+        outside = [k for k, p in enumerate(pts[first:]) if not ctx.inside(p)]
         if outside:
-            k = outside[0]
-            yield (f"changes[{i}].waypoints[{k}]", f"the walk reaches "
-                   f"{np.round(pts[k + 1], 2).tolist()}, outside the world {ext}")
+            k = outside[0] + (first if c.route_waypoints else 0)
+            yield (f"changes[{i}].{key}[{k}]", f"the walk reaches "
+                   f"{np.round(pts[outside[0] + first], 2).tolist()}, outside the world {ext}")
             continue
-        if float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum()) < 1e-6:
-            yield f"changes[{i}].waypoints", "the walk has zero length"
+        legs = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        if float(legs.sum()) < 1e-6:
+            yield f"changes[{i}].{key}", "the walk has zero length"
             continue
-        r = _radius("pedestrian", c.scale)
+        if (c.leg_speeds_mps or c.waypoint_dwell_s) and np.any(legs < 1e-6):
+            k = int(np.flatnonzero(legs < 1e-6)[0])
+            yield (f"changes[{i}].{key}[{k + (0 if c.route_waypoints else 0)}]",
+                   "a leg of zero length (its speed or pause would be ambiguous)")
+            continue
+        if c.trigger_s_m is not None and c.trigger_s_m > ctx.route.length:
+            yield (f"changes[{i}].trigger_s_m", f"{c.trigger_s_m:g} m is beyond the route's end "
+                   f"({ctx.route.length:.1f} m): the walk would never start")
+            continue
+        r = _radius("pedestrian", c.scale, c.size_m)
         lo, hi = pts.min(axis=0), pts.max(axis=0)
         pad = (reach + r)[:, None]
         near = np.flatnonzero(np.all((centers >= lo - pad) & (centers <= hi + pad), axis=1))
@@ -475,7 +508,112 @@ def _criteria(sc: Scenario, ctx: Context) -> Iterator[Problem]:
                                       f'the goal ends the run with "goal")')
     if c.end_reason == "collision" and c.max_collisions == 0:
         yield "criteria.end_reason", '"collision" can never pass with max_collisions = 0'
-    n = len(sc.changes)
+    n = len(sc.changes) + len(sc.moves)  # a move inserts its object as a change
     if isinstance(c.min_changes_avoided, int) and c.min_changes_avoided > n:
         yield "criteria.min_changes_avoided", (f"{c.min_changes_avoided} can never pass: the "
                                                f"scenario has {n} change{'s' * (n != 1)}")
+
+
+def _ids(sc: Scenario) -> dict[str, int]:
+    return {o.id: i for i, o in enumerate(sc.world.objects) if o.id is not None}
+
+
+@semantic_check
+def _removals(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """Object ids are unique; removals and moves name a [[world.objects]] id, each at most once.
+
+    A move's new pose lies inside the world, within the route, and not in a building or wall.
+    """
+    seen: dict[str, int] = {}
+    for i, o in enumerate(sc.world.objects):
+        if o.id is not None:
+            if o.id in seen:
+                yield f"world.objects[{i}].id", (f'"{o.id}" is also the id of '
+                                                 f"world.objects[{seen[o.id]}]")
+            seen.setdefault(o.id, i)
+    ids = _ids(sc)
+    named: dict[str, str] = {}
+    entries = [(f"removals[{i}]", r.id) for i, r in enumerate(sc.removals)] + \
+        [(f"moves[{i}]", m.id) for i, m in enumerate(sc.moves)]
+    for where, oid in entries:
+        if oid not in ids:
+            known = ", ".join(sorted(ids)) or "none"
+            yield f"{where}.id", f'no [[world.objects]] has id "{oid}" (ids: {known})'
+        elif oid in named:
+            yield f"{where}.id", f'"{oid}" is already removed or moved by {named[oid]}'
+        else:
+            named[oid] = where
+    ext = list(sc.world.extent_m)
+    for where, c in sc.moved_changes():
+        field, xy, problem = _placed(ctx, c, where)
+        if problem is not None:
+            yield problem
+            continue
+        assert xy is not None
+        if not ctx.inside(xy):
+            yield field, f"moves it to {np.round(xy, 2).tolist()}, outside the world {ext}"
+            continue
+        r = _item_radius(c)
+        for solid in ctx.solids:
+            if _box_distance(xy[None], solid.center, solid.half, solid.yaw)[0] < r:
+                yield field, (f"moves the {c.type} into {solid.where} (it cannot stand inside "
+                              f"a solid object)")
+                break
+
+
+def _size_problem(item: ChangeConfig | PlacedObject, where: str) -> Problem | None:
+    """The object's bounding box must lie within the size bounds; round types need sx = sy."""
+    from sim.world.objects import base_size, object_parts  # lazily: sim.world imports us not
+
+    if item.type == "pedestrian" and item.size_m is None and isinstance(item.scale, float):
+        return None  # checked by the field bounds as before
+    base = base_size(object_parts(item.type))
+    if item.size_m is not None:
+        dims = np.asarray(item.size_m, dtype=np.float64)
+        field = f"{where}.size_m"
+    else:
+        s = np.full(3, item.scale) if isinstance(item.scale, float) else np.asarray(item.scale)
+        dims = base * s
+        field = f"{where}.scale"
+    if item.type in C.ROUND_TYPES:
+        sx, sy = dims[:2] / base[:2]
+        if abs(sx - sy) > 1e-9 * max(sx, sy):
+            return field, (f"a {item.type} is round: its x and y sizes must be stretched "
+                           f"alike (got {np.round(dims[:2], 3).tolist()} m for a base of "
+                           f"{np.round(base[:2], 3).tolist()} m)")
+    bad = np.flatnonzero((dims < SIZE_MIN_M - 1e-12) | (dims > SIZE_MAX_M + 1e-12))
+    if len(bad):
+        axis = "xyz"[int(bad[0])]
+        return field, (f"makes the {item.type} {dims[bad[0]]:.3g} m along {axis}; every "
+                       f"dimension must be {SIZE_MIN_M:g}-{SIZE_MAX_M:g} m")
+    return None
+
+
+@semantic_check
+def _sizes(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """Objects and changes are 0.05-20 m along every axis; round types are stretched alike in x, y.
+
+    Types with per-instance sizes (tree, pole, rock) are sized at their explicit defaults.
+    """
+    for where, item in _all_placed(sc):
+        if item.scale == 1.0 and item.size_m is None:
+            continue
+        problem = _size_problem(item, where)
+        if problem is not None:
+            yield problem
+
+
+@semantic_check
+def _triggers(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """A distance trigger reaches the route: the robot can come within it of the walk's start."""
+    for i, c in enumerate(sc.changes):
+        if c.type != "pedestrian" or c.trigger_distance_m is None:
+            continue
+        _, start, problem = _placed(ctx, c, f"changes[{i}]")
+        if start is None or problem is not None:
+            continue
+        d = float(ctx.route.distance_to(start[None])[0])
+        if d > c.trigger_distance_m:
+            yield f"changes[{i}].trigger_distance_m", (
+                f"{c.trigger_distance_m:g} m never fires: the walk starts {d:.1f} m from the "
+                f"route")
