@@ -325,7 +325,9 @@ class ChangeConfig(Section):
     along: Vec2 | None = _f(None, "(s, q) on the route [m]")
     yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
     scale: ScaleSpec = _f(1.0, SHAPE_DOC["scale"])
-    size_m: Size3 | None = _f(None, SHAPE_DOC["size_m"])
+    size_m: Size3 | None = _f(None, SHAPE_DOC["size_m"] + "; a change lower than the vehicle's "
+                                    "ground clearance (chassis bottom, 0.25 m) minus 0.05 m is "
+                                    "drivable: no change to avoid, no contacts")
     roll_deg: TiltDeg = _f(0.0, SHAPE_DOC["roll_deg"] + "; not on pedestrians")
     pitch_deg: TiltDeg = _f(0.0, SHAPE_DOC["pitch_deg"] + "; not on pedestrians")
     jitter_m: float = _f(0.0, "gym resets randomise the placement within this [m], 0-10",

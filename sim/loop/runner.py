@@ -334,7 +334,7 @@ def write_trajectory(session: RepeatSession, path: Path, metrics: dict,
     positions = truth.change_positions(session.time)
     changes = []
     for inst in session.world.info.instances:
-        if inst.changed:
+        if inst.changed and inst.id in truth.change_ids:  # not the drivable ones
             xy = positions[truth.change_ids.index(inst.id)]
             changes.append(ChangeMarker((float(xy[0]), float(xy[1])), inst.radius_m, inst.cls,
                                         inst.id in acc.passed and inst.id not in acc.collided_with))

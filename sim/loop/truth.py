@@ -182,8 +182,10 @@ class TruthObserver:
                                         self.map_in_view(xyz, frame.T_cam_map))
 
     def removed_map_mask(self, k: int) -> np.ndarray:
-        """(M,) bool: point m of vertex k's submap (the perception frame's map cloud, vertex
-        frame) belongs to a teach object that is removed in this repeat."""
+        """(M,) bool: which points of vertex k's submap belong to a removed teach object.
+
+        The submap is the perception frame's map cloud (vertex frame), point for point.
+        """
         if self.teach is None:
             raise ValueError("the observer has no teach record")
         return np.isin(self.teach.submap_instances(k), self.removed_ids)

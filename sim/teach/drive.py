@@ -41,8 +41,11 @@ def _default_scan_fn(scenario: Scenario, world: World) -> ScanFn:
 
 
 def _keyframe(scan: Scan, voxel_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The scan's points voxel-filtered in the sensor frame: (n,3) float32, (n,) float32, and
-    (n,) int32 ground-truth instance labels (zeros when the scan has none)."""
+    """The scan's points voxel-filtered in the sensor frame, with their instance labels.
+
+    Returns xyz (n,3) float32, intensity (n,) float32 and (n,) int32 ground-truth instance
+    labels (zeros when the scan has none).
+    """
     xyz = np.asarray(scan.xyz, dtype=np.float32).reshape(-1, 3)
     inten = np.asarray(scan.intensity, dtype=np.float32).reshape(-1)
     if len(xyz) != len(inten):

@@ -40,9 +40,12 @@ class PedestrianPath:
         leg_speeds_mps: Sequence[float] | None = None,
         waypoint_dwell_s: Sequence[float] | None = None,
     ) -> None:
-        """``start_time_s`` None: not started (see :meth:`start`); ``leg_speeds_mps`` (P-1,)
+        """A walk; see the class docstring.
+
+        ``start_time_s`` None: not started (see :meth:`start`); ``leg_speeds_mps`` (P-1,)
         replaces ``speed_mps`` per leg, ``waypoint_dwell_s`` (P-1,) pauses at each waypoint
-        after the start [s]; both need ``loop = "stop"``."""
+        after the start [s]; both need ``loop = "stop"``.
+        """
         pts = np.asarray(points, dtype=np.float64)
         if pts.ndim != 2 or pts.shape[1] != 2 or len(pts) < 1:
             raise ValueError(f"pedestrian points must be (P>=1, 2), got {pts.shape}")

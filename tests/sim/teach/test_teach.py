@@ -12,7 +12,7 @@ from sim.cli import main
 from sim.config import parse_scenario
 from sim.teach.drive import run_teach
 from sim.teach.record import FORMAT_VERSION, TeachRecord, TeachRecordError
-from sim.teach.submap import Submaps, voxel_downsample
+from sim.teach.submap import Submaps, voxel_downsample, voxel_downsample_labelled
 from sim.world.build import build_world
 
 
@@ -94,15 +94,43 @@ def test_save_load_round_trip(tiny_records, tmp_path: Path) -> None:
     for name in TeachRecord.ARRAY_FIELDS:
         a, b = getattr(rec, name), getattr(back, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
-    assert back.manifest["scenario"] == "tiny" and back.manifest["format_version"] == 2
+    assert back.manifest["scenario"] == "tiny"
+    assert back.manifest["format_version"] == FORMAT_VERSION == 3
     for k in range(rec.num_vertices):  # submaps rebuilt from the stored keyframes: identical
         for a, b in zip(rec.submap(k), back.submap(k), strict=True):
             assert a.dtype == b.dtype and np.array_equal(a, b)
+        assert np.array_equal(rec.submap_instances(k), back.submap_instances(k))
     assert back.nearest_vertex((-4.2, 0.3)) == 0
     assert back.nearest_vertex(tuple(rec.vertex_xy[-1] + 0.2)) == rec.num_vertices - 1
     assert not list((tmp_path / "t").glob(".*"))  # no temp files left behind
     with pytest.raises(IndexError):
         back.submap(rec.num_vertices)
+
+
+def test_voxel_labels_take_the_most_frequent_instance() -> None:
+    xyz = np.array([[0.01, 0, 0], [0.02, 0, 0], [0.03, 0, 0], [0.51, 0, 0], [0.52, 0, 0]])
+    p, i, lab = voxel_downsample_labelled(xyz, np.arange(5.0), np.array([5, 3, 3, 7, 2]), 0.1)
+    assert np.array_equal(p, voxel_downsample(xyz, np.arange(5.0), 0.1)[0])
+    assert lab.dtype == np.int32 and lab.tolist() == [3, 2]  # 3 twice; a 7/2 tie -> 2
+
+
+def test_submap_instances_follow_their_points() -> None:
+    T_vs = np.eye(4)
+    pts = np.array([[2.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
+    maps = Submaps(np.stack([np.eye(4)] * 2), T_vs, [(pts, np.ones(2))] * 2, neighbours=1,
+                   voxel_m=0.05, instances=[np.array([0, 7]), np.array([0, 7])])
+    xyz, _ = maps[0]
+    assert len(xyz) == 2 and maps.instances(0)[np.argmax(xyz[:, 0])] == 7
+    assert maps.instances(0)[np.argmin(xyz[:, 0])] == 0
+
+
+def test_teach_keyframes_carry_the_objects_instances(tiny_records) -> None:
+    rec, _ = tiny_records
+    world = build_world(parse_scenario(tiny_scenario_dict()), "teach")
+    cone = next(i.id for i in world.info.instances if i.cls == "cone")
+    assert len(rec.keyframe_instance) == len(rec.keyframe_xyz)
+    seen = np.concatenate([rec.submap_instances(k) for k in range(rec.num_vertices)])
+    assert cone in set(seen.tolist()) and 0 in set(seen.tolist())  # the cone and the ground
 
 
 def test_load_rejects_a_non_record(tmp_path: Path) -> None:
@@ -119,7 +147,7 @@ def test_load_rejects_another_format_version(tiny_records, tmp_path: Path) -> No
     m = json.loads(manifest.read_text())
     assert m["format_version"] == FORMAT_VERSION
     manifest.write_text(json.dumps({**m, "format_version": FORMAT_VERSION - 1}))
-    with pytest.raises(TeachRecordError, match="format_version 1.*teach again"):
+    with pytest.raises(TeachRecordError, match="format_version 2.*teach again"):
         TeachRecord.load(tmp_path / "t")
 
 

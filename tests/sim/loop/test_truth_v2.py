@@ -1,0 +1,102 @@
+"""The observer's view of scenario v2: removed map points, drivable changes, pedestrian triggers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scenario_factories import tiny_scenario_dict
+
+from lasersam.metrics import Corridor
+from lasersam.types import T_cam_vehicle
+from planner.curvilinear import CurvilinearFrame
+from sim.config import parse_scenario
+from sim.loop.metrics import EpisodeMetrics
+from sim.loop.truth import TruthObserver
+from sim.teach.record import TeachRecord
+from sim.world.build import build_world
+
+
+def _observer(d: dict, teach: TeachRecord | None = None) -> TruthObserver:
+    sc = parse_scenario(d)
+    world = build_world(sc, "repeat")
+    xy = world.route.xy
+    return TruthObserver(sc, world, CurvilinearFrame(xy), Corridor(xy, 2.5, 15.0), 0, teach=teach)
+
+
+def _removal_dict() -> dict:
+    d = tiny_scenario_dict()
+    d["world"]["objects"] = [{"id": "gone", "type": "barrel", "along": [3.0, 3.0]},
+                             {"type": "box", "along": [1.0, -3.0]}]
+    d["removals"] = [{"id": "gone"}]
+    return d
+
+
+def test_removed_map_mask_marks_the_removed_objects_points() -> None:
+    probe = build_world(parse_scenario(_removal_dict()), "repeat")
+    gone = next(i.id for i in probe.info.instances if i.removed)
+    kept = next(i.id for i in probe.info.instances if i.cls == "box")
+    pts = np.array([[5.0, 0.0, 0.0], [6.0, 0.0, 0.0], [7.0, 0.0, 0.0]])
+    teach = TeachRecord.from_parts(np.eye(4)[None], np.eye(4), [(pts, np.ones(3))],
+                                   np.zeros((1, 2)), np.zeros((2, 2)),
+                                   {"submap_neighbours": 0, "submap_voxel_m": 0.05},
+                                   [np.array([0, gone, kept])])
+    obs = _observer(_removal_dict(), teach)
+    xyz, _ = teach.submap(0)
+    mask = obs.removed_map_mask(0)
+    assert mask.shape == (3,) and mask.dtype == bool
+    assert mask.tolist() == (np.abs(xyz[:, 0] - 6.0) < 1e-6).tolist()  # only the barrel's point
+    # the removed barrel is no change to avoid
+    assert gone not in obs.change_ids
+
+
+def test_map_in_view_uses_the_virtual_camera() -> None:
+    obs = _observer(tiny_scenario_dict())
+    T_cam_map = T_cam_vehicle()  # map frame = vehicle frame at the camera's origin
+    pts = np.array([[5.0, 0.0, 0.0],    # straight ahead: centre of the image
+                    [-5.0, 0.0, 0.0],   # behind
+                    [5.0, 6.0, 0.0],    # 50 deg left: outside the 90 deg field of view
+                    [5.0, 0.0, 3.0]])   # 31 deg up: outside +-22.5 deg
+    assert obs.map_in_view(pts, T_cam_map).tolist() == [True, False, False, False]
+
+
+def test_removed_scores_appear_only_when_recorded() -> None:
+    m = EpisodeMetrics("s", 0, [], np.zeros(0))
+    assert "removed" not in m.result(complete=True, end_reason="goal", wall_time_s=1.0)[
+        "perception"]
+    m.record_removed(np.array([True, True, False, False]), np.array([True, False, True, False]),
+                     np.array([True, True, True, False]))
+    got = m.result(complete=True, end_reason="goal", wall_time_s=1.0)["perception"]["removed"]
+    assert (got["tp"], got["fp"], got["fn"]) == (1, 1, 1)
+    assert got["iou"] == pytest.approx(1 / 3) and got["precision"] == pytest.approx(0.5)
+
+
+def test_drivable_change_is_no_change_and_no_collision(monkeypatch) -> None:
+    d = tiny_scenario_dict()
+    d["changes"] = [{"type": "box", "along": [4.0, 0.3], "size_m": [0.3, 0.3, 0.15]},
+                    {"type": "cone", "along": [5.0, 0.3]}]
+    world = build_world(parse_scenario(d), "repeat")
+    low, cone = (i for i in world.info.instances if i.changed)
+    obs = _observer(d)
+    assert obs.change_ids == [cone.id]  # the drivable box is no change to avoid
+    labels = world.info.labels.instance
+    g_low, g_cone = (int(np.flatnonzero(labels == i.id)[0]) for i in (low, cone))
+    monkeypatch.setattr(obs.vehicle, "contact_geoms", lambda: {g_low})
+    assert obs.record_contacts() is False and obs.metrics.collisions == 0
+    monkeypatch.setattr(obs.vehicle, "contact_geoms", lambda: {g_low, g_cone})
+    assert obs.record_contacts() is True and obs.metrics.collisions == 1
+
+
+def test_sample_fires_a_trigger_once_when_it_holds() -> None:
+    d = tiny_scenario_dict()
+    d["changes"] = [{"type": "pedestrian", "route_waypoints": [[5.0, -4.0], [5.0, 4.0]],
+                     "trigger_distance_m": 7.0, "dwell_s": 1.0},
+                    {"type": "pedestrian", "route_waypoints": [[5.0, -4.0], [5.0, 4.0]],
+                     "trigger_s_m": 5.5}]
+    obs = _observer(d)
+    near, far = obs._triggered
+    # the robot starts at s = 0: 5 m along and 4 m beside -> 6.4 m from the first start
+    obs.sample(0.2)
+    assert near.triggered_at == 0.2 and far.waits_for_trigger
+    assert near.path.start_time == pytest.approx(1.2)
+    obs.sample(0.4)
+    assert near.triggered_at == 0.2
