@@ -100,3 +100,39 @@ def test_sample_fires_a_trigger_once_when_it_holds() -> None:
     assert near.path.start_time == pytest.approx(1.2)
     obs.sample(0.4)
     assert near.triggered_at == 0.2
+
+
+def test_score_perception_scores_detection_removed_when_present() -> None:
+    from lasersam import Detection, PointCloud
+    from sim.robot.perception import ChangeFrame
+    from sim.sensors.scan import Scan
+
+    probe = build_world(parse_scenario(_removal_dict()), "repeat")
+    gone = next(i.id for i in probe.info.instances if i.removed)
+    pts = np.array([[5.0, 0.0, 0.0], [6.0, 0.0, 0.0], [7.0, 0.0, 0.0]])
+    teach = TeachRecord.from_parts(np.eye(4)[None], np.eye(4), [(pts, np.ones(3))],
+                                   np.zeros((1, 2)), np.zeros((2, 2)),
+                                   {"submap_neighbours": 0, "submap_voxel_m": 0.05},
+                                   [np.array([gone, gone, 0])])
+    obs = _observer(_removal_dict(), teach)
+    n = 2
+    scan = Scan(xyz=np.zeros((n, 3), np.float32), range=np.ones(n, np.float32),
+                intensity=np.ones(n, np.float32), ambient=np.zeros(n, np.float32),
+                ring=np.zeros(n, np.int16), column=np.arange(n, dtype=np.int16),
+                time=np.zeros(n), instance=np.zeros(n, np.int32), cls=np.zeros(n, np.int16),
+                changed=np.zeros(n, bool), stamp=0.0, T_world_sensor_start=np.eye(4),
+                T_world_sensor_end=np.eye(4), beams=1, columns=n)
+    det = Detection("lasersam", np.zeros(n, bool), np.ones(n, bool))
+    xyz, inten = teach.submap(0)
+    order = np.argsort(xyz[:, 0])  # the submap's point order is the voxel order
+    frame = ChangeFrame(det, np.arange(n), scan.xyz, np.eye(4), T_cam_vehicle(),
+                        PointCloud(xyz.astype(np.float64), inten), 0)
+    obs.score_perception(frame, scan, np.eye(4))
+    assert "removed" not in obs.metrics.result(complete=True, end_reason=None,
+                                               wall_time_s=1.0)["perception"]
+    removed = np.zeros(3, bool)
+    removed[order[[1, 2]]] = True  # the 6 m point (truly removed) and the 7 m one (not)
+    det.removed = removed  # type: ignore[attr-defined]
+    obs.score_perception(frame, scan, np.eye(4))
+    got = obs.metrics.result(complete=True, end_reason=None, wall_time_s=1.0)["perception"]
+    assert {k: got["removed"][k] for k in ("tp", "fp", "fn")} == {"tp": 1, "fp": 1, "fn": 1}
