@@ -231,7 +231,17 @@ def _radius(kind: str, scale: float | tuple[float, float, float],
 
 
 def _item_radius(item: ChangeConfig | PlacedObject) -> float:
-    return _radius(item.type, item.scale, item.size_m)
+    """Footprint radius [m] of an object or change as the world builder will shape it."""
+    if item.roll_deg == 0 and item.pitch_deg == 0:
+        return _radius(item.type, item.scale, item.size_m)
+    from sim.world.mjcf import WorldBuildError  # lazily: sim.world imports sim.config
+    from sim.world.objects import object_shape
+
+    try:  # a tilted object's footprint is its tilted bounding box
+        return object_shape(item.type, item.scale, item.size_m, item.roll_deg,
+                            item.pitch_deg).radius_m
+    except WorldBuildError:  # reported by _sizes
+        return _radius(item.type, item.scale, item.size_m)
 
 
 # --------------------------------------------------------------------------- budgets
