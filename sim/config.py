@@ -179,11 +179,30 @@ class WorldConfig(Section):
 
 
 class WeatherConfig(Section):
-    """Precipitation clutter in the repeat: spurious near-range returns."""
+    """Precipitation clutter in the repeat: spurious near-range returns (:mod:`sim.sensors.weather`).
 
-    kind: Literal["clear", "snow", "rain"] = _f("clear", "precipitation")
-    returns_per_scan: Annotated[int, Field(ge=0, le=100_000)] = _f(0, "clutter points, 0-100000")
+    Snow: ``returns_per_scan`` flakes per scan, ranges uniform up to ``max_range_m``, the
+    reflectivity of ``clutter``. Rain: droplets, ranges concentrated near the sensor (a truncated
+    exponential), intensity ``(droplet / flake diameter)^2`` of a flake's. Give the amount as a
+    fixed ``returns_per_scan`` or as ``returns_per_s`` (a Poisson count per scan with mean
+    ``returns_per_s / lidar.rate_hz``), not both.
+    """
+
+    kind: Literal["clear", "snow", "rain"] = _f("clear", "precipitation: snow (flakes) or rain "
+                                                         "(droplets: weaker, nearer returns)")
+    returns_per_scan: Annotated[int, Field(ge=0, le=100_000)] = _f(
+        0, "clutter points per scan, 0-100000 (or give returns_per_s)")
+    returns_per_s: float | None = _f(
+        None, "clutter returns per second, 0-1000000: each scan draws a Poisson count of mean "
+              "returns_per_s / lidar.rate_hz (unset: returns_per_scan)", ge=0, le=1_000_000)
     max_range_m: float = _f(6.0, "clutter range [m], (0, 50]", gt=0, le=50)
+
+    @model_validator(mode="after")
+    def _one_amount(self) -> WeatherConfig:
+        if self.returns_per_s is not None and self.returns_per_scan:
+            raise FieldProblem("returns_per_s", "give either returns_per_scan or returns_per_s, "
+                                                "not both")
+        return self
 
 
 # --------------------------------------------------------------------------- route
@@ -217,7 +236,9 @@ class VehicleConfig(Section):
     track_width_m: float = _f(1.1, "wheel centre to centre [m], (0, 10]; more than the 0.28 m "
                                    "wheel + 0.05 m", gt=0, le=10)
     wheelbase_m: float = _f(1.0, "[m], 0.1-10; at least 2 wheel radii", ge=0.1, le=10)
-    wheel_torque_limit_nm: float = _f(120.0, "[N m], (0, 10000]", gt=0, le=10_000)
+    wheel_torque_limit_nm: float = _f(
+        250.0, "[N m], (0, 10000]; the default (250) is what the [planner] yaw_rate_ratio and "
+               "max_omega_radps defaults were measured with", gt=0, le=10_000)
     lidar_mount_z_m: float = _f(0.843, "[m], (0, 10]; above the chassis top", gt=0, le=10)
     struts: bool = _f(True, "LiDAR mast struts that block part of the view, as on the robot")
 
@@ -263,8 +284,9 @@ class ChangeConfig(Section):
     along: Vec2 | None = _f(None, "(s, q) on the route [m]")
     yaw_deg: YawDeg = _f(0.0, "[deg]; world yaw with position, route-relative with along")
     scale: Scale = _f(1.0, "size factor, (0, 10]")
-    jitter_m: float = _f(0.0, "gym resets randomise the placement within this [m], 0-10",
-                         ge=0, le=10)
+    jitter_m: float = _f(0.0, "each episode (run, sweep, gym reset) moves the placement "
+                              "uniformly within this disc [m], 0-10, drawn from the episode "
+                              "seed (--no-jitter: as written)", ge=0, le=10)
     waypoints: list[Vec2] = _f([], "pedestrians only: 1-1000 xy offsets from the start [m]; "
                                    "the walk stays inside the world", max_length=1000)
     speed_mps: float = _f(1.2, "pedestrians only: walking speed [m/s], (0, 10]", ge=0, le=10)
@@ -328,8 +350,16 @@ def _avoided(v: object) -> int | str:
 
 
 class RepeatConfig(Section):
-    """Repeat pass: speeds, timeouts, rates (simulated time)."""
+    """Repeat pass: speed, timeouts, rates (simulated time).
 
+    The repeat drives at the teach speed unless told otherwise: ``target_speed_mps`` unset
+    resolves to ``planner.target_speed_mps`` when that is given, else to ``teach.speed_mps``;
+    both then hold the resolved value (the tracker reads the planner's).
+    """
+
+    target_speed_mps: float | None = _f(
+        None, "repeat cruise speed [m/s], (0, 10], at most planner.max_speed_mps (unset: "
+              "planner.target_speed_mps if given, else teach.speed_mps)", gt=0, le=10)
     timeout_s: float = _f(300.0, "[s], (0, 36000]", gt=0, le=36_000)
     physics_hz: float = _f(500.0, "[Hz], 50-5000", ge=50, le=5000)
     perception_hz: float = _f(5.0, "[Hz], (0, 50]", gt=0, le=50)
@@ -347,8 +377,23 @@ EndReason = Literal["goal", "collision", "timeout", "left_corridor", "blocked"]
 END_REASONS: tuple[str, ...] = get_args(EndReason)
 
 
+class ChangeCriteria(Section):
+    """What one change (``[[changes]]`` entry ``index``) must show."""
+
+    index: Annotated[int, Field(ge=0, le=499)] = Field(
+        description="0-based index into [[changes]], below the number of changes")
+    must_avoid: bool = _f(False, "the robot passes this change with no contact with it")
+    min_clearance_m: float | None = _f(
+        None, "[m], -10-100: the vehicle footprint never comes closer to this change (unset: "
+              "not checked)", ge=-10, le=100)
+
+
 class CriteriaConfig(Section):
-    """What this scenario must show to pass its regression test."""
+    """What this scenario must show to pass its regression test (:func:`check_criteria`).
+
+    A criterion left at its default (0, unset, false) is not checked. "Evasion": an interval
+    with the vehicle's true ``|q| > 0.5 m`` (:mod:`sim.loop.metrics`).
+    """
 
     success: bool = _f(True, "goal reached with zero collisions")
     reached_goal: bool | None = _f(None, "unset: follows success")
@@ -357,10 +402,33 @@ class CriteriaConfig(Section):
         "all", 'a count, at most the number of changes, or "all"')
     min_perception_iou: float = _f(0.0, "0-1", ge=0, le=1)
     min_perception_recall: float = _f(0.0, "0-1", ge=0, le=1)
-    max_false_evasions: Annotated[int, Field(ge=0, le=10_000)] = _f(1000, "0-10000")
+    min_perception_precision: float = _f(0.0, "point-wise precision over the camera view, 0-1",
+                                         ge=0, le=1)
+    min_corridor_iou: float = _f(0.0, "IoU restricted to the corridor (perception.corridor), 0-1",
+                                 ge=0, le=1)
+    min_corridor_precision: float = _f(0.0, "precision restricted to the corridor, 0-1",
+                                       ge=0, le=1)
+    max_false_evasions: Annotated[int, Field(ge=0, le=10_000)] = _f(
+        1000, "evasions with no change within 6 m of the robot at any time during them, 0-10000")
+    no_evasion_beyond_m: float | None = _f(
+        None, "[m], (0, 1000]: no evasion during which no change came within this distance of "
+              "the robot centre (unset: not checked)", gt=0, le=1000)
+    must_not_evade: bool = _f(False, "no evasion at all (e.g. an object just outside the "
+                                     "corridor must be driven past)")
+    max_evasions: Annotated[int, Field(ge=0, le=10_000)] | None = _f(
+        None, "0-10000 evasions (unset: not checked)")
+    min_clearance_m: float | None = _f(
+        None, "[m], -10-100: smallest footprint-to-change clearance over the episode (unset: "
+              "not checked; needs a change)", ge=-10, le=100)
     max_lateral_deviation_m: float = _f(1000.0, "[m], (0, 1000]", gt=0, le=1000)
     min_stops: Annotated[int, Field(ge=0, le=10_000)] = _f(0, "0-10000")
+    max_stops: Annotated[int, Field(ge=0, le=10_000)] | None = _f(
+        None, "0-10000, at least min_stops (unset: not checked)")
+    max_time_s: float | None = _f(None, "[s], (0, 36000]: the episode ends within this sim time "
+                                        "(unset: not checked)", gt=0, le=36_000)
     end_reason: EndReason | None = _f(None, "required end reason (unset: any)")
+    changes: list[ChangeCriteria] = _f([], "per-change requirements ([[criteria.changes]]), "
+                                           "at most 500, one per index", max_length=500)
 
 
 # --------------------------------------------------------------------------- perception, planner
@@ -412,9 +480,11 @@ class PlannerSection(PlannerConfig):
     grid_resolution_m: float = _inherit(PlannerConfig, "grid_resolution_m", "[m], 0.02-0.5",
                                         ge=0.02, le=0.5)
     footprint_length_m: float = _inherit(PlannerConfig, "footprint_length_m",
-                                         "[m], (0, 20], at least vehicle.length_m", gt=0, le=20)
+                                         "[m], (0, 20], at least vehicle.length_m (unset: "
+                                         "vehicle.length_m)", gt=0, le=20)
     footprint_width_m: float = _inherit(PlannerConfig, "footprint_width_m",
-                                        "[m], (0, 20], at least vehicle.width_m", gt=0, le=20)
+                                        "[m], (0, 20], at least vehicle.width_m (unset: "
+                                        "vehicle.width_m)", gt=0, le=20)
     seed: int = _inherit(PlannerConfig, "seed", "OMPL seed, 0-4294967295", ge=0, le=2**32 - 1)
     refine_iterations: int = _inherit(PlannerConfig, "refine_iterations", "0-100000",
                                       ge=0, le=100_000)
@@ -427,16 +497,27 @@ class PlannerSection(PlannerConfig):
     memory_frames: int = _inherit(PlannerConfig, "memory_frames", "1-100", ge=1, le=100)
     min_support: int = _inherit(PlannerConfig, "min_support", "0-100000", ge=0, le=100_000)
     target_speed_mps: float = _inherit(PlannerConfig, "target_speed_mps",
-                                       "[m/s], (0, 10], at most max_speed_mps", gt=0, le=10)
+                                       "[m/s], (0, 10], at most max_speed_mps (unset: "
+                                       "repeat.target_speed_mps)", gt=0, le=10)
     max_speed_mps: float = _inherit(PlannerConfig, "max_speed_mps", "[m/s], (0, 10]",
                                     gt=0, le=10)
-    max_omega_radps: float = _inherit(PlannerConfig, "max_omega_radps", "[rad/s], (0, 10]",
-                                      gt=0, le=10)
+    # Tuned once for the default vehicle (250 N m wheels): the skid-steer yaw response measured
+    # in MuJoCo (2 s steady state, 0.5-1 m/s) is realised / commanded 0.6-0.7 below 0.6 rad/s,
+    # ~0.4 at 0.9-1.5 rad/s, ~0.6 at 2-2.5 rad/s. The tracker divides by yaw_rate_ratio; its
+    # command limit 1.9 rad/s gives ~0.85 rad/s realised (vtr3). planner.config keeps the
+    # vehicle-independent library defaults (1.0, 0.85 rad/s, adaptation on).
+    max_omega_radps: float = _f(1.9, "commanded (wheel-level) yaw rate limit [rad/s], (0, 10]; "
+                                     "default tuned for the default vehicle", gt=0, le=10)
+    yaw_rate_ratio: float = _f(0.45, "realised / commanded yaw rate the tracker assumes, "
+                                     "0.05-1.5; default measured for the default vehicle",
+                               ge=0.05, le=1.5)
+    adapt_slip: bool = _f(False, "adapt yaw_rate_ratio online from odometry (default off: the "
+                                 "measured ratio is used)")
     max_accel_mps2: float = _inherit(PlannerConfig, "max_accel_mps2", "[m/s^2], (0, 20]",
                                      gt=0, le=20)
 
     @model_validator(mode="after")
-    def _speeds(self) -> PlannerSection:
+    def _speeds(self) -> PlannerSection:  # given values only; derived ones: config_checks
         if self.target_speed_mps > self.max_speed_mps:
             raise FieldProblem("target_speed_mps", f"{self.target_speed_mps} m/s is above "
                                                    f"max_speed_mps {self.max_speed_mps} m/s")
@@ -470,6 +551,30 @@ class Scenario(Section):
     planner: PlannerSection = PlannerSection()
     repeat: RepeatConfig = RepeatConfig()
     criteria: CriteriaConfig = CriteriaConfig()
+
+    @model_validator(mode="after")
+    def _derived(self) -> Scenario:
+        """Fill settings that default to others: the footprint, the repeat speed."""
+        pl, rep = self.planner, self.repeat
+        given = pl.model_fields_set
+        update: dict[str, float] = {}
+        if "footprint_length_m" not in given:
+            update["footprint_length_m"] = self.vehicle.length_m
+        if "footprint_width_m" not in given:
+            update["footprint_width_m"] = self.vehicle.width_m
+        planner_speed = pl.target_speed_mps if "target_speed_mps" in given else None
+        if rep.target_speed_mps is not None and planner_speed is not None \
+                and rep.target_speed_mps != planner_speed:
+            raise FieldProblem("repeat.target_speed_mps", (
+                f"{rep.target_speed_mps:g} m/s contradicts planner.target_speed_mps "
+                f"{planner_speed:g} m/s (give one of them)"))
+        speed = next(v for v in (rep.target_speed_mps, planner_speed, self.teach.speed_mps)
+                     if v is not None)
+        update["target_speed_mps"] = speed
+        self.planner = pl.model_copy(update=update)
+        if rep.target_speed_mps is None:
+            self.repeat = rep.model_copy(update={"target_speed_mps": speed})
+        return self
 
     def teach_hash(self) -> str:
         """Hash of everything the teach pass depends on (cache key)."""

@@ -310,6 +310,7 @@ def small_scenario_dict() -> dict:
         "changes": [{"type": "cone", "along": [6.5, 0.2], "jitter_m": 0.15}],
         "repeat": {"timeout_s": 40.0, "perception_hz": 3.0},
         "planner": {"yaw_rate_ratio": 0.25, "adapt_slip": False, "max_omega_radps": 3.4},
+        "vehicle": {"wheel_torque_limit_nm": 120.0},  # the 0.25 ratio's torque
     }
 
 

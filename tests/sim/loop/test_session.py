@@ -256,6 +256,8 @@ along = [6.5, 0.2]
 [repeat]
 timeout_s = 40.0
 perception_hz = 3.0
+[vehicle]
+wheel_torque_limit_nm = 120.0  # the 0.25 ratio's torque
 [planner]
 yaw_rate_ratio = 0.25
 adapt_slip = false
