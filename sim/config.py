@@ -179,7 +179,7 @@ class WorldConfig(Section):
 
 
 class WeatherConfig(Section):
-    """Precipitation clutter in the repeat: spurious near-range returns (:mod:`sim.sensors.weather`).
+    """Precipitation clutter in the repeat: spurious near-range returns (sim.sensors.weather).
 
     Snow: ``returns_per_scan`` flakes per scan, ranges uniform up to ``max_range_m``, the
     reflectivity of ``clutter``. Rain: droplets, ranges concentrated near the sensor (a truncated

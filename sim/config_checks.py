@@ -479,3 +479,106 @@ def _criteria(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     if isinstance(c.min_changes_avoided, int) and c.min_changes_avoided > n:
         yield "criteria.min_changes_avoided", (f"{c.min_changes_avoided} can never pass: the "
                                                f"scenario has {n} change{'s' * (n != 1)}")
+
+
+@semantic_check
+def _criteria_v2(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """The newer criteria can pass and do not contradict each other.
+
+    min_stops <= max_stops; a "blocked" end needs a stop (max_stops >= 1) and no goal;
+    a "timeout" end needs max_time_s >= repeat.timeout_s; perception and clearance bounds need
+    a change; must_not_evade with min_changes_avoided needing a change that stands in the path
+    (it cannot be passed within |q| <= 0.5 m); [[criteria.changes]] indices exist, once each,
+    and ask something.
+    """
+    c = sc.criteria
+    n = len(sc.changes)
+    if c.max_stops is not None and c.max_stops < c.min_stops:
+        yield "criteria.max_stops", f"{c.max_stops} is below min_stops {c.min_stops}"
+    if c.end_reason == "blocked" and c.max_stops == 0:
+        yield "criteria.max_stops", ('0 contradicts end_reason = "blocked" (a blocked run ends '
+                                     'standing still, which is a stop)')
+    if c.end_reason == "timeout" and c.max_time_s is not None \
+            and c.max_time_s < sc.repeat.timeout_s:
+        yield "criteria.max_time_s", (f'{c.max_time_s:g} s contradicts end_reason = "timeout" '
+                                      f'(the run times out at repeat.timeout_s = '
+                                      f'{sc.repeat.timeout_s:g} s)')
+    if n == 0:
+        for name in ("min_perception_iou", "min_perception_recall", "min_perception_precision",
+                     "min_corridor_iou", "min_corridor_precision"):
+            if getattr(c, name) > 0:
+                yield f"criteria.{name}", ("can never pass: the scenario has no changes, so no "
+                                           "point is truly changed")
+        if c.min_clearance_m is not None:
+            yield "criteria.min_clearance_m", "can never pass: the scenario has no changes"
+    if c.must_not_evade and c.max_evasions is not None and c.max_evasions > 0:
+        yield "criteria.max_evasions", (f"{c.max_evasions} contradicts must_not_evade = true "
+                                        f"(give one of them)")
+    if c.must_not_evade:
+        need = n if c.min_changes_avoided == "all" else int(c.min_changes_avoided)
+        half = sc.vehicle.width_m / 2
+        blocking = [i for i, ch in enumerate(sc.changes) if ch.along is not None
+                    and ch.type != "pedestrian"
+                    and abs(ch.along[1]) + ch.jitter_m + EVASION_Q_M < half
+                    + _radius(ch.type, ch.scale)]
+        if need > n - len(blocking):
+            i = blocking[0]
+            yield "criteria.must_not_evade", (
+                f"true contradicts min_changes_avoided = {c.min_changes_avoided!s}: changes[{i}] "
+                f"stands in the vehicle's path (q = {sc.changes[i].along[1]:g} m), and passing "
+                f"it needs |q| > {EVASION_Q_M} m, an evasion")
+    seen: dict[int, int] = {}
+    for k, cc in enumerate(c.changes):
+        where = f"criteria.changes[{k}]"
+        if cc.index >= n:
+            yield f"{where}.index", (f"{cc.index} is not a change: the scenario has {n} "
+                                     f"change{'s' * (n != 1)} (indices from 0)")
+        elif cc.index in seen:
+            yield f"{where}.index", (f"{cc.index} is already given in "
+                                     f"criteria.changes[{seen[cc.index]}]")
+        seen.setdefault(cc.index, k)
+        if not cc.must_avoid and cc.min_clearance_m is None:
+            yield where, "asks nothing: give must_avoid = true or min_clearance_m"
+
+
+#: The |q| beyond which the vehicle counts as evading [m] (sim.loop.metrics.EpisodeMetrics).
+EVASION_Q_M = 0.5
+
+
+@semantic_check
+def _derived_speed(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """The repeat speed (given, or the teach speed) is at most planner.max_speed_mps."""
+    v, vmax = sc.repeat.target_speed_mps, sc.planner.max_speed_mps
+    if v is not None and v > vmax:
+        given = "target_speed_mps" in sc.repeat.model_fields_set
+        field = "repeat.target_speed_mps" if given else "teach.speed_mps"
+        why = "" if given else (" (the repeat drives at the teach speed unless "
+                                "repeat.target_speed_mps is given)")
+        yield field, f"{v:g} m/s is above planner.max_speed_mps {vmax:g} m/s{why}"
+
+
+@semantic_check
+def _jitter(sc: Scenario, ctx: Context) -> Iterator[Problem]:
+    """A change's jitter disc keeps it out of buildings and walls, and on the route.
+
+    Jitter (``changes[i].jitter_m``) moves the change within a disc each episode; the disc,
+    grown by the object's radius, must not reach a solid, and an ``along`` placement must stay
+    within the route length (below 0 it is clamped to 0). Pedestrian walks are re-checked
+    after jittering (:func:`sim.scenarios.jittered_episode`).
+    """
+    for i, ch in enumerate(sc.changes):
+        if ch.jitter_m <= 0:
+            continue
+        field, xy, problem = _placed(ctx, ch, f"changes[{i}]")
+        if problem is not None or xy is None:
+            continue  # reported by _placements
+        if ch.along is not None and ch.along[0] + ch.jitter_m > ctx.route.length + 1e-9:
+            yield f"changes[{i}].jitter_m", (f"{ch.jitter_m:g} m moves s = {ch.along[0]:g} m "
+                                             f"outside the route [0, {ctx.route.length:.1f}] m")
+            continue
+        r = _radius(ch.type, ch.scale) + ch.jitter_m
+        for solid in ctx.solids:
+            if _box_distance(xy[None], solid.center, solid.half, solid.yaw)[0] < r:
+                yield f"changes[{i}].jitter_m", (f"{ch.jitter_m:g} m can move the {ch.type} "
+                                                 f"into {solid.where}")
+                break

@@ -2,11 +2,13 @@
 
 Writes into ``--out`` (default ``runs/<scenario>-seed<N>``): ``config.json`` (the resolved
 scenario), ``frames.jsonl``, ``metrics.json``, ``trajectory.png`` and ``panels/*.png``, and prints
-a summary table. Bad input exits with status 2 and one line, checked before the teach starts: a
-malformed scenario, an unknown segmenter, a missing checkpoint, an ``--out`` or ``--cache-dir``
-that cannot be used, or an ``--out`` another run is writing (``<out>/.lock``). Ctrl-C, SIGTERM
-and SIGHUP leave readable partial files (``metrics.json`` with ``complete: false`` and
-``end_reason`` ``"interrupted"`` or ``"terminated"``) and exit with status 130, 143 or 129.
+a summary table and whether the scenario's ``[criteria]`` held (the exit status is 0 either
+way). Each change moves within its ``jitter_m`` from the seed unless ``--no-jitter``. Bad input
+exits with status 2 and one line, checked before the teach starts: a malformed scenario, an
+unknown segmenter, a missing checkpoint, an ``--out`` or ``--cache-dir`` that cannot be used, or
+an ``--out`` another run is writing (``<out>/.lock``). Ctrl-C, SIGTERM and SIGHUP leave readable
+partial files (``metrics.json`` with ``complete: false`` and ``end_reason`` ``"interrupted"`` or
+``"terminated"``) and exit with status 130, 143 or 129.
 """
 
 from __future__ import annotations
@@ -41,6 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write a Rerun recording (.rrd); needs the rerun extra")
     p.add_argument("--quiet", "--no-progress", dest="quiet", action="store_true",
                    help="no progress bar")
+    p.add_argument("--no-jitter", action="store_true",
+                   help="place the changes exactly as written (ignore each change's jitter_m)")
 
 
 def resolve(args: argparse.Namespace) -> Scenario:
@@ -87,6 +91,17 @@ def summary_table(m: dict) -> str:
     return "\n".join(f"{k:<{w}}  {v}" for k, v in rows)
 
 
+def criteria_verdict(metrics: dict, sc: Scenario) -> str:
+    """``criteria: held`` or ``criteria: FAILED`` and one indented line per failure."""
+    from sim.loop.metrics import check_criteria
+
+    fails = check_criteria(metrics, sc.criteria)
+    if not fails:
+        return f"criteria: held ({sc.name}'s [criteria])"
+    return "\n".join([f"criteria: FAILED ({len(fails)} of {sc.name}'s [criteria])",
+                      *(f"  - {f}" for f in fails)])
+
+
 def run(args: argparse.Namespace) -> int:
     """Run one episode; 0 on success of the run itself (the metrics say how it went)."""
     from sim.loop.runner import run_episode
@@ -113,10 +128,11 @@ def run(args: argparse.Namespace) -> int:
         try:
             metrics = run_episode(sc, out_dir=out, progress=not args.quiet,
                                   frame_panels=not args.no_panels, cache_dir=args.cache,
-                                  observers=observers)
+                                  observers=observers, jitter=not args.no_jitter)
         except EpisodeError as exc:
             raise UsageError(str(exc)) from None
     print(summary_table(metrics))
+    print(criteria_verdict(metrics, sc))
     print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png"
           + (", scans.npz" if args.record_scans else "")
           + (f" and {args.rerun}" if args.rerun is not None else ""), file=sys.stderr)

@@ -25,7 +25,7 @@ import gymnasium as gym
 import numpy as np
 
 from sim.config import Scenario
-from sim.envs.episodes import jitter_changes, resolve_scenario
+from sim.envs.episodes import resolve_scenario
 from sim.envs.errors import EnvArgumentTypeError, EnvConfigError
 from sim.envs.rewards import RewardWeights, reward_terms, zero_terms
 from sim.envs.spaces import (
@@ -37,6 +37,7 @@ from sim.envs.spaces import (
     scale_action,
 )
 from sim.loop.session import RepeatSession, StepInfo
+from sim.scenarios import jitter_checked
 from sim.sensors.lidar import Scan
 from sim.teach.record import TeachRecord
 from sim.viz.topdown import TopDownRenderer, draw_session, renderer_for_session
@@ -177,7 +178,7 @@ class RepeatEnv(gym.Env):
                     "make a new env for it"
                 )
             self.scenario = sc
-        episode_sc = jitter_changes(self.scenario, self.np_random)
+        episode_sc = jitter_checked(self.scenario, self.np_random)
         session_seed = int(self.np_random.integers(0, 2**31 - 1))
         self._session = self._new_session(episode_sc, session_seed)
         self._episode_scenario = episode_sc

@@ -9,8 +9,13 @@ Definitions (all distances in metres, world frame; p/q in the teach path's curvi
 - min_clearance_m: smallest distance between the vehicle footprint (oriented rectangle) and any
   change, each change taken as a disc of its instance radius (negative = overlap).
 - max_lateral_deviation_m: max |q| over the episode.
-- false_evasions: maximal intervals with |q| > ``evasion_q_m`` during which no change came within
-  ``evasion_near_m`` of the vehicle centre.
+- evasions: maximal intervals with |q| > ``evasion_q_m``. ``evasion_change_distance_m`` holds, per
+  evasion, the smallest distance from the vehicle centre to any change centre during it (None:
+  the scenario has no change); an open evasion at the end counts.
+- false_evasions: the evasions during which no change came within ``evasion_near_m`` (6 m) of
+  the vehicle centre; :func:`false_evasions_beyond` counts them for another distance.
+- changes.per_change: per ``[[changes]]`` entry (in file order): passed, contact, avoided and its
+  own min clearance.
 - stops: intervals of speed < ``stop_speed_mps`` lasting >= ``stop_min_s`` after the robot first
   moved, except a final stop at the goal.
 - perception: TP/FP/FN pooled over frames (point-wise, live points in the camera view), and the
@@ -20,6 +25,7 @@ Definitions (all distances in metres, world frame; p/q in the teach path's curvi
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any
@@ -122,6 +128,8 @@ class EpisodeMetrics:
     collided_with: set[int] = field(default_factory=set)
     passed: set[int] = field(default_factory=set)
     min_clearance_m: float = float("inf")
+    change_min_clearance_m: np.ndarray | None = None  # (C,), per change
+    evasion_change_distance_m: list[float] = field(default_factory=list)
     max_lateral_deviation_m: float = 0.0
     false_evasions: int = 0
     evasions: int = 0
@@ -177,16 +185,16 @@ class EpisodeMetrics:
                 pose2d, self.vehicle_length_m, self.vehicle_width_m, change_xy, self.change_radii
             )
             self.min_clearance_m = min(self.min_clearance_m, float(clear.min()))
+            if self.change_min_clearance_m is None:
+                self.change_min_clearance_m = np.full(len(self.change_ids), np.inf)
+            np.minimum(self.change_min_clearance_m, clear, out=self.change_min_clearance_m)
             for cid, cp in zip(self.change_ids, change_p, strict=True):
                 if p > cp + self.pass_margin_m:
                     self.passed.add(cid)
-            near = bool(
-                np.any(np.linalg.norm(change_xy - np.asarray(pose2d[:2]), axis=1)
-                       < self.evasion_near_m)
-            )
+            nearest = float(np.min(np.linalg.norm(change_xy - np.asarray(pose2d[:2]), axis=1)))
         else:
-            near = False
-        self._update_evasion(abs(q) > self.evasion_q_m, near)
+            nearest = float("inf")
+        self._update_evasion(abs(q) > self.evasion_q_m, nearest)
         self._update_stop(t, speed)
         return bool(new)
 
@@ -198,13 +206,17 @@ class EpisodeMetrics:
         self.collided_with |= contact_instances
         return bool(new)
 
-    def _update_evasion(self, deviating: bool, near: bool) -> None:
+    def _update_evasion(self, deviating: bool, nearest_m: float) -> None:
         ev = self._evasion
+        near = nearest_m < self.evasion_near_m
         if deviating and not ev.active:
             ev.active, ev.near = True, near
             self.evasions += 1
+            self.evasion_change_distance_m.append(nearest_m)
         elif deviating:
             ev.near |= near
+            self.evasion_change_distance_m[-1] = min(self.evasion_change_distance_m[-1],
+                                                     nearest_m)
         elif ev.active:
             ev.active = False
             if not ev.near:
@@ -255,6 +267,14 @@ class EpisodeMetrics:
             false_ev = self.false_evasions
         avoided = len([c for c in self.change_ids if c in self.passed and c not in
                        self.collided_with])
+        per_change = []
+        for j, cid in enumerate(self.change_ids):
+            clear = (None if self.change_min_clearance_m is None
+                     else float(self.change_min_clearance_m[j]))
+            per_change.append({"index": j, "passed": cid in self.passed,
+                               "contact": cid in self.collided_with,
+                               "avoided": cid in self.passed and cid not in self.collided_with,
+                               "min_clearance_m": clear})
         perception = {
             "frames": self.perception_frames,
             **{k: v for k, v in self.counts.summary().items()},
@@ -273,11 +293,14 @@ class EpisodeMetrics:
             "end_reason": end_reason,
             "collisions": self.collisions,
             "changes": {"total": len(self.change_ids), "avoided": avoided,
-                        "passed": len(self.passed)},
-            "min_clearance_m": self.min_clearance_m if self.change_ids else None,
+                        "passed": len(self.passed), "per_change": per_change},
+            "min_clearance_m": (self.min_clearance_m if self.change_ids
+                                and math.isfinite(self.min_clearance_m) else None),
             "max_lateral_deviation_m": self.max_lateral_deviation_m,
             "false_evasions": false_ev,
             "evasions": self.evasions,
+            "evasion_change_distance_m": [d if math.isfinite(d) else None
+                                          for d in self.evasion_change_distance_m],
             "stops": self.stops,
             "frames": self.frames,
             "sim_time_s": self.sim_time_s,
@@ -307,40 +330,109 @@ def strip_wall_time(value: Any) -> Any:
     return value
 
 
+def false_evasions_beyond(metrics: dict, distance_m: float) -> int:
+    """The evasions of ``metrics`` during which no change came within ``distance_m`` [m].
+
+    From ``evasion_change_distance_m`` (a None entry: no change at all). With the default
+    ``evasion_near_m`` (6 m) this is the ``false_evasions`` count.
+    """
+    return sum(d is None or d >= distance_m for d in metrics.get("evasion_change_distance_m", []))
+
+
+def _fmt(v: object) -> str:
+    return "undefined" if v is None else (f"{v:.3f}" if isinstance(v, float) else str(v))
+
+
 def check_criteria(metrics: dict, criteria: object) -> list[str]:
     """Compare metrics with a scenario's ``[criteria]`` (a ``CriteriaConfig``).
 
-    Returns one human-readable line per failed criterion (empty list = pass).
+    Returns one human-readable line per failed criterion (empty list = pass). A metric the
+    criterion needs that ``metrics`` lacks (a result of an older version) is a failure too.
     """
     c = criteria
     fails: list[str] = []
+
+    def need(*keys: str) -> Any:
+        d: Any = metrics
+        for k in keys:
+            if not isinstance(d, dict) or k not in d:
+                fails.append(f"metric {'.'.join(keys)} missing from the results")
+                return _MISSING
+            d = d[k]
+        return d
+
     reached = c.reached_goal if c.reached_goal is not None else c.success
-    if c.success and not metrics["success"]:
-        fails.append(f"success expected, got end_reason={metrics['end_reason']!r}, "
-                     f"collisions={metrics['collisions']}")
-    if reached and not metrics["reached_goal"]:
-        fails.append(f"goal not reached (end_reason={metrics['end_reason']!r})")
-    if not reached and metrics["reached_goal"]:
+    end = metrics.get("end_reason")
+    if c.success and not metrics.get("success"):
+        fails.append(f"success expected, got end_reason={end!r}, "
+                     f"collisions={metrics.get('collisions')}")
+    if reached and not metrics.get("reached_goal"):
+        fails.append(f"goal not reached (end_reason={end!r})")
+    if not reached and metrics.get("reached_goal"):
         fails.append("goal reached but the scenario expects the robot not to reach it")
-    if metrics["collisions"] > c.max_collisions:
-        fails.append(f"collisions {metrics['collisions']} > {c.max_collisions}")
-    ch = metrics["changes"]
-    need = ch["total"] if c.min_changes_avoided == "all" else c.min_changes_avoided
-    if ch["avoided"] < need:
-        fails.append(f"changes avoided {ch['avoided']} < {need} (of {ch['total']})")
-    iou = metrics["perception"]["iou"]
-    if c.min_perception_iou > 0 and (iou is None or iou < c.min_perception_iou):
-        fails.append(f"perception IoU {iou} < {c.min_perception_iou}")
-    rec = metrics["perception"]["recall"]
-    if c.min_perception_recall > 0 and (rec is None or rec < c.min_perception_recall):
-        fails.append(f"perception recall {rec} < {c.min_perception_recall}")
-    if metrics["false_evasions"] > c.max_false_evasions:
-        fails.append(f"false evasions {metrics['false_evasions']} > {c.max_false_evasions}")
-    if metrics["max_lateral_deviation_m"] > c.max_lateral_deviation_m:
-        fails.append(f"max lateral deviation {metrics['max_lateral_deviation_m']:.2f} m > "
-                     f"{c.max_lateral_deviation_m} m")
-    if metrics["stops"] < c.min_stops:
-        fails.append(f"stops {metrics['stops']} < {c.min_stops}")
-    if c.end_reason is not None and metrics["end_reason"] != c.end_reason:
-        fails.append(f"end_reason {metrics['end_reason']!r} != {c.end_reason!r}")
+    if (n := need("collisions")) is not _MISSING and n > c.max_collisions:
+        fails.append(f"collisions {n} > {c.max_collisions}")
+    ch = need("changes")
+    if ch is not _MISSING:
+        want = ch["total"] if c.min_changes_avoided == "all" else c.min_changes_avoided
+        if ch["avoided"] < want:
+            fails.append(f"changes avoided {ch['avoided']} < {want} (of {ch['total']})")
+    for name, label, keys in (
+        ("min_perception_iou", "perception IoU", ("perception", "iou")),
+        ("min_perception_recall", "perception recall", ("perception", "recall")),
+        ("min_perception_precision", "perception precision", ("perception", "precision")),
+        ("min_corridor_iou", "corridor IoU", ("perception", "corridor", "iou")),
+        ("min_corridor_precision", "corridor precision", ("perception", "corridor", "precision")),
+    ):
+        bound = getattr(c, name)
+        if bound > 0 and (v := need(*keys)) is not _MISSING and (v is None or v < bound):
+            fails.append(f"{label} {_fmt(v)} < {bound}")
+    if (n := need("false_evasions")) is not _MISSING and n > c.max_false_evasions:
+        fails.append(f"false evasions {n} > {c.max_false_evasions}")
+    if c.no_evasion_beyond_m is not None and need("evasion_change_distance_m") is not _MISSING:
+        n = false_evasions_beyond(metrics, c.no_evasion_beyond_m)
+        if n:
+            fails.append(f"{n} evasion{'s' * (n != 1)} with no change within "
+                         f"{c.no_evasion_beyond_m:g} m of the robot")
+    ev = need("evasions") if c.must_not_evade or c.max_evasions is not None else _MISSING
+    if ev is not _MISSING:
+        if c.must_not_evade and ev > 0:
+            fails.append(f"{ev} evasion{'s' * (ev != 1)} (|q| > 0.5 m) but the scenario "
+                         f"expects none")
+        if c.max_evasions is not None and ev > c.max_evasions:
+            fails.append(f"evasions {ev} > {c.max_evasions}")
+    if c.min_clearance_m is not None and (v := need("min_clearance_m")) is not _MISSING \
+            and (v is None or v < c.min_clearance_m):
+        fails.append(f"min clearance {_fmt(v)} m < {c.min_clearance_m} m")
+    if (v := need("max_lateral_deviation_m")) is not _MISSING and v > c.max_lateral_deviation_m:
+        fails.append(f"max lateral deviation {v:.2f} m > {c.max_lateral_deviation_m} m")
+    stops = need("stops") if c.min_stops or c.max_stops is not None else _MISSING
+    if stops is not _MISSING:
+        if stops < c.min_stops:
+            fails.append(f"stops {stops} < {c.min_stops}")
+        if c.max_stops is not None and stops > c.max_stops:
+            fails.append(f"stops {stops} > {c.max_stops}")
+    if c.max_time_s is not None and (t := need("sim_time_s")) is not _MISSING \
+            and t > c.max_time_s:
+        fails.append(f"episode took {t:.1f} s > max_time_s {c.max_time_s:g} s")
+    if c.end_reason is not None and end != c.end_reason:
+        fails.append(f"end_reason {end!r} != {c.end_reason!r}")
+    per = need("changes", "per_change") if c.changes else []
+    if per is not _MISSING:
+        by_index = {int(d["index"]): d for d in per}
+        for cc in c.changes:
+            d = by_index.get(cc.index)
+            if d is None:
+                fails.append(f"change {cc.index}: not in the results")
+                continue
+            if cc.must_avoid and not d["avoided"]:
+                why = "touched" if d["contact"] else "not passed"
+                fails.append(f"change {cc.index}: must be avoided, but was {why}")
+            v = d["min_clearance_m"]
+            if cc.min_clearance_m is not None and (v is None or v < cc.min_clearance_m):
+                fails.append(f"change {cc.index}: min clearance {_fmt(v)} m < "
+                             f"{cc.min_clearance_m} m")
     return fails
+
+
+_MISSING = object()

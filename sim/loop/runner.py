@@ -24,6 +24,7 @@ from tqdm import tqdm
 from sim.config import Scenario, load_scenario, parse_scenario
 from sim.io.results import JsonlWriter, read_jsonl, write_json_atomic
 from sim.loop.session import RepeatSession, StepInfo
+from sim.scenarios import jittered_episode
 from sim.teach.record import TeachRecord
 from sim.viz.figures import ChangeMarker, plot_frame_panel, plot_trajectory
 
@@ -75,6 +76,7 @@ def run_episode(
     cache_dir: str | os.PathLike[str] | None = None,
     teach: TeachRecord | None = None,
     observers: Sequence[EpisodeObserver] = (),
+    jitter: bool = True,
 ) -> dict:
     """Teach (cached) and repeat ``scenario`` once; return the metrics dict.
 
@@ -88,6 +90,9 @@ def run_episode(
         cache_dir: teach cache folder.
         teach: a teach record to use instead of the cache.
         observers: :class:`EpisodeObserver` objects, called after the run's own.
+        jitter: move each change within its ``jitter_m`` first, drawn from the episode seed
+            (:func:`sim.scenarios.jittered_episode`; ``config.json`` holds the placements that
+            ran); False: the placements as written.
 
     On a ``KeyboardInterrupt`` (or a subclass: its ``end_reason`` attribute, default
     ``"interrupted"``, becomes the episode's end reason) the partial metrics are written with
@@ -98,6 +103,8 @@ def run_episode(
         ValueError: a negative seed; :class:`~sim.config.ScenarioError` for a bad scenario.
     """
     sc, out, cache, extra = _checked_args(scenario, seed, out_dir, cache_dir, teach, observers)
+    if jitter:
+        sc = jittered_episode(sc)
     session = RepeatSession(sc, teach=teach, cache_dir=cache, progress=progress)
     own: list[RunFiles | ProgressBar] = []
     if out is not None:

@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 
 from sim.config import ChangeConfig, RouteConfig, Scenario, parse_scenario
-from sim.envs.episodes import jitter_changes
 from sim.envs.errors import EnvConfigError
 from sim.envs.rewards import RewardWeights, reward_terms
 from sim.envs.spaces import (
@@ -24,6 +23,7 @@ from sim.envs.spaces import (
     scale_action,
     world_to_robot,
 )
+from sim.scenarios import jitter_changes
 
 
 # --------------------------------------------------------------------------- action scaling
