@@ -1,9 +1,11 @@
 """``lasersam sweep SCENARIO... --seeds A:B --workers N``: seeded episodes in parallel.
 
 Results go to ``<out>/episodes/<scenario>/seed_<n>.json`` as each episode finishes; a rerun with
-the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). The
-aggregate (success rate, changes avoided, collisions, perception IoU, each with a 95%
-interval) is written to ``<out>/aggregate.json`` and printed. ``--out`` and ``--cache-dir`` are
+the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). Each
+episode jitters its changes from its seed (``jitter_m``) unless ``--no-jitter``. The aggregate
+(the fraction of seeds whose scenario's own ``[criteria]`` held, success rate, changes avoided,
+collisions, perception IoU, each with a 95% interval) is written to ``<out>/aggregate.json`` and
+printed. ``--out`` and ``--cache-dir`` are
 checked before any work and ``--out`` is locked (``<out>/.lock``) while the sweep runs, so two
 sweeps never write one folder. Ctrl-C, SIGTERM or SIGHUP stop the workers, keep the finished
 episodes and exit 130, 143 or 129.
@@ -42,6 +44,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="also keep each episode's run folder (frames.jsonl, metrics.json) under OUT/runs",
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--no-jitter", action="store_true",
+                   help="place the changes exactly as written (ignore each change's jitter_m)")
     p.add_argument(
         "--episode-fn",
         default=DEFAULT_EPISODE_FN,
@@ -55,7 +59,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         seeds = parse_seeds(args.seeds)
-        make_jobs(args.scenarios, seeds)  # bad scenario files fail before --out is created
+        make_jobs(args.scenarios, seeds, jitter=not args.no_jitter)  # bad files fail before
+        # --out is created
     except SweepError as exc:
         raise UsageError(str(exc)) from None
     prepare_dir(cache_root(args.cache_dir), "--cache-dir")
@@ -79,6 +84,7 @@ def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
             runs_dir=f"{args.out}/runs" if args.keep_runs else None,
             progress=not args.no_progress,
             prefetch_teach=args.episode_fn == DEFAULT_EPISODE_FN,
+            jitter=not args.no_jitter,
         )
     except SweepError as exc:
         raise UsageError(str(exc)) from None

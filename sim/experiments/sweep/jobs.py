@@ -1,5 +1,9 @@
 """A sweep's jobs: seed selections, (scenario, seed) jobs, their result files and the worker body.
 
+A job's result record also holds whether the scenario's own ``[criteria]`` held
+(``criteria: {"passed", "failures"}``, from :func:`~sim.loop.metrics.check_criteria`). Each
+episode jitters its changes from its seed (``jitter_m``) unless the job says ``jitter=False``.
+
 A job's result lives at ``<out>/episodes/<scenario name>/seed_<n>.json``; a valid file there
 means the job is done (resume). :func:`run_job` is what a worker runs for one job, on either
 backend: it returns the result record and writes nothing (the driver writes it).
@@ -24,7 +28,7 @@ from sim.io.results import to_jsonable
 from sim.scenarios import find_scenario
 
 DEFAULT_EPISODE_FN = "sim.loop.runner:run_episode"
-RESULT_VERSION = 1
+RESULT_VERSION = 2  # 2: the criteria verdict, jitter
 
 
 class SweepError(ValueError):
@@ -36,14 +40,16 @@ class EpisodeJob:
     """One episode to run: a scenario file and a seed.
 
     ``scenario_name`` is the scenario's ``name`` field (it names the result folder);
-    ``scenario_digest`` is a hash of the resolved scenario, stored with the result so that a
-    rerun after the scenario file changed runs the job again instead of reusing a stale result.
+    ``scenario_digest`` is a hash of the resolved scenario (and of ``jitter``), stored with the
+    result so that a rerun after the scenario file changed runs the job again instead of reusing
+    a stale result. ``jitter``: the episode jitters its changes (``jitter_m``) from its seed.
     """
 
     scenario_name: str
     seed: int
     scenario_path: str = field(compare=False)
     scenario_digest: str = field(compare=False, default="")
+    jitter: bool = field(compare=False, default=True)
 
     def result_path(self, out_dir: str | Path) -> Path:
         """``<out_dir>/episodes/<scenario_name>/seed_<seed>.json``."""
@@ -76,8 +82,11 @@ def scenario_digest(scenario: Scenario) -> str:
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
-def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int]) -> list[EpisodeJob]:
+def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
+              jitter: bool = True) -> list[EpisodeJob]:
     """One job per (scenario, seed), sorted by (scenario name, seed).
+
+    ``jitter=False`` runs the placements as written (``--no-jitter``); it is part of the digest.
 
     Each file is loaded and validated first (a :class:`~sim.config.ScenarioError` names a bad
     one); two files with the same scenario ``name`` are an error (they would share a folder).
@@ -98,8 +107,8 @@ def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int]) -> lis
         if sc.name in names:
             continue
         names[sc.name] = str(path)
-        digest = scenario_digest(sc)
-        jobs += [EpisodeJob(sc.name, int(s), str(path), digest) for s in seeds]
+        digest = scenario_digest(sc) + ("" if jitter else "-nojitter")
+        jobs += [EpisodeJob(sc.name, int(s), str(path), digest, jitter) for s in seeds]
     return sorted(jobs)
 
 
@@ -148,6 +157,14 @@ def shared_teaches(jobs: Sequence[EpisodeJob]) -> list[EpisodeJob]:
     return [group[0] for group in by_hash.values() if len(group) > 1]
 
 
+def criteria_verdict(metrics: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
+    """``{"passed": bool, "failures": [str, ...]}``: the scenario's ``[criteria]`` on metrics."""
+    from sim.loop.metrics import check_criteria
+
+    failures = check_criteria(metrics, scenario.criteria)
+    return {"passed": not failures, "failures": failures}
+
+
 def resolve_episode_fn(spec: str) -> Callable[..., dict[str, Any]]:
     """Import ``"package.module:function"`` and return the function (SweepError if not found)."""
     module_name, sep, attr = spec.partition(":")
@@ -182,13 +199,15 @@ def run_job(
 
     Returns:
         ``{"version", "scenario", "seed", "scenario_path", "scenario_digest", "metrics",
-        "wall_s", "worker_pid"}``; ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
+        "criteria", "wall_s", "worker_pid"}``; ``criteria`` is :func:`criteria_verdict`;
+        ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
     """
     os.environ.update(THREAD_ENV)
     fn = resolve_episode_fn(episode_fn)
     scenario = load_scenario(job.scenario_path)
     out = None if runs_dir is None else Path(runs_dir) / job.scenario_name / f"seed_{job.seed}"
     t0 = time.perf_counter()
+    # jitter is passed only when off, so an episode function without the argument still works
     metrics = fn(
         scenario,
         seed=job.seed,
@@ -196,6 +215,7 @@ def run_job(
         progress=False,
         frame_panels=False,
         cache_dir=cache_dir,
+        **({} if job.jitter else {"jitter": False}),
     )
     wall = time.perf_counter() - t0
     if not isinstance(metrics, dict):
@@ -207,6 +227,7 @@ def run_job(
         "scenario_path": job.scenario_path,
         "scenario_digest": job.scenario_digest,
         "metrics": to_jsonable(metrics),
+        "criteria": criteria_verdict(to_jsonable(metrics), scenario),
         "wall_s": wall,
         "worker_pid": os.getpid(),
     }

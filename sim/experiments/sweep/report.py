@@ -22,8 +22,13 @@ def _fmt_mean(m: dict[str, Any], scale: float = 1.0, unit: str = "") -> str:
 
 
 def format_aggregate(agg: dict[str, Any]) -> str:
-    """A plain-text table of the aggregate: one row per scenario and one overall row."""
-    header = ("scenario", "n", "success", "changes avoided", "collisions/ep", "IoU")
+    """A plain-text table of the aggregate: one row per scenario and one overall row.
+
+    "criteria held": the episodes whose scenario's own ``[criteria]`` held (a ``blocked``
+    scenario that must stop holds its criteria with 0% success).
+    """
+    header = ("scenario", "n", "criteria held", "success", "changes avoided", "collisions/ep",
+              "IoU")
     rows = [header]
     items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
     for name, s in items:
@@ -31,6 +36,7 @@ def format_aggregate(agg: dict[str, Any]) -> str:
             (
                 name,
                 str(s["episodes"]),
+                _fmt_rate(s["criteria_held"]) if "criteria_held" in s else "-",
                 _fmt_rate(s["success"]),
                 _fmt_rate(s["changes_avoided"]),
                 _fmt_mean(s["collisions"]),

@@ -158,8 +158,10 @@ def aggregate(
     """Aggregate of result records (``run_job`` output): per scenario and overall.
 
     Records are sorted by (scenario, seed) first, so the aggregate depends only on the set of
-    results. Wall-clock figures (realtime factor, episode wall time) go under ``"timing"``,
-    kept apart because they differ between identical runs.
+    results. Beside :func:`summarize`'s figures, each scenario (and the overall row) has
+    ``criteria_held``: the Wilson rate of episodes whose own ``[criteria]`` held. Wall-clock
+    figures (realtime factor, episode wall time) go under ``"timing"``, kept apart because they
+    differ between identical runs.
     """
     recs = sorted(results, key=lambda r: (str(r["scenario"]), int(r["seed"])))
     by_name: dict[str, list[dict[str, Any]]] = {}
@@ -178,6 +180,8 @@ def aggregate(
             "realtime_factor_mean": _mean_or_none(_numbers(ms, "realtime_factor")),
             "episode_wall_s_mean": _mean_or_none([float(r.get("wall_s", 0.0)) for r in rs]),
         }
+    scenarios = {name: {**summarize([r["metrics"] for r in rs]), "criteria_held": criteria_rate(rs)}
+                 for name, rs in by_name.items()}
     return {
         "version": RESULT_VERSION,
         "confidence": CONFIDENCE,
@@ -186,10 +190,20 @@ def aggregate(
         "expected": len(expected) if expected is not None else len(recs),
         "missing": missing,
         "seeds": {name: [int(r["seed"]) for r in rs] for name, rs in by_name.items()},
-        "scenarios": {name: summarize([r["metrics"] for r in rs]) for name, rs in by_name.items()},
-        "overall": summarize([r["metrics"] for r in recs]),
+        "scenarios": scenarios,
+        "overall": {**summarize([r["metrics"] for r in recs]),
+                    "criteria_held": criteria_rate(recs)},
         "timing": timing,
     }
+
+
+def criteria_rate(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Wilson rate of the records whose scenario ``[criteria]`` held (``criteria.passed``).
+
+    Records without a verdict (none of this version writes such) are left out of ``n``.
+    """
+    verdicts = [r["criteria"]["passed"] for r in records if isinstance(r.get("criteria"), dict)]
+    return _rate(sum(bool(v) for v in verdicts), len(verdicts))
 
 
 def _mean_or_none(values: list[float]) -> float | None:
