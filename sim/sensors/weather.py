@@ -1,10 +1,23 @@
-"""Precipitation clutter: spurious near-range LiDAR returns from snow or rain.
+"""Precipitation clutter: spurious near-range LiDAR returns from snow flakes or rain droplets.
 
-Each scan gets ``weather.returns_per_scan`` candidate returns at uniformly random (ring, column)
-cells, at a range uniform in ``[min_range_m, weather.max_range_m]``. A flake in front of the
-surface return of its cell replaces that return (it occludes the beam); one behind it is not
-seen. Clutter points have class ``clutter``, instance 0, changed False, the reflectivity of
-``REFLECTIVITY['clutter']`` at normal incidence for intensity, and the cell's column time.
+The model (per scan; ``w = weather``, ``r0 = lidar.min_range_m``, ``r1 = w.max_range_m``):
+
+- count: ``w.returns_per_scan`` candidates, or, with ``w.returns_per_s`` given, a Poisson count
+  of mean ``w.returns_per_s / lidar.rate_hz`` (a rate per second, whatever the scan rate);
+  at most one per (ring, column) cell, the cells drawn uniformly without replacement.
+- range: snow: uniform in ``[r0, r1]`` (flakes are large enough to be seen anywhere in that
+  shell). Rain: a droplet's echo falls off steeply with range, so the ranges follow an
+  exponential of scale ``RAIN_RANGE_SCALE * (r1 - r0)`` from ``r0``, truncated at ``r1``
+  (inverse CDF: ``r = r0 - L ln(1 - u (1 - exp(-(r1 - r0) / L)))``, ``u`` uniform).
+- intensity: ``min(lidar.intensity_scale * REFLECTIVITY['clutter'], intensity_max)`` times
+  ``(R_REF_M / max(r, R_REF_M))^2`` for a flake (as a surface at normal incidence); a droplet
+  has ``(RAIN_DROPLET_DIAMETER_M / SNOW_FLAKE_DIAMETER_M)^2`` of that (the cross-section ratio),
+  so rain returns are weaker at every range.
+- occlusion: a candidate in front of its cell's surface return replaces that return (it
+  blocks the beam); one behind it is not seen.
+
+Clutter points have class ``clutter``, instance 0, changed False, ambient 0 and the cell's
+column time.
 """
 
 from __future__ import annotations
@@ -15,28 +28,62 @@ from sim.config import LidarConfig, WeatherConfig
 from sim.sensors.scan import R_REF_M, BeamPattern, Scan
 from sim.world.types import CLASS_ID, REFLECTIVITY
 
+#: Rain range scale as a fraction of the clutter shell ``max_range_m - min_range_m``.
+RAIN_RANGE_SCALE = 0.25
+#: Typical diameters [m]: a rain droplet (~2 mm) and a snow flake (~6 mm).
+RAIN_DROPLET_DIAMETER_M = 0.002
+SNOW_FLAKE_DIAMETER_M = 0.006
+#: Droplet / flake intensity at the same range: the cross-section ratio (1/9).
+RAIN_INTENSITY_RATIO = (RAIN_DROPLET_DIAMETER_M / SNOW_FLAKE_DIAMETER_M) ** 2
+
+
+def clutter_count(weather: WeatherConfig, config: LidarConfig, cells: int,
+                  rng: np.random.Generator) -> int:
+    """How many clutter candidates this scan gets (see the module doc), at most ``cells``."""
+    if weather.returns_per_s is not None:
+        k = int(rng.poisson(weather.returns_per_s / config.rate_hz))
+    else:
+        k = int(weather.returns_per_scan)
+    return min(k, cells)
+
+
+def clutter_ranges(kind: str, n: int, r0: float, r1: float,
+                   rng: np.random.Generator) -> np.ndarray:
+    """(n,) float64 clutter ranges [m] in ``[r0, r1]``: uniform (snow) or truncated exponential."""
+    if kind != "rain":
+        return rng.uniform(r0, r1, n)
+    u = rng.random(n)
+    scale = RAIN_RANGE_SCALE * (r1 - r0)
+    return r0 - scale * np.log1p(-u * (1.0 - np.exp(-(r1 - r0) / scale)))
+
+
+def clutter_intensity(kind: str, ranges: np.ndarray, config: LidarConfig) -> np.ndarray:
+    """(n,) float64 intensities of clutter returns at ``ranges`` [m] (see the module doc)."""
+    peak = min(config.intensity_scale * REFLECTIVITY["clutter"], config.intensity_max)
+    inten = peak * (R_REF_M / np.maximum(ranges, R_REF_M)) ** 2
+    return inten * (RAIN_INTENSITY_RATIO if kind == "rain" else 1.0)
+
 
 def add_clutter(scan: Scan, weather: WeatherConfig, pattern: BeamPattern, config: LidarConfig,
                 rng: np.random.Generator) -> Scan:
     """A new :class:`~sim.sensors.scan.Scan` with weather clutter injected (see module doc)."""
-    k = int(weather.returns_per_scan)
-    if weather.kind == "clear" or k == 0 or weather.max_range_m <= config.min_range_m:
+    if weather.kind == "clear" or weather.max_range_m <= config.min_range_m:
         return scan
-    cells = rng.choice(pattern.beams * pattern.columns, size=min(k, pattern.beams
-                                                                 * pattern.columns),
-                       replace=False)
-    rng_c = rng.uniform(config.min_range_m, weather.max_range_m, len(cells))
+    n_cells = pattern.beams * pattern.columns
+    k = clutter_count(weather, config, n_cells, rng)
+    if k == 0:
+        return scan
+    cells = rng.choice(n_cells, size=k, replace=False)
+    rng_c = clutter_ranges(weather.kind, len(cells), config.min_range_m, weather.max_range_m, rng)
     ring_c, col_c = np.divmod(cells, pattern.columns)
-    existing = np.full(pattern.beams * pattern.columns, np.inf)
+    existing = np.full(n_cells, np.inf)
     existing[scan.ring.astype(np.int64) * pattern.columns + scan.column] = scan.range
     seen = rng_c < existing[cells]
     cells, rng_c, ring_c, col_c = cells[seen], rng_c[seen], ring_c[seen], col_c[seen]
-    occluded = np.zeros(pattern.beams * pattern.columns, bool)
+    occluded = np.zeros(n_cells, bool)
     occluded[cells] = True
     keep = ~occluded[scan.ring.astype(np.int64) * pattern.columns + scan.column]
-    rho = REFLECTIVITY["clutter"]
-    inten = np.full(len(cells), min(config.intensity_scale * rho, config.intensity_max))
-    inten = inten * (R_REF_M / np.maximum(rng_c, R_REF_M)) ** 2
+    inten = clutter_intensity(weather.kind, rng_c, config)
     xyz = pattern.dirs[ring_c, col_c] * rng_c[:, None]
     n = len(cells)
     return Scan(
