@@ -525,6 +525,14 @@ class PlannerSection(PlannerConfig):
 
 
 # --------------------------------------------------------------------------- root
+def _filled(model: Any, values: dict[str, Any]) -> Any:
+    """A copy of ``model`` with derived ``values``; ``model_fields_set`` still names only what
+    the file gave (the checks tell a given value from a derived one by it)."""
+    out = model.model_copy(update=values)
+    out.__pydantic_fields_set__.difference_update(set(values) - model.model_fields_set)
+    return out
+
+
 def _safe_name(v: str) -> str:
     if not NAME_PATTERN.match(v) or ".." in v:
         raise ValueError(f"must be a safe folder name: 1-64 letters, digits, '.', '_' or '-', "
@@ -571,9 +579,9 @@ class Scenario(Section):
         speed = next(v for v in (rep.target_speed_mps, planner_speed, self.teach.speed_mps)
                      if v is not None)
         update["target_speed_mps"] = speed
-        self.planner = pl.model_copy(update=update)
+        self.planner = _filled(pl, update)
         if rep.target_speed_mps is None:
-            self.repeat = rep.model_copy(update={"target_speed_mps": speed})
+            self.repeat = _filled(rep, {"target_speed_mps": speed})
         return self
 
     def teach_hash(self) -> str:

@@ -128,9 +128,9 @@ def test_strict_types_bool_and_string_are_not_numbers() -> None:
         assert (exc.value.field, exc.value.reason) == ("teach.speed_mps",
                                                         f"expected a number, got {shown}")
     # an integer is a number, and "measured" is a latency
-    sc = parse_scenario(_minimal(teach={"speed_mps": 2}, repeat={"perception_latency_s":
+    sc = parse_scenario(_minimal(teach={"speed_mps": 1}, repeat={"perception_latency_s":
                                                                  "measured"}))
-    assert sc.teach.speed_mps == 2.0 and sc.repeat.perception_latency_s == "measured"
+    assert sc.teach.speed_mps == 1.0 and sc.repeat.perception_latency_s == "measured"
 
 
 def test_byte_order_mark_is_accepted(tmp_path: Path) -> None:
