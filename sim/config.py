@@ -389,7 +389,7 @@ class ChangeCriteria(Section):
 
 
 class CriteriaConfig(Section):
-    """What this scenario must show to pass its regression test (:func:`check_criteria`).
+    """What this scenario must show to pass its regression test (sim.loop.metrics.check_criteria).
 
     A criterion left at its default (0, unset, false) is not checked. "Evasion": an interval
     with the vehicle's true ``|q| > 0.5 m`` (:mod:`sim.loop.metrics`).
@@ -526,8 +526,11 @@ class PlannerSection(PlannerConfig):
 
 # --------------------------------------------------------------------------- root
 def _filled(model: Any, values: dict[str, Any]) -> Any:
-    """A copy of ``model`` with derived ``values``; ``model_fields_set`` still names only what
-    the file gave (the checks tell a given value from a derived one by it)."""
+    """A copy of ``model`` with derived ``values``, its ``model_fields_set`` unchanged.
+
+    ``model_fields_set`` keeps naming only what the file gave: the checks tell a given value
+    from a derived one by it.
+    """
     out = model.model_copy(update=values)
     out.__pydantic_fields_set__.difference_update(set(values) - model.model_fields_set)
     return out

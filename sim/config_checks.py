@@ -485,7 +485,7 @@ def _criteria(sc: Scenario, ctx: Context) -> Iterator[Problem]:
 def _criteria_v2(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     """The newer criteria can pass and do not contradict each other.
 
-    min_stops <= max_stops; a "blocked" end needs a stop (max_stops >= 1) and no goal;
+    min_stops <= max_stops; a "blocked" end needs a stop (max_stops >= 1);
     a "timeout" end needs max_time_s >= repeat.timeout_s; perception and clearance bounds need
     a change; must_not_evade with min_changes_avoided needing a change that stands in the path
     (it cannot be passed within |q| <= 0.5 m); [[criteria.changes]] indices exist, once each,

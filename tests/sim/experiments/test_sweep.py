@@ -544,3 +544,56 @@ def test_cli_sweep_prints_aggregate(
     assert rc == 0
     assert "alpha" in text and "beta" in text and "overall" in text and "ran 4" in text
     assert (out / "aggregate.json").exists()
+
+
+# --------------------------------------------------------------------------- criteria verdicts
+def stopping_episode(scenario: Scenario, *, seed: int | None, **kw: Any) -> dict[str, Any]:
+    """A complete metrics dict of a run that stops before a blocked corridor (no goal)."""
+    assert kw.get("jitter", True) is (seed != 99)  # --no-jitter arrives only as jitter=False
+    return {"scenario": scenario.name, "seed": seed, "complete": True, "success": False,
+            "reached_goal": False, "end_reason": "blocked", "collisions": 0,
+            "changes": {"total": 0, "avoided": 0, "passed": 0, "per_change": []},
+            "perception": {"iou": None, "precision": None, "recall": None,
+                           "corridor": {"iou": None, "precision": None, "recall": None}},
+            "false_evasions": 0, "evasions": 0, "evasion_change_distance_m": [],
+            "max_lateral_deviation_m": 0.1, "stops": 1, "sim_time_s": 30.0,
+            "min_clearance_m": None}
+
+
+STOPPING = f"{__name__}:stopping_episode"
+BLOCKED_CRITERIA = ('[criteria]\nsuccess = false\nreached_goal = false\nmin_changes_avoided = 0\n'
+                    'end_reason = "blocked"\nmin_stops = 1\n')
+
+
+def test_each_record_holds_the_scenarios_own_criteria_verdict(tmp_path: Path) -> None:
+    stop = tmp_path / "stop.toml"
+    stop.write_text(SCENARIO_TOML.format(name="stop", length=10.0) + BLOCKED_CRITERIA)
+    goal = tmp_path / "goal.toml"
+    goal.write_text(SCENARIO_TOML.format(name="goal", length=10.0))
+    by_name = {j.scenario_name: j for j in make_jobs([stop, goal], [0])}
+    assert run_job(by_name["stop"], STOPPING)["criteria"] == {"passed": True, "failures": []}
+    verdict = run_job(by_name["goal"], STOPPING)["criteria"]
+    assert verdict["passed"] is False
+    assert verdict["failures"][0] == "success expected, got end_reason='blocked', collisions=0"
+    (nojit,) = make_jobs([stop], [99], jitter=False)
+    assert nojit.scenario_digest == by_name["stop"].scenario_digest + "-nojitter"
+    assert run_job(nojit, STOPPING)["criteria"]["passed"] is True
+
+
+def test_aggregate_and_table_report_criteria_held_beside_success() -> None:
+    # a blocked scenario: no seed reaches the goal (0% success), 2 of 3 hold their criteria;
+    # Wilson 95% for 2/3: centre (2/3 + 1.92/3) / (1 + 3.84/3) = 0.573, half 0.38 -> 0.21-0.94
+    recs = [{"scenario": "blocked", "seed": s, "metrics": {"success": False},
+             "criteria": {"passed": s != 1, "failures": [] if s != 1 else ["x"]}}
+            for s in range(3)]
+    agg = aggregate(recs)
+    held = agg["scenarios"]["blocked"]["criteria_held"]
+    assert (held["k"], held["n"]) == (2, 3)
+    assert held["ci"] == pytest.approx(list(wilson_interval(2, 3)))
+    assert held["ci"] == pytest.approx([0.208, 0.939], abs=1e-3)
+    assert agg["scenarios"]["blocked"]["success"]["k"] == 0
+    assert agg["overall"]["criteria_held"]["k"] == 2
+    table = sweep.format_aggregate(agg)
+    header, _, row = table.splitlines()[:3]
+    assert header.split()[2:4] == ["criteria", "held"]
+    assert "67% [21-94] (2/3)" in row and "0% [0-56] (0/3)" in row
