@@ -130,7 +130,9 @@ def test_determinism_same_seed_gives_same_metrics(small_scenario, teach_cache, t
     assert a["end_reason"] == "goal" and a["frames"] > 50
     assert rec.calls == ["reset"] + ["step"] * a["frames"] + ["end"] and rec.ended is a
     np.testing.assert_allclose(np.diff(rec.times), 0.1, atol=1e-9)  # one LiDAR period a step
-    assert a["changes"] == {"total": 1, "avoided": 1, "passed": 1} and a["collisions"] == 0
+    ch = a["changes"]
+    assert (ch["total"], ch["avoided"], ch["passed"]) == (1, 1, 1) and a["collisions"] == 0
+    assert ch["per_change"][0]["avoided"] and ch["per_change"][0]["min_clearance_m"] > 0
     assert list((tmp_path / "a" / "panels").glob("frame_*.png"))  # the qualitative figure
     assert (tmp_path / "a" / "trajectory.png").stat().st_size > 0
     assert b["teach_from_cache"]
