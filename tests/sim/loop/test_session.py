@@ -38,7 +38,11 @@ def test_collisions_count_onsets_and_changes_avoided():
     _drive(m, [0.0] * 20, contacts=contacts)
     r = m.result(complete=True, end_reason="goal", wall_time_s=1.0)
     assert r["collisions"] == 2  # two onsets with instance 7 (a static object)
-    assert r["changes"] == {"total": 1, "avoided": 1, "passed": 1}  # change 5 never touched
+    # change 5 never touched; the footprint centre crosses its centre: clearance is the deepest
+    # inside distance max(-0.76, -0.69) minus its radius 0.3 = -0.99 m
+    assert r["changes"] == {"total": 1, "avoided": 1, "passed": 1, "per_change": [
+        {"index": 0, "passed": True, "contact": False, "avoided": True,
+         "min_clearance_m": pytest.approx(-0.99)}]}
     m2 = EpisodeMetrics("t", 0, change_ids=[5], change_radii=np.array([0.3]))
     _drive(m2, [0.0] * 20, contacts=[set()] * 10 + [{5}] + [set()] * 9)
     assert m2.result(complete=True, end_reason="goal", wall_time_s=1.0)["changes"]["avoided"] == 0
@@ -126,7 +130,9 @@ def test_determinism_same_seed_gives_same_metrics(small_scenario, teach_cache, t
     assert a["end_reason"] == "goal" and a["frames"] > 50
     assert rec.calls == ["reset"] + ["step"] * a["frames"] + ["end"] and rec.ended is a
     np.testing.assert_allclose(np.diff(rec.times), 0.1, atol=1e-9)  # one LiDAR period a step
-    assert a["changes"] == {"total": 1, "avoided": 1, "passed": 1} and a["collisions"] == 0
+    ch = a["changes"]
+    assert (ch["total"], ch["avoided"], ch["passed"]) == (1, 1, 1) and a["collisions"] == 0
+    assert ch["per_change"][0]["avoided"] and ch["per_change"][0]["min_clearance_m"] > 0
     assert list((tmp_path / "a" / "panels").glob("frame_*.png"))  # the qualitative figure
     assert (tmp_path / "a" / "trajectory.png").stat().st_size > 0
     assert b["teach_from_cache"]
@@ -256,6 +262,8 @@ along = [6.5, 0.2]
 [repeat]
 timeout_s = 40.0
 perception_hz = 3.0
+[vehicle]
+wheel_torque_limit_nm = 120.0  # the 0.25 ratio's torque
 [planner]
 yaw_rate_ratio = 0.25
 adapt_slip = false
