@@ -52,6 +52,9 @@ class Detection:
         removed: (N_map,) bool, map point of an object that is gone (live rays passed
             through it; :mod:`lasersam.visibility`), or None when not computed.
         removed_instances: removed objects; their ``points`` index the map cloud.
+        evidence: (N_live,) bool, live point with geometric evidence of change: off the map
+            in 3D, or a short return in known free space (:mod:`lasersam.visibility`), and not
+            revealed behind a removed surface; None when not computed (pixel baseline).
     """
 
     method: str
@@ -69,6 +72,7 @@ class Detection:
     reason: str | None = None
     removed: NDArray[np.bool_] | None = None
     removed_instances: list[ChangeInstance] = field(default_factory=list)
+    evidence: NDArray[np.bool_] | None = None
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

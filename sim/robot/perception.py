@@ -83,7 +83,7 @@ class MapClouds:
 class ChangeFrame:
     """One perception frame.
 
-    detection: the detector's output with ``changed`` / ``in_view`` scattered back to the
+    detection: the detector's output, ``changed`` / ``in_view`` / ``evidence`` scattered to the
     whole scan ((N,) bool each; its views, masks and prompts are those of the subset).
     index: (M,) int64 scan indices handed to the detector; xyz: (M, 3) float32 their deskewed
     points, end-of-scan sensor frame [m]. T_world_sensor: (4, 4) estimated sensor pose at the
@@ -161,18 +161,26 @@ class ChangeDetection:
         )
         det.changed = _scatter(det.changed, index, len(scan))
         det.in_view = _scatter(det.in_view, index, len(scan))
+        if det.evidence is not None:
+            det.evidence = _scatter(det.evidence, index, len(scan))
         return ChangeFrame(det, index, xyz, T_world_sensor, T_cam_map, map_cloud, k)
 
     def obstacle_points(self, frame: ChangeFrame) -> np.ndarray:
         """(K, 2) float64 changed points off the map, world frame via the estimated pose [m].
 
         The obstacle gate: changed points within the detector's 3D threshold of the map cloud
-        (ground a mask leaked into) are not obstacles.
+        (ground a mask leaked into) are not obstacles, unless the detector holds other evidence
+        of change for them (``Detection.evidence``: a short return in known free space, the
+        top of an object lower than the 3D threshold).
         """
-        idx = np.flatnonzero(frame.detection.changed[frame.index])
+        det = frame.detection
+        idx = np.flatnonzero(det.changed[frame.index])
         if len(idx):
-            idx = idx[off_map(frame.xyz[idx], frame.T_cam_map, self.T_cam_sensor,
-                              self.detector, frame.map_cloud)]
+            keep = off_map(frame.xyz[idx], frame.T_cam_map, self.T_cam_sensor, self.detector,
+                           frame.map_cloud)
+            if det.evidence is not None:
+                keep |= det.evidence[frame.index[idx]]
+            idx = idx[keep]
         T = frame.T_world_sensor
         return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3]
 

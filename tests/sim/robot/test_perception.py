@@ -100,6 +100,15 @@ def test_obstacle_gate_drops_points_on_the_map():
     assert perception.obstacle_points(ChangeFrame(
         Detection("lasersam", np.zeros(n, bool), np.ones(n, bool)), index,
         xyz.astype(np.float32), np.eye(4), T_cam_map, map_cloud)).shape == (0, 2)
+    # the detector's own evidence (a short return in known free space: the top of an object
+    # lower than the 3D threshold) keeps the 0.2 m point (scan point 2) as an obstacle
+    evidence = np.zeros(n, bool)
+    evidence[2] = True
+    frame = ChangeFrame(Detection("lasersam", changed, np.ones(n, bool), evidence=evidence),
+                        index, xyz.astype(np.float32), pose2d_to_matrix(10.0, 5.0, np.pi / 2),
+                        T_cam_map, map_cloud)
+    np.testing.assert_allclose(perception.obstacle_points(frame),
+                               [[10.0, 10.0], [10.0, 10.0], [10.0, 25.0]], atol=1e-6)
 
 
 def test_make_detector_fails_with_one_line():
