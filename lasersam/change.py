@@ -29,6 +29,7 @@ the same object for the same submap.
 from __future__ import annotations
 
 import time
+from collections.abc import Hashable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,6 +110,7 @@ class LaserSAM:
         live_cloud: PointCloud,
         T_cam_map: NDArray,
         T_cam_live: NDArray,
+        map_key: Hashable | None = None,
     ) -> Detection:
         """Detect the live points that are new with respect to the map.
 
@@ -117,6 +119,8 @@ class LaserSAM:
             live_cloud: live scan, sensor frame.
             T_cam_map: (4, 4) map -> camera.
             T_cam_live: (4, 4) sensor -> camera.
+            map_key: optional name of the map view (same key = same map cloud and
+                ``T_cam_map``); a segmenter may then reuse its embedding (``mobile_sam``).
 
         Returns:
             A :class:`Detection` (empty with a ``reason`` if the live cloud is empty or has no
@@ -179,10 +183,7 @@ class LaserSAM:
         H, W = self.camera.shape
         seg = self.segmenter
         if len(prompts):
-            seg.set_view(live)
-            live_masks = seg.predict(prompts)
-            seg.set_view(mview)
-            map_masks = seg.predict(prompts)
+            live_masks, map_masks = seg.segment_pair(live, mview, prompts, map_key=map_key)
         else:
             live_masks = map_masks = np.zeros((0, H, W), bool)
         t3 = time.perf_counter()

@@ -1,6 +1,11 @@
-"""Segmenter backends: ``geometric`` (default, no weights) and SAM (``sam_vit_b/l/h``)."""
+"""Segmenter backends: ``geometric`` (default), SAM (``sam_vit_b/l/h``), MobileSAM.
 
-from lasersam.segmenters import geometric, sam  # noqa: F401  (registration side effect)
+MobileSAM: ``mobile_sam`` (fast CPU path) and its reference path ``mobile_sam_eager``.
+
+Registering imports no torch: the SAM modules import it only when a model is built.
+"""
+
+from lasersam.segmenters import geometric, mobile_sam, sam  # noqa: F401  (registration)
 from lasersam.segmenters.base import (
     SEGMENTERS,
     Segmenter,

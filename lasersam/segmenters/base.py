@@ -8,7 +8,7 @@ Segmenters that use geometry also accept the view's auxiliary images through ``s
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from typing import Any
 
 import numpy as np
@@ -38,6 +38,24 @@ class Segmenter(ABC):
     @abstractmethod
     def predict(self, points: NDArray[np.int64]) -> NDArray[np.bool_]:
         """Masks at (k, 2) integer pixel prompts (x = column, y = row) -> (k, H, W) bool."""
+
+    def segment_pair(
+        self,
+        live: VirtualView,
+        map_view: VirtualView,
+        points: NDArray[np.int64],
+        map_key: Hashable | None = None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Masks at the same (k, 2) prompts in the live and the map view -> two (k, H, W) bool.
+
+        ``map_key`` names the map view for segmenters that cache its embedding (the caller
+        promises the same map image for the same key); the default ignores it and runs
+        ``set_view`` + ``predict`` on each view.
+        """
+        self.set_view(live)
+        live_masks = self.predict(points)
+        self.set_view(map_view)
+        return live_masks, self.predict(points)
 
     @staticmethod
     def check_image(image: NDArray) -> NDArray[np.uint8]:

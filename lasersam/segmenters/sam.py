@@ -41,16 +41,27 @@ INSTALL_HINT = (
 )
 
 
-def _import_sam() -> Any:
-    try:
-        import segment_anything  # noqa: F401
-        import torch  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise SegmenterUnavailable(f"SAM backend needs torch + segment_anything: {exc}; "
-                                   f"{INSTALL_HINT}") from exc
-    import segment_anything
+def import_torch_sam() -> tuple[Any, Any]:
+    """``(torch, segment_anything)``, or :class:`SegmenterUnavailable` with the fix.
 
-    return segment_anything
+    Any exception at import counts, not only ImportError: a torch/torchvision pair that does
+    not match raises e.g. ``RuntimeError: operator torchvision::nms does not exist``.
+    """
+    try:
+        import segment_anything
+        import torch
+    except Exception as exc:  # noqa: BLE001 - a broken install raises anything at import
+        first = (str(exc).strip().splitlines() or [""])[0]
+        raise SegmenterUnavailable(
+            f"segmenter unavailable: torch + segment_anything do not import "
+            f"({type(exc).__name__}: {first}); fix: {INSTALL_HINT}, with matching torch and "
+            f"torchvision versions (pip install --force-reinstall torch torchvision)"
+        ) from None
+    return torch, segment_anything
+
+
+def _import_sam() -> Any:
+    return import_torch_sam()[1]
 
 
 def build_tiny_sam(img_size: int = 64) -> Any:
@@ -123,11 +134,13 @@ def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) ->
     return p
 
 
+# model name -> its own checkpoint lookup (e.g. MobileSAM's shipped file); default below
+CHECKPOINT_RESOLVERS: dict[str, Callable[[str | os.PathLike[str] | None], Path]] = {}
+
+
 def load_sam(build_fn: Callable[[], Any], path: Path, device: str) -> Any:
     """Build a model with ``build_fn()`` and load the state dict at ``path`` onto ``device``."""
-    _import_sam()
-    import torch
-
+    torch, _ = import_torch_sam()
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as exc:
@@ -151,7 +164,7 @@ def auto_device(device: str | None = None) -> str:
     """``device`` if given, else ``"cuda"`` when torch sees a GPU, else ``"cpu"``."""
     if device:
         return device
-    import torch
+    torch, _ = import_torch_sam()
 
     return "cuda" if torch.cuda.is_available() else "cpu"
 
@@ -183,7 +196,8 @@ class SamSegmenter(Segmenter):
             build_fn = MODEL_BUILDERS[model]
         self.name = model
         self.device = auto_device(device)
-        path = resolve_checkpoint(model, checkpoint)
+        resolver = CHECKPOINT_RESOLVERS.get(model)
+        path = resolver(checkpoint) if resolver else resolve_checkpoint(model, checkpoint)
         self.model = load_sam(build_fn, path, self.device)
         self.predictor = sa.SamPredictor(self.model)
         self._shape: tuple[int, int] | None = None

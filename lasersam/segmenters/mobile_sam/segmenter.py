@@ -1,0 +1,287 @@
+"""MobileSAM segmenters: ``mobile_sam`` (fast CPU path) and ``mobile_sam_eager`` (reference).
+
+Both load the official checkpoint through the SAM backends' code path
+(:func:`lasersam.segmenters.sam.load_sam`: builder, ``torch.load(weights_only=True)``, strict
+``load_state_dict``) into segment_anything's ``Sam`` with the vendored TinyViT encoder.
+
+``mobile_sam_eager`` is segment_anything's ``SamPredictor`` as is (one 1024 x 1024 padded
+encode per view, masks upsampled to 1024 x 1024 and resized to the view): the baseline.
+
+``mobile_sam`` (:class:`MobileSamSegmenter`) computes the same model faster, each step a
+switch in :class:`MobileSamOptions` so the benchmark can measure it against the baseline:
+
+- ``batch_views``: the live and the map view go through the encoder in one (2, ...) batch.
+- ``crop_padding``: the encoder runs on the resized image padded only to a multiple of 64 px
+  (a 128 x 256 view -> 512 x 1024, not 1024 x 1024; embedding 32 x 64), and the decoder on
+  that smaller embedding with the matching slice of the positional encoding. Masks differ
+  slightly at the image's bottom edge (zero padding instead of encoded padding).
+- ``low_res_masks``: the decoder's low-resolution logits (input / 4: exactly 128 x 256 for a
+  128 x 256 view) are cropped and resized once to the view size, instead of being upsampled
+  to 1024 x 1024, cropped and resized back; only the best of the 3 candidate masks is kept.
+- ``bfloat16``: the encoder under CPU autocast to bfloat16 (matrix units where present).
+- ``channels_last``: the encoder in channels-last memory format.
+- ``cache_size``: embeddings of map views given a ``map_key`` are kept (LRU), so a map view
+  rendered from the same pose (e.g. a camera at the teach vertex) is encoded once.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import OrderedDict
+from collections.abc import Hashable
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from lasersam.segmenters.base import Segmenter, SegmenterUnavailable, register_segmenter
+from lasersam.segmenters.mobile_sam.checkpoint import resolve_mobile_sam_checkpoint
+from lasersam.segmenters.sam import (
+    CHECKPOINT_RESOLVERS,
+    MODEL_BUILDERS,
+    SamSegmenter,
+    auto_device,
+    import_torch_sam,
+    load_sam,
+)
+from lasersam.views import VirtualView
+
+IMG_SIZE = 1024  # SAM's square model input [px]
+EMBED_STRIDE = 16  # image embedding cell [px of model input]
+LOW_RES_STRIDE = 4  # decoder logits cell [px of model input]
+PIXEL_MEAN = (123.675, 116.28, 103.53)
+PIXEL_STD = (58.395, 57.12, 57.375)
+
+
+def build_mobile_sam() -> Any:
+    """MobileSAM ``vit_t`` without weights: TinyViT-5M encoder + SAM's prompt encoder/decoder."""
+    import_torch_sam()
+    from segment_anything.modeling import MaskDecoder, PromptEncoder, Sam, TwoWayTransformer
+
+    from lasersam.segmenters.mobile_sam.tiny_vit import TinyViT
+
+    grid = IMG_SIZE // EMBED_STRIDE
+    return Sam(
+        image_encoder=TinyViT(img_size=IMG_SIZE),
+        prompt_encoder=PromptEncoder(
+            embed_dim=256, image_embedding_size=(grid, grid),
+            input_image_size=(IMG_SIZE, IMG_SIZE), mask_in_chans=16,
+        ),
+        mask_decoder=MaskDecoder(
+            num_multimask_outputs=3,
+            transformer=TwoWayTransformer(depth=2, embedding_dim=256, mlp_dim=2048, num_heads=8),
+            transformer_dim=256, iou_head_depth=3, iou_head_hidden_dim=256,
+        ),
+        pixel_mean=list(PIXEL_MEAN),
+        pixel_std=list(PIXEL_STD),
+    )
+
+
+MODEL_BUILDERS["mobile_sam_eager"] = build_mobile_sam
+CHECKPOINT_RESOLVERS["mobile_sam_eager"] = resolve_mobile_sam_checkpoint
+
+
+@dataclass(frozen=True)
+class MobileSamOptions:
+    """Speed switches of :class:`MobileSamSegmenter` (module docstring); defaults = measured best.
+
+    ``threads``: torch intra-op threads (process-wide ``torch.set_num_threads``); None keeps
+    torch's default (one per core).
+    """
+
+    batch_views: bool = True
+    crop_padding: bool = True
+    low_res_masks: bool = True
+    bfloat16: bool = True
+    channels_last: bool = False
+    cache_size: int = 8
+    threads: int | None = None
+
+    def with_(self, **changes: Any) -> MobileSamOptions:
+        """A copy with some fields changed."""
+        return replace(self, **changes)
+
+
+class MobileSamSegmenter(Segmenter):
+    """MobileSAM behind the :class:`Segmenter` interface, with the fast CPU path."""
+
+    name = "mobile_sam"
+
+    def __init__(
+        self,
+        checkpoint: str | os.PathLike[str] | None = None,
+        device: str | None = None,
+        options: MobileSamOptions | None = None,
+        model: Any = None,
+    ) -> None:
+        """Load the checkpoint (found in the installed weights package when not given).
+
+        Args:
+            checkpoint: state-dict file; default ``$LASERSAM_SAM_CHECKPOINT``, else the shipped
+                ``mobile_sam.pt`` (SHA-256 checked).
+            device: torch device; default CUDA when available, else CPU.
+            options: speed switches (default :class:`MobileSamOptions`).
+            model: an already loaded ``Sam`` (shares weights with another segmenter).
+        """
+        self._torch, sa = import_torch_sam()
+        torch = self._torch
+        self.options = options or MobileSamOptions()
+        if self.options.threads:
+            torch.set_num_threads(int(self.options.threads))
+        self.device = auto_device(device)
+        if model is None:
+            model = load_sam(build_mobile_sam, resolve_mobile_sam_checkpoint(checkpoint),
+                             self.device)
+        self.model = model
+        if self.options.channels_last:
+            self.model.image_encoder.to(memory_format=torch.channels_last)
+        self.transform = sa.utils.transforms.ResizeLongestSide(IMG_SIZE)
+        self._mean = torch.tensor(PIXEL_MEAN, device=self.device).view(3, 1, 1)
+        self._std = torch.tensor(PIXEL_STD, device=self.device).view(3, 1, 1)
+        self._cache: OrderedDict[Hashable, Any] = OrderedDict()
+        self._pe: dict[tuple[int, int], Any] = {}
+        self._emb: Any = None
+        self._shape: tuple[int, int] | None = None
+        self.encoded_images = 0  # images through the encoder (cache misses), for benchmarks
+
+    # -- encoder ---------------------------------------------------------------------------
+    def _input(self, rgb: NDArray[np.uint8]) -> Any:
+        """(H, W, 3) uint8 -> (3, Hp, Wp) normalised float tensor, padded at bottom/right."""
+        torch = self._torch
+        img = self.transform.apply_image(np.ascontiguousarray(rgb))
+        x = torch.as_tensor(img, device=self.device).permute(2, 0, 1).float()
+        x = (x - self._mean) / self._std
+        h, w = x.shape[1:]
+        if self.options.crop_padding:
+            Hp = min(IMG_SIZE, math.ceil(h / 64) * 64)
+            Wp = min(IMG_SIZE, math.ceil(w / 64) * 64)
+        else:
+            Hp = Wp = IMG_SIZE
+        return torch.nn.functional.pad(x, (0, Wp - w, 0, Hp - h))
+
+    def encode(self, images: list[NDArray[np.uint8]]) -> Any:
+        """Embeddings of (H, W, 3) uint8 images of one size -> (B, 256, Hp/16, Wp/16) float32."""
+        torch = self._torch
+        opt = self.options
+        x = torch.stack([self._input(self.check_image(im)) for im in images])
+        if opt.channels_last:
+            x = x.contiguous(memory_format=torch.channels_last)
+        self.encoded_images += len(images)
+        with torch.inference_mode():
+            if opt.bfloat16:
+                with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
+                    emb = self.model.image_encoder(x)
+            else:
+                emb = self.model.image_encoder(x)
+        return emb.float().contiguous()
+
+    def _encode_views(self, images: list[NDArray[np.uint8]]) -> list[Any]:
+        if self.options.batch_views:
+            emb = self.encode(images)
+            return [emb[i : i + 1] for i in range(len(images))]
+        return [self.encode([im]) for im in images]
+
+    # -- Segmenter interface ---------------------------------------------------------------
+    def set_image(self, image: NDArray[np.uint8]) -> None:
+        """Embed one (H, W, 3) uint8 RGB image for the following ``predict`` calls."""
+        img = self.check_image(image)
+        self._emb = self.encode([img])
+        self._shape = img.shape[:2]
+
+    def predict(self, points: NDArray[np.int64]) -> NDArray[np.bool_]:
+        """(k, H, W) bool masks at (k, 2) (x, y) prompts on the image set last."""
+        if self._shape is None:
+            raise SegmenterUnavailable("predict() called before set_image()")
+        return self.decode(self._emb, points, self._shape)
+
+    def segment_pair(
+        self,
+        live: VirtualView,
+        map_view: VirtualView,
+        points: NDArray[np.int64],
+        map_key: Hashable | None = None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Masks at the same prompts in both views; both encoded in one batch.
+
+        ``map_key``: when given, the map view's embedding is cached under it and reused by
+        later calls with the same key (the caller promises the same map image).
+        """
+        shape = live.rgb.shape[:2]
+        if map_view.rgb.shape[:2] != shape:
+            raise SegmenterUnavailable("live and map views must have the same size")
+        cached = self._cache.get(map_key) if map_key is not None else None
+        if cached is not None:
+            self._cache.move_to_end(map_key)
+            (live_emb,) = self._encode_views([live.rgb])
+            map_emb = cached
+        else:
+            live_emb, map_emb = self._encode_views([live.rgb, map_view.rgb])
+            if map_key is not None and self.options.cache_size > 0:
+                self._cache[map_key] = map_emb
+                while len(self._cache) > self.options.cache_size:
+                    self._cache.popitem(last=False)
+        return self.decode(live_emb, points, shape), self.decode(map_emb, points, shape)
+
+    # -- decoder ---------------------------------------------------------------------------
+    def _dense_pe(self, hw: tuple[int, int]) -> Any:
+        """SAM's positional encoding of the 64 x 64 grid, top-left ``hw`` part (cached)."""
+        if hw not in self._pe:
+            with self._torch.inference_mode():
+                pe = self.model.prompt_encoder.get_dense_pe()
+            self._pe[hw] = pe[:, :, : hw[0], : hw[1]].contiguous()
+        return self._pe[hw]
+
+    def decode(self, emb: Any, points: NDArray[np.int64], shape: tuple[int, int]
+               ) -> NDArray[np.bool_]:
+        """Best-of-3 masks for (k, 2) (x, y) prompts on a (1, 256, h, w) embedding.
+
+        Returns (k, H, W) bool for an (H, W) view: logits > 0, at the view's resolution.
+        """
+        torch = self._torch
+        F = torch.nn.functional
+        p = self.check_points(points, shape)
+        H, W = shape
+        if len(p) == 0:
+            return np.zeros((0, H, W), bool)
+        k = len(p)
+        sam = self.model
+        coords = self.transform.apply_coords(p.astype(np.float64), (H, W))
+        pts = torch.as_tensor(coords, dtype=torch.float32, device=self.device)[:, None]
+        labels = torch.ones((k, 1), dtype=torch.int64, device=self.device)
+        h_e, w_e = emb.shape[-2:]
+        h_r, w_r = self.transform.get_preprocess_shape(H, W, IMG_SIZE)  # resized view [px]
+        with torch.inference_mode():
+            sparse, _ = sam.prompt_encoder(points=(pts, labels), boxes=None, masks=None)
+            dense = sam.prompt_encoder.no_mask_embed.weight.reshape(1, -1, 1, 1).expand(
+                1, -1, h_e, w_e)
+            low, iou = sam.mask_decoder(
+                image_embeddings=emb, image_pe=self._dense_pe((h_e, w_e)),
+                sparse_prompt_embeddings=sparse, dense_prompt_embeddings=dense,
+                multimask_output=True,
+            )
+            best = low[torch.arange(k, device=low.device), iou.argmax(dim=1)][:, None]
+            if self.options.low_res_masks:
+                lh, lw = math.ceil(h_r / LOW_RES_STRIDE), math.ceil(w_r / LOW_RES_STRIDE)
+                m = best[..., :lh, :lw]
+                if (lh, lw) != (H, W):
+                    m = F.interpolate(m, (H, W), mode="bilinear", align_corners=False)
+            else:  # SamPredictor's postprocessing: to the model input, crop, to the view
+                m = F.interpolate(best, (h_e * EMBED_STRIDE, w_e * EMBED_STRIDE),
+                                  mode="bilinear", align_corners=False)
+                m = F.interpolate(m[..., :h_r, :w_r], (H, W), mode="bilinear",
+                                  align_corners=False)
+            return (m[:, 0] > sam.mask_threshold).cpu().numpy()
+
+
+def _build_mobile_sam(**options: Any) -> Segmenter:
+    return MobileSamSegmenter(**options)
+
+
+def _build_mobile_sam_eager(**options: Any) -> Segmenter:
+    return SamSegmenter(model="mobile_sam_eager", **options)
+
+
+register_segmenter("mobile_sam")(_build_mobile_sam)
+register_segmenter("mobile_sam_eager")(_build_mobile_sam_eager)
