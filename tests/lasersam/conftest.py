@@ -50,3 +50,4 @@ def new_box() -> Box:
 @pytest.fixture(scope="session")
 def person() -> Cylinder:
     return Cylinder(11.0, 1.2, 0.25, 1.8, 101, 50.0)
+

@@ -3,9 +3,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from sam_guard import import_torch_sam_or_skip
 
-torch = pytest.importorskip("torch")
-pytest.importorskip("segment_anything")
+torch, _ = import_torch_sam_or_skip()
 
 from lasersam import LaserSAM, LaserSAMConfig, SegmenterUnavailable, make_segmenter  # noqa: E402
 from lasersam.segmenters.sam import (  # noqa: E402
