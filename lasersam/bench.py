@@ -7,18 +7,26 @@ The map index and culling grid are built once (a warm-up call, as in a repeat ru
 reuses a submap), then ``repeats`` detections are timed (wall clock per stage, medians; plus
 the median process CPU time per detection). Pin to one core for the one-core figure:
 ``taskset -c 0 lasersam bench perception --json``.
+
+With ``--segmenter mobile_sam`` (or ``mobile_sam_eager``) the default repeats drop to 3 and
+the result adds ``baseline`` (the same stages with ``mobile_sam_eager``, segment_anything's
+``SamPredictor`` in eager torch, measured in the same run) and ``levers``: the segment stage
+(both views, the frame's prompts) of each speed switch of
+:class:`lasersam.segmenters.mobile_sam.MobileSamOptions` alone and of the chosen defaults,
+as a ratio to the eager baseline, with the mask IoU against the baseline's masks. All variants
+are timed in interleaved rounds, so a shared machine's load shifts them alike; compare ratios.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from lasersam.change import LaserSAM
+from lasersam.change import LaserSAM, mask_iou
 from lasersam.config import LaserSAMConfig
 from lasersam.detection import STAGES
 from lasersam.metrics import pointwise_metrics
@@ -31,7 +39,7 @@ from lasersam.synthetic import (
     sensor_pose,
     teach_map,
 )
-from lasersam.types import PointCloud, T_cam_vehicle
+from lasersam.types import T_cam_vehicle
 
 LIVE_POINTS = 128 * 1024
 MAP_POINTS = 300_000
@@ -60,36 +68,163 @@ def bench_scene(seed: int = 0) -> dict[str, Any]:
     }
 
 
-def run_benchmark(args: argparse.Namespace) -> dict[str, Any]:
-    """Time LaserSAM on the bench scene; medians per stage [ms] and the point IoU."""
-    seed = int(getattr(args, "seed", 0) or 0)
-    repeats = getattr(args, "repeats", None) or 30
-    segmenter = getattr(args, "segmenter", None) or "geometric"
-    checkpoint = getattr(args, "checkpoint", None) or os.environ.get("LASERSAM_SAM_CHECKPOINT")
-    scene = bench_scene(seed)
-    map_cloud: PointCloud = scene["map"]
-    live: PointCloud = scene["live"]
-    det = LaserSAM(LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint))
-    first = det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"])  # warm-up
-    t_first = first.timings["total"]
+SAM_REPEATS = 3
+
+
+def _detect_timings(
+    det: LaserSAM, scene: dict[str, Any], repeats: int
+) -> tuple[Any, list[dict[str, float]], list[float]]:
+    """Warm-up detection, then ``repeats`` timed ones -> (first detection, timings, CPU ms)."""
+    args = (scene["map"], scene["live"], scene["T_cam_map"], scene["T_cam_live"])
+    first = det.detect(*args)
     runs, cpu = [], []
     for _ in range(repeats):
         c0 = time.process_time()
-        runs.append(det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"]).timings)
+        runs.append(det.detect(*args).timings)
         cpu.append((time.process_time() - c0) * 1e3)
-    med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 3) for k in STAGES}
-    m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
+    return first, runs, cpu
+
+
+def _stage_medians(runs: list[dict[str, float]], cpu: list[float]) -> dict[str, float]:
+    med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 1) for k in STAGES}
+    med["total_min_ms"] = round(float(min(r["total"] for r in runs)), 1)
+    # CPU time of this process per detection: on a shared, oversubscribed machine the
+    # wall-clock figures include waiting for a core
+    med["total_cpu_ms"] = round(float(np.median(cpu)), 1)
+    return med
+
+
+def lever_variants() -> dict[str, dict[str, Any]]:
+    """MobileSAM speed switches measured against the eager baseline: name -> options.
+
+    ``none`` is the fast segmenter with every switch off (the eager computation through this
+    code); each ``+name`` turns one switch on; ``default`` is :class:`MobileSamOptions()`;
+    ``default+map_cache`` adds a map embedding reused under one ``map_key`` (cache hit).
+    """
+    off = dict(batch_views=False, crop_padding=False, low_res_masks=False, bfloat16=False,
+               channels_last=False, cache_size=0, input_long_side=1024)
     return {
-        "live_points": len(live),
-        "map_points": len(map_cloud),
-        **med,
-        "total_min_ms": round(float(min(r["total"] for r in runs)), 3),
-        # CPU time of this process per detection: on a shared, oversubscribed machine the
-        # wall-clock figures above include waiting for a core
-        "total_cpu_ms": round(float(np.median(cpu)), 3),
-        "first_call_ms": round(t_first, 3),
+        "none": off,
+        "+batch_views": {**off, "batch_views": True},
+        "+low_res_masks": {**off, "low_res_masks": True},
+        "+crop_padding": {**off, "crop_padding": True},
+        "+bfloat16": {**off, "bfloat16": True},
+        "+channels_last": {**off, "channels_last": True},
+        "+one_thread": {**off, "threads": 1},
+        "+input_long_side_512": {**off, "input_long_side": 512},
+        "default": {},
+        "default+map_cache": {"_map_key": "bench-vertex"},
+    }
+
+
+def _lever_study(
+    det: LaserSAM, first: Any, repeats: int, checkpoint: str | None
+) -> dict[str, Any]:
+    """Segment-stage time of each lever vs ``mobile_sam_eager``, interleaved rounds."""
+    import torch
+
+    from lasersam.segmenters import make_segmenter
+    from lasersam.segmenters.mobile_sam import MobileSamOptions, MobileSamSegmenter
+
+    live, mview, prompts = first.live_view, first.map_view, first.prompts
+    eager = make_segmenter("mobile_sam_eager", checkpoint=checkpoint)
+    model = eager.model  # type: ignore[attr-defined]
+    threads0 = torch.get_num_threads()
+    calls: dict[str, Callable[[], Any]] = {"eager": lambda: eager.segment_pair(live, mview,
+                                                                               prompts)}
+    for name, opts in lever_variants().items():
+        o = dict(opts)
+        key = o.pop("_map_key", None)
+        threads = o.pop("threads", None)
+        seg = MobileSamSegmenter(options=MobileSamOptions(**o), model=model)
+
+        def call(seg: MobileSamSegmenter = seg, key: Any = key, threads: Any = threads) -> Any:
+            if threads:
+                torch.set_num_threads(threads)
+            try:
+                return seg.segment_pair(live, mview, prompts, map_key=key)
+            finally:
+                torch.set_num_threads(threads0)
+
+        calls[name] = call
+    masks = {name: fn() for name, fn in calls.items()}  # warm-up (fills the map cache)
+    wall: dict[str, list[float]] = {n: [] for n in calls}
+    cpu: dict[str, list[float]] = {n: [] for n in calls}
+    for _ in range(repeats):
+        for name, fn in calls.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            fn()
+            wall[name].append((time.perf_counter() - t0) * 1e3)
+            cpu[name].append((time.process_time() - c0) * 1e3)
+    ref = np.concatenate(masks["eager"])
+    base_ms = float(np.median(wall["eager"]))
+    base_cpu = float(np.median(cpu["eager"]))
+    out: dict[str, Any] = {}
+    for name in calls:
+        m = np.concatenate(masks[name])
+        ious = [mask_iou(a, b) for a, b in zip(m, ref, strict=True)]
+        ms, c = float(np.median(wall[name])), float(np.median(cpu[name]))
+        out[name] = {
+            "segment_ms": round(ms, 1),
+            "ratio": round(ms / base_ms, 3),
+            "cpu_ms": round(c, 1),
+            "cpu_ratio": round(c / base_cpu, 3),
+            "mask_iou_mean": round(float(np.mean(ious)), 4) if ious else None,
+            "mask_iou_min": round(float(np.min(ious)), 4) if ious else None,
+        }
+    return out
+
+
+def run_benchmark(
+    *,
+    repeats: int | None = None,
+    seed: int = 0,
+    segmenter: str = "geometric",
+    checkpoint: str | None = None,
+    levers: bool = True,
+) -> dict[str, Any]:
+    """Time LaserSAM on the bench scene; medians per stage [ms] and the point IoU.
+
+    Args:
+        repeats: timed detections (default 30; 3 for MobileSAM/SAM segmenters).
+        seed: scene and noise seed.
+        segmenter: registry name (``geometric``, ``mobile_sam``, ``sam_vit_b``, ...).
+        checkpoint: checkpoint file for SAM segmenters (default: their own lookup).
+        levers: for ``mobile_sam``: also measure the eager baseline and each speed switch.
+    """
+    sam_like = segmenter != "geometric"
+    repeats = repeats or (SAM_REPEATS if sam_like else 30)
+    checkpoint = checkpoint or os.environ.get("LASERSAM_SAM_CHECKPOINT")
+    scene = bench_scene(seed)
+    det = LaserSAM(LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint))
+    t0 = time.perf_counter()
+    _ = det.segmenter
+    t_load = (time.perf_counter() - t0) * 1e3
+    first, runs, cpu = _detect_timings(det, scene, repeats)
+    m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
+    result: dict[str, Any] = {
+        "live_points": len(scene["live"]),
+        "map_points": len(scene["map"]),
+        **_stage_medians(runs, cpu),
+        "first_call_ms": round(first.timings["total"], 1),
         "segmenter": segmenter,
         "repeats": repeats,
+        "prompts": len(first.prompts),
         "instances": len(first.instances),
         "point_iou": round(m["iou"], 4),
     }
+    if sam_like:
+        import torch
+
+        result["load_ms"] = round(t_load, 1)
+        result["torch_threads"] = torch.get_num_threads()
+        result["cpu_count"] = os.cpu_count()
+    if segmenter == "mobile_sam" and levers:
+        base = LaserSAM(LaserSAMConfig(segmenter="mobile_sam_eager", checkpoint=checkpoint))
+        b_first, b_runs, b_cpu = _detect_timings(base, scene, repeats)
+        bm = pointwise_metrics(b_first.changed, scene["truth"], b_first.in_view)
+        result["baseline"] = {"segmenter": "mobile_sam_eager", **_stage_medians(b_runs, b_cpu),
+                              "point_iou": round(bm["iou"], 4)}
+        result["speedup_total"] = round(result["baseline"]["total_ms"] / result["total_ms"], 2)
+        result["levers"] = _lever_study(det, first, repeats, checkpoint)
+    return result

@@ -85,9 +85,13 @@ TABLE_METHODS: tuple[MethodSpec, ...] = (
 )
 
 
+SEGMENTER_LABELS = {"mobile_sam": "MobileSAM", "mobile_sam_eager": "MobileSAM eager"}
+
+
 def sam_methods(segmenter: str) -> tuple[MethodSpec, MethodSpec]:
     """The two extra rows with a SAM segmenter (pixel and 3D prompts)."""
-    name = segmenter.replace("_", "-").upper().replace("SAM-", "SAM ")
+    name = SEGMENTER_LABELS.get(segmenter) or segmenter.replace("_", "-").upper().replace(
+        "SAM-", "SAM ")
     return (
         MethodSpec(
             "lasersam_sam_pixel",

@@ -1,4 +1,3 @@
-import argparse
 import subprocess
 import sys
 
@@ -15,7 +14,7 @@ def test_import_is_light():
 
 
 def test_bench_reports_all_stages():
-    r = run_benchmark(argparse.Namespace(json=True, repeats=1, seed=0))
+    r = run_benchmark(repeats=1, seed=0)
     assert (r["live_points"], r["map_points"]) == (LIVE_POINTS, MAP_POINTS) == (131072, 300000)
     for k in ("render_ms", "prompts_ms", "segment_ms", "compare_ms", "total_ms"):
         assert r[k] > 0

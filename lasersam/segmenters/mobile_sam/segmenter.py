@@ -18,7 +18,13 @@ switch in :class:`MobileSamOptions` so the benchmark can measure it against the 
 - ``low_res_masks``: the decoder's low-resolution logits (input / 4: exactly 128 x 256 for a
   128 x 256 view) are cropped and resized once to the view size, instead of being upsampled
   to 1024 x 1024, cropped and resized back; only the best of the 3 candidate masks is kept.
-- ``bfloat16``: the encoder under CPU autocast to bfloat16 (matrix units where present).
+- ``input_long_side``: the view is resized to this long side before encoding (SAM: 1024; 512
+  quarters the encoder's work; a 128 x 256 view holds no detail that needs a 4x upsample).
+- ``encoder``: ``"openvino"`` runs the encoder compiled by OpenVINO (optional package; see
+  :mod:`.openvino_encoder`; images one at a time), ``"torch"`` in torch, ``"auto"`` OpenVINO
+  when it imports and the device is the CPU, else torch (also if its conversion fails).
+- ``bfloat16``: the encoder's matrix work in bfloat16 (matrix units where present): torch CPU
+  autocast, or OpenVINO's ``INFERENCE_PRECISION_HINT=bf16``.
 - ``channels_last``: the encoder in channels-last memory format.
 - ``cache_size``: embeddings of map views given a ``map_key`` are kept (LRU), so a map view
   rendered from the same pose (e.g. a camera at the teach vertex) is encoded once.
@@ -28,10 +34,11 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 from collections import OrderedDict
 from collections.abc import Hashable
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -94,6 +101,8 @@ class MobileSamOptions:
     batch_views: bool = True
     crop_padding: bool = True
     low_res_masks: bool = True
+    input_long_side: int = 1024
+    encoder: Literal["auto", "torch", "openvino"] = "auto"
     bfloat16: bool = True
     channels_last: bool = False
     cache_size: int = 8
@@ -137,7 +146,12 @@ class MobileSamSegmenter(Segmenter):
         self.model = model
         if self.options.channels_last:
             self.model.image_encoder.to(memory_format=torch.channels_last)
-        self.transform = sa.utils.transforms.ResizeLongestSide(IMG_SIZE)
+        side = int(self.options.input_long_side)
+        if side % 64 or not 64 <= side <= IMG_SIZE:
+            raise SegmenterUnavailable(f"input_long_side must be a multiple of 64 in 64..1024, "
+                                       f"got {side}")
+        self.transform = sa.utils.transforms.ResizeLongestSide(side)
+        self._ov = self._openvino_encoder()
         self._mean = torch.tensor(PIXEL_MEAN, device=self.device).view(3, 1, 1)
         self._std = torch.tensor(PIXEL_STD, device=self.device).view(3, 1, 1)
         self._cache: OrderedDict[Hashable, Any] = OrderedDict()
@@ -147,6 +161,45 @@ class MobileSamSegmenter(Segmenter):
         self.encoded_images = 0  # images through the encoder (cache misses), for benchmarks
 
     # -- encoder ---------------------------------------------------------------------------
+    @property
+    def encoder_backend(self) -> str:
+        """``"openvino"`` or ``"torch"``: what runs the encoder now."""
+        return "openvino" if self._ov is not None else "torch"
+
+    def _openvino_encoder(self) -> Any:
+        opt = self.options
+        if opt.encoder == "torch" or (opt.encoder == "auto" and self.device != "cpu"):
+            return None
+        try:
+            from lasersam.segmenters.mobile_sam.openvino_encoder import OpenVinoEncoder
+
+            return OpenVinoEncoder(self.model.image_encoder,
+                                   precision="bf16" if opt.bfloat16 else "f32",
+                                   threads=opt.threads)
+        except Exception as exc:  # noqa: BLE001 - optional accelerator: fall back to torch
+            if opt.encoder == "openvino":
+                raise SegmenterUnavailable(
+                    f"segmenter unavailable: OpenVINO encoder ({type(exc).__name__}: {exc}); "
+                    f"fix: pip install openvino, or use encoder='torch'") from None
+            return None
+
+    def _run_encoder(self, x: Any) -> Any:
+        torch = self._torch
+        if self._ov is not None:
+            try:
+                return torch.cat([self._ov(x[i : i + 1]) for i in range(len(x))])
+            except Exception as exc:  # noqa: BLE001
+                if self.options.encoder == "openvino":
+                    raise
+                warnings.warn(f"OpenVINO encoder failed ({type(exc).__name__}: {exc}); "
+                              f"using torch", stacklevel=2)
+                self._ov = None
+        with torch.inference_mode():
+            if self.options.bfloat16:
+                with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
+                    return self.model.image_encoder(x)
+            return self.model.image_encoder(x)
+
     def _input(self, rgb: NDArray[np.uint8]) -> Any:
         """(H, W, 3) uint8 -> (3, Hp, Wp) normalised float tensor, padded at bottom/right."""
         torch = self._torch
@@ -169,13 +222,7 @@ class MobileSamSegmenter(Segmenter):
         if opt.channels_last:
             x = x.contiguous(memory_format=torch.channels_last)
         self.encoded_images += len(images)
-        with torch.inference_mode():
-            if opt.bfloat16:
-                with torch.autocast(device_type=x.device.type, dtype=torch.bfloat16):
-                    emb = self.model.image_encoder(x)
-            else:
-                emb = self.model.image_encoder(x)
-        return emb.float().contiguous()
+        return self._run_encoder(x).float().contiguous()
 
     def _encode_views(self, images: list[NDArray[np.uint8]]) -> list[Any]:
         if self.options.batch_views:
@@ -251,7 +298,7 @@ class MobileSamSegmenter(Segmenter):
         pts = torch.as_tensor(coords, dtype=torch.float32, device=self.device)[:, None]
         labels = torch.ones((k, 1), dtype=torch.int64, device=self.device)
         h_e, w_e = emb.shape[-2:]
-        h_r, w_r = self.transform.get_preprocess_shape(H, W, IMG_SIZE)  # resized view [px]
+        h_r, w_r = self.transform.get_preprocess_shape(H, W, self.transform.target_length)
         with torch.inference_mode():
             sparse, _ = sam.prompt_encoder(points=(pts, labels), boxes=None, masks=None)
             dense = sam.prompt_encoder.no_mask_embed.weight.reshape(1, -1, 1, 1).expand(
