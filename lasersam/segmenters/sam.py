@@ -1,10 +1,13 @@
 """SAM backends (``sam_vit_b``, ``sam_vit_l``, ``sam_vit_h``): segment_anything's predictor.
 
 torch and segment_anything are imported only when a SAM segmenter is built, so
-``import lasersam`` stays light. Checkpoint path, first found: the ``checkpoint`` argument
+``import lasersam`` stays light; any exception at that import (not only ImportError: a
+mismatched torchvision raises RuntimeError) becomes one :class:`SegmenterUnavailable` line
+with the fix. Checkpoint path, first found: the ``checkpoint`` argument
 (from ``LaserSAMConfig.checkpoint`` or a CLI flag passed into it), then the environment
-variable ``LASERSAM_SAM_CHECKPOINT``. Device: the ``device`` argument, else CUDA when
-available, else CPU.
+variable ``LASERSAM_SAM_CHECKPOINT``; a model may register its own lookup in
+``CHECKPOINT_RESOLVERS`` (MobileSAM: the file shipped in an installed package). Device: the
+``device`` argument, else CUDA when available, else CPU.
 
 Every model, real or the tiny test architecture (``sam_tiny``), is built without weights by its
 builder and then loaded by the same :func:`load_sam` (``torch.load(weights_only=True)`` +

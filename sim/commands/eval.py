@@ -3,7 +3,8 @@
 Runs the pixel-difference baseline, LaserSAM with pixel-difference prompts, the 3D-difference
 baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario, and writes
 ``DIR/table.md`` and ``DIR/table.json`` with the paper's Table I figures beside ours.
-``--segmenter sam_vit_b --checkpoint PATH`` adds the two LaserSAM rows with SAM.
+``--segmenter mobile_sam`` (or ``sam_vit_b --checkpoint PATH``) adds the two LaserSAM rows with
+that segmenter.
 """
 
 from __future__ import annotations
@@ -26,8 +27,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help=f"frames evenly spaced along each teach path (default {DEFAULT_FRAMES_PER_SCENARIO}"
         "; 0 = every LiDAR period of the repeat)",
     )
-    p.add_argument("--segmenter", default=None, help="add LaserSAM rows with this segmenter")
-    p.add_argument("--checkpoint", default=None, help="checkpoint file for --segmenter")
+    p.add_argument("--segmenter", default=None,
+                   help="add LaserSAM rows with this segmenter (e.g. mobile_sam, sam_vit_b)")
+    p.add_argument("--checkpoint", default=None,
+                   help="checkpoint file for --segmenter (mobile_sam: found without it)")
     p.add_argument("--seed", type=int, default=None, help="LiDAR noise seed (default: scenario)")
     p.add_argument("--cache-dir", default=None, help="teach cache folder (default: runner's)")
     p.add_argument(

@@ -23,8 +23,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scenario file or name in scenarios/ (default: the default scenario)")
     p.add_argument("--out", type=Path, default=None, help="output folder")
     p.add_argument("--seed", type=int, default=None, help="seed (default: the scenario's)")
-    p.add_argument("--segmenter", default=None, help="segmenter name (geometric, sam_vit_b, ...)")
-    p.add_argument("--checkpoint", default=None, help="SAM checkpoint file")
+    p.add_argument("--segmenter", default=None,
+                   help="segmenter name (geometric, mobile_sam, sam_vit_b, ...)")
+    p.add_argument("--checkpoint", default=None,
+                   help="SAM checkpoint file (mobile_sam: found in the installed package)")
     p.add_argument("--prompts", choices=("3d", "pixel"), default=None, help="prompt kind")
     p.add_argument("--localization", choices=("icp", "truth", "truth_noisy"), default=None,
                    help="localization mode")
