@@ -102,7 +102,8 @@ def lever_variants() -> dict[str, dict[str, Any]]:
     ``default+map_cache`` adds a map embedding reused under one ``map_key`` (cache hit).
     """
     off = dict(batch_views=False, crop_padding=False, low_res_masks=False, bfloat16=False,
-               channels_last=False, cache_size=0, input_long_side=1024)
+               decoder_bfloat16=False, channels_last=False, cache_size=0, input_long_side=1024,
+               encoder="torch", decoder="torch")
     return {
         "none": off,
         "+batch_views": {**off, "batch_views": True},
@@ -112,6 +113,11 @@ def lever_variants() -> dict[str, dict[str, Any]]:
         "+channels_last": {**off, "channels_last": True},
         "+one_thread": {**off, "threads": 1},
         "+input_long_side_512": {**off, "input_long_side": 512},
+        "+openvino_encoder": {**off, "encoder": "openvino"},
+        "+openvino_encoder_bf16": {**off, "encoder": "openvino", "bfloat16": True},
+        "+openvino_decoder": {**off, "decoder": "openvino"},
+        "+openvino_decoder_bf16": {**off, "decoder": "openvino", "decoder_bfloat16": True},
+        "default_torch": {"encoder": "torch", "decoder": "torch"},
         "default": {},
         "default+map_cache": {"_map_key": "bench-vertex"},
     }

@@ -21,8 +21,11 @@ switch in :class:`MobileSamOptions` so the benchmark can measure it against the 
 - ``input_long_side``: the view is resized to this long side before encoding (SAM: 1024; 512
   quarters the encoder's work; a 128 x 256 view holds no detail that needs a 4x upsample).
 - ``encoder``: ``"openvino"`` runs the encoder compiled by OpenVINO (optional package; see
-  :mod:`.openvino_encoder`; images one at a time), ``"torch"`` in torch, ``"auto"`` OpenVINO
+  :mod:`.openvino_backend`; images one at a time), ``"torch"`` in torch, ``"auto"`` OpenVINO
   when it imports and the device is the CPU, else torch (also if its conversion fails).
+- ``decoder``: the same choice for the mask decoder (prompts padded to a multiple of
+  ``PROMPT_BUCKET`` by repeating the last one, so one compiled shape serves every frame;
+  ``decoder_bfloat16``: OpenVINO's bf16 hint for it too).
 - ``bfloat16``: the encoder's matrix work in bfloat16 (matrix units where present): torch CPU
   autocast, or OpenVINO's ``INFERENCE_PRECISION_HINT=bf16``.
 - ``channels_last``: the encoder in channels-last memory format.
@@ -60,6 +63,7 @@ EMBED_STRIDE = 16  # image embedding cell [px of model input]
 LOW_RES_STRIDE = 4  # decoder logits cell [px of model input]
 PIXEL_MEAN = (123.675, 116.28, 103.53)
 PIXEL_STD = (58.395, 57.12, 57.375)
+PROMPT_BUCKET = 5  # OpenVINO decoder: prompts per call padded to a multiple of this
 
 
 def build_mobile_sam() -> Any:
@@ -103,7 +107,9 @@ class MobileSamOptions:
     low_res_masks: bool = True
     input_long_side: int = 1024
     encoder: Literal["auto", "torch", "openvino"] = "auto"
+    decoder: Literal["auto", "torch", "openvino"] = "auto"
     bfloat16: bool = True
+    decoder_bfloat16: bool = True
     channels_last: bool = False
     cache_size: int = 8
     threads: int | None = None
@@ -151,7 +157,10 @@ class MobileSamSegmenter(Segmenter):
             raise SegmenterUnavailable(f"input_long_side must be a multiple of 64 in 64..1024, "
                                        f"got {side}")
         self.transform = sa.utils.transforms.ResizeLongestSide(side)
-        self._ov = self._openvino_encoder()
+        self._ov = self._openvino("encoder", self.model.image_encoder, "tinyvit",
+                                  opt_bf16=self.options.bfloat16)
+        self._ov_dec = self._openvino("decoder", _MultimaskDecoder(self.model.mask_decoder),
+                                      "sam_decoder", opt_bf16=self.options.decoder_bfloat16)
         self._mean = torch.tensor(PIXEL_MEAN, device=self.device).view(3, 1, 1)
         self._std = torch.tensor(PIXEL_STD, device=self.device).view(3, 1, 1)
         self._cache: OrderedDict[Hashable, Any] = OrderedDict()
@@ -166,28 +175,33 @@ class MobileSamSegmenter(Segmenter):
         """``"openvino"`` or ``"torch"``: what runs the encoder now."""
         return "openvino" if self._ov is not None else "torch"
 
-    def _openvino_encoder(self) -> Any:
-        opt = self.options
-        if opt.encoder == "torch" or (opt.encoder == "auto" and self.device != "cpu"):
+    @property
+    def decoder_backend(self) -> str:
+        """``"openvino"`` or ``"torch"``: what runs the mask decoder now."""
+        return "openvino" if self._ov_dec is not None else "torch"
+
+    def _openvino(self, part: str, module: Any, name: str, opt_bf16: bool) -> Any:
+        """An OpenVINO-compiled ``module`` for ``part`` ("encoder"/"decoder"), or None: torch."""
+        choice = getattr(self.options, part)
+        if choice == "torch" or (choice == "auto" and self.device != "cpu"):
             return None
         try:
-            from lasersam.segmenters.mobile_sam.openvino_encoder import OpenVinoEncoder
+            from lasersam.segmenters.mobile_sam.openvino_backend import OpenVinoModule
 
-            return OpenVinoEncoder(self.model.image_encoder,
-                                   precision="bf16" if opt.bfloat16 else "f32",
-                                   threads=opt.threads)
+            return OpenVinoModule(module, name, precision="bf16" if opt_bf16 else "f32",
+                                  threads=self.options.threads)
         except Exception as exc:  # noqa: BLE001 - optional accelerator: fall back to torch
-            if opt.encoder == "openvino":
+            if choice == "openvino":
                 raise SegmenterUnavailable(
-                    f"segmenter unavailable: OpenVINO encoder ({type(exc).__name__}: {exc}); "
-                    f"fix: pip install openvino, or use encoder='torch'") from None
+                    f"segmenter unavailable: OpenVINO {part} ({type(exc).__name__}: {exc}); "
+                    f"fix: pip install openvino, or use {part}='torch'") from None
             return None
 
     def _run_encoder(self, x: Any) -> Any:
         torch = self._torch
         if self._ov is not None:
             try:
-                return torch.cat([self._ov(x[i : i + 1]) for i in range(len(x))])
+                return torch.cat([self._ov(x[i : i + 1])[0] for i in range(len(x))])
             except Exception as exc:  # noqa: BLE001
                 if self.options.encoder == "openvino":
                     raise
@@ -280,6 +294,26 @@ class MobileSamSegmenter(Segmenter):
             self._pe[hw] = pe[:, :, : hw[0], : hw[1]].contiguous()
         return self._pe[hw]
 
+    def _run_decoder(self, emb: Any, pe: Any, sparse: Any, dense: Any) -> tuple[Any, Any]:
+        """Mask decoder, 3 candidates per prompt -> ((k, 3, h', w') logits, (k, 3) IoU)."""
+        torch = self._torch
+        k = len(sparse)
+        if self._ov_dec is not None:
+            try:
+                n = -(-k // PROMPT_BUCKET) * PROMPT_BUCKET
+                padded = torch.cat([sparse, sparse[-1:].expand(n - k, -1, -1)])
+                low, iou = self._ov_dec(emb, pe, padded, dense)
+                return low[:k], iou[:k]
+            except Exception as exc:  # noqa: BLE001
+                if self.options.decoder == "openvino":
+                    raise
+                warnings.warn(f"OpenVINO decoder failed ({type(exc).__name__}: {exc}); "
+                              f"using torch", stacklevel=2)
+                self._ov_dec = None
+        return self.model.mask_decoder(
+            image_embeddings=emb, image_pe=pe, sparse_prompt_embeddings=sparse,
+            dense_prompt_embeddings=dense, multimask_output=True)
+
     def decode(self, emb: Any, points: NDArray[np.int64], shape: tuple[int, int]
                ) -> NDArray[np.bool_]:
         """Best-of-3 masks for (k, 2) (x, y) prompts on a (1, 256, h, w) embedding.
@@ -303,11 +337,8 @@ class MobileSamSegmenter(Segmenter):
             sparse, _ = sam.prompt_encoder(points=(pts, labels), boxes=None, masks=None)
             dense = sam.prompt_encoder.no_mask_embed.weight.reshape(1, -1, 1, 1).expand(
                 1, -1, h_e, w_e)
-            low, iou = sam.mask_decoder(
-                image_embeddings=emb, image_pe=self._dense_pe((h_e, w_e)),
-                sparse_prompt_embeddings=sparse, dense_prompt_embeddings=dense,
-                multimask_output=True,
-            )
+            low, iou = self._run_decoder(emb, self._dense_pe((h_e, w_e)), sparse,
+                                         dense.contiguous())
             best = low[torch.arange(k, device=low.device), iou.argmax(dim=1)][:, None]
             if self.options.low_res_masks:
                 lh, lw = math.ceil(h_r / LOW_RES_STRIDE), math.ceil(w_r / LOW_RES_STRIDE)
@@ -320,6 +351,25 @@ class MobileSamSegmenter(Segmenter):
                 m = F.interpolate(m[..., :h_r, :w_r], (H, W), mode="bilinear",
                                   align_corners=False)
             return (m[:, 0] > sam.mask_threshold).cpu().numpy()
+
+
+class _MultimaskDecoder:
+    """Torch module wrapper: SAM's mask decoder with ``multimask_output=True`` (for export)."""
+
+    def __new__(cls, decoder: Any) -> Any:  # built lazily: torch is imported by then
+        import torch
+
+        class Wrapped(torch.nn.Module):
+            def __init__(self) -> None:
+                super().__init__()
+                self.decoder = decoder
+
+            def forward(self, emb: Any, pe: Any, sparse: Any, dense: Any) -> Any:
+                return self.decoder(image_embeddings=emb, image_pe=pe,
+                                    sparse_prompt_embeddings=sparse,
+                                    dense_prompt_embeddings=dense, multimask_output=True)
+
+        return Wrapped().eval()
 
 
 def _build_mobile_sam(**options: Any) -> Segmenter:

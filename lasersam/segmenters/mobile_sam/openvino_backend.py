@@ -1,0 +1,91 @@
+"""MobileSAM's encoder and mask decoder compiled by OpenVINO (optional; falls back to torch).
+
+A torch module is exported once per set of input shapes (``torch.export`` ->
+``openvino.convert_model``, ~10 s), saved as OpenVINO IR in the user cache folder keyed by a hash
+of the module's weights, the input shapes and the OpenVINO version, and compiled for the CPU
+(~1.5 s per process).
+``precision="bf16"`` lets OpenVINO run matrix work in bfloat16 (AMX / AVX-512 BF16 where the CPU
+has them); ``"f32"`` matches torch to ~1e-6.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lasersam.segmenters.mobile_sam.checkpoint import CACHE_ENV
+
+
+def _cache_dir() -> Path:
+    base = os.environ.get(CACHE_ENV) or os.environ.get("XDG_CACHE_HOME") or "~/.cache"
+    return Path(base).expanduser() / "lasersam" / "openvino"
+
+
+def weights_fingerprint(module: Any) -> str:
+    """SHA-256 (first 16 hex digits) of a torch module's state dict: names, shapes, bytes."""
+    h = hashlib.sha256()
+    for name, t in module.state_dict().items():
+        h.update(name.encode())
+        h.update(str(tuple(t.shape)).encode())
+        h.update(t.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()[:16]
+
+
+Shapes = tuple[tuple[int, ...], ...]
+
+
+class OpenVinoModule:
+    """Callable ``(*float32 CPU tensors) -> tuple of torch tensors``: a module run by OpenVINO."""
+
+    def __init__(self, module: Any, name: str, precision: str = "bf16",
+                 threads: int | None = None) -> None:
+        """Wrap a torch module; raises ImportError (or anything) if OpenVINO is unusable."""
+        import openvino
+
+        self._ov = openvino
+        self._core = openvino.Core()
+        self.module = module
+        self.name = name
+        self.precision = precision
+        self.threads = threads
+        self._key = weights_fingerprint(module)
+        self._compiled: dict[Shapes, Any] = {}
+
+    def _ir_path(self, shapes: Shapes) -> Path:
+        tag = "_".join("x".join(map(str, s)) for s in shapes)
+        return _cache_dir() / f"{self.name}_{self._key}_{tag}_ov{self._ov.__version__}.xml"
+
+    def compiled(self, shapes: Shapes) -> Any:
+        """The compiled model for one set of input shapes (converted and cached on first use)."""
+        if shapes in self._compiled:
+            return self._compiled[shapes]
+        import torch
+
+        path = self._ir_path(shapes)
+        if not path.is_file():
+            with torch.no_grad():
+                ep = torch.export.export(self.module, tuple(torch.zeros(s) for s in shapes))
+            model = self._ov.convert_model(ep)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f"{path.stem}.{os.getpid()}.tmp.xml")
+            self._ov.save_model(model, str(tmp), compress_to_fp16=False)
+            os.replace(tmp.with_suffix(".bin"), path.with_suffix(".bin"))
+            os.replace(tmp, path)
+        config: dict[str, Any] = {"INFERENCE_PRECISION_HINT": self.precision,
+                                  "PERFORMANCE_HINT": "LATENCY"}
+        if self.threads:
+            config["INFERENCE_NUM_THREADS"] = int(self.threads)
+        self._compiled[shapes] = self._core.compile_model(str(path), "CPU", config)
+        return self._compiled[shapes]
+
+    def __call__(self, *xs: Any) -> tuple[Any, ...]:
+        """Run on float32 CPU tensors; outputs in the module's order."""
+        import torch
+
+        cm = self.compiled(tuple(tuple(x.shape) for x in xs))
+        res = cm([np.ascontiguousarray(x.detach().cpu().numpy(), dtype=np.float32) for x in xs])
+        return tuple(torch.from_numpy(np.asarray(res[i])) for i in range(len(res)))
