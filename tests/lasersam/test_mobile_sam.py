@@ -16,6 +16,7 @@ from lasersam import (  # noqa: E402
     LaserSAM,
     LaserSAMConfig,
     PinholeCamera,
+    SegmenterUnavailable,
     T_cam_vehicle,
     make_segmenter,
     mask_iou,
@@ -120,3 +121,21 @@ def test_map_embedding_is_reused_for_the_same_key(seg, objects_view):
     b_live, b_map = s.segment_pair(view, view, p, map_key="vertex-3")
     assert s.encoded_images == 3  # only the live view was encoded again
     assert (a_map == b_map).all() and (a_live == b_live).all()
+
+
+def test_openvino_missing_falls_back_to_torch(seg, monkeypatch):
+    import builtins
+
+    real = builtins.__import__
+
+    def no_openvino(name, *args, **kwargs):
+        if name.split(".")[0] == "openvino":
+            raise RuntimeError("broken openvino")
+        return real(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", no_openvino)
+    s = MobileSamSegmenter(model=seg.model)  # encoder/decoder "auto"
+    assert (s.encoder_backend, s.decoder_backend) == ("torch", "torch")
+    with pytest.raises(SegmenterUnavailable, match="fix: pip install openvino") as err:
+        MobileSamSegmenter(options=MobileSamOptions(encoder="openvino"), model=seg.model)
+    assert "\n" not in str(err.value)
