@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +58,8 @@ class OpenVinoModule:
 
     def _ir_path(self, shapes: Shapes) -> Path:
         tag = "_".join("x".join(map(str, s)) for s in shapes)
-        return _cache_dir() / f"{self.name}_{self._key}_{tag}_ov{self._ov.__version__}.xml"
+        version = re.sub(r"[^0-9A-Za-z.]+", "-", self._ov.__version__)  # it may hold slashes
+        return _cache_dir() / f"{self.name}_{self._key}_{tag}_ov{version}.xml"
 
     def compiled(self, shapes: Shapes) -> Any:
         """The compiled model for one set of input shapes (converted and cached on first use)."""
