@@ -21,7 +21,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--segmenter", default="geometric")
     p.add_argument("--checkpoint", default=None)
     args = p.parse_args(argv)
-    result = run_benchmark(args)
+    result = run_benchmark(repeats=args.repeats, seed=args.seed, segmenter=args.segmenter,
+                           checkpoint=args.checkpoint)
     if args.json:
         print(json.dumps(result))
     else:
