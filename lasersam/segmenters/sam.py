@@ -1,10 +1,13 @@
 """SAM backends (``sam_vit_b``, ``sam_vit_l``, ``sam_vit_h``): segment_anything's predictor.
 
 torch and segment_anything are imported only when a SAM segmenter is built, so
-``import lasersam`` stays light. Checkpoint path, first found: the ``checkpoint`` argument
+``import lasersam`` stays light; any exception at that import (not only ImportError: a
+mismatched torchvision raises RuntimeError) becomes one :class:`SegmenterUnavailable` line
+with the fix. Checkpoint path, first found: the ``checkpoint`` argument
 (from ``LaserSAMConfig.checkpoint`` or a CLI flag passed into it), then the environment
-variable ``LASERSAM_SAM_CHECKPOINT``. Device: the ``device`` argument, else CUDA when
-available, else CPU.
+variable ``LASERSAM_SAM_CHECKPOINT``; a model may register its own lookup in
+``CHECKPOINT_RESOLVERS`` (MobileSAM: the file shipped in an installed package). Device: the
+``device`` argument, else CUDA when available, else CPU.
 
 Every model, real or the tiny test architecture (``sam_tiny``), is built without weights by its
 builder and then loaded by the same :func:`load_sam` (``torch.load(weights_only=True)`` +
@@ -41,16 +44,27 @@ INSTALL_HINT = (
 )
 
 
-def _import_sam() -> Any:
-    try:
-        import segment_anything  # noqa: F401
-        import torch  # noqa: F401
-    except ImportError as exc:  # pragma: no cover - depends on the environment
-        raise SegmenterUnavailable(f"SAM backend needs torch + segment_anything: {exc}; "
-                                   f"{INSTALL_HINT}") from exc
-    import segment_anything
+def import_torch_sam() -> tuple[Any, Any]:
+    """``(torch, segment_anything)``, or :class:`SegmenterUnavailable` with the fix.
 
-    return segment_anything
+    Any exception at import counts, not only ImportError: a torch/torchvision pair that does
+    not match raises e.g. ``RuntimeError: operator torchvision::nms does not exist``.
+    """
+    try:
+        import segment_anything
+        import torch
+    except Exception as exc:  # noqa: BLE001 - a broken install raises anything at import
+        first = (str(exc).strip().splitlines() or [""])[0]
+        raise SegmenterUnavailable(
+            f"segmenter unavailable: torch + segment_anything do not import "
+            f"({type(exc).__name__}: {first}); fix: {INSTALL_HINT}, with matching torch and "
+            f"torchvision versions (pip install --force-reinstall torch torchvision)"
+        ) from None
+    return torch, segment_anything
+
+
+def _import_sam() -> Any:
+    return import_torch_sam()[1]
 
 
 def build_tiny_sam(img_size: int = 64) -> Any:
@@ -123,11 +137,13 @@ def resolve_checkpoint(model: str, checkpoint: str | os.PathLike[str] | None) ->
     return p
 
 
+# model name -> its own checkpoint lookup (e.g. MobileSAM's shipped file); default below
+CHECKPOINT_RESOLVERS: dict[str, Callable[[str | os.PathLike[str] | None], Path]] = {}
+
+
 def load_sam(build_fn: Callable[[], Any], path: Path, device: str) -> Any:
     """Build a model with ``build_fn()`` and load the state dict at ``path`` onto ``device``."""
-    _import_sam()
-    import torch
-
+    torch, _ = import_torch_sam()
     try:
         state = torch.load(str(path), map_location="cpu", weights_only=True)
     except Exception as exc:
@@ -151,7 +167,7 @@ def auto_device(device: str | None = None) -> str:
     """``device`` if given, else ``"cuda"`` when torch sees a GPU, else ``"cpu"``."""
     if device:
         return device
-    import torch
+    torch, _ = import_torch_sam()
 
     return "cuda" if torch.cuda.is_available() else "cpu"
 
@@ -183,7 +199,8 @@ class SamSegmenter(Segmenter):
             build_fn = MODEL_BUILDERS[model]
         self.name = model
         self.device = auto_device(device)
-        path = resolve_checkpoint(model, checkpoint)
+        resolver = CHECKPOINT_RESOLVERS.get(model)
+        path = resolver(checkpoint) if resolver else resolve_checkpoint(model, checkpoint)
         self.model = load_sam(build_fn, path, self.device)
         self.predictor = sa.SamPredictor(self.model)
         self._shape: tuple[int, int] | None = None

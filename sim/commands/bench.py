@@ -26,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed")
     p.add_argument("--scenario", default=None, help="sweep only: scenario (default cones_lot)")
     p.add_argument("--ray", action="store_true", help="sweep only: also check the Ray backend")
+    p.add_argument("--segmenter", default="geometric",
+                   help="perception only: segmenter (geometric, mobile_sam, sam_vit_b, ...); "
+                   "mobile_sam also times the eager baseline and each speed lever")
+    p.add_argument("--checkpoint", default=None, help="perception only: SAM checkpoint file")
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
@@ -34,10 +38,14 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
 
     if args.repeats is not None and args.repeats < 1:
         raise UsageError(f"--repeats must be >= 1, got {args.repeats}")
+    if args.target != "perception" and (args.segmenter != "geometric" or args.checkpoint):
+        raise UsageError("--segmenter/--checkpoint apply to the perception target only")
+    if args.target != "sweep" and (args.scenario is not None or args.ray):
+        raise UsageError("--scenario and --ray apply to the sweep target only")
     if args.target == "sweep":
         return {"scenario": args.scenario, "ray": args.ray}
-    if args.scenario is not None or args.ray:
-        raise UsageError("--scenario and --ray apply to the sweep target only")
+    if args.target == "perception":
+        return {"segmenter": args.segmenter, "checkpoint": args.checkpoint}
     return {}
 
 
@@ -53,7 +61,13 @@ def run(args: argparse.Namespace) -> int:
         else:
             print(format_target_table(out["targets"]))
     else:
-        result = suite.runner(args.target)(repeats=args.repeats, seed=args.seed, **options)
+        try:
+            result = suite.runner(args.target)(repeats=args.repeats, seed=args.seed, **options)
+        except ValueError as exc:  # unknown segmenter, no torch or checkpoint (LaserSAMError)
+            from sim.cli import UsageError  # sim.cli imports this module
+
+            msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
+            raise UsageError(" ".join(msg.split())) from None
         results = {args.target: result}
         rows = target_rows(results)
         if args.json:
