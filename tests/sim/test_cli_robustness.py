@@ -153,23 +153,35 @@ def _run_args(toml: Path, out: Path, cache: Path) -> list[Any]:
 
 
 # ----------------------------------------------------------------- 17.2 signals
-def test_handle_termination_raises_once_and_restores_handlers() -> None:
-    from sim.signals import Terminated, handle_termination
+HANDLER_CHILD = """
+import os, signal, time
+from sim.signals import Terminated, handle_termination
 
-    before = signal.getsignal(signal.SIGTERM)
-    with pytest.raises(Terminated) as info, handle_termination():
+before = signal.getsignal(signal.SIGTERM)
+try:
+    with handle_termination():
         try:
             os.kill(os.getpid(), signal.SIGTERM)
             time.sleep(5)  # interrupted by the handler
         finally:
             os.kill(os.getpid(), signal.SIGHUP)  # a second signal during clean-up: ignored
             time.sleep(0.05)
-    exc = info.value
+except Terminated as exc:
     assert isinstance(exc, KeyboardInterrupt)
     assert (exc.signum, exc.exit_code, exc.end_reason) == (signal.SIGTERM, 143, "terminated")
     assert str(exc) == "terminated by SIGTERM"
     assert signal.getsignal(signal.SIGTERM) is before
     assert Terminated(signal.SIGHUP).exit_code == 129
+    print("ok")
+"""
+
+
+def test_handle_termination_raises_once_and_restores_handlers() -> None:
+    # in a child process of its own: the signals go to that process's main thread (a test
+    # worker of pytest-xdist may run tests off its main thread)
+    out = subprocess.run([sys.executable, "-c", HANDLER_CHILD], capture_output=True, text=True,
+                         timeout=60)
+    assert (out.returncode, out.stdout.strip()) == (0, "ok"), out.stderr
 
 
 @pytest.mark.parametrize(("signum", "code"), [(signal.SIGTERM, 143), (signal.SIGHUP, 129)])
