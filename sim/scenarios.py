@@ -87,7 +87,7 @@ def jitter_checked(scenario: Scenario, rng: np.random.Generator) -> Scenario:
     ``jitter_m > 0``: ``scenario`` itself, nothing drawn. Raises :class:`ScenarioError` naming
     the problem after :data:`MAX_JITTER_DRAWS` rejected draws.
     """
-    from sim.config_checks import first_problem
+    from sim.config.checks import first_problem
 
     if not any(c.jitter_m > 0 for c in scenario.changes):
         return scenario

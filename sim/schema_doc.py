@@ -2,7 +2,7 @@
 
 Every section and field of :class:`~sim.config.Scenario` with its TOML type, unit, default,
 bounds and description, then the memory budgets and the whole-scenario checks of
-:mod:`sim.config_checks`. Generated from ``model_fields`` and the fields' ``annotated_types``
+:mod:`sim.config.checks`. Generated from ``model_fields`` and the fields' ``annotated_types``
 metadata, so the text cannot drift from what the loader accepts.
 """
 
@@ -144,7 +144,7 @@ def iter_fields(model: type[BaseModel] = Scenario, prefix: str = "",
 
 def explain() -> str:
     """The whole schema as text: sections, fields, budgets, checks."""
-    from sim.config_checks import BUDGET_CHECKS, BUDGETS, ROUTE_MARGIN_M, SEMANTIC_CHECKS
+    from sim.config.checks import BUDGET_CHECKS, BUDGETS, ROUTE_MARGIN_M, SEMANTIC_CHECKS
 
     lines = ["Scenario file schema (TOML). Each line: field: type [unit]; default; bounds. "
              "Strict types: true is not a number, \"1\" is not a number.", ""]

@@ -2,7 +2,7 @@
 
 A file is valid when it reads as UTF-8 TOML, every field validates (strict types, bounds),
 the whole-scenario checks pass (memory budgets, nothing on the route, criteria that can pass:
-:mod:`sim.config_checks`), and its teach and repeat worlds build. Each invalid file gives one
+:mod:`sim.config.checks`), and its teach and repeat worlds build. Each invalid file gives one
 line, ``error: FILE: field.path: reason``. ``lasersam check --explain`` prints the schema.
 """
 

@@ -15,9 +15,9 @@ from typing import get_origin
 import pytest
 from pydantic import BaseModel
 
-from sim import config_checks
 from sim.cli import main
 from sim.config import MAX_FILE_BYTES, Scenario, ScenarioError, load_scenario, parse_scenario
+from sim.config import checks as config_checks
 from sim.schema_doc import explain
 
 ROOT = Path(__file__).resolve().parents[2]

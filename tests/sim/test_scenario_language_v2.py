@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-import sim.config_checks as checks
+import sim.config.checks as checks
 from sim.config import Scenario, ScenarioError, load_scenario, parse_scenario
 from sim.scenarios import (
     JITTER_STREAM,

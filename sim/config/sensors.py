@@ -1,0 +1,72 @@
+"""Sensor sections: the LiDAR and the repeat's precipitation (weather)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal
+
+from pydantic import (
+    Field,
+    model_validator,
+)
+
+from sim.config.errors import FieldProblem
+from sim.config.types import (
+    Section,
+    _f,
+)
+
+
+class WeatherConfig(Section):
+    """Precipitation clutter in the repeat: spurious near-range returns (sim.sensors.weather).
+
+    Snow: ``returns_per_scan`` flakes per scan, ranges uniform up to ``max_range_m``, the
+    reflectivity of ``clutter``. Rain: droplets, ranges concentrated near the sensor (a truncated
+    exponential), intensity ``(droplet / flake diameter)^2`` of a flake's. Give the amount as a
+    fixed ``returns_per_scan`` or as ``returns_per_s`` (a Poisson count per scan with mean
+    ``returns_per_s / lidar.rate_hz``), not both.
+    """
+
+    kind: Literal["clear", "snow", "rain"] = _f("clear", "precipitation: snow (flakes) or rain "
+                                                         "(droplets: weaker, nearer returns)")
+    returns_per_scan: Annotated[int, Field(ge=0, le=100_000)] = _f(
+        0, "clutter points per scan, 0-100000 (or give returns_per_s)")
+    returns_per_s: float | None = _f(
+        None, "clutter returns per second, 0-1000000: each scan draws a Poisson count of mean "
+              "returns_per_s / lidar.rate_hz (unset: returns_per_scan)", ge=0, le=1_000_000)
+    max_range_m: float = _f(6.0, "clutter range [m], (0, 50]", gt=0, le=50)
+
+    @model_validator(mode="after")
+    def _one_amount(self) -> WeatherConfig:
+        if self.returns_per_s is not None and self.returns_per_scan:
+            raise FieldProblem("returns_per_s", "give either returns_per_scan or returns_per_s, "
+                                                "not both")
+        return self
+
+
+
+# --------------------------------------------------------------------------- lidar
+class LidarConfig(Section):
+    """OS1-128-like spinning LiDAR. Elevations are spread uniformly between min and max."""
+
+    beams: Annotated[int, Field(ge=1, le=512)] = _f(128, "rows, 1-512")
+    columns: Annotated[int, Field(ge=8, le=4096)] = _f(1024, "columns per turn, 8-4096; "
+                                                             "beams x columns within budget")
+    rate_hz: float = _f(10.0, "scan rate [Hz], (0, 50]", gt=0, le=50)
+    elevation_min_deg: float = _f(-22.5, "[deg], -90-90, below elevation_max_deg", ge=-90, le=90)
+    elevation_max_deg: float = _f(22.5, "[deg], -90-90", ge=-90, le=90)
+    min_range_m: float = _f(0.8, "[m], 0-10, below max_range_m", ge=0, le=10)
+    max_range_m: float = _f(120.0, "[m], (0, 1000]", gt=0, le=1000)
+    range_noise_std_m: float = _f(0.02, "[m], 0-1", ge=0, le=1)
+    dropout_intensity: float = _f(2.0, "returns weaker than this drop out "
+                                               "(probabilistically)", ge=0, le=1e6)
+    intensity_scale: float = _f(1000.0, "reflectivity to intensity factor", gt=0, le=1e6)
+    intensity_max: float = _f(4095.0, "intensity saturation", gt=0, le=1e6)
+    backend: Literal["embree", "mujoco"] = _f("embree", "ray engine")
+
+    @model_validator(mode="after")
+    def _fov(self) -> LidarConfig:
+        if not self.elevation_min_deg < self.elevation_max_deg:
+            raise FieldProblem("elevation_min_deg", "must be below elevation_max_deg")
+        if self.min_range_m >= self.max_range_m:
+            raise FieldProblem("min_range_m", "must be below max_range_m")
+        return self
