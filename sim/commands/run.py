@@ -93,7 +93,7 @@ def summary_table(m: dict) -> str:
 
 def criteria_verdict(metrics: dict, sc: Scenario) -> str:
     """``criteria: held`` or ``criteria: FAILED`` and one indented line per failure."""
-    from sim.loop.metrics import check_criteria
+    from sim.loop.criteria import check_criteria
 
     fails = check_criteria(metrics, sc.criteria)
     if not fails:

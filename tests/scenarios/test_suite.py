@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from sim.config import load_scenario
-from sim.loop.metrics import check_criteria
+from sim.loop.criteria import check_criteria
 from sim.loop.runner import run_episode
 from sim.scenarios import list_scenarios
 

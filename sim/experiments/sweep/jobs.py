@@ -1,7 +1,7 @@
 """A sweep's jobs: seed selections, (scenario, seed) jobs, their result files and the worker body.
 
 A job's result record also holds whether the scenario's own ``[criteria]`` held
-(``criteria: {"passed", "failures"}``, from :func:`~sim.loop.metrics.check_criteria`). Each
+(``criteria: {"passed", "failures"}``, from :func:`~sim.loop.criteria.check_criteria`). Each
 episode jitters its changes from its seed (``jitter_m``) unless the job says ``jitter=False``.
 
 A job's result lives at ``<out>/episodes/<scenario name>/seed_<n>.json``; a valid file there
@@ -159,7 +159,7 @@ def shared_teaches(jobs: Sequence[EpisodeJob]) -> list[EpisodeJob]:
 
 def criteria_verdict(metrics: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
     """``{"passed": bool, "failures": [str, ...]}``: the scenario's ``[criteria]`` on metrics."""
-    from sim.loop.metrics import check_criteria
+    from sim.loop.criteria import check_criteria
 
     failures = check_criteria(metrics, scenario.criteria)
     return {"passed": not failures, "failures": failures}

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from sim.config import ChangeCriteria, CriteriaConfig
-from sim.loop.metrics import EpisodeMetrics, check_criteria, false_evasions_beyond
+from sim.loop.criteria import check_criteria
+from sim.loop.metrics import EpisodeMetrics, false_evasions_beyond
 
 CHANGE_XY = np.array([[10.0, 0.0]])
 

@@ -5,7 +5,8 @@ import pytest
 
 from sim.config import CriteriaConfig
 from sim.io.results import JsonlWriter, read_jsonl, write_json_atomic
-from sim.loop.metrics import EpisodeMetrics, check_criteria, footprint_clearance
+from sim.loop.criteria import check_criteria
+from sim.loop.metrics import EpisodeMetrics, footprint_clearance
 
 
 # ----------------------------------------------------------------- metrics, hand-computed
