@@ -170,7 +170,7 @@ def describe_validation_error(exc: ValidationError) -> tuple[str, str]:
 
     The model is taken from the error's title (the root model that was validated).
     """
-    from sim import config
+    from sim import config  # lazily: the sim.config package imports this module
 
     root: type[BaseModel] = getattr(config, str(exc.title), config.Scenario)
     names = _field_names(root)
