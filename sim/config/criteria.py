@@ -41,7 +41,7 @@ class ChangeCriteria(Section):
 
 
 class CriteriaConfig(Section):
-    """What this scenario must show to pass its regression test (sim.loop.metrics.check_criteria).
+    """What this scenario must show to pass its regression test (sim.loop.criteria.check_criteria).
 
     A criterion left at its default (0, unset, false) is not checked. "Evasion": an interval
     with the vehicle's true ``|q| > 0.5 m`` (:mod:`sim.loop.metrics`).
