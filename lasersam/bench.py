@@ -5,7 +5,11 @@ returns) is scanned by a 128 x 1024 LiDAR: the live scan has 131072 points, the 
 teach scans accumulated and subsampled to 300000 points; the live scene holds 3 new objects.
 The map index and culling grid are built once (a warm-up call, as in a repeat run that
 reuses a submap), then ``repeats`` detections are timed (wall clock per stage, medians; plus
-the median process CPU time per detection). Pin to one core for the one-core figure:
+the median process CPU time per detection). A second detector with the visibility evidence
+off (``visibility.enabled`` and ``visibility.removed`` false) runs interleaved with the first,
+on the same frame, so that on a shared machine both see the same load: ``*_no_visibility``
+figures and ``visibility_ms`` (median of the per-repeat differences; the visibility test's
+cost). Pin to one core for the one-core figure:
 ``taskset -c 0 lasersam bench perception --json``.
 """
 
@@ -83,16 +87,27 @@ def run_benchmark(
     scene = bench_scene(seed)
     map_cloud: PointCloud = scene["map"]
     live: PointCloud = scene["live"]
-    det = LaserSAM(LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint))
-    first = det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"])  # warm-up
+    cfg = LaserSAMConfig(segmenter=segmenter, checkpoint=checkpoint)
+    det = LaserSAM(cfg)
+    off = cfg.model_copy(update={"visibility": cfg.visibility.model_copy(
+        update={"enabled": False, "removed": False})})
+    det_off = LaserSAM(off, segmenter=det.segmenter)  # same segmenter object (one SAM model)
+    args = (map_cloud, live, scene["T_cam_map"], scene["T_cam_live"])
+    first = det.detect(*args)  # warm-up
+    first_off = det_off.detect(*args)
     t_first = first.timings["total"]
-    runs, cpu = [], []
+    runs, cpu, runs_off, cpu_off = [], [], [], []
     for _ in range(repeats):
         c0 = time.process_time()
-        runs.append(det.detect(map_cloud, live, scene["T_cam_map"], scene["T_cam_live"]).timings)
-        cpu.append((time.process_time() - c0) * 1e3)
+        runs.append(det.detect(*args).timings)
+        c1 = time.process_time()
+        runs_off.append(det_off.detect(*args).timings)
+        cpu.append((c1 - c0) * 1e3)
+        cpu_off.append((time.process_time() - c1) * 1e3)
     med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 3) for k in STAGES}
     m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
+    m_off = pointwise_metrics(first_off.changed, scene["truth"], first_off.in_view)
+    diff = [a["total"] - b["total"] for a, b in zip(runs, runs_off, strict=True)]
     return {
         "live_points": len(live),
         "map_points": len(map_cloud),
@@ -106,4 +121,8 @@ def run_benchmark(
         "repeats": repeats,
         "instances": len(first.instances),
         "point_iou": round(m["iou"], 4),
+        "total_ms_no_visibility": round(float(np.median([r["total"] for r in runs_off])), 3),
+        "total_cpu_ms_no_visibility": round(float(np.median(cpu_off)), 3),
+        "visibility_ms": round(float(np.median(diff)), 3),
+        "point_iou_no_visibility": round(m_off["iou"], 4),
     }

@@ -15,7 +15,11 @@ holds) is a plain dict::
            "segmenter": str, "frames": n,
            "full": {"iou", "precision", "recall", "tp", "fp", "fn"},
            "corridor": {"iou", "precision", "recall", "tp", "fp", "fn"},
-           "runtime_ms": {"mean", "std", "n"}}
+           "runtime_ms": {"mean", "std", "n"},
+           "removed": {"iou", "precision", "recall", "tp", "fp", "fn"} | None}
+
+``removed`` scores removed-object detection over map points (LaserSAM rows that report
+removed objects, on frames with removed-object truth); None ("n/a") without such truth.
 
 Figures that are undefined (no positive prediction for a precision, say) are None.
 """
@@ -65,6 +69,7 @@ PAPER_ROW_FOR: dict[str, str] = {
     "pixel_baseline": "pixel_baseline",
     "lasersam_pixel": "lasersam_pixel",
     "3d_baseline": "3d_baseline",
+    "lasersam_3d_paper": "lasersam_3d",
     "lasersam_3d": "lasersam_3d",
     "lasersam_sam_pixel": "lasersam_pixel",
     "lasersam_sam_3d": "lasersam_3d",
@@ -131,6 +136,25 @@ def format_rows_markdown(
     return "\n".join(lines)
 
 
+def format_removed_markdown(rows: Sequence[dict[str, Any]]) -> str:
+    """Removed-object detection (map points) of the rows that report removed objects.
+
+    A row without removed-object truth (no removed objects in the scenarios, or no truth for
+    them) shows "n/a".
+    """
+    lines = ["| Method | IoU | Precision | Recall | TP / FP / FN |", "|---|---|---|---|---|"]
+    for row in rows:
+        if row.get("method") != "lasersam" or row["key"] == "lasersam_3d_paper":
+            continue
+        r = row.get("removed")
+        if r is None:
+            lines.append(f"| {row['label']} | n/a | n/a | n/a | n/a |")
+        else:
+            cells = [_pct(r[f]) for f in _FIGURES] + [f"{r['tp']} / {r['fp']} / {r['fn']}"]
+            lines.append(f"| {row['label']} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def format_markdown(result: dict[str, Any]) -> str:
     """The whole ``table.md``: pooled table, per-scenario tables, settings and notes."""
     settings = result.get("settings", {})
@@ -143,6 +167,10 @@ def format_markdown(result: dict[str, Any]) -> str:
         "Table I, measured with SAM on real Warthog data.",
         "",
         format_rows_markdown(result["rows"]),
+        "",
+        "Removed objects (map points of teach objects gone in the repeat; n/a: no truth):",
+        "",
+        format_removed_markdown(result["rows"]),
     ]
     for name, sc in result.get("scenarios", {}).items():
         parts += ["", f"## {name} ({sc.get('frames', 0)} frames)", ""]

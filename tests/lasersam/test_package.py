@@ -20,3 +20,4 @@ def test_bench_reports_all_stages():
         assert r[k] > 0
     assert r["segmenter"] == "geometric" and r["repeats"] == 1
     assert r["instances"] == 3 and r["point_iou"] >= 0.9  # the 3 new objects are found
+    assert r["total_ms_no_visibility"] > 0 and r["point_iou_no_visibility"] >= 0.9

@@ -8,6 +8,11 @@ nearest teach vertex's submap (vertex frame), live cloud = the scan (sensor fram
 the live sensor pose looking forward. As in the loop, isolated near-range returns
 (precipitation) are dropped before detection (``clutter_filter``; they count as unchanged).
 
+Removed objects (teach objects gone in the repeat): the detectors that report them
+(``visibility.removed``) are scored over the map cloud's points against
+:meth:`ScenarioEvaluator.removed_truth`, only on frames where it gives a truth (today: never,
+so the table's removed row says "n/a").
+
 Scores are point-wise against the scan's ground-truth ``changed`` flags
 (:func:`lasersam.metrics.pointwise_metrics`), over the live points inside the virtual camera's
 view ("full") and over those also inside the corridor (:class:`lasersam.metrics.Corridor` of
@@ -131,6 +136,16 @@ class ScenarioEvaluator:
             self._map = (k, PointCloud(xyz.astype(np.float64), inten))
         return self._map[1]
 
+    def removed_truth(self, frame: EvalFrame, map_cloud: PointCloud) -> np.ndarray | None:
+        """(N_map,) bool: map points of teach objects removed in the repeat, or None.
+
+        The hook for scoring removed-object detection (``Detection.removed``): None when the
+        scenario has no removed objects or no truth for them. Returns None today; the scenario
+        language for removed teach objects fills it in.
+        """
+        del frame, map_cloud
+        return None
+
     def run_frame(self, frame: EvalFrame) -> dict[str, dict[str, Any]]:
         """Scan at ``frame`` and score every method; returns per-method frame metrics."""
         T_ws = self.place_vehicle(frame.T_world_vehicle, frame.time)
@@ -159,6 +174,7 @@ class ScenarioEvaluator:
         in_view = np.zeros(n, bool)
         in_view[keep] = dets[self.methods[0].key].in_view
         corridor = self.in_corridor(scan.xyz, in_view, T_ws, frame.s)
+        removed_truth = self.removed_truth(frame, self._map_cloud(frame.vertex))
         out: dict[str, dict[str, Any]] = {}
         for spec in self.methods:
             pred = np.zeros(n, bool)
@@ -169,6 +185,13 @@ class ScenarioEvaluator:
             tally.add("full", full_m)
             tally.add("corridor", corr_m)
             out[spec.key] = {"full": full_m, "corridor": corr_m, "ms": tally.runtimes_ms[-1]}
+            if removed_truth is not None and self.configs[spec.key].visibility.removed \
+                    and self.configs[spec.key].method == "lasersam":
+                det = dets[spec.key]
+                pred_rm = det.removed if det.removed is not None else np.zeros_like(removed_truth)
+                rm = pointwise_metrics(np.asarray(pred_rm, bool), removed_truth)
+                tally.add_removed(rm)
+                out[spec.key]["removed"] = rm
         return out
 
     def in_corridor(

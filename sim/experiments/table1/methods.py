@@ -17,6 +17,8 @@ class MethodSpec:
     """One row of Table I: which detector and prompts, and (optionally) which segmenter.
 
     ``segmenter`` None keeps the scenario's perception segmenter (``geometric`` by default).
+    ``overrides``: further ``[perception]`` settings of this row as (dotted key, value) pairs,
+    e.g. ``(("visibility.enabled", False),)``; they win over the scenario's.
     """
 
     key: str
@@ -24,22 +26,42 @@ class MethodSpec:
     method: str
     prompts: str
     segmenter: str | None = None
+    overrides: tuple[tuple[str, Any], ...] = ()
 
     def config(self, base: LaserSAMConfig, checkpoint: str | None = None) -> LaserSAMConfig:
         """``base`` (the scenario's ``[perception]``) with this row's method/prompts/segmenter."""
-        update: dict[str, Any] = {"method": self.method, "prompts": self.prompts}
+        data = base.model_dump()
+        data.update(method=self.method, prompts=self.prompts)
         if self.segmenter is not None:
-            update["segmenter"] = self.segmenter
+            data["segmenter"] = self.segmenter
             if checkpoint is not None:
-                update["checkpoint"] = checkpoint
-        return LaserSAMConfig.model_validate({**base.model_dump(), **update})
+                data["checkpoint"] = checkpoint
+        for dotted, value in self.overrides:
+            *parents, leaf = dotted.split(".")
+            node = data
+            for part in parents:
+                node = node[part]
+            node[leaf] = value
+        return LaserSAMConfig.model_validate(data)
+
+
+# The paper's LaserSAM: no visibility evidence, no removed objects, large masks rejected.
+PAPER_LASERSAM: tuple[tuple[str, Any], ...] = (
+    ("visibility.enabled", False),
+    ("visibility.removed", False),
+    ("large_masks", "reject"),
+)
 
 
 TABLE_METHODS: tuple[MethodSpec, ...] = (
     MethodSpec("pixel_baseline", "Pixel Difference Baseline", "pixel_baseline", "pixel"),
-    MethodSpec("lasersam_pixel", "LaserSAM with Pixel Difference Prompts", "lasersam", "pixel"),
+    MethodSpec("lasersam_pixel", "LaserSAM with Pixel Difference Prompts + visibility evidence",
+               "lasersam", "pixel"),
     MethodSpec("3d_baseline", "3D Difference Baseline", "3d_baseline", "3d"),
-    MethodSpec("lasersam_3d", "LaserSAM with 3D Difference Prompts", "lasersam", "3d"),
+    MethodSpec("lasersam_3d_paper", "LaserSAM with 3D Difference Prompts (paper: no visibility)",
+               "lasersam", "3d", overrides=PAPER_LASERSAM),
+    MethodSpec("lasersam_3d", "LaserSAM with 3D Difference Prompts + visibility evidence",
+               "lasersam", "3d"),
 )
 
 

@@ -24,6 +24,17 @@ class MethodTally:
 
     counts: dict[str, list[int]] = field(default_factory=lambda: {v: [0, 0, 0] for v in VIEWS})
     runtimes_ms: list[float] = field(default_factory=list)
+    # removed objects (map points): TP/FP/FN over frames that had removed-point truth; None
+    # while no frame had any (the row then says "n/a")
+    removed: list[int] | None = None
+
+    def add_removed(self, m: dict[str, Any]) -> None:
+        """Add one frame's removed-map-point counts (``pointwise_metrics`` output)."""
+        if self.removed is None:
+            self.removed = [0, 0, 0]
+        self.removed[0] += int(m["tp"])
+        self.removed[1] += int(m["fp"])
+        self.removed[2] += int(m["fn"])
 
     def add(self, view: str, m: dict[str, Any]) -> None:
         """Add one frame's counts (``pointwise_metrics`` output: tp, fp, fn) to ``view``."""
@@ -39,6 +50,10 @@ class MethodTally:
                 a + b for a, b in zip(self.counts[view], other.counts[view], strict=True)
             ]
         self.runtimes_ms += other.runtimes_ms
+        if other.removed is not None:
+            if self.removed is None:
+                self.removed = [0, 0, 0]
+            self.removed = [a + b for a, b in zip(self.removed, other.removed, strict=True)]
 
     def row(self, spec: MethodSpec, segmenter: str) -> dict[str, Any]:
         """The table row (see :mod:`sim.experiments.paper_table` for its fields)."""
@@ -52,6 +67,7 @@ class MethodTally:
             "frames": len(rt),
             "full": _row_scores(*self.counts["full"]),
             "corridor": _row_scores(*self.counts["corridor"]),
+            "removed": None if self.removed is None else _row_scores(*self.removed),
             "runtime_ms": {
                 "mean": float(rt.mean()) if len(rt) else None,
                 "std": float(rt.std(ddof=1)) if len(rt) > 1 else None,

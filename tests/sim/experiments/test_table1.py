@@ -9,7 +9,13 @@ import numpy as np
 import pytest
 
 from lasersam.config import LaserSAMConfig
-from sim.experiments.paper_table import PAPER_TABLE_I, format_markdown, paper_figures, write_tables
+from sim.experiments.paper_table import (
+    PAPER_TABLE_I,
+    format_markdown,
+    format_removed_markdown,
+    paper_figures,
+    write_tables,
+)
 from sim.experiments.table1 import (
     TABLE_METHODS,
     EvaluationError,
@@ -65,8 +71,15 @@ def test_method_specs_cover_table_one() -> None:
         "pixel_baseline",
         "lasersam_pixel",
         "3d_baseline",
+        "lasersam_3d_paper",
         "lasersam_3d",
     ]
+    paper = TABLE_METHODS[3].config(LaserSAMConfig())
+    assert (paper.visibility.enabled, paper.visibility.removed, paper.large_masks) == (
+        False, False, "reject")
+    new = TABLE_METHODS[4].config(LaserSAMConfig())
+    assert (new.visibility.enabled, new.visibility.removed, new.large_masks) == (
+        True, True, "cut")
     base = LaserSAMConfig(iou_threshold=0.75)
     cfg = TABLE_METHODS[1].config(base)
     assert (cfg.method, cfg.prompts, cfg.segmenter, cfg.iou_threshold) == (
@@ -100,6 +113,20 @@ def test_tally_pools_counts_then_ratios() -> None:
     t.merge(other)
     assert t.counts["full"] == [10, 1, 5]
     assert TABLE_METHODS[0] and t.row(TABLE_METHODS[0], "geometric")["segmenter"] == "-"
+    assert row["removed"] is None  # no removed-object truth: n/a
+    t.add_removed({"tp": 2, "fp": 2, "fn": 0})
+    assert t.row(TABLE_METHODS[4], "geometric")["removed"]["iou"] == pytest.approx(0.5)
+
+
+def test_removed_row_says_na_without_truth() -> None:
+    t = MethodTally()
+    t.add("full", {"tp": 1, "fp": 0, "fn": 0})
+    md = format_removed_markdown([t.row(m, "geometric") for m in TABLE_METHODS])
+    assert md.count("n/a |") == 2 * 4  # the two LaserSAM rows with removed on, 4 cells each
+    assert "paper: no visibility" not in md
+    t.add_removed({"tp": 1, "fp": 1, "fn": 2})
+    md = format_removed_markdown([t.row(TABLE_METHODS[4], "geometric")])
+    assert "| 25.0% | 50.0% | 33.3% | 1 / 1 / 2 |" in md
 
 
 # --------------------------------------------------------------------------- table writers
@@ -131,10 +158,11 @@ def _fake_result() -> dict:
 def test_write_tables(tmp_path: Path) -> None:
     md, js = write_tables(_fake_result(), tmp_path)
     text = md.read_text()
-    assert "| LaserSAM with 3D Difference Prompts | geometric | 2 | 75.0% (73.3%) |" in text
+    assert ("| LaserSAM with 3D Difference Prompts (paper: no visibility) | geometric | 2 "
+            "| 75.0% (73.3%) |") in text
     assert "6.0 ± 1.4 (356.2 ± 30.9)" in text
     assert "## demo (2 frames)" in text and "a note" in text
-    assert text.count("| 3 / 1 / 0 |") == 4  # per-scenario rows carry the pooled counts
+    assert text.count("| 3 / 1 / 0 |") == 5  # per-scenario rows carry the pooled counts
     data = json.loads(js.read_text())
     assert [r["key"] for r in data["rows"]] == [m.key for m in TABLE_METHODS]
     assert data["rows"][2]["paper"]["full"]["precision"] == 0.955
