@@ -226,7 +226,8 @@ class LaserSAM:
             t2 = time.perf_counter()
             timings.update(prompts=0.0, segment=0.0, compare=(t2 - t1) * 1e3,
                            total=(t2 - t0) * 1e3)
-            return Detection(cfg.method, changed, live.in_view, inst, timings=timings, **base)
+            return Detection(cfg.method, changed, live.in_view, inst, timings=timings,
+                             off_map=diff.off_map(n), **base)
         sources = np.zeros(0, np.int64)
         if diff is not None:
             prompts, sources = component_prompts(diff.components, live, cfg.num_prompts,
@@ -293,7 +294,7 @@ class LaserSAM:
         return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
                          live_masks=live_masks, map_masks=map_masks, ious=ious,
                          mask_changed=decided, timings=timings, removed=removed,
-                         removed_instances=removed_inst, **base)
+                         removed_instances=removed_inst, off_map=off_map, **base)
 
     def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
                     mview: VirtualView, T_map_live: NDArray, index: MapIndex) -> Visibility:

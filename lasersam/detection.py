@@ -52,6 +52,9 @@ class Detection:
         removed: (N_map,) bool, map point of an object that is gone (live rays passed
             through it; :mod:`lasersam.visibility`), or None when not computed.
         removed_instances: removed objects; their ``points`` index the map cloud.
+        off_map: (N_live,) bool, live point off the map by the detector's 3D evidence (3D
+            difference beyond ``diff_threshold_m``, or a short return of the visibility test,
+            less revealed returns), or None when not computed (pixel baseline).
     """
 
     method: str
@@ -69,6 +72,7 @@ class Detection:
     reason: str | None = None
     removed: NDArray[np.bool_] | None = None
     removed_instances: list[ChangeInstance] = field(default_factory=list)
+    off_map: NDArray[np.bool_] | None = None
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

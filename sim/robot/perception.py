@@ -9,8 +9,11 @@ and the detector's answers are scattered back to the whole scan.
 
 Obstacle gate (:meth:`ChangeDetection.obstacle_points`): a changed point that lies on the
 taught map (within the detector's 3D threshold, e.g. ground a mask leaked into) is not an
-obstacle; the rest go to the world frame through the estimated pose. The results then wait out
-the perception latency in a :class:`LatencyQueue` before the obstacle memory sees them.
+obstacle, unless the detector's own evidence calls it off the map (``Detection.off_map``: a
+short return of the visibility test, in front of the map's surface along its ray; a 0.3 m
+cone's points all lie within the 3D threshold of the map's ground); the rest go to the world
+frame through the estimated pose. The results then wait out the perception latency in a
+:class:`LatencyQueue` before the obstacle memory sees them.
 
 Nothing here reads ground truth: the scoring observer (:mod:`sim.loop.truth`) does.
 """
@@ -165,12 +168,17 @@ class ChangeDetection:
         """(K, 2) float64 changed points off the map, world frame via the estimated pose [m].
 
         The obstacle gate: changed points within the detector's 3D threshold of the map cloud
-        (ground a mask leaked into) are not obstacles.
+        (ground a mask leaked into) are not obstacles, unless the detector's evidence says
+        they are off the map (``Detection.off_map``, over the points handed to it).
         """
-        idx = np.flatnonzero(frame.detection.changed[frame.index])
+        det = frame.detection
+        idx = np.flatnonzero(det.changed[frame.index])
         if len(idx):
-            idx = idx[off_map(frame.xyz[idx], frame.T_cam_map, self.T_cam_sensor,
-                              self.detector, frame.map_cloud)]
+            keep = off_map(frame.xyz[idx], frame.T_cam_map, self.T_cam_sensor,
+                           self.detector, frame.map_cloud)
+            if det.off_map is not None and len(det.off_map) == len(frame.index):
+                keep |= det.off_map[idx]
+            idx = idx[keep]
         T = frame.T_world_sensor
         return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3]
 

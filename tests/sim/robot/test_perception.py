@@ -100,6 +100,12 @@ def test_obstacle_gate_drops_points_on_the_map():
     assert perception.obstacle_points(ChangeFrame(
         Detection("lasersam", np.zeros(n, bool), np.ones(n, bool)), index,
         xyz.astype(np.float32), np.eye(4), T_cam_map, map_cloud)).shape == (0, 2)
+    # the detector's own evidence (a short return: a low object in front of the map's
+    # surface) lets the 0.2 m point through; point 0 (changed=False) stays out
+    evidence = np.array([True, False, True, False])
+    frame.detection.off_map = evidence
+    pts = perception.obstacle_points(frame)
+    np.testing.assert_allclose(pts, [[10.0, 10.0], [10.0, 10.0], [10.0, 25.0]], atol=1e-6)
 
 
 def test_make_detector_fails_with_one_line():
