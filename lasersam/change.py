@@ -271,10 +271,12 @@ class LaserSAM:
                 decided[i] = True
                 continue
             pts = backproject_mask(live_masks[i], live, cfg.depth_tolerance_m)
-            if large:  # near, large object or a leak into ground/wall: cut back to evidence
+            cut = large or (cfg.large_masks == "cut" and cfg.cut_masks == "all"
+                            and i < len(sources))
+            if cut:  # near, large object or a leak into ground/wall: cut back to evidence
                 assert diff is not None
                 pts = cut_to_evidence(pts, diff.components[sources[i]], live_cloud.xyz,
-                                      cfg.cluster_radius_m)
+                                      cfg.cut_radius_m)
             if len(pts) == 0:
                 continue
             if off_map is None:
@@ -288,6 +290,17 @@ class LaserSAM:
             changed[pts] = True
             inst.append(ChangeInstance(pts, live_masks[i], prompts[i], float(ious[i]), area,
                                        frac))
+        if cfg.keep_3d_evidence and diff is not None and vis is not None \
+                and cfg.visibility.enabled:
+            # never less than the 3D evidence: a component whose rays ended in front of the
+            # map's surfaces (short returns) is new matter (one in space the map never
+            # reached, e.g. behind a tree, predicts nothing and is left to the masks)
+            for comp in diff.components:
+                if np.mean(vis.short[comp]) < cfg.keep_min_short_fraction:
+                    continue
+                if np.mean(changed[comp]) < 0.5:
+                    inst.append(ChangeInstance(comp, off_map_fraction=1.0))
+                changed[comp] = True
         removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
         t4 = time.perf_counter()
         timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)

@@ -91,6 +91,14 @@ class LaserSAMConfig(BaseModel):
     # a changed-looking live mask over max_mask_area_fraction: "reject" it (paper), or "cut" it
     # back to the live points near its prompt's evidence (near, large objects; leaks)
     large_masks: Literal["reject", "cut"] = "cut"
+    # "cut" applies to masks over max_mask_area_fraction ("large") or to every changed mask
+    # with a 3D prompt ("all": a mask that leaked into the ground keeps only its object)
+    cut_masks: Literal["large", "all"] = "all"
+    cut_radius_m: PosFloat = 0.2  # cut: mask points this near (3D) the evidence are kept [m]
+    # the 3D evidence's components (the 3D baseline's answer) are changed too, whatever the
+    # masks say: several objects in one component get one prompt; LaserSAM never finds less
+    keep_3d_evidence: bool = True  # needs the visibility evidence (visibility.enabled)
+    keep_min_short_fraction: Fraction = 0.5  # ... of a component's points short returns
     visibility: VisibilityConfig = VisibilityConfig()
     # 3D check: at least this fraction of a mask's live points must be off the map (objects
     # on the ground keep their lowest ~0.3 m within the threshold of the map's ground)

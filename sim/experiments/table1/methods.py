@@ -45,11 +45,13 @@ class MethodSpec:
         return LaserSAMConfig.model_validate(data)
 
 
-# The paper's LaserSAM: no visibility evidence, no removed objects, large masks rejected.
+# The paper's LaserSAM: no visibility evidence, no removed objects, large masks rejected, no
+# cut of masks back to their evidence, changed points from the masks only.
 PAPER_LASERSAM: tuple[tuple[str, Any], ...] = (
     ("visibility.enabled", False),
     ("visibility.removed", False),
     ("large_masks", "reject"),
+    ("keep_3d_evidence", False),
 )
 
 
