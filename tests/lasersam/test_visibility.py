@@ -112,3 +112,23 @@ def test_unchanged_scene_reports_nothing_removed(forest):
 
 def test_pose_of_the_sensor_is_level():
     assert sensor_pose(0.0, 0.0)[2, 3] == pytest.approx(H)
+
+
+def test_objects_without_a_prompt_are_kept_by_their_3d_evidence(forest):
+    # three 0.8 m boxes, one prompt (num_prompts=1): the mask at it holds one box. Keeping
+    # the 3D evidence (the other components' points are short returns, in front of the map's
+    # ground) finds all three, as the 3D baseline does; the paper's LaserSAM finds one.
+    boxes = [Box((9.0, y, 0.0), (9.5, y + 0.5, 0.8), 140 + k, 70.0)
+             for k, y in enumerate((-2.0, -0.3, 1.4))]
+    scene = forest.static.with_new(*boxes)
+    live = forest.live(scene, seed=23)
+    truth = scene.changed_mask(live)
+    paper = LaserSAM(LaserSAMConfig(num_prompts=1, keep_3d_evidence=False)).detect(
+        forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    det = LaserSAM(LaserSAMConfig(num_prompts=1)).detect(
+        forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    assert truth[det.in_view].sum() > 300
+    assert len({int(k) for k in np.unique(live.labels[paper.changed])}) == 1
+    assert {int(k) for k in np.unique(live.labels[det.changed])} == {140, 141, 142}
+    m = pointwise_metrics(det.changed, truth, det.in_view)
+    assert m["recall"] >= 0.9 and m["precision"] >= 0.9, m
