@@ -12,6 +12,14 @@ in the live and the map view are compared; the prompt's object is *changed* when
 3. (``check_3d``) at least ``min_off_map_fraction`` of the mask's live points lie farther than
    ``diff_threshold_m`` from the map (the clouds differ in 3D, not only in projection).
 
+With ``large_masks = "cut"`` a changed mask of a 3D prompt (every one with ``cut_masks =
+"all"``, else only those over the area rule) keeps only its live points within
+``cut_radius_m`` of its prompt's 3D-difference component (no leak into the ground or a wall).
+With ``keep_3d_evidence`` (and the visibility evidence on), a 3D-difference component whose
+points are mostly short returns (``keep_min_short_fraction``) is changed whatever the masks
+say (objects sharing a component get one prompt; the detector never reports less than its 3D
+evidence).
+
 Changed live points are those back-projected from changed masks (pixels holding a real live
 measurement; see :func:`lasersam.detection.backproject_mask`); each changed mask is one
 instance (a mask repeating an earlier instance's mask, IoU > 0.9, is merged into it).
