@@ -5,7 +5,11 @@ returns) is scanned by a 128 x 1024 LiDAR: the live scan has 131072 points, the 
 teach scans accumulated and subsampled to 300000 points; the live scene holds 3 new objects.
 The map index and culling grid are built once (a warm-up call, as in a repeat run that
 reuses a submap), then ``repeats`` detections are timed (wall clock per stage, medians; plus
-the median process CPU time per detection). Pin to one core for the one-core figure:
+the median process CPU time per detection). A second detector with the visibility evidence
+off (``visibility.enabled`` and ``visibility.removed`` false) runs interleaved with the first,
+on the same frame, so that on a shared machine both see the same load: ``*_no_visibility``
+figures and ``visibility_ms`` (median of the per-repeat differences; the visibility test's
+cost). Pin to one core for the one-core figure:
 ``taskset -c 0 lasersam bench perception --json``.
 
 With ``--segmenter mobile_sam`` (or ``mobile_sam_eager``) the default repeats drop to 3 and
@@ -219,6 +223,21 @@ def run_benchmark(
         "instances": len(first.instances),
         "point_iou": round(m["iou"], 4),
     }
+    if not sam_like:  # the visibility test's cost: the same detector without it, in this run
+        cfg = det.config
+        off = cfg.model_copy(update={"visibility": cfg.visibility.model_copy(
+            update={"enabled": False, "removed": False})})
+        first_off, runs_off, cpu_off = _detect_timings(LaserSAM(off), scene, repeats)
+        m_off = pointwise_metrics(first_off.changed, scene["truth"], first_off.in_view)
+        total = float(np.median([r["total"] for r in runs]))
+        total_off = float(np.median([r["total"] for r in runs_off]))
+        result.update(
+            total_ms_no_visibility=round(total_off, 3),
+            total_cpu_ms_no_visibility=round(float(np.median(cpu_off)), 3),
+            visibility_ms=round(total - total_off, 3),
+            visibility_cpu_ms=round(float(np.median(cpu)) - float(np.median(cpu_off)), 3),
+            point_iou_no_visibility=round(m_off["iou"], 4),
+        )
     if sam_like:
         import torch
 

@@ -12,6 +12,14 @@ in the live and the map view are compared; the prompt's object is *changed* when
 3. (``check_3d``) at least ``min_off_map_fraction`` of the mask's live points lie farther than
    ``diff_threshold_m`` from the map (the clouds differ in 3D, not only in projection).
 
+With ``large_masks = "cut"`` a changed mask of a 3D prompt (every one with ``cut_masks =
+"all"``, else only those over the area rule) keeps only its live points within
+``cut_radius_m`` of its prompt's 3D-difference component (no leak into the ground or a wall).
+With ``keep_3d_evidence`` (and the visibility evidence on), a 3D-difference component whose
+points are mostly short returns (``keep_min_short_fraction``) is changed whatever the masks
+say (objects sharing a component get one prompt; the detector never reports less than its 3D
+evidence).
+
 Changed live points are those back-projected from changed masks (pixels holding a real live
 measurement; see :func:`lasersam.detection.backproject_mask`); each changed mask is one
 instance (a mask repeating an earlier instance's mask, IoU > 0.9, is merged into it).
@@ -230,7 +238,7 @@ class LaserSAM:
             timings.update(prompts=0.0, segment=0.0, compare=(t2 - t1) * 1e3,
                            total=(t2 - t0) * 1e3)
             return Detection(cfg.method, changed, live.in_view, inst, timings=timings,
-                             evidence=diff.off_map(n), **base)
+                             off_map=diff.off_map(n), **base)
         sources = np.zeros(0, np.int64)
         if diff is not None:
             prompts, sources = component_prompts(diff.components, live, cfg.num_prompts,
@@ -271,10 +279,12 @@ class LaserSAM:
                 decided[i] = True
                 continue
             pts = backproject_mask(live_masks[i], live, cfg.depth_tolerance_m)
-            if large:  # near, large object or a leak into ground/wall: cut back to evidence
+            cut = large or (cfg.large_masks == "cut" and cfg.cut_masks == "all"
+                            and i < len(sources))
+            if cut:  # near, large object or a leak into ground/wall: cut back to evidence
                 assert diff is not None
                 pts = cut_to_evidence(pts, diff.components[sources[i]], live_cloud.xyz,
-                                      cfg.cluster_radius_m)
+                                      cfg.cut_radius_m)
             if len(pts) == 0:
                 continue
             if off_map is None:
@@ -288,13 +298,24 @@ class LaserSAM:
             changed[pts] = True
             inst.append(ChangeInstance(pts, live_masks[i], prompts[i], float(ious[i]), area,
                                        frac))
+        if cfg.keep_3d_evidence and diff is not None and vis is not None \
+                and cfg.visibility.enabled:
+            # never less than the 3D evidence: a component whose rays ended in front of the
+            # map's surfaces (short returns) is new matter (one in space the map never
+            # reached, e.g. behind a tree, predicts nothing and is left to the masks)
+            for comp in diff.components:
+                if np.mean(vis.short[comp]) < cfg.keep_min_short_fraction:
+                    continue
+                if np.mean(changed[comp]) < 0.5:
+                    inst.append(ChangeInstance(comp, off_map_fraction=1.0))
+                changed[comp] = True
         removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
         t4 = time.perf_counter()
         timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
         return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
                          live_masks=live_masks, map_masks=map_masks, ious=ious,
                          mask_changed=decided, timings=timings, removed=removed,
-                         removed_instances=removed_inst, evidence=off_map, **base)
+                         removed_instances=removed_inst, off_map=off_map, **base)
 
     def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
                     mview: VirtualView, T_map_live: NDArray, index: MapIndex) -> Visibility:
