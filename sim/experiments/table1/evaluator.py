@@ -10,8 +10,8 @@ the live sensor pose looking forward. As in the loop, isolated near-range return
 
 Removed objects (teach objects gone in the repeat): the detectors that report them
 (``visibility.removed``) are scored over the map cloud's points against
-:meth:`ScenarioEvaluator.removed_truth`, only on frames where it gives a truth (today: never,
-so the table's removed row says "n/a").
+:meth:`ScenarioEvaluator.removed_truth` (the teach record's per-point instances), over the map
+points in the camera view, in scenarios that remove teach objects (else the row says "n/a").
 
 Scores are point-wise against the scan's ground-truth ``changed`` flags
 (:func:`lasersam.metrics.pointwise_metrics`), over the live points inside the virtual camera's
@@ -139,12 +139,18 @@ class ScenarioEvaluator:
     def removed_truth(self, frame: EvalFrame, map_cloud: PointCloud) -> np.ndarray | None:
         """(N_map,) bool: map points of teach objects removed in the repeat, or None.
 
-        The hook for scoring removed-object detection (``Detection.removed``): None when the
-        scenario has no removed objects or no truth for them. Returns None today; the scenario
-        language for removed teach objects fills it in.
+        From the teach record's per-point instances of the frame's submap (the map cloud,
+        point for point) and the repeat world's removed instances; None when the scenario
+        removes nothing.
         """
-        del frame, map_cloud
-        return None
+        removed = [i.id for i in self.world.info.instances if i.removed]
+        if not removed:
+            return None
+        truth = np.isin(self.teach.submap_instances(frame.vertex), np.array(removed, np.int64))
+        if len(truth) != len(map_cloud):
+            raise ValueError(f"submap {frame.vertex}: {len(truth)} labels for "
+                             f"{len(map_cloud)} map points")
+        return truth
 
     def run_frame(self, frame: EvalFrame) -> dict[str, dict[str, Any]]:
         """Scan at ``frame`` and score every method; returns per-method frame metrics."""
@@ -189,7 +195,8 @@ class ScenarioEvaluator:
                     and self.configs[spec.key].method == "lasersam":
                 det = dets[spec.key]
                 pred_rm = det.removed if det.removed is not None else np.zeros_like(removed_truth)
-                rm = pointwise_metrics(np.asarray(pred_rm, bool), removed_truth)
+                seen = det.map_view.in_view if det.map_view is not None else None
+                rm = pointwise_metrics(np.asarray(pred_rm, bool), removed_truth, seen)
                 tally.add_removed(rm)
                 out[spec.key]["removed"] = rm
         return out
