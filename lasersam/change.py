@@ -49,6 +49,7 @@ from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.config import LaserSAMConfig
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
 from lasersam.prompts import (
+    Diff3D,
     MapIndex,
     component_prompts,
     connected_point_components,
@@ -263,6 +264,40 @@ class LaserSAM:
         off_map = diff.off_map(n) if diff is not None else None
         if off_map is None and vis is not None and cfg.visibility.enabled:
             off_map = vis.short  # pixel prompts: the 3D check still sees short returns
+        changed, inst, decided, ious = self._compare_masks(
+            prompts, sources, live_masks, map_masks, live, live_cloud, diff, off_map, index,
+            T_map_live)
+        if cfg.keep_3d_evidence and diff is not None and vis is not None \
+                and cfg.visibility.enabled:
+            _keep_3d_evidence(diff, vis, changed, inst, cfg.keep_min_short_fraction)
+        removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
+        t4 = time.perf_counter()
+        timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
+        return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
+                         live_masks=live_masks, map_masks=map_masks, ious=ious,
+                         mask_changed=decided, timings=timings, removed=removed,
+                         removed_instances=removed_inst, off_map=off_map, **base)
+
+    def _compare_masks(
+        self,
+        prompts: NDArray[np.int64],
+        sources: NDArray[np.int64],
+        live_masks: NDArray[np.bool_],
+        map_masks: NDArray[np.bool_],
+        live: VirtualView,
+        live_cloud: PointCloud,
+        diff: Diff3D | None,
+        off_map: NDArray[np.bool_] | None,
+        index: MapIndex,
+        T_map_live: NDArray,
+    ) -> tuple[NDArray[np.bool_], list[ChangeInstance], NDArray[np.bool_], NDArray[np.float64]]:
+        """Step 4: compare the masks at each prompt, cut back to evidence, 3D check.
+
+        Returns (changed (N_live,) bool, instances, decided (k,) bool, ious (k,)).
+        """
+        cfg = self.config
+        H, W = self.camera.shape
+        n = len(live_cloud)
         ious = np.array([mask_iou(a, b) for a, b in zip(live_masks, map_masks, strict=True)])
         decided = np.zeros(len(prompts), bool)
         changed = np.zeros(n, bool)
@@ -298,24 +333,7 @@ class LaserSAM:
             changed[pts] = True
             inst.append(ChangeInstance(pts, live_masks[i], prompts[i], float(ious[i]), area,
                                        frac))
-        if cfg.keep_3d_evidence and diff is not None and vis is not None \
-                and cfg.visibility.enabled:
-            # never less than the 3D evidence: a component whose rays ended in front of the
-            # map's surfaces (short returns) is new matter (one in space the map never
-            # reached, e.g. behind a tree, predicts nothing and is left to the masks)
-            for comp in diff.components:
-                if np.mean(vis.short[comp]) < cfg.keep_min_short_fraction:
-                    continue
-                if np.mean(changed[comp]) < 0.5:
-                    inst.append(ChangeInstance(comp, off_map_fraction=1.0))
-                changed[comp] = True
-        removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
-        t4 = time.perf_counter()
-        timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
-        return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
-                         live_masks=live_masks, map_masks=map_masks, ious=ious,
-                         mask_changed=decided, timings=timings, removed=removed,
-                         removed_instances=removed_inst, off_map=off_map, **base)
+        return changed, inst, decided, ious
 
     def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
                     mview: VirtualView, T_map_live: NDArray, index: MapIndex) -> Visibility:
@@ -400,3 +418,19 @@ def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live
         return np.zeros(0, np.int64)
     d, _ = cKDTree(live_xyz[evidence]).query(live_xyz[points], distance_upper_bound=radius_m)
     return np.union1d(points[np.isfinite(d)], evidence).astype(np.int64)
+
+
+def _keep_3d_evidence(diff: Diff3D, vis: Visibility, changed: NDArray[np.bool_],
+                      inst: list[ChangeInstance], min_short_fraction: float) -> None:
+    """Never less than the 3D evidence: mark components of mostly short returns changed.
+
+    A component whose rays ended in front of the map's surfaces (short returns) is new matter
+    (one in space the map never reached, e.g. behind a tree, predicts nothing and is left to
+    the masks). Updates ``changed`` and ``inst`` in place.
+    """
+    for comp in diff.components:
+        if np.mean(vis.short[comp]) < min_short_fraction:
+            continue
+        if np.mean(changed[comp]) < 0.5:
+            inst.append(ChangeInstance(comp, off_map_fraction=1.0))
+        changed[comp] = True
