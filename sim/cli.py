@@ -30,7 +30,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "teach": ("sim.commands.teach", "drive a scenario's route once and save the teach record"),
     "eval": ("sim.commands.eval", "open-loop Table I evaluation of the change detectors"),
     "sweep": ("sim.commands.sweep", "many seeded episodes in parallel, with an aggregate"),
-    "bench": ("sim.commands.bench", "speed benchmarks: lidar, perception, planner, env"),
+    "bench": ("sim.commands.bench",
+              "speed benchmarks against their targets (lidar ... tracking, or all)"),
     "export": ("sim.commands.export", "a teach record or recorded run as rosbag2 or PCD files"),
     "detect": ("sim.commands.detect", "LaserSAM on your own map and scan files (PCD/PLY/NPZ/bag)"),
 }

@@ -10,11 +10,13 @@ import argparse
 
 from sim.commands.check import check_file
 from sim.io.outdir import locked_dir
+from sim.scenarios import find_scenario
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
-    p.add_argument("scenario", metavar="SCENARIO", help="scenario TOML file")
+    p.add_argument("scenario", metavar="SCENARIO",
+                   help="scenario TOML file, or the name of one in scenarios/ (e.g. forest)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory")
     p.add_argument("--seed", type=int, default=None, help="override the scenario seed")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -27,7 +29,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.seed is not None and args.seed < 0:
         raise UsageError(f"--seed must be >= 0, got {args.seed}")
-    sc = check_file(args.scenario)  # validates the file and that its worlds build
+    # validates the file and that its worlds build
+    sc = check_file(str(find_scenario(args.scenario)))
     if args.seed is not None:
         sc = sc.model_copy(update={"seed": args.seed})
     with locked_dir(args.out, "--out"):
