@@ -42,11 +42,10 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import ValidationError
 from scipy.spatial import cKDTree
 
 from lasersam.baselines import diff3d_baseline, pixel_baseline
-from lasersam.config import LaserSAMConfig
+from lasersam.config import LaserSAMConfig, as_config
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
 from lasersam.prompts import (
     Diff3D,
@@ -58,9 +57,9 @@ from lasersam.prompts import (
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
-    LaserSAMError,
     PinholeCamera,
     PointCloud,
+    as_point_cloud,
     check_pose,
     invert_pose,
     transform_points,
@@ -73,51 +72,6 @@ def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
     """IoU of two (H, W) bool masks: |a AND b| / |a OR b|; 0.0 when both are empty."""
     union = np.count_nonzero(a | b)
     return np.count_nonzero(a & b) / union if union else 0.0
-
-
-def _as_cloud(name: str, cloud: object, check: bool = True) -> PointCloud:
-    if isinstance(cloud, PointCloud):
-        # PointCloud validated at construction; re-check in case arrays were edited in place
-        if check and not np.isfinite(cloud.xyz).all():
-            raise LaserSAMError(f"{name} holds NaN/inf points")
-        return cloud
-    if isinstance(cloud, np.ndarray):
-        try:
-            return PointCloud(cloud)
-        except LaserSAMError as exc:
-            raise LaserSAMError(f"{name}: {exc}") from exc
-    raise LaserSAMError(f"{name} must be a lasersam.PointCloud, got {type(cloud).__name__}")
-
-
-def _as_config(config: object) -> LaserSAMConfig:
-    """``config`` as a :class:`LaserSAMConfig` (see :class:`LaserSAM`'s constructor)."""
-    if config is None:
-        return LaserSAMConfig()
-    if isinstance(config, LaserSAMConfig):
-        return config
-    if isinstance(config, Mapping):
-        try:
-            return LaserSAMConfig.model_validate(dict(config))
-        except ValidationError as exc:
-            raise LaserSAMError(f"LaserSAM config: {_first_error(exc)}") from None
-    raise TypeError(
-        f"LaserSAM config must be a LaserSAMConfig, a mapping or None, got {type(config).__name__}"
-    )
-
-
-def _first_error(exc: ValidationError) -> str:
-    """The first of pydantic's errors as one line naming the key (``camera.width: ...``)."""
-    errors = exc.errors()
-    err = errors[0]
-    key = ".".join(str(part) for part in err["loc"]) or "config"
-    if err["type"] == "extra_forbidden":
-        text = f"unknown key {key!r}"
-    else:
-        msg = str(err["msg"]).removeprefix("Value error, ")
-        got = repr(err.get("input"))
-        text = f"{key}: {msg} (got {got if len(got) <= 60 else got[:57] + '...'})"
-    more = len(errors) - 1
-    return " ".join(text.split()) + (f" (and {more} more)" if more else "")
 
 
 class LaserSAM:
@@ -135,7 +89,7 @@ class LaserSAM:
         None (the defaults). Anything else, or a ``segmenter`` that is not a
         :class:`~lasersam.segmenters.base.Segmenter`, raises ``TypeError``.
         """
-        self.config = _as_config(config)
+        self.config = as_config(config)
         if segmenter is not None and not isinstance(segmenter, Segmenter):
             raise TypeError(
                 f"LaserSAM segmenter must be a lasersam Segmenter or None, "
@@ -192,8 +146,8 @@ class LaserSAM:
         cfg = self.config
         t0 = time.perf_counter()
         cached = self._map_cache is not None and self._map_cache[0] is map_cloud
-        map_cloud = _as_cloud("map_cloud", map_cloud, check=not cached)
-        live_cloud = _as_cloud("live_cloud", live_cloud)
+        map_cloud = as_point_cloud("map_cloud", map_cloud, check=not cached)
+        live_cloud = as_point_cloud("live_cloud", live_cloud)
         T_cam_map = check_pose(T_cam_map, "T_cam_map")
         T_cam_live = check_pose(T_cam_live, "T_cam_live")
         n = len(live_cloud)

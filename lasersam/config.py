@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Annotated, Literal
 
 import numpy as np
 from numpy.typing import NDArray
-from pydantic import BaseModel, ConfigDict, Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from lasersam.types import LaserSAMError
 
 PosFloat = Annotated[float, Field(gt=0)]
 Fraction = Annotated[float, Field(ge=0, le=1)]
@@ -116,3 +119,38 @@ class LaserSAMConfig(BaseModel):
         if name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
         return name
+
+
+def as_config(config: object) -> LaserSAMConfig:
+    """``config`` (a LaserSAMConfig, a mapping validated into one, or None) as a config.
+
+    A bad mapping raises a one-line :class:`~lasersam.types.LaserSAMError` naming the key;
+    anything else is a ``TypeError``.
+    """
+    if config is None:
+        return LaserSAMConfig()
+    if isinstance(config, LaserSAMConfig):
+        return config
+    if isinstance(config, Mapping):
+        try:
+            return LaserSAMConfig.model_validate(dict(config))
+        except ValidationError as exc:
+            raise LaserSAMError(f"LaserSAM config: {_first_error(exc)}") from None
+    raise TypeError(
+        f"LaserSAM config must be a LaserSAMConfig, a mapping or None, got {type(config).__name__}"
+    )
+
+
+def _first_error(exc: ValidationError) -> str:
+    """The first of pydantic's errors as one line naming the key (``camera.width: ...``)."""
+    errors = exc.errors()
+    err = errors[0]
+    key = ".".join(str(part) for part in err["loc"]) or "config"
+    if err["type"] == "extra_forbidden":
+        text = f"unknown key {key!r}"
+    else:
+        msg = str(err["msg"]).removeprefix("Value error, ")
+        got = repr(err.get("input"))
+        text = f"{key}: {msg} (got {got if len(got) <= 60 else got[:57] + '...'})"
+    more = len(errors) - 1
+    return " ".join(text.split()) + (f" (and {more} more)" if more else "")

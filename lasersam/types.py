@@ -281,3 +281,18 @@ def T_cam_vehicle(translation_v: NDArray | None = None) -> NDArray[np.float64]:
     """
     t = np.zeros(3) if translation_v is None else np.asarray(translation_v, dtype=np.float64)
     return make_pose(R_CAM_VEHICLE, -R_CAM_VEHICLE @ t)
+
+
+def as_point_cloud(name: str, cloud: object, check: bool = True) -> PointCloud:
+    """``cloud`` (a PointCloud, or an (N, 3) array) as a PointCloud; errors name ``name``."""
+    if isinstance(cloud, PointCloud):
+        # PointCloud validated at construction; re-check in case arrays were edited in place
+        if check and not np.isfinite(cloud.xyz).all():
+            raise LaserSAMError(f"{name} holds NaN/inf points")
+        return cloud
+    if isinstance(cloud, np.ndarray):
+        try:
+            return PointCloud(cloud)
+        except LaserSAMError as exc:
+            raise LaserSAMError(f"{name}: {exc}") from exc
+    raise LaserSAMError(f"{name} must be a lasersam.PointCloud, got {type(cloud).__name__}")
