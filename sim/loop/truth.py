@@ -177,12 +177,10 @@ class TruthObserver:
         in_corridor[sub[scored]] = self.corridor.mask(xy_true[scored], robot_s=self.p)
         self.metrics.record_perception(det.changed, scan.changed, det.in_view, in_corridor)
         self.frame_counts = confusion(det.changed, scan.changed, det.in_view)
-        removed = getattr(det, "removed", None)
-        vertex = getattr(frame, "vertex", None)
-        if removed is not None and vertex is not None and self.teach is not None:
-            truth = self.removed_map_mask(vertex)
+        if det.removed is not None and frame.vertex is not None and self.teach is not None:
+            truth = self.removed_map_mask(frame.vertex)
             xyz = np.asarray(frame.map_cloud.xyz, np.float64)
-            self.metrics.record_removed(np.asarray(removed, bool), truth,
+            self.metrics.record_removed(np.asarray(det.removed, bool), truth,
                                         self.map_in_view(xyz, frame.T_cam_map))
 
     def removed_map_mask(self, k: int) -> np.ndarray:
