@@ -36,6 +36,7 @@ the same object for the same submap.
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Hashable, Mapping
 from typing import Any
@@ -324,11 +325,11 @@ class LaserSAM:
                  ) -> tuple[NDArray[np.bool_], list[ChangeInstance]]:
         """Map points of removed objects.
 
-        Seen-through map points are grouped into connected components; each component grows
-        to the map points within ``cluster_radius_m`` of it that no live point lies near
-        (within ``visibility.surface_m``): the parts of the object whose rays cannot tell
-        (its base against the ground behind it, its edges) but that the live scan does not
-        show either.
+        Seen-through map points are grouped into connected components; each component grows,
+        in steps of ``cluster_radius_m`` up to ``visibility.removed_grow_m``, through the map
+        points that no live point lies near (within ``visibility.surface_m``): the parts of the
+        object whose rays cannot tell (its base against the ground behind it, its edges, its
+        top against the sky) but that the live scan does not show either.
         """
         cfg = self.config
         removed = np.zeros(len(map_cloud), bool)
@@ -341,22 +342,43 @@ class LaserSAM:
             return removed, []
         mxyz = map_cloud.xyz
         seeds = np.concatenate([cand[c] for c in comps])
-        lo, hi = mxyz[seeds].min(0) - 1.0, mxyz[seeds].max(0) + 1.0
+        pad = cfg.visibility.removed_grow_m + cfg.cluster_radius_m + cfg.visibility.surface_m
+        lo, hi = mxyz[seeds].min(0) - pad, mxyz[seeds].max(0) + pad
         live_map = transform_points(T_map_live, live_cloud.xyz)
         near_live = live_map[np.all((live_map >= lo) & (live_map <= hi), axis=1)]
         live_tree = cKDTree(near_live) if len(near_live) else None
+        steps = math.ceil(cfg.visibility.removed_grow_m / cfg.cluster_radius_m - 1e-9)
         inst = []
         for c in comps:
-            pts = cand[c]
-            grown = np.unique(np.concatenate(
-                index.tree.query_ball_point(mxyz[pts], cfg.cluster_radius_m))).astype(np.int64)
-            if live_tree is not None and len(grown):
-                d, _ = live_tree.query(mxyz[grown], distance_upper_bound=cfg.visibility.surface_m)
-                grown = grown[~np.isfinite(d)]
-            pts = np.union1d(pts, grown).astype(np.int64)
+            pts = _grow_unseen(cand[c], mxyz, index.tree, live_tree, cfg.cluster_radius_m,
+                               cfg.visibility.surface_m, steps)
             removed[pts] = True
             inst.append(ChangeInstance(pts, off_map_fraction=1.0))
         return removed, inst
+
+
+def _grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
+                 live_tree: cKDTree | None, radius_m: float, surface_m: float, steps: int
+                 ) -> NDArray[np.int64]:
+    """``seeds`` grown ``steps`` times by ``radius_m`` through unseen map points.
+
+    Unseen: no live point within ``surface_m`` (flood fill, breadth first). Returns the sorted
+    unique map indices.
+    """
+    have = np.unique(seeds).astype(np.int64)
+    frontier = have
+    for _ in range(steps):
+        if not len(frontier):
+            break
+        near = np.unique(np.concatenate(map_tree.query_ball_point(map_xyz[frontier], radius_m))
+                         ).astype(np.int64)
+        near = np.setdiff1d(near, have, assume_unique=True)
+        if live_tree is not None and len(near):
+            d, _ = live_tree.query(map_xyz[near], distance_upper_bound=surface_m)
+            near = near[~np.isfinite(d)]
+        have = np.union1d(have, near)
+        frontier = near
+    return have
 
 
 def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live_xyz: NDArray,

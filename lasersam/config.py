@@ -54,6 +54,10 @@ class VisibilityConfig(BaseModel):
     margin_m: Annotated[float, Field(gt=0, le=10.0)] = 0.4
     rel_margin: Annotated[float, Field(ge=0, le=1.0)] = 0.05
     surface_m: Annotated[float, Field(gt=0, le=2.0)] = 0.12  # within this of the map: on it
+    # a removed object's seen-through points grow, in steps of cluster_radius_m, through the
+    # map points that no live point lies near, up to this far [m] (its parts with nothing
+    # behind them: sky, no-return rays)
+    removed_grow_m: Annotated[float, Field(ge=0, le=10.0)] = 0.5
 
     def margin(self, r: NDArray) -> NDArray:
         """(N,) range margin [m] for ranges ``r`` [m]: ``max(margin_m, rel_margin * r)``."""

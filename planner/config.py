@@ -80,6 +80,10 @@ class PlannerConfig(BaseModel):
     centre.)"""
     safety_min_speed_mps: float = Field(0.05, ge=0.0, le=0.5)
     """Below this safe speed [m/s] the monitor stops instead of creeping, in [0, 0.5]."""
+    safety_release_speed_mps: float = Field(1.0, ge=0.0, le=10.0)
+    """After a safety stop, a moving command passes only once its arc is clear for the stopping
+    distance at this speed [m/s] (capped at ``max_speed_mps``), in [0, 10]: the robot waits for
+    a crossing pedestrian to clear the way instead of creeping after it. 0 = release at once."""
 
     @field_validator("safety_decel_mps2")
     @classmethod
@@ -92,6 +96,7 @@ class PlannerConfig(BaseModel):
 
     @model_validator(mode="after")
     def _stopping_fits_window(self) -> PlannerConfig:
+
         d = stopping_distance(self.max_speed_mps, self.safety_decel_mps2, self.safety_latency_s)
         if d + self.safety_margin_m >= self.window_m:
             raise ValueError(

@@ -77,4 +77,5 @@ def make_safety_monitor(config: PlannerConfig) -> SafetyMonitor | None:
         decel_mps2=config.safety_decel_mps2,
         latency_s=config.safety_latency_s,
         min_speed_mps=config.safety_min_speed_mps,
+        release_speed_mps=min(config.safety_release_speed_mps, config.max_speed_mps),
     )

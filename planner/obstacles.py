@@ -10,6 +10,9 @@
   longer supports it.
 * Expiry: frames older than ``max_age_s`` leave the queue; stored points farther than
   ``blind_radius_m`` from the vehicle, or older than ``blind_max_age_s``, are dropped.
+* Clearing (:meth:`ObstacleMemory.clear_free`): points, queued or stored, that lie in space a
+  later scan observed to be free (e.g. ground where a pedestrian walked: every return there at
+  ground height) are forgotten at once, so the trail of a moving object does not outlive it.
 """
 
 from __future__ import annotations
@@ -97,6 +100,36 @@ class ObstacleMemory:
         if self._frames and t < self._frames[-1][0]:
             raise PlannerInputError(f"t went backwards: {t} < {self._frames[-1][0]}")
         self._frames.append((float(t), pts))
+
+    def clear_free(self, free_xy: np.ndarray, radius_m: float) -> int:
+        """Forget every point within ``radius_m`` of a free-space sample ``free_xy`` (F, 2) [m].
+
+        ``free_xy``: centres of cells a scan observed to be free, map frame; ``radius_m``: the
+        radius of the disc each one clears (e.g. half the cell size). Returns how many queued
+        and stored points were dropped.
+        """
+        free = _check_points(free_xy, "free_xy")
+        if not free.shape[0] or radius_m <= 0:
+            return 0
+        tree = cKDTree(free)
+
+        def outside(pts: np.ndarray) -> np.ndarray:
+            if not pts.shape[0]:
+                return np.zeros(0, bool)
+            d, _ = tree.query(pts, distance_upper_bound=radius_m)
+            return ~np.isfinite(d)
+
+        dropped = 0
+        frames = deque(maxlen=self.n_frames)
+        for t_f, pts in self._frames:
+            keep = outside(pts)
+            dropped += int((~keep).sum())
+            frames.append((t_f, pts[keep]))
+        self._frames = frames
+        keep = outside(self._store)
+        dropped += int((~keep).sum())
+        self._store, self._store_t = self._store[keep], self._store_t[keep]
+        return dropped
 
     def clear(self) -> None:
         """Forget everything."""

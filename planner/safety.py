@@ -25,6 +25,13 @@ point that is already inside the margin is allowed, so the robot can always back
   kept; ``"slow"``), or zeroed (``"stop"``: the wheels brake) when ``v_safe < min_speed_mps``
   or the command was a turn in place. Both ask for a replan (``SafetyDecision.replan``).
 
+Release (``release_speed_mps``): after a stop the monitor *holds* it: a moving command passes
+only once the same arc is clear for the stopping distance at ``release_speed_mps`` (or the
+command's own speed, if higher). Without it, a robot behind a crossing pedestrian creeps
+forward, stops again, and so on (one stop onset per creep); with it, it waits until the way is
+clear at cruise speed and then goes. A turn in place is judged as before (so the robot can
+still turn away while holding) and does not release the hold.
+
 The margin covers what the rectangle and the points leave out: the wheels stand a few cm
 beyond the chassis, a cone's base is wider than the surface its LiDAR points lie on, and the
 pose estimate has centimetres of error.
@@ -97,6 +104,8 @@ class SafetyMonitor:
         latency_s: command-to-wheel latency [s] (>= 0).
         min_speed_mps: below this safe speed the monitor stops instead of creeping [m/s].
         step_m: arc-length spacing of the sampled poses [m].
+        release_speed_mps: after a stop, a moving command passes only when its arc is clear
+            for this speed's stopping distance [m/s] (0: as soon as the command passes).
     """
 
     def __init__(
@@ -108,13 +117,15 @@ class SafetyMonitor:
         latency_s: float = 0.15,
         min_speed_mps: float = 0.05,
         step_m: float = 0.05,
+        release_speed_mps: float = 0.0,
     ) -> None:
         for name, val in (("length_m", length_m), ("width_m", width_m),
                           ("decel_mps2", decel_mps2), ("step_m", step_m)):
             if not (math.isfinite(val) and val > 0):
                 raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
         for name, val in (("margin_m", margin_m), ("latency_s", latency_s),
-                          ("min_speed_mps", min_speed_mps)):
+                          ("min_speed_mps", min_speed_mps),
+                          ("release_speed_mps", release_speed_mps)):
             if not (math.isfinite(val) and val >= 0):
                 raise PlannerInputError(f"{name} must be a finite number >= 0, got {val}")
         self.half_length = 0.5 * float(length_m)
@@ -124,6 +135,8 @@ class SafetyMonitor:
         self.latency_s = float(latency_s)
         self.min_speed_mps = float(min_speed_mps)
         self.step_m = float(step_m)
+        self.release_speed_mps = float(release_speed_mps)
+        self.holding = False  # the last decision was a stop that has not been released
         self._reach = math.hypot(self.half_length, self.half_width) + self.margin_m
 
     def stopping_distance(self, v: float) -> float:
@@ -139,7 +152,7 @@ class SafetyMonitor:
         obstacles_xy: np.ndarray,
         yaw_rate_ratio: float = 1.0,
     ) -> SafetyDecision:
-        """Check one command.
+        """Check one command (the monitor holds a stop until it is released: see the module).
 
         Args:
             pose: ``(x [m], y [m], yaw [rad])``, map frame (the robot's own estimate).
@@ -152,6 +165,30 @@ class SafetyMonitor:
         Returns:
             A :class:`SafetyDecision`.
         """
+        dec = self._decide(pose, v, omega, v_measured, obstacles_xy, yaw_rate_ratio)
+        if dec.action == "stop":
+            self.holding = True
+            return dec
+        if not self.holding or abs(v) < self.min_speed_mps:
+            return dec  # not holding; or a turn in place, judged as is (the hold stays)
+        v_probe = max(abs(v), self.release_speed_mps)
+        probe = self._decide(pose, math.copysign(v_probe, v), omega * v_probe / abs(v),
+                             v_measured, obstacles_xy, yaw_rate_ratio)
+        if probe.action != "ok":
+            return SafetyDecision(0.0, 0.0, "stop", probe.stop_distance_m, probe.hit_distance_m)
+        self.holding = False  # released: the way is clear at the release speed
+        return dec
+
+    def _decide(
+        self,
+        pose: tuple[float, float, float],
+        v: float,
+        omega: float,
+        v_measured: float,
+        obstacles_xy: np.ndarray,
+        yaw_rate_ratio: float,
+    ) -> SafetyDecision:
+        """One command's decision, without the hold (see :meth:`check`)."""
         speed = max(abs(v), abs(v_measured))
         d_stop = self.stopping_distance(speed)
         obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)

@@ -59,7 +59,8 @@ def jitter_changes(scenario: Scenario, rng: np.random.Generator) -> Scenario:
 
     A change placed by world ``position`` moves by ``(dx, dy)``; one placed ``along`` the route
     moves by ``(ds, dq)`` in route coordinates (the same disc, locally; s is clamped at 0). A
-    pedestrian's waypoints are relative to its start, so its whole walk moves with it. Two
+    pedestrian's waypoints are relative to its start, so its whole walk moves with it; a walk
+    given as ``route_waypoints`` (s, q) moves point for point by ``(ds, dq)``. Two
     uniforms are drawn per change, jitter or not, so the stream does not depend on which changes
     jitter. Positions stay inside the world extent. Not re-checked: see :func:`jitter_checked`.
     """
@@ -73,9 +74,24 @@ def jitter_changes(scenario: Scenario, rng: np.random.Generator) -> Scenario:
             x = min(max(c.position[0] + dx, -hx), hx)
             y = min(max(c.position[1] + dy, -hy), hy)
             out.append(c.model_copy(update={"position": (x, y)}))
-        else:
-            assert c.along is not None
+        elif c.along is not None:
             out.append(c.model_copy(update={"along": (max(c.along[0] + dx, 0.0), c.along[1] + dy)}))
+        else:  # a pedestrian walking route_waypoints, (s, q): the whole walk moves
+            walk = [(max(w[0] + dx, 0.0), w[1] + dy) for w in c.route_waypoints]
+            out.append(c.model_copy(update={"route_waypoints": walk}))
+    return scenario.model_copy(update={"changes": out})
+
+
+def with_default_jitter(scenario: Scenario, jitter_m: float) -> Scenario:
+    """A copy of ``scenario`` in which every change without its own ``jitter_m`` gets ``jitter_m``.
+
+    What ``lasersam sweep --jitter-m`` runs: the shipped placements, randomised per seed.
+    Raises ValueError outside the field's bounds [0, 10] m.
+    """
+    if not 0.0 <= jitter_m <= 10.0:
+        raise ValueError(f"jitter_m must be in [0, 10] m, got {jitter_m}")
+    out = [c if c.jitter_m > 0 else c.model_copy(update={"jitter_m": float(jitter_m)})
+           for c in scenario.changes]
     return scenario.model_copy(update={"changes": out})
 
 

@@ -2,13 +2,14 @@
 
 Results go to ``<out>/episodes/<scenario>/seed_<n>.json`` as each episode finishes; a rerun with
 the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). Each
-episode jitters its changes from its seed (``jitter_m``) unless ``--no-jitter``. The aggregate
-(the fraction of seeds whose scenario's own ``[criteria]`` held, success rate, changes avoided,
-collisions, perception IoU, each with a 95% interval) is written to ``<out>/aggregate.json`` and
-printed. ``--out`` and ``--cache-dir`` are
-checked before any work and ``--out`` is locked (``<out>/.lock``) while the sweep runs, so two
-sweeps never write one folder. Ctrl-C, SIGTERM or SIGHUP stop the workers, keep the finished
-episodes and exit 130, 143 or 129.
+episode jitters its changes from its seed (``jitter_m``) unless ``--no-jitter``; ``--jitter-m M``
+jitters every change that has no ``jitter_m`` of its own within M m. The aggregate (the fraction
+of seeds whose scenario's own ``[criteria]`` held, success rate, static changes avoided,
+collisions per episode and by kind, false evasions and safety stops per km driven, perception
+IoU, each with a 95% interval) is written to ``<out>/aggregate.json`` and printed. ``--out``
+and ``--cache-dir`` are checked before any work and ``--out`` is locked (``<out>/.lock``) while
+the sweep runs, so two sweeps never write one folder. Ctrl-C, SIGTERM or SIGHUP stop the
+workers, keep the finished episodes and exit 130, 143 or 129.
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--no-jitter", action="store_true",
                    help="place the changes exactly as written (ignore each change's jitter_m)")
+    p.add_argument("--jitter-m", type=float, default=0.0, metavar="M",
+                   help="randomise every change that has no jitter_m of its own uniformly "
+                        "within M m, drawn from each episode's seed (0-10; default 0: as "
+                        "written)")
     p.add_argument(
         "--episode-fn",
         default=DEFAULT_EPISODE_FN,
@@ -59,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         seeds = parse_seeds(args.seeds)
-        make_jobs(args.scenarios, seeds, jitter=not args.no_jitter)  # bad files fail before
+        make_jobs(args.scenarios, seeds, jitter=not args.no_jitter,  # bad files fail before
+                  jitter_m=args.jitter_m)
         # --out is created
     except SweepError as exc:
         raise UsageError(str(exc)) from None
@@ -85,6 +91,7 @@ def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
             progress=not args.no_progress,
             prefetch_teach=args.episode_fn == DEFAULT_EPISODE_FN,
             jitter=not args.no_jitter,
+            jitter_m=args.jitter_m,
         )
     except SweepError as exc:
         raise UsageError(str(exc)) from None

@@ -4,7 +4,10 @@ One episode is one repeat of a scenario (the teach pass is run once and cached);
 LiDAR period (``1 / scenario.lidar.rate_hz`` s, 0.1 s by default) of the closed-loop runner
 :class:`sim.loop.session.RepeatSession`, driven by the agent's ``(v, omega)`` instead of the
 built-in tracker. Perception and localization run either way, so a policy can use or ignore the
-built-in LaserSAM output.
+built-in LaserSAM output. The agent's command passes the same safety monitor as the tracker's
+(:mod:`planner.safety`, against the obstacle memory): it is slowed or zeroed before contact with
+a detected obstacle, and ``info["safety_stops"]`` counts the stops (``[planner]
+safety_enabled = false`` hands the agent the wheels unchecked).
 
 The spaces are in :mod:`sim.envs.spaces`, the reward in :mod:`sim.envs.rewards`, what an episode
 starts from (scenario, jittered changes) in :mod:`sim.envs.episodes`. ``state`` and
@@ -325,6 +328,7 @@ class RepeatEnv(gym.Env):
         return {
             "reward_terms": dict(terms) if terms is not None else zero_terms(),
             "collisions": int(info.collisions),
+            "safety_stops": int(info.safety_stops),
             "changes_passed": int(info.changes_passed),
             "perception": self._perception_so_far(),
             "end_reason": info.end_reason,

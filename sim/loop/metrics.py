@@ -3,7 +3,10 @@
 Definitions (all distances in metres, world frame; p/q in the teach path's curvilinear frame):
 
 - collisions: contact onsets between a vehicle geom and any non-ground geom (a change or a
-  static object); a contact held over many steps counts once.
+  static object); a contact held over many steps counts once. ``collision_events`` gives each
+  onset's time, instance, speed and kind (:data:`COLLISION_KINDS`, classified by
+  :class:`sim.loop.truth.TruthObserver`), ``collisions_by_kind`` the count per kind.
+- distance_m: distance driven by the vehicle centre (true pose, summed per sample).
 - changes: a change is *passed* once the robot's arc length exceeds the change's arc length by
   ``pass_margin_m``; *avoided* = passed with no contact with it at any time.
 - min_clearance_m: smallest distance between the vehicle footprint (oriented rectangle) and any
@@ -36,6 +39,14 @@ from typing import Any
 import numpy as np
 
 from lasersam.metrics import confusion, scores
+
+#: How a collision came about (see sim.loop.truth.TruthObserver.classify_collision).
+COLLISION_KINDS = (
+    "detected_object",  # a change the obstacle memory held for at least the stopping time
+    "undetected_object",  # a change not held (or held for less than the stopping time)
+    "pedestrian_into_stopped_robot",  # a pedestrian walked into the standing robot
+    "other",  # a static object of the taught world (not a change)
+)
 
 # Keys of results that hold wall-clock or host facts, at any depth: two runs of the same seed
 # differ only in these. metrics.json (this module's ``result``, the episode runner):
@@ -120,6 +131,7 @@ class EpisodeMetrics:
     seed: int
     change_ids: list[int]
     change_radii: np.ndarray
+    change_moving: np.ndarray | None = None  # (C,) bool, the change is a pedestrian
     vehicle_length_m: float = 1.52
     vehicle_width_m: float = 1.38
     pass_margin_m: float = 1.0
@@ -128,6 +140,8 @@ class EpisodeMetrics:
     stop_speed_mps: float = 0.05
     stop_min_s: float = 1.0
     collisions: int = 0
+    collision_events: list[dict[str, Any]] = field(default_factory=list)
+    distance_m: float = 0.0
     collided_with: set[int] = field(default_factory=set)
     passed: set[int] = field(default_factory=set)
     min_clearance_m: float = float("inf")
@@ -155,6 +169,7 @@ class EpisodeMetrics:
     _evasion: _Interval = field(default_factory=_Interval)
     _stop: _Interval = field(default_factory=_Interval)
     _moved: bool = False
+    _last_xy: tuple[float, float] | None = None
 
     def record_step(
         self,
@@ -184,6 +199,10 @@ class EpisodeMetrics:
             True when a new collision started at this sample.
         """
         self.sim_time_s = t
+        if self._last_xy is not None:
+            self.distance_m += math.hypot(pose2d[0] - self._last_xy[0],
+                                          pose2d[1] - self._last_xy[1])
+        self._last_xy = (float(pose2d[0]), float(pose2d[1]))
         new = self.record_contacts(contact_instances) if contact_instances is not None else False
         self.max_lateral_deviation_m = max(self.max_lateral_deviation_m, abs(q))
         if len(self.change_ids):
@@ -211,6 +230,23 @@ class EpisodeMetrics:
         self._contacts = set(contact_instances)
         self.collided_with |= contact_instances
         return bool(new)
+
+    @property
+    def contacts_now(self) -> set[int]:
+        """Instance ids touching the vehicle at the last :meth:`record_contacts`."""
+        return set(self._contacts)
+
+    def record_collision(self, t: float, instance: int, kind: str, speed_mps: float,
+                         held_s: float | None) -> None:
+        """Describe one collision onset (counted by :meth:`record_contacts`).
+
+        ``held_s``: how long the obstacle memory had held the object at contact [s] (None:
+        not held, or not a change).
+        """
+        if kind not in COLLISION_KINDS:
+            raise ValueError(f"unknown collision kind {kind!r}; one of {COLLISION_KINDS}")
+        self.collision_events.append({"t": float(t), "instance": int(instance), "kind": kind,
+                                      "speed_mps": float(speed_mps), "held_s": held_s})
 
     def _update_evasion(self, deviating: bool, nearest_m: float) -> None:
         ev = self._evasion
@@ -288,7 +324,8 @@ class EpisodeMetrics:
         for j, cid in enumerate(self.change_ids):
             clear = (None if self.change_min_clearance_m is None
                      else float(self.change_min_clearance_m[j]))
-            per_change.append({"index": j, "passed": cid in self.passed,
+            moving = bool(self.change_moving[j]) if self.change_moving is not None else False
+            per_change.append({"index": j, "moving": moving, "passed": cid in self.passed,
                                "contact": cid in self.collided_with,
                                "avoided": cid in self.passed and cid not in self.collided_with,
                                "min_clearance_m": clear})
@@ -311,6 +348,10 @@ class EpisodeMetrics:
             "reached_goal": bool(self.reached_goal),
             "end_reason": end_reason,
             "collisions": self.collisions,
+            "collisions_by_kind": {k: sum(e["kind"] == k for e in self.collision_events)
+                                   for k in COLLISION_KINDS},
+            "collision_events": list(self.collision_events),
+            "distance_m": self.distance_m,
             "changes": {"total": len(self.change_ids), "avoided": avoided,
                         "passed": len(self.passed), "per_change": per_change},
             "min_clearance_m": (self.min_clearance_m if self.change_ids

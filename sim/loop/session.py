@@ -90,6 +90,7 @@ class StepInfo:
         speed: measured forward speed [m/s].
         collision: a new contact started during this step.
         collisions: collision count so far.
+        safety_stops: safety-monitor stop onsets so far (the tracker's or an outside command).
         changes_passed: changes the robot has passed so far.
         changed_points_xy: (K, 2) float64 changed points (world frame) detected by the
             perception frame run in this step (empty if none ran or nothing changed).
@@ -108,6 +109,7 @@ class StepInfo:
     speed: float
     collision: bool
     collisions: int
+    safety_stops: int
     changes_passed: int
     changed_points_xy: np.ndarray
     perception_ran: bool
@@ -337,9 +339,12 @@ class RepeatSession:
         collision = False
         for i in range(n_track):
             robot.T_est = robot.odometry.propagate(robot.T_est)   # dead-reckon since last tick
-            v, w = command if command is not None else \
-                robot.planning.command(robot.T_est, vehicle.velocity()[0], physics.time)
-            if command is None and robot.planning.safety_stop_started:
+            speed = vehicle.velocity()[0]
+            if command is None:   # the tracker's command, through the safety monitor
+                v, w = robot.planning.command(robot.T_est, speed, physics.time)
+            else:                 # an outside command (gymnasium), through the monitor too
+                v, w = robot.planning.guard(robot.T_est, *command, speed, physics.time)
+            if robot.planning.safety_stop_started:
                 self.truth.record_safety_stop()
             vehicle.set_command(v, w)
             steps = n_phys if i < n_track - 1 else \
@@ -348,7 +353,7 @@ class RepeatSession:
                 n = min(CONTACT_CHECK_STEPS, steps)
                 physics.step(n)
                 steps -= n
-                collision |= self.truth.record_contacts()
+                collision |= self.truth.record_contacts(physics.time)
             self.truth.sample(physics.time)
         return collision
 
@@ -391,9 +396,10 @@ class RepeatSession:
         points = np.zeros((0, 2))
         if frame is not None:
             points = robot.perception.obstacle_points(frame)  # off the map, world frame
-            robot.results.push(self.time, points, self.timer.ms["perception"] / 1e3)
-        for released in robot.results.release(self.time):
-            robot.planning.add_obstacles(released, self.time, robot.T_est)
+            free = robot.perception.free_space(frame)         # only taught ground: clears
+            robot.results.push(self.time, (points, free), self.timer.ms["perception"] / 1e3)
+        for released, free in robot.results.release(self.time):
+            robot.planning.add_obstacles(released, self.time, robot.T_est, free)
         return points
 
     def _plan(self, force: bool = False) -> None:
@@ -403,6 +409,7 @@ class RepeatSession:
             return
         with self.timer("planner"):
             plan = planning.replan(self.time, self.robot.T_est)
+        self.truth.observe_obstacles(self.time, planning.safety_obstacles)
         if plan is not None:
             self.truth.metrics.plan_status_counts[plan.status] += 1
 
@@ -423,6 +430,7 @@ class RepeatSession:
             speed=self.sim.world.vehicle.velocity()[0],
             collision=bool(collision),
             collisions=truth.metrics.collisions,
+            safety_stops=truth.metrics.safety_stops,
             changes_passed=len(truth.metrics.passed),
             changed_points_xy=np.asarray(changed_xy, np.float64).reshape(-1, 2),
             perception_ran=self.last_frame is not None,

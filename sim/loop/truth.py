@@ -5,7 +5,12 @@ positions, the scan's per-point ``changed`` flags) and feeds the episode's metri
 (:class:`~sim.loop.metrics.EpisodeMetrics`). Nothing in :mod:`sim.robot` reads it.
 
 - pose: the true pose and its (p, q) on the teach path, sampled at the tracker rate.
-- contacts: collision onsets between a vehicle geom and any non-ground geom.
+- contacts: collision onsets between a vehicle geom and any non-ground geom, each classified
+  (:meth:`TruthObserver.classify_collision`): a pedestrian walking into the standing robot; a
+  change the obstacle memory held for at least the stopping time (``detected_object``: the
+  safety monitor exists to make this impossible); any other change (``undetected_object``:
+  never held, or held too briefly to stop); anything else (``other``: the taught world).
+  The memory is read after each replan (:meth:`TruthObserver.observe_obstacles`).
 - perception: the detector's output against the scan's ground truth, point-wise over the live
   points in the camera view, also restricted to the scoring corridor
   (:class:`lasersam.metrics.Corridor`: the teach path's ``q_max`` half-width over the planning
@@ -42,6 +47,8 @@ BLOCKED_STOP_S = 10.0  # standing still this long with a blocked plan ends the e
 # (long enough for a crossing pedestrian to clear the corridor and the obstacle memory)
 CORRIDOR_TOLERANCE_M = 0.5  # true |q| beyond q_max + this ends the episode ("left_corridor")
 UNLABELLED_GEOM_ID = 1_000_000  # contact keys of geoms without an instance: this + geom id
+HELD_TOL_M = 0.3  # the memory holds a change when a point lies within its radius + this [m]
+STANDING_MPS = 0.1  # below this speed the robot is standing (a pedestrian walked into it)
 
 
 class TruthObserver:
@@ -82,9 +89,13 @@ class TruthObserver:
             seed=seed,
             change_ids=self.change_ids,
             change_radii=np.array([c.radius_m for c in changes], np.float64),
+            change_moving=np.array([c.id in self._movers for c in changes], bool),
             vehicle_length_m=scenario.vehicle.length_m,
             vehicle_width_m=scenario.vehicle.width_m,
         )
+        # per change: (time, vehicle speed) since when the obstacle memory holds it, or None
+        self._held: list[tuple[float, float] | None] = [None] * len(changes)
+        self._change_radii = np.array([c.radius_m for c in changes], np.float64)
         self.frame_counts: tuple[int, int, int] | None = None  # last perception frame's
         self.p = 0.0
         self.q = 0.0
@@ -146,12 +157,51 @@ class TruthObserver:
         return xy
 
     # ------------------------------------------------------------------ scoring
-    def record_contacts(self) -> bool:
-        """Record the vehicle's contacts now; True when a collision started."""
+    def record_contacts(self, t: float | None = None) -> bool:
+        """Record the vehicle's contacts at sim time ``t``; True when a collision started."""
         # a geom without an instance (id 0) is still an obstacle: key it by geom id
         inst = {int(self._labels_instance[g]) or UNLABELLED_GEOM_ID + g
-                for g in self.vehicle.contact_geoms()}
-        return self.metrics.record_contacts(inst - self._drivable)
+                for g in self.vehicle.contact_geoms()} - self._drivable
+        t = self.metrics.sim_time_s if t is None else float(t)
+        for iid in sorted(inst - self.metrics.contacts_now):
+            kind, held_s = self.classify_collision(iid, t)
+            self.metrics.record_collision(t, iid, kind, float(self.vehicle.velocity()[0]), held_s)
+        return self.metrics.record_contacts(inst)
+
+    def observe_obstacles(self, t: float, obstacles_xy: np.ndarray) -> None:
+        """Note which changes the obstacle memory (K, 2) [m] holds at sim time ``t`` [s]."""
+        if not self.change_ids:
+            return
+        cxy = self.change_positions(t)
+        pts = np.asarray(obstacles_xy, np.float64).reshape(-1, 2)
+        speed = float(self.vehicle.velocity()[0])
+        for j in range(len(self.change_ids)):
+            held = len(pts) > 0 and bool(
+                np.min(np.linalg.norm(pts - cxy[j], axis=1))
+                <= self._change_radii[j] + HELD_TOL_M)
+            if not held:
+                self._held[j] = None
+            elif self._held[j] is None:
+                self._held[j] = (float(t), abs(speed))
+
+    def classify_collision(self, instance: int, t: float) -> tuple[str, float | None]:
+        """The kind of a collision with ``instance`` at sim time ``t`` and how long it was held.
+
+        ``detected_object`` when the memory held the change from a time h at which the robot,
+        at speed v, could stop in ``safety_latency_s + v / safety_decel_mps2`` before t.
+        """
+        if instance not in self.change_ids:
+            return "other", None
+        j = self.change_ids.index(instance)
+        if instance in self._movers and abs(float(self.vehicle.velocity()[0])) < STANDING_MPS:
+            return "pedestrian_into_stopped_robot", None
+        held = self._held[j]
+        if held is None:
+            return "undetected_object", None
+        pl = self.scenario.planner
+        held_s = t - held[0]
+        stop_s = pl.safety_latency_s + held[1] / pl.safety_decel_mps2
+        return ("detected_object" if held_s >= stop_s else "undetected_object"), held_s
 
     def record_safety_stop(self) -> None:
         """Record a safety-monitor stop at the true vehicle position."""

@@ -12,8 +12,10 @@ taught map (within the detector's 3D threshold, e.g. ground a mask leaked into) 
 obstacle, unless the detector's own evidence calls it off the map (``Detection.off_map``: a
 short return of the visibility test, in front of the map's surface along its ray; a 0.3 m
 cone's points all lie within the 3D threshold of the map's ground); the rest go to the world
-frame through the estimated pose. The results then wait out the perception latency in a
-:class:`LatencyQueue` before the obstacle memory sees them.
+frame through the estimated pose. Free space (:meth:`ChangeDetection.free_space`): the cells of
+the frame's scan that show only taught ground (:mod:`sim.robot.free_space`), for the obstacle
+memory to forget what it remembered there. The results then wait out the perception latency in
+a :class:`LatencyQueue` before the obstacle memory sees them.
 
 Nothing here reads ground truth: the scoring observer (:mod:`sim.loop.truth`) does.
 """
@@ -28,6 +30,7 @@ from typing import TYPE_CHECKING, Literal
 import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud
+from sim.robot.free_space import FREE_CELL_M, GroundGrid, free_cells
 from sim.robot.preprocess import camera_points
 from sim.teach.record import TeachRecord
 
@@ -72,6 +75,7 @@ class MapClouds:
     def __init__(self, teach: TeachRecord) -> None:
         self.teach = teach
         self._cloud: tuple[int, PointCloud] | None = None
+        self._ground: tuple[int, GroundGrid] | None = None
 
     def __call__(self, k: int) -> PointCloud:
         """Map cloud of vertex ``k``: float64 points [m] and float32 intensities."""
@@ -80,6 +84,12 @@ class MapClouds:
             self._cloud = (k, PointCloud(np.asarray(xyz, np.float64),
                                          np.asarray(intensity, np.float32)))
         return self._cloud[1]
+
+    def ground(self, k: int) -> GroundGrid:
+        """Taught ground of vertex ``k``'s submap (vertex frame), kept for the current vertex."""
+        if self._ground is None or self._ground[0] != k:
+            self._ground = (k, GroundGrid(self(k).xyz, FREE_CELL_M))
+        return self._ground[1]
 
 
 @dataclass
@@ -185,6 +195,21 @@ class ChangeDetection:
         return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3]
 
 
+    def free_space(self, frame: ChangeFrame) -> np.ndarray:
+        """(F, 2) float64 world-frame centres of the cells the frame's scan observed free.
+
+        The ``FREE_CELL_M`` cells with only taught ground in them (:mod:`sim.robot.free_space`),
+        through the estimated pose.
+        """
+        if frame.vertex is None:
+            return np.zeros((0, 2))
+        T_map_sensor = np.linalg.inv(frame.T_cam_map) @ self.T_cam_sensor
+        xyz_map = frame.xyz @ T_map_sensor[:3, :3].T + T_map_sensor[:3, 3]
+        centres = free_cells(xyz_map, self.map_clouds.ground(frame.vertex), T_map_sensor[:2, 3])
+        T = self.teach.vertex_poses[frame.vertex]
+        return centres[:, :2] @ T[:2, :2].T + centres[:, 2:3] * T[:2, 2] + T[:2, 3]
+
+
 def off_map(
     xyz_sensor: np.ndarray,
     T_cam_map: np.ndarray,
@@ -209,15 +234,15 @@ class LatencyQueue:
 
     def __init__(self, latency_s: float | Literal["measured"]) -> None:
         self.latency_s = latency_s
-        self._items: deque[tuple[float, np.ndarray]] = deque()
+        self._items: deque[tuple[float, object]] = deque()
 
-    def push(self, t: float, points_xy: np.ndarray, wall_s: float) -> float:
+    def push(self, t: float, result: object, wall_s: float) -> float:
         """Queue a result computed at sim time ``t`` [s] in ``wall_s``; returns its release time."""
         release_t = t + (wall_s if self.latency_s == "measured" else float(self.latency_s))
-        self._items.append((release_t, points_xy))
+        self._items.append((release_t, result))
         return release_t
 
-    def release(self, t: float) -> list[np.ndarray]:
+    def release(self, t: float) -> list:
         """The results due at sim time ``t`` [s], oldest first (removed from the queue)."""
         out = []
         while self._items and self._items[0][0] <= t + RELEASE_TOL_S:

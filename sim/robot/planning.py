@@ -1,5 +1,8 @@
 """Planning on the robot: obstacle memory -> corridor planner -> path tracker -> safety monitor.
 
+The memory takes each perception frame's obstacle points and forgets what it remembered in the
+cells the same scan observed free (only taught ground there: a pedestrian's trail).
+
 The planner replans every ``1 / rate_hz`` s of sim time from the estimated pose over the
 obstacle memory's points; a new path goes to the tracker unless both the old and the new plan
 follow the teach path (``"free"``), so the tracker keeps its progress along it. Every tracker
@@ -21,6 +24,7 @@ from planner.factory import (
     make_safety_monitor,
     make_tracker,
 )
+from sim.robot.free_space import FREE_CELL_M
 from sim.robot.pose import matrix_to_pose2d
 
 SCHEDULE_TOL_S = 1e-9  # a replan due at t runs at t despite float rounding
@@ -47,18 +51,24 @@ class Planning:
         self.blocked_since: float | None = None  # sim time the plan became blocked [s]
         self.safety = make_safety_monitor(config)  # None when disabled
         self.safety_obstacles = np.zeros((0, 2))  # the obstacle memory at the last replan
-        self.safety_stopped = False  # the last command was a safety stop
-        self.safety_stop_started = False  # ... and the one before it was not (a stop onset)
+        self.safety_stopped = False  # the monitor holds a stop after the last command
+        self.safety_stop_started = False  # ... and did not before it (a stop onset)
 
     @property
     def window_m(self) -> float:
         """The planning window ahead of the robot [m]."""
         return float(self.planner.window_m)
 
-    def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray
-                      ) -> None:
-        """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory."""
+    def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray,
+                      free_xy: np.ndarray | None = None) -> None:
+        """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory.
+
+        ``free_xy``: (F, 2) centres of ``FREE_CELL_M`` cells the same scan observed free
+        (:mod:`sim.robot.free_space`); the memory forgets what lies within half a cell of one.
+        """
         self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy())
+        if free_xy is not None and len(free_xy):
+            self.memory.clear_free(free_xy, FREE_CELL_M / 2)
 
     def due(self, t: float) -> bool:
         """A replan is due at sim time ``t`` [s]."""
@@ -93,18 +103,28 @@ class Planning:
         """The (v [m/s], omega [rad/s]) command for the wheels at sim time ``t`` [s].
 
         The tracker's command from the estimated pose and measured speed, through the safety
-        monitor. Sets :attr:`safety_stop_started` when this command starts a safety stop.
+        monitor (:meth:`guard`).
         """
         x, y, yaw = matrix_to_pose2d(T_world_vehicle)
         v, w = self.tracker.command(x, y, yaw, speed_mps, t=t)
+        return self.guard(T_world_vehicle, v, w, speed_mps, t)
+
+    def guard(self, T_world_vehicle: np.ndarray, v: float, w: float, speed_mps: float,
+              t: float) -> tuple[float, float]:
+        """Pass a (v, omega) command through the safety monitor; the command it lets through.
+
+        Any command goes through here: the tracker's, or an outside one (a gymnasium agent's).
+        Sets :attr:`safety_stop_started` when this command starts a safety stop; an
+        intervention brings the next replan forward.
+        """
         self.safety_stop_started = False
         if self.safety is None:
             return v, w
-        dec = self.safety.check((x, y, yaw), v, w, speed_mps, self.safety_obstacles,
-                                self.tracker.yaw_rate_ratio)
-        stopped = dec.action == "stop"
-        self.safety_stop_started = stopped and not self.safety_stopped
-        self.safety_stopped = stopped
+        dec = self.safety.check(matrix_to_pose2d(T_world_vehicle), v, w, speed_mps,
+                                self.safety_obstacles, self.tracker.yaw_rate_ratio)
+        # one stop per hold of the monitor (a stop, held until released), not per zeroed command
+        self.safety_stop_started = self.safety.holding and not self.safety_stopped
+        self.safety_stopped = self.safety.holding
         if dec.replan:
             self.next_t = min(self.next_t, t)
         return dec.v, dec.omega

@@ -63,3 +63,23 @@ def test_bad_input() -> None:
     mem.add(CONE, 1.0, (0.0, 0.0))
     with pytest.raises(PlannerInputError, match="backwards"):
         mem.add(CONE, 0.5, (0.0, 0.0))
+
+
+def test_clear_free_forgets_points_in_observed_free_space() -> None:
+    # a pedestrian's trail beside the vehicle (blind spot) and a cone further on
+    mem = ObstacleMemory(blind_radius_m=3.0, blind_max_age_s=10.0)
+    trail = disc((1.0, 1.5), radius=0.1, n=8)
+    for k in range(3):
+        mem.add(np.vstack([trail, CONE]), 0.1 * k, (0.0, 0.0))
+    stored = mem.points(0.2, (0.0, 0.0))  # one point per 0.1 m voxel
+    n_stored_trail = int(np.sum(np.linalg.norm(stored - [1.0, 1.5], axis=1) < 0.2))
+    assert n_stored_trail > 0
+    # a scan sees free ground where the trail was (cell centres 0.25 m apart, radius 0.125 m)
+    g = np.arange(0.75, 1.3, 0.25)
+    free = np.array([[x, y] for x in g for y in g + 0.5])
+    dropped = mem.clear_free(free, 0.125)
+    assert dropped == 3 * 8 + n_stored_trail  # three queued copies and the stored trail
+    pts = mem.points(0.3, (0.0, 0.0))
+    assert not np.any(np.linalg.norm(pts - [1.0, 1.5], axis=1) < 0.5)  # the trail is gone
+    assert np.any(np.linalg.norm(pts - [10.0, 0.0], axis=1) < 0.3)  # the cone is not
+    assert mem.clear_free(np.zeros((0, 2)), 0.125) == 0

@@ -146,3 +146,36 @@ def test_stops_before_a_box_the_planner_never_saw() -> None:
     assert clearance > 0.0
     # it got close: within the margin plus the stopping distance at the trigger speed
     assert clearance <= 0.1 + mon.stopping_distance(1.0)
+
+
+def test_a_stop_is_held_until_the_way_is_clear_at_release_speed() -> None:
+    pose = (0.0, 0.0, 0.0)
+    front = HALF_LENGTH + 0.1  # the margin boundary ahead of the centre (margin 0.1 m)
+
+    def ped(gap: float) -> np.ndarray:  # a pedestrian ``gap`` m beyond the margin boundary
+        return box(front + gap, front + gap + 0.4, -0.2, 0.2)
+
+    for release, creeps in ((0.0, True), (1.0, False)):
+        mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15,
+                            release_speed_mps=release)
+        assert mon.check(pose, 1.0, 0.0, 1.0, ped(0.02)).action == "stop" and mon.holding
+        # standing, the tracker asks for 0.2 m/s; 0.3 m ahead is clear for 0.2 m/s
+        # (0.03 + 0.02 = 0.05 m) but not for 1 m/s (0.65 m)
+        creep = mon.check(pose, 0.2, 0.0, 0.0, ped(0.3))
+        assert (creep.action == "ok") is creeps and (creep.v > 0) is creeps
+    # held: the pedestrian walks on; once 0.7 m are clear (> 0.65 m) the command passes
+    assert mon.check(pose, 0.2, 0.0, 0.0, ped(0.6)).action == "stop" and mon.holding
+    go = mon.check(pose, 0.2, 0.0, 0.0, ped(0.75))
+    assert go.action == "ok" and go.v == pytest.approx(0.2) and not mon.holding
+    # reversing away is let through while holding
+    mon.check(pose, 1.0, 0.0, 1.0, ped(0.02))
+    assert mon.check(pose, -0.5, 0.0, 0.0, ped(0.02)).action == "ok"
+
+
+def test_a_turn_in_place_does_not_release_the_hold() -> None:
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15, release_speed_mps=1.0)
+    pts = box(HALF_LENGTH + 0.12, HALF_LENGTH + 0.5, -0.2, 0.2)
+    assert mon.check((0.0, 0.0, 0.0), 1.0, 0.0, 1.0, pts).action == "stop"
+    turn = mon.check((0.0, 0.0, 0.0), 0.0, 0.5, 0.0, pts)  # standing: may turn on the spot
+    assert turn.action == "ok" and mon.holding
+    assert mon.check((0.0, 0.0, 0.0), 0.3, 0.0, 0.0, pts).action == "stop"

@@ -25,7 +25,7 @@ from typing import Any
 from sim.config import Scenario, load_scenario
 from sim.experiments.workers import THREAD_ENV
 from sim.io.results import to_jsonable
-from sim.scenarios import find_scenario
+from sim.scenarios import find_scenario, with_default_jitter
 
 DEFAULT_EPISODE_FN = "sim.loop.runner:run_episode"
 RESULT_VERSION = 2  # 2: the criteria verdict, jitter
@@ -42,7 +42,9 @@ class EpisodeJob:
     ``scenario_name`` is the scenario's ``name`` field (it names the result folder);
     ``scenario_digest`` is a hash of the resolved scenario (and of ``jitter``), stored with the
     result so that a rerun after the scenario file changed runs the job again instead of reusing
-    a stale result. ``jitter``: the episode jitters its changes (``jitter_m``) from its seed.
+    a stale result. ``jitter``: the episode jitters its changes (``jitter_m``) from its seed;
+    ``jitter_m``: the jitter radius [m] of the changes that have none of their own
+    (``--jitter-m``; 0: as written).
     """
 
     scenario_name: str
@@ -50,6 +52,7 @@ class EpisodeJob:
     scenario_path: str = field(compare=False)
     scenario_digest: str = field(compare=False, default="")
     jitter: bool = field(compare=False, default=True)
+    jitter_m: float = field(compare=False, default=0.0)
 
     def result_path(self, out_dir: str | Path) -> Path:
         """``<out_dir>/episodes/<scenario_name>/seed_<seed>.json``."""
@@ -83,10 +86,12 @@ def scenario_digest(scenario: Scenario) -> str:
 
 
 def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
-              jitter: bool = True) -> list[EpisodeJob]:
+              jitter: bool = True, jitter_m: float = 0.0) -> list[EpisodeJob]:
     """One job per (scenario, seed), sorted by (scenario name, seed).
 
-    ``jitter=False`` runs the placements as written (``--no-jitter``); it is part of the digest.
+    ``jitter=False`` runs the placements as written (``--no-jitter``); ``jitter_m`` > 0 jitters
+    every change without its own ``jitter_m`` within that radius [m] (``--jitter-m``). Both are
+    part of the digest.
 
     Each file is loaded and validated first (a :class:`~sim.config.ScenarioError` names a bad
     one); two files with the same scenario ``name`` are an error (they would share a folder).
@@ -95,6 +100,10 @@ def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
         raise SweepError("no scenario files given")
     if not seeds:
         raise SweepError("no seeds given")
+    if not 0.0 <= jitter_m <= 10.0:
+        raise SweepError(f"--jitter-m must be in [0, 10] m, got {jitter_m}")
+    if jitter_m > 0 and not jitter:
+        raise SweepError("--jitter-m and --no-jitter contradict each other: give one")
     jobs: list[EpisodeJob] = []
     names: dict[str, str] = {}
     for arg in scenario_paths:
@@ -107,8 +116,10 @@ def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
         if sc.name in names:
             continue
         names[sc.name] = str(path)
-        digest = scenario_digest(sc) + ("" if jitter else "-nojitter")
-        jobs += [EpisodeJob(sc.name, int(s), str(path), digest, jitter) for s in seeds]
+        digest = scenario_digest(sc) + ("" if jitter else "-nojitter") + (
+            f"-jitter{jitter_m:g}" if jitter_m > 0 else "")
+        jobs += [EpisodeJob(sc.name, int(s), str(path), digest, jitter, float(jitter_m))
+                 for s in seeds]
     return sorted(jobs)
 
 
@@ -141,7 +152,13 @@ def pending_jobs(jobs: Sequence[EpisodeJob], out_dir: str | Path) -> list[Episod
 
 def episode_scenario(job: EpisodeJob) -> Scenario:
     """The scenario the episode of ``job`` runs: ``run_episode(seed=n)`` sets ``seed = n``."""
-    return load_scenario(job.scenario_path).model_copy(update={"seed": job.seed})
+    return job_scenario(job).model_copy(update={"seed": job.seed})
+
+
+def job_scenario(job: EpisodeJob) -> Scenario:
+    """The job's scenario file, with the sweep's ``--jitter-m`` applied (its seed as written)."""
+    sc = load_scenario(job.scenario_path)
+    return with_default_jitter(sc, job.jitter_m) if job.jitter and job.jitter_m > 0 else sc
 
 
 def shared_teaches(jobs: Sequence[EpisodeJob]) -> list[EpisodeJob]:
@@ -204,7 +221,7 @@ def run_job(
     """
     os.environ.update(THREAD_ENV)
     fn = resolve_episode_fn(episode_fn)
-    scenario = load_scenario(job.scenario_path)
+    scenario = job_scenario(job)
     out = None if runs_dir is None else Path(runs_dir) / job.scenario_name / f"seed_{job.seed}"
     t0 = time.perf_counter()
     # jitter is passed only when off, so an episode function without the argument still works

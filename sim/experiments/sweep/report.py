@@ -21,14 +21,23 @@ def _fmt_mean(m: dict[str, Any], scale: float = 1.0, unit: str = "") -> str:
     return f"{scale * m['mean']:.2f}{unit} [{scale * lo:.2f}-{scale * hi:.2f}]"
 
 
+def _fmt_per_km(r: dict[str, Any]) -> str:
+    if r["rate"] is None:
+        return "-"
+    lo, hi = r["ci"]
+    return f"{r['rate']:.2f} [{lo:.2f}-{hi:.2f}] ({r['k']})"
+
+
 def format_aggregate(agg: dict[str, Any]) -> str:
     """A plain-text table of the aggregate: one row per scenario and one overall row.
 
     "criteria held": the episodes whose scenario's own ``[criteria]`` held (a ``blocked``
-    scenario that must stop holds its criteria with 0% success).
+    scenario that must stop holds its criteria with 0% success). "static avoided": changes
+    other than pedestrians; "detected hit": collisions with a change the obstacle memory held
+    for at least the stopping time; per km: over the distance driven, exact Poisson intervals.
     """
-    header = ("scenario", "n", "criteria held", "success", "changes avoided", "collisions/ep",
-              "IoU")
+    header = ("scenario", "n", "criteria held", "success", "static avoided", "collisions/ep",
+              "detected hit", "false ev/km", "stops/km", "IoU")
     rows = [header]
     items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
     for name, s in items:
@@ -38,8 +47,13 @@ def format_aggregate(agg: dict[str, Any]) -> str:
                 str(s["episodes"]),
                 _fmt_rate(s["criteria_held"]) if "criteria_held" in s else "-",
                 _fmt_rate(s["success"]),
-                _fmt_rate(s["changes_avoided"]),
+                _fmt_rate(s["static_changes_avoided"]) if "static_changes_avoided" in s
+                else _fmt_rate(s["changes_avoided"]),
                 _fmt_mean(s["collisions"]),
+                str(s["collisions_by_kind"]["detected_object"]["count"])
+                if "collisions_by_kind" in s else "-",
+                _fmt_per_km(s["per_km"]["false_evasions"]) if "per_km" in s else "-",
+                _fmt_per_km(s["per_km"]["safety_stops"]) if "per_km" in s else "-",
                 _fmt_mean(s["iou"]),
             )
         )
@@ -47,6 +61,10 @@ def format_aggregate(agg: dict[str, Any]) -> str:
     lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows]
     lines.insert(1, "  ".join("-" * w for w in widths))
     note = f"{int(100 * agg['confidence'])}% intervals in brackets ({agg['intervals']})"
+    kinds = agg["overall"].get("collisions_by_kind")
+    if kinds:
+        note += "\ncollisions by kind: " + ", ".join(
+            f"{k} {v['count']}" for k, v in kinds.items())
     if agg["missing"]:
         note += f"; {len(agg['missing'])} of {agg['expected']} episodes missing (rerun to resume)"
     return "\n".join([*lines, note])

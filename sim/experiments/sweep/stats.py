@@ -1,8 +1,9 @@
 """A sweep's statistics: confidence intervals and the aggregate of its episode results.
 
 Rates get Wilson score intervals, means a seeded percentile bootstrap over episodes (a Student-t
-interval is also provided). The aggregate is computed from the records sorted by (scenario,
-seed), so it depends only on the set of results, not on completion order, backend or reruns.
+interval is also provided), counts per km driven an exact Poisson (Garwood) interval. The
+aggregate is computed from the records sorted by (scenario, seed), so it depends only on the set
+of results, not on completion order, backend or reruns.
 Wall-clock figures go under ``"timing"`` (one of :data:`~sim.loop.metrics.WALL_TIME_KEYS`).
 """
 
@@ -13,11 +14,12 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import norm
+from scipy.stats import chi2, norm
 from scipy.stats import t as student_t
 
 from lasersam.metrics import scores
 from sim.experiments.sweep.jobs import RESULT_VERSION, EpisodeJob
+from sim.loop.metrics import COLLISION_KINDS
 
 CONFIDENCE = 0.95
 
@@ -75,6 +77,30 @@ def bootstrap_interval(
     return float(lo), float(hi)
 
 
+def poisson_interval(
+    k: int, exposure: float, confidence: float = CONFIDENCE
+) -> tuple[float, float] | None:
+    """Exact (Garwood) interval of a Poisson rate ``k / exposure``; None when exposure is 0.
+
+    ``lo = chi2.ppf(a/2, 2k) / 2``, ``hi = chi2.ppf(1 - a/2, 2k + 2) / 2`` events, over the
+    exposure (e.g. km driven).
+    """
+    if k < 0 or exposure < 0:
+        raise ValueError(f"need k >= 0 and exposure >= 0, got k={k}, exposure={exposure}")
+    if exposure == 0:
+        return None
+    a = 1.0 - confidence
+    lo = 0.0 if k == 0 else float(chi2.ppf(a / 2, 2 * k)) / 2
+    hi = float(chi2.ppf(1 - a / 2, 2 * k + 2)) / 2
+    return lo / exposure, hi / exposure
+
+
+def _per_km(k: int, km: float) -> dict[str, Any]:
+    ci = poisson_interval(k, km)
+    return {"k": k, "km": km, "rate": (k / km) if km > 0 else None,
+            "ci": list(ci) if ci else None}
+
+
 def _rate(k: int, n: int) -> dict[str, Any]:
     ci = wilson_interval(k, n)
     return {"k": k, "n": n, "rate": (k / n) if n else None, "ci": list(ci) if ci else None}
@@ -114,8 +140,12 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     bootstrap over episodes): ``collisions`` per episode, perception ``iou``, ``precision``,
     ``recall``, ``corridor_iou``, ``min_clearance_m``, ``max_lateral_deviation_m``,
     ``false_evasions``. Perception means skip episodes whose figure is undefined (None).
-    Also ``perception_pooled`` (point counts TP/FP/FN summed over episodes, then the ratios)
-    and ``end_reasons`` (count per reason).
+    Also ``perception_pooled`` (point counts TP/FP/FN summed over episodes, then the ratios),
+    ``end_reasons`` (count per reason), ``static_changes_avoided`` (Wilson, the changes that are
+    not pedestrians), ``collisions_by_kind`` (per :data:`~sim.loop.metrics.COLLISION_KINDS`:
+    the count and the Wilson rate of episodes with one), ``distance_km`` (driven) and
+    ``per_km`` (``false_evasions``, ``safety_stops``, ``evasions``, ``collisions`` per km
+    driven, exact Poisson intervals).
     """
     n = len(metrics)
     collisions = [int(_get(m, "collisions") or 0) for m in metrics]
@@ -149,6 +179,19 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     )
     out["perception_pooled"] = {"tp": tp, "fp": fp, "fn": fn, **scores(tp, fp, fn)}
     out["end_reasons"] = dict(sorted(reasons.items()))
+    static = [c for m in metrics for c in (_get(m, "changes", "per_change") or [])
+              if isinstance(c, dict) and not c.get("moving", False)]
+    out["static_changes_avoided"] = _rate(sum(bool(c.get("avoided")) for c in static),
+                                          len(static))
+    out["collisions_by_kind"] = {
+        kind: {"count": sum(int(_get(m, "collisions_by_kind", kind) or 0) for m in metrics),
+               "episodes": _rate(sum(bool(_get(m, "collisions_by_kind", kind)) for m in metrics),
+                                 n)}
+        for kind in COLLISION_KINDS}
+    km = sum(_numbers(metrics, "distance_m")) / 1000.0
+    out["distance_km"] = km
+    out["per_km"] = {key: _per_km(sum(int(_get(m, key) or 0) for m in metrics), km)
+                     for key in ("false_evasions", "safety_stops", "evasions", "collisions")}
     return out
 
 
@@ -185,7 +228,8 @@ def aggregate(
     return {
         "version": RESULT_VERSION,
         "confidence": CONFIDENCE,
-        "intervals": "rates: Wilson score; means: percentile bootstrap over episodes (seeded)",
+        "intervals": "rates: Wilson score; means: percentile bootstrap over episodes (seeded); "
+                     "per km: exact Poisson",
         "episodes": len(recs),
         "expected": len(expected) if expected is not None else len(recs),
         "missing": missing,

@@ -151,6 +151,17 @@ def test_jitter_changes_within_disc_and_seeded():
     assert a.changes[2].position == (15.0, -2.0)
 
 
+def test_jitter_moves_a_route_relative_walk_point_for_point():
+    walk = [(6.0, -3.0), (6.0, 3.0), (8.0, 3.0)]
+    sc = _scenario([ChangeConfig(type="pedestrian", route_waypoints=walk, jitter_m=0.8)])
+    out = jitter_changes(sc, np.random.default_rng(3)).changes[0]
+    shifts = {(round(a[0] - b[0], 9), round(a[1] - b[1], 9))
+              for a, b in zip(out.route_waypoints, walk, strict=True)}
+    assert len(shifts) == 1  # one (ds, dq) for the whole walk
+    (ds, dq), = shifts
+    assert 0 < math.hypot(ds, dq) <= 0.8
+
+
 def test_jitter_changes_fills_the_disc_uniformly():
     sc = _scenario([ChangeConfig(type="cone", position=(0.0, 0.0), jitter_m=2.0)])
     rng = np.random.default_rng(0)
@@ -457,3 +468,32 @@ def test_registration_is_cheap_and_module_prefixed_ids_work(tmp_path, cache_dir)
     out = subprocess.run([sys.executable, "-c", code2], capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     assert out.stdout.split()[-2:] == ["RepeatEnv", "1500"]
+
+
+def _drive_straight_at_cone(cache_dir, safety: bool) -> tuple[dict, float]:
+    """Full speed straight ahead at a cone on the path; returns the last info and the true p."""
+    d = small_scenario_dict()
+    d["changes"] = [{"type": "cone", "along": [6.5, 0.0]}]
+    d["planner"]["safety_enabled"] = safety
+    env = gym.make("lasersam/Repeat-v0", scenario=parse_scenario(d, "<straight>"),
+                   cache_dir=cache_dir)
+    env.reset(seed=0)
+    info: dict = {}
+    for _ in range(80):  # 8 s: the cone is reached after about 5 s without a stop
+        _, _, terminated, truncated, info = env.step(np.array([1.0, 0.0], np.float32))
+        if terminated or truncated:
+            break
+    env.close()
+    return info, float(info["p"])
+
+
+def test_an_agents_command_passes_the_safety_monitor(cache_dir):
+    # the agent ignores the cone; the monitor stops it short (a cone of radius ~0.2 m at
+    # p = 6.5 m, the footprint's front 0.76 m ahead of its centre)
+    info, p = _drive_straight_at_cone(cache_dir, safety=True)
+    assert info["collisions"] == 0 and info["end_reason"] != "collision", info
+    assert info["safety_stops"] >= 1
+    assert p < 6.5 - 0.76 - 0.2
+    # without the monitor the same actions drive into it: the check can fail
+    info, _ = _drive_straight_at_cone(cache_dir, safety=False)
+    assert info["end_reason"] == "collision" and info["safety_stops"] == 0

@@ -26,6 +26,7 @@ from sim.experiments.sweep import (
     load_result,
     make_jobs,
     parse_seeds,
+    poisson_interval,
     run_job,
     run_sweep,
     summarize,
@@ -263,6 +264,41 @@ def test_summarize_hand_computed() -> None:
     assert s["iou"]["n"] == 3 and s["iou"]["mean"] == pytest.approx(0.7)  # None skipped
     assert s["end_reasons"] == {"collision": 1, "goal": 3}
     assert s["perception_pooled"]["iou"] is None  # no episode reported point counts
+
+
+def test_poisson_interval_hand_computed() -> None:
+    # k = 0: [0, -ln(0.025)] = [0, 3.6889] events; over 2 km half that
+    assert poisson_interval(0, 2.0) == pytest.approx((0.0, 3.688879 / 2), abs=1e-5)
+    # k = 1: chi2(0.025, 2) / 2 = -ln(0.975) = 0.025318; chi2(0.975, 4) / 2 = 5.571643
+    assert poisson_interval(1, 1.0) == pytest.approx((0.025318, 5.571643), abs=1e-5)
+    assert poisson_interval(3, 0.0) is None
+    with pytest.raises(ValueError):
+        poisson_interval(-1, 1.0)
+
+
+def test_summarize_classifies_collisions_and_counts_per_km() -> None:
+    none = dict.fromkeys(("detected_object", "undetected_object",
+                          "pedestrian_into_stopped_robot", "other"), 0)
+    ms = [
+        {"distance_m": 1500.0, "false_evasions": 1, "safety_stops": 2, "collisions": 1,
+         "collisions_by_kind": {**none, "pedestrian_into_stopped_robot": 1},
+         "changes": {"per_change": [{"moving": False, "avoided": True},
+                                    {"moving": True, "avoided": False}]}},
+        {"distance_m": 500.0, "false_evasions": 0, "safety_stops": 1, "collisions": 0,
+         "collisions_by_kind": none,
+         "changes": {"per_change": [{"moving": False, "avoided": False}]}},
+    ]
+    s = summarize(ms)
+    assert s["distance_km"] == pytest.approx(2.0)
+    fe, st = s["per_km"]["false_evasions"], s["per_km"]["safety_stops"]
+    assert (fe["k"], fe["rate"]) == (1, pytest.approx(0.5))
+    assert (st["k"], st["rate"]) == (3, pytest.approx(1.5))
+    assert st["ci"] == pytest.approx(list(poisson_interval(3, 2.0)))
+    assert s["static_changes_avoided"]["k"] == 1 and s["static_changes_avoided"]["n"] == 2
+    kinds = s["collisions_by_kind"]
+    assert kinds["pedestrian_into_stopped_robot"]["count"] == 1
+    assert kinds["pedestrian_into_stopped_robot"]["episodes"]["k"] == 1
+    assert kinds["detected_object"]["count"] == 0
 
 
 def test_summarize_pools_perception_counts() -> None:
@@ -597,3 +633,32 @@ def test_aggregate_and_table_report_criteria_held_beside_success() -> None:
     header, _, row = table.splitlines()[:3]
     assert header.split()[2:4] == ["criteria", "held"]
     assert "67% [21-94] (2/3)" in row and "0% [0-56] (0/3)" in row
+
+
+def jitter_seen_episode(scenario: Scenario, *, seed: int | None, **kw: Any) -> dict[str, Any]:
+    """Reports the jitter radii the episode function was handed (in ``changes.per_change``)."""
+    out = stopping_episode(scenario, seed=1)
+    out["changes"]["per_change"] = [{"index": i, "jitter_m": c.jitter_m, "moving": False}
+                                    for i, c in enumerate(scenario.changes)]
+    return out
+
+
+def test_jitter_m_jitters_the_changes_without_their_own(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "two.toml"
+    path.write_text(SCENARIO_TOML.format(name="two", length=20.0)
+                    + '[[changes]]\ntype = "cone"\nalong = [8.0, 0.0]\n'
+                    + '[[changes]]\ntype = "cone"\nalong = [14.0, 0.0]\njitter_m = 0.4\n')
+    (plain,) = make_jobs([path], [0])
+    (job,) = make_jobs([path], [0], jitter_m=1.5)
+    assert job.scenario_digest == plain.scenario_digest + "-jitter1.5"
+    rec = run_job(job, f"{__name__}:jitter_seen_episode")
+    # the first change gets the sweep's 1.5 m, the second keeps its own 0.4 m
+    assert [c["jitter_m"] for c in rec["metrics"]["changes"]["per_change"]] == [1.5, 0.4]
+    rec = run_job(plain, f"{__name__}:jitter_seen_episode")
+    assert [c["jitter_m"] for c in rec["metrics"]["changes"]["per_change"]] == [0.0, 0.4]
+    for bad in (["--jitter-m", "-1"], ["--jitter-m", "11"], ["--jitter-m", "1", "--no-jitter"]):
+        rc = cli_main(["sweep", str(path), "--seeds", "0", "--out", str(tmp_path / "o"),
+                       "--episode-fn", FAKE, *bad])
+        err = capsys.readouterr().err
+        assert rc == 2 and "--jitter-m" in err and len(err.strip().splitlines()) == 1, err

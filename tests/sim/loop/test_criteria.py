@@ -34,7 +34,7 @@ def test_metrics_record_evasion_distances_and_per_change_clearance() -> None:
     assert r["evasion_change_distance_m"] == pytest.approx([6.0828, 1.5620], abs=1e-4)
     assert r["min_clearance_m"] == pytest.approx(0.0637, abs=1e-4)
     (c,) = r["changes"]["per_change"]
-    assert c == {"index": 0, "passed": True, "contact": False, "avoided": True,
+    assert c == {"index": 0, "moving": False, "passed": True, "contact": False, "avoided": True,
                  "min_clearance_m": pytest.approx(0.0637, abs=1e-4)}
     # the 6 m rule is the false_evasions count; 7 m: the first had a change within 7 m
     assert false_evasions_beyond(r, 6.0) == r["false_evasions"] == 1

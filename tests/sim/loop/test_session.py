@@ -42,7 +42,7 @@ def test_collisions_count_onsets_and_changes_avoided():
     # change 5 never touched; the footprint centre crosses its centre: clearance is the deepest
     # inside distance max(-0.76, -0.69) minus its radius 0.3 = -0.99 m
     assert r["changes"] == {"total": 1, "avoided": 1, "passed": 1, "per_change": [
-        {"index": 0, "passed": True, "contact": False, "avoided": True,
+        {"index": 0, "moving": False, "passed": True, "contact": False, "avoided": True,
          "min_clearance_m": pytest.approx(-0.99)}]}
     m2 = EpisodeMetrics("t", 0, change_ids=[5], change_radii=np.array([0.3]))
     _drive(m2, [0.0] * 20, contacts=[set()] * 10 + [{5}] + [set()] * 9)

@@ -136,3 +136,43 @@ def test_score_perception_scores_detection_removed_when_present() -> None:
     obs.score_perception(frame, scan, np.eye(4))
     got = obs.metrics.result(complete=True, end_reason=None, wall_time_s=1.0)["perception"]
     assert {k: got["removed"][k] for k in ("tp", "fp", "fn")} == {"tp": 1, "fp": 1, "fn": 1}
+
+
+def test_collisions_are_classified(monkeypatch) -> None:
+    d = tiny_scenario_dict()
+    d["world"]["objects"] = [{"type": "box", "along": [2.0, -3.0]}]
+    d["changes"] = [{"type": "cone", "along": [4.0, 0.3]},
+                    {"type": "cone", "along": [5.0, -0.3]},
+                    {"type": "pedestrian", "route_waypoints": [[5.0, -4.0], [5.0, 4.0]]}]
+    world = build_world(parse_scenario(d), "repeat")
+    labels = world.info.labels.instance
+    seen, unseen, ped = (i for i in world.info.instances if i.changed)
+    box = next(i for i in world.info.instances if i.cls == "box")
+    geom = {i.id: int(np.flatnonzero(labels == i.id)[0]) for i in (seen, unseen, ped, box)}
+    obs = _observer(d)
+    monkeypatch.setattr(obs.vehicle, "velocity", lambda: np.array([0.0, 0.0, 0.0]))
+    # the memory holds the first cone from t = 1 s (a point 0.1 m from its centre), not the
+    # second; standing still the stopping time is safety_latency_s (0.15 s)
+    obs.observe_obstacles(1.0, np.array([[seen.xy[0] + 0.1, seen.xy[1]], [50.0, 50.0]]))
+    for t, g in ((2.0, seen), (2.0, unseen), (2.0, box), (2.0, ped)):
+        monkeypatch.setattr(obs.vehicle, "contact_geoms", lambda g=g: {geom[g.id]})
+        assert obs.record_contacts(t) is True
+        monkeypatch.setattr(obs.vehicle, "contact_geoms", lambda: set())
+        obs.record_contacts(t)
+    kinds = [(e["instance"], e["kind"], e["held_s"]) for e in obs.metrics.collision_events]
+    assert kinds == [(seen.id, "detected_object", pytest.approx(1.0)),
+                     (unseen.id, "undetected_object", None),
+                     (box.id, "other", None),
+                     (ped.id, "pedestrian_into_stopped_robot", None)]
+    r = obs.metrics.result(complete=True, end_reason="collision", wall_time_s=1.0)
+    assert r["collisions"] == 4
+    assert r["collisions_by_kind"] == {"detected_object": 1, "undetected_object": 1,
+                                       "pedestrian_into_stopped_robot": 1, "other": 1}
+    # held for less than the stopping time at 1.5 m/s (0.15 + 1.5 / 1.0 = 1.65 s): undetected
+    obs2 = _observer(d)
+    monkeypatch.setattr(obs2.vehicle, "velocity", lambda: np.array([1.5, 0.0, 0.0]))
+    obs2.observe_obstacles(1.0, np.array([seen.xy]))
+    assert obs2.classify_collision(seen.id, 2.0) == ("undetected_object", pytest.approx(1.0))
+    assert obs2.classify_collision(seen.id, 2.7)[0] == "detected_object"
+    obs2.observe_obstacles(2.8, np.zeros((0, 2)))  # the memory lost it
+    assert obs2.classify_collision(seen.id, 3.0) == ("undetected_object", None)
