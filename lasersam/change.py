@@ -58,6 +58,7 @@ from lasersam.prompts import (
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
+    LaserSAMError,
     PinholeCamera,
     PointCloud,
     as_point_cloud,
@@ -129,6 +130,7 @@ class LaserSAM:
         T_cam_map: NDArray,
         T_cam_live: NDArray,
         map_key: Hashable | None = None,
+        no_return_dirs: NDArray | None = None,
     ) -> Detection:
         """Detect the live points that are new with respect to the map.
 
@@ -139,6 +141,9 @@ class LaserSAM:
             T_cam_live: (4, 4) sensor -> camera.
             map_key: optional name of the map view (same key = same map cloud and
                 ``T_cam_map``); a segmenter may then reuse its embedding (``mobile_sam``).
+            no_return_dirs: optional (K, 3) directions (sensor frame) of the rays that
+                returned nothing (an Ouster's zero-range pixels): evidence for removed objects
+                with nothing but sky behind them (:func:`lasersam.visibility.visibility_evidence`).
 
         Returns:
             A :class:`Detection` (empty with a ``reason`` if the live cloud is empty or has no
@@ -152,6 +157,12 @@ class LaserSAM:
         T_cam_map = check_pose(T_cam_map, "T_cam_map")
         T_cam_live = check_pose(T_cam_live, "T_cam_live")
         n = len(live_cloud)
+        if no_return_dirs is not None:
+            no_return_dirs = np.asarray(no_return_dirs, np.float64)
+            if no_return_dirs.size and (no_return_dirs.ndim != 2 or no_return_dirs.shape[1] != 3
+                                        or not np.all(np.isfinite(no_return_dirs))):
+                raise LaserSAMError(f"no_return_dirs must be finite (K, 3) directions, got "
+                                    f"shape {no_return_dirs.shape}")
         if n == 0:
             return empty_detection(cfg.method, 0, "live cloud is empty")
 
@@ -180,7 +191,8 @@ class LaserSAM:
         diff = None
         vis = None
         if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
-            vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index)
+            vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index,
+                                   no_return_dirs)
         if cfg.method == "3d_baseline" or cfg.prompts == "3d":
             use = vis is not None and cfg.visibility.enabled
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
@@ -291,7 +303,8 @@ class LaserSAM:
         return changed, inst, decided, ious
 
     def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
-                    mview: VirtualView, T_map_live: NDArray, index: MapIndex) -> Visibility:
+                    mview: VirtualView, T_map_live: NDArray, index: MapIndex,
+                    no_return_dirs: NDArray | None = None) -> Visibility:
         """Visibility evidence over the in-view points of both clouds (live sensor frame).
 
         Returns a :class:`Visibility` whose arrays span the whole live and map clouds.
@@ -309,7 +322,8 @@ class LaserSAM:
 
         sub = visibility_evidence(live_cloud.xyz[lsel],
                                   transform_points(T_live_map, map_cloud.xyz[msel]),
-                                  cfg.visibility, map_distance if index.tree is not None else None)
+                                  cfg.visibility, map_distance if index.tree is not None else None,
+                                  no_return_dirs if cfg.visibility.removed else None)
         short = np.zeros(len(live_cloud), bool)
         short[lsel] = sub.short
         through = np.zeros(len(map_cloud), bool)
@@ -318,7 +332,11 @@ class LaserSAM:
         predicted[lsel] = sub.predicted_m
         revealed = np.zeros(len(live_cloud), bool)
         revealed[lsel] = sub.revealed
-        return Visibility(short, through, predicted, revealed)
+        passed = None
+        if sub.passed_through is not None:
+            passed = np.zeros(len(map_cloud), bool)
+            passed[msel] = sub.passed_through
+        return Visibility(short, through, predicted, revealed, passed)
 
     def _removed(self, vis: Visibility | None, map_cloud: PointCloud, live_cloud: PointCloud,
                  T_map_live: NDArray, index: MapIndex
@@ -333,9 +351,11 @@ class LaserSAM:
         """
         cfg = self.config
         removed = np.zeros(len(map_cloud), bool)
-        if vis is None or not cfg.visibility.removed or not vis.seen_through.any():
+        seen = None if vis is None else (
+            vis.seen_through if vis.passed_through is None else vis.passed_through)
+        if seen is None or not cfg.visibility.removed or not seen.any():
             return removed, []
-        cand = np.flatnonzero(vis.seen_through)
+        cand = np.flatnonzero(seen)
         comps = connected_point_components(map_cloud.xyz[cand], cfg.cluster_radius_m,
                                            cfg.min_cluster_points)
         if not comps or index.tree is None:
@@ -351,15 +371,15 @@ class LaserSAM:
         inst = []
         for c in comps:
             pts = _grow_unseen(cand[c], mxyz, index.tree, live_tree, cfg.cluster_radius_m,
-                               cfg.visibility.surface_m, steps)
+                               cfg.visibility.surface_m, steps, cfg.visibility.removed_ground_m)
             removed[pts] = True
             inst.append(ChangeInstance(pts, off_map_fraction=1.0))
         return removed, inst
 
 
 def _grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
-                 live_tree: cKDTree | None, radius_m: float, surface_m: float, steps: int
-                 ) -> NDArray[np.int64]:
+                 live_tree: cKDTree | None, radius_m: float, surface_m: float, steps: int,
+                 ground_m: float = 0.0) -> NDArray[np.int64]:
     """``seeds`` grown ``steps`` times by ``radius_m`` through unseen map points.
 
     Unseen: no live point within ``surface_m`` (flood fill, breadth first). Returns the sorted
@@ -376,6 +396,10 @@ def _grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
         if live_tree is not None and len(near):
             d, _ = live_tree.query(map_xyz[near], distance_upper_bound=surface_m)
             near = near[~np.isfinite(d)]
+        if ground_m > 0 and len(near):  # not into the ground: keep points above the local floor
+            nb = map_tree.query_ball_point(map_xyz[near], radius_m)
+            floor = np.array([map_xyz[i, 2].min() for i in nb])
+            near = near[map_xyz[near, 2] - floor > ground_m]
         have = np.union1d(have, near)
         frontier = near
     return have

@@ -58,6 +58,9 @@ class VisibilityConfig(BaseModel):
     # map points that no live point lies near, up to this far [m] (its parts with nothing
     # behind them: sky, no-return rays)
     removed_grow_m: Annotated[float, Field(ge=0, le=10.0)] = 0.5
+    # the growth skips map points less than this above the lowest map point within
+    # cluster_radius_m (the ground a removed object stood on is still there)
+    removed_ground_m: Annotated[float, Field(ge=0, le=1.0)] = 0.1
 
     def margin(self, r: NDArray) -> NDArray:
         """(N,) range margin [m] for ranges ``r`` [m]: ``max(margin_m, rel_margin * r)``."""

@@ -35,6 +35,8 @@ from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
 
+NO_RETURN_RANGE_M = 1.0e6  # the range a ray that returned nothing stands for [m]
+
 
 @dataclass(frozen=True)
 class Visibility:
@@ -47,12 +49,17 @@ class Visibility:
             the map predicts nothing).
         revealed: (N_live,) bool, live return behind a seen-through map surface: what a
             removed object used to hide (old, unmapped matter, not new matter).
+        passed_through: (N_map,) bool, the removed-object seeds when the caller gave the
+            rays that returned nothing: like ``seen_through``, with a no-return ray counting as
+            a return beyond every map point (it travelled past the sensor's range); None: the
+            same as ``seen_through``.
     """
 
     short: NDArray[np.bool_]
     seen_through: NDArray[np.bool_]
     predicted_m: NDArray[np.float32]
     revealed: NDArray[np.bool_]
+    passed_through: NDArray[np.bool_] | None = None
 
 
 class _AngularGrid:
@@ -64,6 +71,12 @@ class _AngularGrid:
         self.el0 = float(el.min()) - 2 * bin_rad
         self.n_az = int((float(az.max()) - self.az0) / bin_rad) + 3
         self.n_el = int((float(el.max()) - self.el0) / bin_rad) + 3
+
+    def contains(self, az: NDArray, el: NDArray) -> NDArray[np.bool_]:
+        """(N,) bool: the direction falls inside the grid (not clipped to its border)."""
+        ia = (az - self.az0) / self.bin
+        ie = (el - self.el0) / self.bin
+        return (ia >= 0) & (ia < self.n_az) & (ie >= 0) & (ie < self.n_el)
 
     def cells(self, az: NDArray, el: NDArray) -> NDArray[np.int64]:
         """Flat cell index (row = elevation, column = azimuth) per direction."""
@@ -91,6 +104,7 @@ def visibility_evidence(
     map_xyz: NDArray,
     settings: VisibilityConfig | None = None,
     map_distance: Callable[[NDArray], NDArray] | None = None,
+    no_return_dirs: NDArray | None = None,
 ) -> Visibility:
     """Short live returns and seen-through map points (see the module docstring).
 
@@ -101,6 +115,10 @@ def visibility_evidence(
         map_distance: ``f(points (K, 3), live frame) -> (K,)`` distance to the map [m] (any
             value > ``surface_m`` for "far"), when the caller has a map index; else a
             KD-tree over ``map_xyz`` is built here.
+        no_return_dirs: (K, 3) directions (sensor frame) of rays that returned nothing within
+            the sensor's range, or None; used for the removed-object seeds only
+            (``passed_through``): a map point with nothing behind it but sky is seen through
+            when the rays around it returned nothing.
 
     Returns:
         A :class:`Visibility` over these points.
@@ -144,9 +162,27 @@ def visibility_evidence(
     if len(cand):
         d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
         through[cand[~np.isfinite(d)]] = True
+    passed = None
+    if no_return_dirs is not None and len(no_return_dirs):
+        nr = np.asarray(no_return_dirs, np.float32).reshape(-1, 3)
+        az_n, el_n, _ = _spherical(nr)
+        inside = grid.contains(az_n, el_n)
+        beyond = live_near.copy().reshape(-1)
+        cell_n = grid.cells(az_n[inside], el_n[inside])
+        beyond[cell_n[~np.isfinite(beyond[cell_n])]] = NO_RETURN_RANGE_M
+        beyond = beyond.reshape(live_near.shape)
+        sup_n = uniform_filter(np.isfinite(beyond).astype(np.float32), size=size,
+                               mode="nearest").reshape(-1)
+        lm_n = minimum_filter(beyond, size=size, mode="nearest").reshape(-1)[cell_m]
+        passed = through.copy()
+        cand = np.flatnonzero(~through & (sup_n[cell_m] >= 0.5) & np.isfinite(lm_n)
+                              & (lm_n > r_m + s.margin(r_m)))
+        if len(cand):
+            d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
+            passed[cand[~np.isfinite(d)]] = True
     revealed = np.zeros(n, bool)
     if through.any():  # behind a surface that is gone (the window's nearest such surface)
         gone = minimum_filter(grid.zbuffer(cell_m[through], r_m[through]), size=size,
                               mode="nearest").reshape(-1)[cell_l]
         revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone))
-    return Visibility(short, through, predicted.astype(np.float32), revealed)
+    return Visibility(short, through, predicted.astype(np.float32), revealed, passed)

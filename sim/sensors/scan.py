@@ -99,6 +99,12 @@ class Scan:
         img[self.ring, self.column] = values
         return img
 
+    def no_return_mask(self) -> np.ndarray:
+        """(beams, columns) bool: the rays that returned nothing (an Ouster's zero pixels)."""
+        out = np.ones((self.beams, self.columns), bool)
+        out[self.ring, self.column] = False
+        return out
+
     def range_image(self) -> np.ndarray:
         """(beams, columns) float32 range [m], 0 where there is no return."""
         return self._image(self.range)

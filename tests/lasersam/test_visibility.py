@@ -132,3 +132,33 @@ def test_objects_without_a_prompt_are_kept_by_their_3d_evidence(forest):
     assert {int(k) for k in np.unique(live.labels[det.changed])} == {140, 141, 142}
     m = pointwise_metrics(det.changed, truth, det.in_view)
     assert m["recall"] >= 0.9 and m["precision"] >= 0.9, m
+
+
+def test_a_removed_object_with_only_sky_behind_it_needs_the_no_return_rays():
+    # map: a box face at x = 6 m, 0.5 m to 1.5 m above the sensor (nothing behind it: sky);
+    # live: no return there at all. Without the rays that returned nothing there is no
+    # evidence; with them (a 0.25 deg grid of directions) the face is seen through.
+    face = np.stack(np.meshgrid([6.0], np.arange(-0.5, 0.5, 0.05), np.arange(0.5, 1.5, 0.05),
+                                indexing="ij"), -1).reshape(-1, 3)
+    ground = _ground(1.0, 20.0, 4.0, 0.1)
+    mp = np.vstack([ground, face])
+    live = _ground(1.0, 20.0, 4.0, 0.13)
+    az, el = np.meshgrid(np.deg2rad(np.arange(-10, 10, 0.25)), np.deg2rad(np.arange(2, 16, 0.25)))
+    sky = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1)
+    is_face = np.arange(len(mp)) >= len(ground)
+    plain = visibility_evidence(live, mp)
+    assert plain.passed_through is None and not plain.seen_through[is_face].any()
+    vis = visibility_evidence(live, mp, no_return_dirs=sky.reshape(-1, 3))
+    assert vis.passed_through[is_face].mean() > 0.8
+    assert not vis.passed_through[~is_face].any()
+    assert not vis.seen_through[is_face].any()  # the strict evidence (revealed) is unchanged
+    assert np.array_equal(vis.revealed, plain.revealed)
+
+
+def test_detect_rejects_bad_no_return_directions(forest):
+    from lasersam import LaserSAMError
+
+    live = forest.live(forest.static, seed=21)
+    with pytest.raises(LaserSAMError, match="no_return_dirs"):
+        LaserSAM(LaserSAMConfig()).detect(forest.map, live, forest.T_cam_map, forest.T_cam_live,
+                                          no_return_dirs=np.zeros((3, 2)))

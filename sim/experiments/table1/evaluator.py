@@ -166,12 +166,14 @@ class ScenarioEvaluator:
             keep = np.flatnonzero(~clutter)
         live = PointCloud(scan.xyz[keep].astype(np.float64), scan.intensity[keep])
         T_cam_map = self.T_cam_sensor @ invert_pose(T_ws) @ self.teach.vertex_poses[frame.vertex]
+        # the rays that returned nothing (the vehicle stands still: no motion distortion)
+        no_return = self.lidar.pattern.dirs[scan.no_return_mask()]
         dets = {}
         for spec in self.methods:
             map_cloud = self._map_cloud(frame.vertex)
             t0 = time.perf_counter()
             dets[spec.key] = self.detectors[spec.key].detect(
-                map_cloud, live, T_cam_map, self.T_cam_sensor
+                map_cloud, live, T_cam_map, self.T_cam_sensor, no_return_dirs=no_return
             )
             self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
         self.last_frame = (scan, keep, dets)  # for a frame_hook (e.g. the Rerun log)
