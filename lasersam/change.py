@@ -320,8 +320,11 @@ class LaserSAM:
             return index.tree.query(transform_points(T_map_live, p),
                                     distance_upper_bound=surface)[0]
 
-        sub = visibility_evidence(live_cloud.xyz[lsel],
-                                  transform_points(T_live_map, map_cloud.xyz[msel]),
+        # float32 (what the evidence works in), from the cloud's cached (3, N) float32 copy
+        R32, t32 = T_live_map[:3, :3].astype(np.float32), T_live_map[:3, 3].astype(np.float32)
+        map_live = (R32 @ map_cloud.xyz32_t[:, msel]).T
+        map_live += t32
+        sub = visibility_evidence(live_cloud.xyz[lsel], map_live,
                                   cfg.visibility, map_distance if index.tree is not None else None,
                                   no_return_dirs if cfg.visibility.removed else None)
         short = np.zeros(len(live_cloud), bool)
