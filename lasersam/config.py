@@ -61,6 +61,9 @@ class VisibilityConfig(BaseModel):
     # the growth skips map points less than this above the lowest map point within
     # cluster_radius_m (the ground a removed object stood on is still there)
     removed_ground_m: Annotated[float, Field(ge=0, le=1.0)] = 0.1
+    # a ray that returned nothing counts as passing the map points up to this range [m]: a dark
+    # surface at a grazing angle farther away may return nothing (the sensor's dropout)
+    no_return_range_m: Annotated[float, Field(gt=0, le=1000.0)] = 20.0
 
     def margin(self, r: NDArray) -> NDArray:
         """(N,) range margin [m] for ranges ``r`` [m]: ``max(margin_m, rel_margin * r)``."""

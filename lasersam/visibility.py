@@ -30,7 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import minimum_filter, uniform_filter
+from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
@@ -117,8 +117,9 @@ def visibility_evidence(
             KD-tree over ``map_xyz`` is built here.
         no_return_dirs: (K, 3) directions (sensor frame) of rays that returned nothing within
             the sensor's range, or None; used for the removed-object seeds only
-            (``passed_through``): a map point with nothing behind it but sky is seen through
-            when the rays around it returned nothing.
+            (``passed_through``): a map point up to ``no_return_range_m`` away with nothing
+            behind it but sky is seen through when the rays around it returned nothing (its
+            own cell, or one beside it in azimuth, must hold a ray).
 
     Returns:
         A :class:`Visibility` over these points.
@@ -174,9 +175,14 @@ def visibility_evidence(
         sup_n = uniform_filter(np.isfinite(beyond).astype(np.float32), size=size,
                                mode="nearest").reshape(-1)
         lm_n = minimum_filter(beyond, size=size, mode="nearest").reshape(-1)[cell_m]
+        # the map point's own cell (or one beside it in azimuth: columns can be coarser than
+        # the cells) must hold a ray: just outside the LiDAR's vertical field of view there is
+        # none, and the sky beside it would say nothing about the point
+        ray = maximum_filter(np.isfinite(beyond), size=(1, 3), mode="nearest").reshape(-1)
         passed = through.copy()
-        cand = np.flatnonzero(~through & (sup_n[cell_m] >= 0.5) & np.isfinite(lm_n)
-                              & (lm_n > r_m + s.margin(r_m)))
+        cand = np.flatnonzero(~through & ray[cell_m] & (sup_n[cell_m] >= 0.5)
+                              & (r_m <= s.no_return_range_m)
+                              & np.isfinite(lm_n) & (lm_n > r_m + s.margin(r_m)))
         if len(cand):
             d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
             passed[cand[~np.isfinite(d)]] = True
