@@ -142,7 +142,8 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     ``false_evasions``. Perception means skip episodes whose figure is undefined (None).
     Also ``perception_pooled`` (point counts TP/FP/FN summed over episodes, then the ratios),
     ``end_reasons`` (count per reason), ``static_changes_avoided`` (Wilson, the changes that are
-    not pedestrians), ``collisions_by_kind`` (per :data:`~sim.loop.metrics.COLLISION_KINDS`:
+    not pedestrians, passed without contact) and ``static_changes_untouched`` (never touched,
+    passed or not), ``collisions_by_kind`` (per :data:`~sim.loop.metrics.COLLISION_KINDS`:
     the count and the Wilson rate of episodes with one), ``distance_km`` (driven) and
     ``per_km`` (``false_evasions``, ``safety_stops``, ``evasions``, ``collisions`` per km
     driven, exact Poisson intervals).
@@ -183,6 +184,9 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
               if isinstance(c, dict) and not c.get("moving", False)]
     out["static_changes_avoided"] = _rate(sum(bool(c.get("avoided")) for c in static),
                                           len(static))
+    # never touched, passed or not (an episode that stops before a change does not hit it)
+    out["static_changes_untouched"] = _rate(sum(not c.get("contact") for c in static),
+                                            len(static))
     out["collisions_by_kind"] = {
         kind: {"count": sum(int(_get(m, "collisions_by_kind", kind) or 0) for m in metrics),
                "episodes": _rate(sum(bool(_get(m, "collisions_by_kind", kind)) for m in metrics),

@@ -282,11 +282,11 @@ def test_summarize_classifies_collisions_and_counts_per_km() -> None:
     ms = [
         {"distance_m": 1500.0, "false_evasions": 1, "safety_stops": 2, "collisions": 1,
          "collisions_by_kind": {**none, "pedestrian_into_stopped_robot": 1},
-         "changes": {"per_change": [{"moving": False, "avoided": True},
-                                    {"moving": True, "avoided": False}]}},
+         "changes": {"per_change": [{"moving": False, "avoided": True, "contact": False},
+                                    {"moving": True, "avoided": False, "contact": True}]}},
         {"distance_m": 500.0, "false_evasions": 0, "safety_stops": 1, "collisions": 0,
          "collisions_by_kind": none,
-         "changes": {"per_change": [{"moving": False, "avoided": False}]}},
+         "changes": {"per_change": [{"moving": False, "avoided": False, "contact": False}]}},
     ]
     s = summarize(ms)
     assert s["distance_km"] == pytest.approx(2.0)
@@ -295,6 +295,7 @@ def test_summarize_classifies_collisions_and_counts_per_km() -> None:
     assert (st["k"], st["rate"]) == (3, pytest.approx(1.5))
     assert st["ci"] == pytest.approx(list(poisson_interval(3, 2.0)))
     assert s["static_changes_avoided"]["k"] == 1 and s["static_changes_avoided"]["n"] == 2
+    assert s["static_changes_untouched"]["k"] == 2  # the second was not passed, not touched
     kinds = s["collisions_by_kind"]
     assert kinds["pedestrian_into_stopped_robot"]["count"] == 1
     assert kinds["pedestrian_into_stopped_robot"]["episodes"]["k"] == 1
