@@ -51,6 +51,12 @@ class PlannerConfig(BaseModel):
     memory_max_age_s: PositiveFloat = 3.0
     blind_radius_m: float = Field(3.0, ge=0.0)
     blind_max_age_s: float = Field(10.0, ge=0.0)
+    blind_height_m: float = Field(1.2, gt=0.0, le=20.0)
+    """A memory point with a point of its frame within ``support_radius_m`` higher than this
+    above the vehicle's ground [m] is not kept in the blind spot: the LiDAR (1.9 m up on the
+    default vehicle; its lowest beam passes 1.1 m up at 2 m) still sees such an object beside
+    the vehicle, so the queue keeps it while it is there, and a walking pedestrian's trail does
+    not hold the robot up."""
     # tracker
     target_speed_mps: PositiveFloat = 1.0
     max_speed_mps: PositiveFloat = 1.5

@@ -63,6 +63,7 @@ def make_obstacle_memory(config: PlannerConfig) -> ObstacleMemory:
         max_age_s=config.memory_max_age_s,
         blind_radius_m=config.blind_radius_m,
         blind_max_age_s=config.blind_max_age_s,
+        blind_height_m=config.blind_height_m,
     )
 
 

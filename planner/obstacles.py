@@ -8,6 +8,10 @@
   within ``blind_radius_m`` of the vehicle (where the LiDAR can no longer see it) stays an
   obstacle for up to ``blind_max_age_s`` after it was last confirmed, even when the queue no
   longer supports it.
+* Tall objects are not stored (``blind_height_m``): a point with a point of its own frame
+  higher than ``blind_height_m`` above the vehicle's ground within ``support_radius_m`` belongs to
+  something the LiDAR still sees beside the vehicle (a standing person, a sign), so the queue
+  keeps it while it is there, and a walking pedestrian's trail does not outlive it.
 * Expiry: frames older than ``max_age_s`` leave the queue; stored points farther than
   ``blind_radius_m`` from the vehicle, or older than ``blind_max_age_s``, are dropped.
 * Clearing (:meth:`ObstacleMemory.clear_free`): points, queued or stored, that lie in space a
@@ -24,6 +28,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from planner.errors import PlannerInputError
+
+TALL_NEIGHBOURS = 16  # neighbours whose height decides whether a memory point is tall
 
 
 def _check_points(points_xy: np.ndarray, name: str) -> np.ndarray:
@@ -57,6 +63,8 @@ class ObstacleMemory:
         blind_radius_m: radius around the vehicle of the blind spot [m].
         blind_max_age_s: how long a blind-spot point outlives its last confirmation [s].
         voxel_m: grid size used to thin the blind-spot store [m].
+        blind_height_m: points of cells reaching higher than this above the vehicle's ground
+            are not stored in the blind spot [m] (only with heights, see :meth:`add`).
     """
 
     def __init__(
@@ -68,6 +76,7 @@ class ObstacleMemory:
         blind_radius_m: float = 3.0,
         blind_max_age_s: float = 10.0,
         voxel_m: float = 0.1,
+        blind_height_m: float = math.inf,
     ) -> None:
         if n_frames < 1:
             raise PlannerInputError(f"n_frames must be >= 1, got {n_frames}")
@@ -78,12 +87,18 @@ class ObstacleMemory:
         self.blind_radius_m = float(blind_radius_m)
         self.blind_max_age_s = float(blind_max_age_s)
         self.voxel_m = float(voxel_m)
-        self._frames: deque[tuple[float, np.ndarray]] = deque(maxlen=self.n_frames)
+        self.blind_height_m = float(blind_height_m)
+        # (time, points (M, 2), tall (M,) bool) per queued detection
+        self._frames: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=self.n_frames)
         self._store = np.zeros((0, 2))  # persisted points, map frame [m]
         self._store_t = np.zeros(0)  # time each was last confirmed [s]
 
     def add(
-        self, points_xy: np.ndarray, t: float, robot_xy: np.ndarray | tuple[float, float]
+        self,
+        points_xy: np.ndarray,
+        t: float,
+        robot_xy: np.ndarray | tuple[float, float],
+        heights_m: np.ndarray | None = None,
     ) -> None:
         """Queue one detection.
 
@@ -92,14 +107,29 @@ class ObstacleMemory:
                 detections still counts in the queue).
             t: detection time [s]; must not go backwards.
             robot_xy: vehicle position at detection, map frame [m].
+            heights_m: ``(M,)`` height of each point above the vehicle's ground [m], or None
+                (no point counts as tall).
         """
         pts = _check_points(points_xy, "points_xy")
+        tall = np.zeros(len(pts), bool)
+        if heights_m is not None and len(pts):
+            h = np.asarray(heights_m, np.float64).reshape(-1)
+            if h.shape != (len(pts),) or not np.all(np.isfinite(h)):
+                raise PlannerInputError(f"heights_m must be {len(pts)} finite numbers")
+            if math.isfinite(self.blind_height_m):
+                # tall: a point of this frame within support_radius_m reaches above the limit
+                # (the TALL_NEIGHBOURS nearest suffice: a person's column is dense)
+                k = min(TALL_NEIGHBOURS, len(pts))
+                _, nb = cKDTree(pts).query(pts, k=k, distance_upper_bound=self.support_radius_m)
+                nb = np.asarray(nb).reshape(len(pts), k)
+                top = np.r_[h, -np.inf][np.minimum(nb, len(pts))].max(axis=1)
+                tall = top > self.blind_height_m
         _check_xy(robot_xy)
         if not math.isfinite(t):
             raise PlannerInputError(f"t must be finite, got {t}")
         if self._frames and t < self._frames[-1][0]:
             raise PlannerInputError(f"t went backwards: {t} < {self._frames[-1][0]}")
-        self._frames.append((float(t), pts))
+        self._frames.append((float(t), pts, tall))
 
     def clear_free(self, free_xy: np.ndarray, radius_m: float) -> int:
         """Forget every point within ``radius_m`` of a free-space sample ``free_xy`` (F, 2) [m].
@@ -121,10 +151,10 @@ class ObstacleMemory:
 
         dropped = 0
         frames = deque(maxlen=self.n_frames)
-        for t_f, pts in self._frames:
+        for t_f, pts, tall in self._frames:
             keep = outside(pts)
             dropped += int((~keep).sum())
-            frames.append((t_f, pts[keep]))
+            frames.append((t_f, pts[keep], tall[keep]))
         self._frames = frames
         keep = outside(self._store)
         dropped += int((~keep).sum())
@@ -146,8 +176,9 @@ class ObstacleMemory:
         rxy = _check_xy(robot_xy)
         while self._frames and t - self._frames[0][0] > self.max_age_s:
             self._frames.popleft()
-        survivors = self._survivors()
-        # blind-spot store: keep old points near the vehicle, refresh the confirmed ones
+        survivors, tall = self._survivors()
+        # blind-spot store: keep old points near the vehicle, refresh the confirmed ones (not
+        # those of tall objects: the LiDAR still sees them)
         if self._store.shape[0]:
             near = np.linalg.norm(self._store - rxy, axis=1) <= self.blind_radius_m
             young = (t - self._store_t) <= self.blind_max_age_s
@@ -155,8 +186,9 @@ class ObstacleMemory:
             old, old_t = self._store[keep], self._store_t[keep]
         else:
             old, old_t = np.zeros((0, 2)), np.zeros(0)
-        pts = np.vstack([survivors, old])
-        times = np.concatenate([np.full(survivors.shape[0], float(t)), old_t])
+        low = survivors[~tall]
+        pts = np.vstack([low, old])
+        times = np.concatenate([np.full(low.shape[0], float(t)), old_t])
         if pts.shape[0]:
             # one point per voxel, the most recently confirmed
             key = np.floor(pts / self.voxel_m).astype(np.int64)
@@ -165,24 +197,25 @@ class ObstacleMemory:
             idx = order[np.sort(first)]
             pts, times = pts[idx], times[idx]
         self._store, self._store_t = pts, times
-        return pts.copy()
+        return np.vstack([survivors[tall], pts])
 
-    def _survivors(self) -> np.ndarray:
-        """Queue points with more than ``min_support`` points of other frames nearby."""
-        frames = [f for _, f in self._frames]
-        if len(frames) < 2:
-            return np.zeros((0, 2))
-        allpts = np.vstack(frames) if any(f.shape[0] for f in frames) else np.zeros((0, 2))
-        if allpts.shape[0] == 0:
-            return allpts
+    def _survivors(self) -> tuple[np.ndarray, np.ndarray]:
+        """Queue points with more than ``min_support`` points of other frames nearby.
+
+        Returns the points (K, 2) and which of them are tall (K,).
+        """
+        frames = [(f, tall) for _, f, tall in self._frames]
+        none = (np.zeros((0, 2)), np.zeros(0, bool))
+        if len(frames) < 2 or not any(f.shape[0] for f, _ in frames):
+            return none
         # a point survives if its (min_support + 1)-th nearest point of the other frames lies
         # within the radius: a k-NN query, cheap even inside dense clusters
         k_need = self.min_support + 1
-        keep = []
-        for k, f in enumerate(frames):
+        keep, keep_tall = [], []
+        for k, (f, tall) in enumerate(frames):
             if f.shape[0] == 0:
                 continue
-            others = [g for j, g in enumerate(frames) if j != k and g.shape[0]]
+            others = [g for j, (g, _) in enumerate(frames) if j != k and g.shape[0]]
             if not others:
                 continue
             other = np.vstack(others)
@@ -190,5 +223,9 @@ class ObstacleMemory:
                 continue
             d, _ = cKDTree(other).query(f, k=k_need, distance_upper_bound=self.support_radius_m)
             d = d.reshape(f.shape[0], k_need)
-            keep.append(f[np.isfinite(d[:, -1])])
-        return np.vstack(keep) if keep else np.zeros((0, 2))
+            ok = np.isfinite(d[:, -1])
+            keep.append(f[ok])
+            keep_tall.append(tall[ok])
+        if not keep:
+            return none
+        return np.vstack(keep), np.concatenate(keep_tall)

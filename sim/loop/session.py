@@ -395,11 +395,12 @@ class RepeatSession:
         robot = self.robot
         points = np.zeros((0, 2))
         if frame is not None:
-            points = robot.perception.obstacle_points(frame)  # off the map, world frame
-            free = robot.perception.free_space(frame)         # only taught ground: clears
-            robot.results.push(self.time, (points, free), self.timer.ms["perception"] / 1e3)
-        for released, free in robot.results.release(self.time):
-            robot.planning.add_obstacles(released, self.time, robot.T_est, free)
+            points, heights = robot.perception.obstacles(frame)  # off the map, world frame
+            free = robot.perception.free_space(frame)            # only taught ground: clears
+            robot.results.push(self.time, (points, heights, free),
+                               self.timer.ms["perception"] / 1e3)
+        for released, heights, free in robot.results.release(self.time):
+            robot.planning.add_obstacles(released, self.time, robot.T_est, free, heights)
         return points
 
     def _plan(self, force: bool = False) -> None:

@@ -183,6 +183,13 @@ class ChangeDetection:
         (ground a mask leaked into) are not obstacles, unless the detector's evidence says
         they are off the map (``Detection.off_map``, over the points handed to it).
         """
+        return self.obstacles(frame)[0]
+
+    def obstacles(self, frame: ChangeFrame) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`obstacle_points` (K, 2) and each one's height above the vehicle's ground (K,).
+
+        Heights in metres; the vehicle frame's origin is on the ground under it.
+        """
         det = frame.detection
         idx = np.flatnonzero(det.changed[frame.index])
         if len(idx):
@@ -192,7 +199,9 @@ class ChangeDetection:
                 keep |= det.off_map[idx]
             idx = idx[keep]
         T = frame.T_world_sensor
-        return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3]
+        ground_z = (T @ np.linalg.inv(self.teach.T_vehicle_sensor))[2, 3]
+        heights = frame.xyz[idx] @ T[2, :3] + (T[2, 3] - ground_z)
+        return frame.xyz[idx, :2] @ T[:2, :2].T + T[:2, 3], heights
 
 
     def free_space(self, frame: ChangeFrame) -> np.ndarray:

@@ -60,13 +60,16 @@ class Planning:
         return float(self.planner.window_m)
 
     def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray,
-                      free_xy: np.ndarray | None = None) -> None:
+                      free_xy: np.ndarray | None = None,
+                      heights_m: np.ndarray | None = None) -> None:
         """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory.
 
         ``free_xy``: (F, 2) centres of ``FREE_CELL_M`` cells the same scan observed free
         (:mod:`sim.robot.free_space`); the memory forgets what lies within half a cell of one.
+        ``heights_m``: (K,) each point's height above the vehicle's ground [m] (tall objects
+        stay out of the memory's blind-spot store).
         """
-        self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy())
+        self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy(), heights_m)
         if free_xy is not None and len(free_xy):
             self.memory.clear_free(free_xy, FREE_CELL_M / 2)
 

@@ -83,3 +83,24 @@ def test_clear_free_forgets_points_in_observed_free_space() -> None:
     assert not np.any(np.linalg.norm(pts - [1.0, 1.5], axis=1) < 0.5)  # the trail is gone
     assert np.any(np.linalg.norm(pts - [10.0, 0.0], axis=1) < 0.3)  # the cone is not
     assert mem.clear_free(np.zeros((0, 2)), 0.125) == 0
+
+
+def test_tall_objects_stay_out_of_the_blind_spot_store() -> None:
+    # a pedestrian (points up to 1.7 m) and a cone (0.45 m) beside a standing vehicle, seen
+    # in 3 frames, then not seen any more
+    mem = ObstacleMemory(blind_radius_m=3.0, blind_max_age_s=10.0, max_age_s=3.0,
+                         blind_height_m=1.2)
+    ped = disc((1.5, 1.0), radius=0.15, n=8)
+    cone = disc((1.5, -1.0), radius=0.15, n=8)
+    heights = np.r_[np.linspace(0.2, 1.7, 8), np.linspace(0.05, 0.45, 8)]
+    for k in range(3):
+        mem.add(np.vstack([ped, cone]), 0.3 * k, (0.0, 0.0), heights)
+        pts = mem.points(0.3 * k, (0.0, 0.0))
+    assert np.any(np.linalg.norm(pts - [1.5, 1.0], axis=1) < 0.3)  # while seen: both
+    for k in range(12):
+        mem.add(np.zeros((0, 2)), 1.0 + 0.3 * k, (0.0, 0.0), np.zeros(0))
+    pts = mem.points(4.5, (0.0, 0.0))  # the queue has forgotten both frames (3 s)
+    assert not np.any(np.linalg.norm(pts - [1.5, 1.0], axis=1) < 0.3)  # the tall one is gone
+    assert np.any(np.linalg.norm(pts - [1.5, -1.0], axis=1) < 0.3)  # the low one is kept
+    with pytest.raises(PlannerInputError, match="heights_m"):
+        mem.add(CONE, 5.0, (0.0, 0.0), np.zeros(3))
