@@ -64,12 +64,16 @@ from sim.robot.perception import (
 from sim.robot.planning import Planning
 from sim.robot.pose import matrix_to_pose2d
 from sim.robot.registration import Localizer
+from sim.robot.taught_obstacles import taught_obstacles
 from sim.sensors.lidar import Lidar, Scan
 from sim.teach.cache import load_or_teach
 from sim.teach.record import TeachRecord
 from sim.world.build import World, build_world
+from sim.world.constants import DRIVE_OVER_MARGIN_M
+from sim.world.mjcf import ground_clearance_m
 from sim.world.stepping import Simulation
 
+TAUGHT_HEADROOM_M = 0.3  # taught points higher than the LiDAR plus this are above the vehicle
 CONTACT_CHECK_STEPS = 5  # contacts are sampled every 5 physics steps (100 Hz at 500 Hz)
 
 
@@ -243,6 +247,14 @@ class RepeatSession:
         self._plan(force=True)
         return self._info(False, np.zeros((0, 2)))
 
+    def _taught_obstacles(self) -> np.ndarray:
+        """The teach map's obstacles within reach of a vehicle in the corridor (world frame)."""
+        sc, pl = self.scenario, self.scenario.planner
+        reach = pl.q_max_m + 0.5 * math.hypot(pl.footprint_length_m, pl.footprint_width_m)
+        top = float(self.teach.T_vehicle_sensor[2, 3]) + TAUGHT_HEADROOM_M
+        return taught_obstacles(self.teach, self.teach_path_xy, reach,
+                                ground_clearance_m(sc.vehicle) - DRIVE_OVER_MARGIN_M, top)
+
     def _build_robot(self, world: World, rng_odo: np.random.Generator,
                      rng_loc: np.random.Generator, rng_plan: np.random.Generator) -> Robot:
         sc, teach = self.scenario, self.teach
@@ -266,7 +278,7 @@ class RepeatSession:
                                        self.time),
             results=LatencyQueue(sc.repeat.perception_latency_s),
             planning=Planning(planner_config, self.teach_path_xy, sc.repeat.planner_hz,
-                              self.time),
+                              self.time, self._taught_obstacles()),
             T_est=true_pose(),  # the repeat starts localized at the first vertex
         )
 

@@ -1,5 +1,8 @@
 """Planning on the robot: obstacle memory -> corridor planner -> path tracker -> safety monitor.
 
+The planner and the monitor avoid the memory's changes and the taught world's obstacles in the
+corridor (:mod:`sim.robot.taught_obstacles`: a rock beside the taught path).
+
 The memory takes each perception frame's obstacle points and forgets what it remembered in the
 cells the same scan observed free (only taught ground there: a pedestrian's trail).
 
@@ -37,11 +40,16 @@ class Planning:
         config: the ``[planner]`` section (its ``seed`` seeds OMPL).
         teach_path_xy: (N, 2) float64 teach path, world frame [m].
         rate_hz: replanning rate [Hz]; the first replan is due at ``start_t`` [s].
+        taught_xy: (S, 2) obstacles of the taught world in the corridor, world frame [m]: the
+            planner and the safety monitor avoid them beside the memory's changes.
     """
 
     def __init__(self, config: PlannerConfig, teach_path_xy: np.ndarray, rate_hz: float,
-                 start_t: float) -> None:
+                 start_t: float, taught_xy: np.ndarray | None = None) -> None:
         self.memory = make_obstacle_memory(config)
+        # obstacles of the taught world in the corridor (sim.robot.taught_obstacles), always on
+        self.taught_xy = (np.zeros((0, 2)) if taught_xy is None
+                          else np.asarray(taught_xy, np.float64).reshape(-1, 2))
         self.planner = make_planner(config, teach_path_xy)
         self.tracker = make_tracker(config, teach_path_xy)
         self.rate_hz = float(rate_hz)
@@ -50,7 +58,8 @@ class Planning:
         self.outside_corridor = False  # the last replan found the robot outside the corridor
         self.blocked_since: float | None = None  # sim time the plan became blocked [s]
         self.safety = make_safety_monitor(config)  # None when disabled
-        self.safety_obstacles = np.zeros((0, 2))  # the obstacle memory at the last replan
+        self.safety_obstacles = np.zeros((0, 2))  # memory + taught obstacles at the last replan
+        self.changes_xy = np.zeros((0, 2))  # the obstacle memory at the last replan
         self.safety_stopped = False  # the monitor holds a stop after the last command
         self.safety_stop_started = False  # ... and did not before it (a stop onset)
 
@@ -84,7 +93,9 @@ class Planning:
         kept and :attr:`outside_corridor` set).
         """
         self.next_t = max(self.next_t, t) + 1.0 / self.rate_hz
-        obstacles = self.memory.points(t, T_world_vehicle[:2, 3].copy())
+        changes = self.memory.points(t, T_world_vehicle[:2, 3].copy())
+        self.changes_xy = changes  # the memory's points at this replan
+        obstacles = np.vstack([changes, self.taught_xy]) if len(self.taught_xy) else changes
         self.safety_obstacles = obstacles  # what the safety monitor checks against
         try:
             plan = self.planner.plan(matrix_to_pose2d(T_world_vehicle), obstacles, t)
