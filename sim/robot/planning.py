@@ -60,8 +60,7 @@ class Planning:
         self.safety = make_safety_monitor(config)  # None when disabled
         self.safety_obstacles = np.zeros((0, 2))  # memory + taught obstacles at the last replan
         self.changes_xy = np.zeros((0, 2))  # the obstacle memory at the last replan
-        self.safety_stopped = False  # the monitor holds a stop after the last command
-        self.safety_stop_started = False  # ... and did not before it (a stop onset)
+        self.safety_stop_started = False  # the last command started a hold (a stop onset)
 
     @property
     def window_m(self) -> float:
@@ -134,11 +133,11 @@ class Planning:
         self.safety_stop_started = False
         if self.safety is None:
             return v, w
+        # one stop per hold of the monitor (a stop, held until released), not per zeroed command
+        was_holding = self.safety.holding
         dec = self.safety.check(matrix_to_pose2d(T_world_vehicle), v, w, speed_mps,
                                 self.safety_obstacles, self.tracker.yaw_rate_ratio)
-        # one stop per hold of the monitor (a stop, held until released), not per zeroed command
-        self.safety_stop_started = self.safety.holding and not self.safety_stopped
-        self.safety_stopped = self.safety.holding
+        self.safety_stop_started = self.safety.holding and not was_holding
         if dec.replan:
             self.next_t = min(self.next_t, t)
         return dec.v, dec.omega
