@@ -91,6 +91,19 @@ class PlannerConfig(BaseModel):
     distance at this speed [m/s] (capped at ``max_speed_mps``), in [0, 10]: the robot waits for
     a crossing pedestrian to clear the way instead of creeping after it. 0 = release at once."""
 
+    # yielding to crossing traffic (planner/yielding.py)
+    yield_enabled: bool = True
+    """Track moving obstacles; slow down so that one crossing the path passes clear of the
+    robot, instead of driving around it (false evasions) or braking late (safety stops)."""
+    yield_horizon_s: float = Field(5.0, gt=0.0, le=20.0)
+    """How far ahead [s] the robot's and the traffic's motion is predicted, in (0, 20]."""
+    yield_clearance_m: float = Field(0.4, ge=0.0, le=3.0)
+    """Kept between the robot's disc (the footprint's half-diagonal) and a crossing track's
+    [m], in [0, 3]."""
+    yield_crossing_deg: float = Field(30.0, ge=0.0, le=90.0)
+    """A moving track whose velocity makes at least this angle [deg] with the path crosses it
+    (yield); one closer to the path's direction is along-path traffic (drive around it)."""
+
     @field_validator("safety_decel_mps2")
     @classmethod
     def _positive_decel(cls, v: float) -> float:

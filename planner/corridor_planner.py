@@ -7,7 +7,9 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 2. Build a :class:`~planner.collision.ClearanceGrid` over the window ``[p0, p0 + window_m]``.
    Near the robot (within margin + one cell) only the bare footprint counts, so a tracking
    error into the safety margin does not freeze the robot; inside the bare footprint's
-   radius of an obstacle the result is "blocked" with ``stop_p = p0`` (stop now).
+   radius of an obstacle the result is "blocked" with ``stop_p = p0`` (stop now). A robot
+   already inside an obstacle's margin may leave it: within one footprint radius every node
+   at least as clear as the robot's own is free too (no island of a bubble around it).
 3. "free": if the smooth rejoin curve from the robot back to ``q = 0`` (then the teach path)
    is collision-free, it is the plan.
 4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
@@ -50,6 +52,7 @@ from planner.ompl_solver import ALGORITHMS, OmplSolver
 from planner.smoothing import chaikin, shortcut
 
 Status = Literal["free", "avoid", "blocked"]
+ESCAPE_TOL_M = 1e-6  # leaving the margin: nodes at the robot's clearance minus this are free
 LEAD_M = 1.0  # a detour leaves the robot straight along its heading for this long [m]
 MAX_START_SLOPE = 0.5  # |dq/dp| of the robot's heading used for a plan's start, at most
 
@@ -234,6 +237,13 @@ class CorridorPlanner:
         p_hi = grid.p_hi
         # inside the margin (a tracking error) is not a collision: relax the start's neighbourhood
         grid.relax_around(p0, q0, self.footprint.margin_m + grid.res, self.footprint.radius_m)
+        # a robot already inside an obstacle's margin (it came close while the obstacle was
+        # still unseen or moving) may leave it: within one footprint radius, every node no
+        # closer to the obstacles than the robot is now is free (else a margin bubble around
+        # the robot can be an island, and the plan is "blocked" for good)
+        c0 = float(grid.clearance[grid.node(p0, q0)])
+        if self.footprint.radius_m < c0 <= grid.inflation_m:
+            grid.relax_around(p0, q0, self.footprint.radius_m, c0 - ESCAPE_TOL_M)
 
         clusters, cluster_labels = obstacle_clusters(grid)
         committed = self.commitment.sides_for(grid, clusters, cluster_labels)

@@ -11,6 +11,7 @@ from planner.curvilinear import CurvilinearFrame
 from planner.obstacles import ObstacleMemory
 from planner.safety import SafetyMonitor
 from planner.tracker import PathTracker
+from planner.yielding import MovingObstacles
 
 
 def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPlanner:
@@ -80,3 +81,10 @@ def make_safety_monitor(config: PlannerConfig) -> SafetyMonitor | None:
         min_speed_mps=config.safety_min_speed_mps,
         release_speed_mps=min(config.safety_release_speed_mps, config.max_speed_mps),
     )
+
+
+def make_moving_obstacles(config: PlannerConfig) -> MovingObstacles | None:
+    """Tracker of moving obstacles for yielding (None if ``yield_enabled`` is false)."""
+    if not config.yield_enabled:
+        return None
+    return MovingObstacles(trail_s=config.memory_max_age_s + 0.5)

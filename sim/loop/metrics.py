@@ -153,6 +153,7 @@ class EpisodeMetrics:
     stops: int = 0
     safety_stops: int = 0  # the safety monitor zeroed the command (onsets), planner/safety.py
     safety_stop_xy: list[tuple[float, float]] = field(default_factory=list)
+    yields: int = 0  # commands slowed for crossing traffic (onsets), planner/yielding.py
     frames: int = 0
     perception_frames: int = 0
     sim_time_s: float = 0.0
@@ -296,6 +297,10 @@ class EpisodeMetrics:
         self.safety_stops += 1
         self.safety_stop_xy.append((float(xy[0]), float(xy[1])))
 
+    def record_yield(self) -> None:
+        """Count one yield onset (the tracker's speed lowered for crossing traffic)."""
+        self.yields += 1
+
     def record_removed(self, pred: np.ndarray, truth: np.ndarray, valid: np.ndarray) -> None:
         """Pool one frame's removed-map-point scores: (M,) bool arrays over the map points."""
         if self.removed_counts is None:
@@ -363,6 +368,7 @@ class EpisodeMetrics:
                                           for d in self.evasion_change_distance_m],
             "stops": self.stops,
             "safety_stops": self.safety_stops,
+            "yields": self.yields,
             "frames": self.frames,
             "sim_time_s": self.sim_time_s,
             "perception": perception,

@@ -358,6 +358,8 @@ class RepeatSession:
                 v, w = robot.planning.guard(robot.T_est, *command, speed, physics.time)
             if robot.planning.safety_stop_started:
                 self.truth.record_safety_stop()
+            if robot.planning.yield_started:
+                self.truth.metrics.record_yield()
             vehicle.set_command(v, w)
             steps = n_phys if i < n_track - 1 else \
                 max(0, int(round((t_end - physics.time) / physics.dt)))
@@ -409,10 +411,11 @@ class RepeatSession:
         if frame is not None:
             points, heights = robot.perception.obstacles(frame)  # off the map, world frame
             free = robot.perception.free_space(frame)            # only taught ground: clears
-            robot.results.push(self.time, (points, heights, free),
+            robot.results.push(self.time, (points, heights, free, self.time),
                                self.timer.ms["perception"] / 1e3)
-        for released, heights, free in robot.results.release(self.time):
-            robot.planning.add_obstacles(released, self.time, robot.T_est, free, heights)
+        for released, heights, free, t_scan in robot.results.release(self.time):
+            robot.planning.add_obstacles(released, self.time, robot.T_est, free, heights,
+                                         t_capture=t_scan)
         return points
 
     def _plan(self, force: bool = False) -> None:

@@ -12,6 +12,12 @@ follow the teach path (``"free"``), so the tracker keeps its progress along it. 
 command then passes the safety monitor (:mod:`planner.safety`): the footprint swept over the
 stopping distance is checked against the obstacles of the last replan; the command is kept,
 slowed or stopped, and an intervention brings the next replan forward.
+
+Moving obstacles (:mod:`planner.yielding`): the frames' points are also tracked. The cells a
+moving track covered are left out of what the planner avoids; a track walking along the path
+is avoided where it is now (its newest points, moved on), one crossing the path is yielded to:
+the tracker's speed is lowered so that it passes clear, and the safety monitor checks its
+newest points, moved on to the command's time.
 """
 
 from __future__ import annotations
@@ -22,11 +28,13 @@ from planner.config import PlannerConfig
 from planner.corridor_planner import PlanResult
 from planner.errors import OutsideCorridorError
 from planner.factory import (
+    make_moving_obstacles,
     make_obstacle_memory,
     make_planner,
     make_safety_monitor,
     make_tracker,
 )
+from planner.yielding import Track, crossing, yield_speed
 from sim.robot.free_space import FREE_CELL_M
 from sim.robot.pose import matrix_to_pose2d
 
@@ -61,6 +69,13 @@ class Planning:
         self.safety_obstacles = np.zeros((0, 2))  # memory + taught obstacles at the last replan
         self.changes_xy = np.zeros((0, 2))  # the obstacle memory at the last replan
         self.safety_stop_started = False  # the last command started a hold (a stop onset)
+        self.moving = make_moving_obstacles(config)  # None when yielding is off
+        self.crossing: list[Track] = []  # moving tracks crossing the path, at the last replan
+        self.yielding = False  # the last command was slowed for crossing traffic
+        self.yield_started = False  # ... and the one before it was not (a yield onset)
+        self._config = config
+        self._robot_radius_m = float(np.hypot(config.footprint_length_m,
+                                              config.footprint_width_m)) / 2.0
 
     @property
     def window_m(self) -> float:
@@ -69,15 +84,19 @@ class Planning:
 
     def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray,
                       free_xy: np.ndarray | None = None,
-                      heights_m: np.ndarray | None = None) -> None:
+                      heights_m: np.ndarray | None = None,
+                      t_capture: float | None = None) -> None:
         """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory.
 
         ``free_xy``: (F, 2) centres of ``FREE_CELL_M`` cells the same scan observed free
         (:mod:`sim.robot.free_space`); the memory forgets what lies within half a cell of one.
         ``heights_m``: (K,) each point's height above the vehicle's ground [m] (tall objects
-        stay out of the memory's blind-spot store).
+        stay out of the memory's blind-spot store). ``t_capture``: when the scan was taken [s]
+        (default ``t``): moving tracks are predicted from it.
         """
         self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy(), heights_m)
+        if self.moving is not None:
+            self.moving.update(points_xy, t if t_capture is None else t_capture)
         if free_xy is not None and len(free_xy):
             self.memory.clear_free(free_xy, FREE_CELL_M / 2)
 
@@ -94,8 +113,9 @@ class Planning:
         self.next_t = max(self.next_t, t) + 1.0 / self.rate_hz
         changes = self.memory.points(t, T_world_vehicle[:2, 3].copy())
         self.changes_xy = changes  # the memory's points at this replan
+        changes = self._without_traffic(changes, t)
         obstacles = np.vstack([changes, self.taught_xy]) if len(self.taught_xy) else changes
-        self.safety_obstacles = obstacles  # what the safety monitor checks against
+        self.safety_obstacles = obstacles  # what the safety monitor checks (+ crossing traffic)
         try:
             plan = self.planner.plan(matrix_to_pose2d(T_world_vehicle), obstacles, t)
         except OutsideCorridorError:
@@ -111,6 +131,28 @@ class Planning:
             self.blocked_since = t
         return plan
 
+    def _without_traffic(self, changes: np.ndarray, t: float) -> np.ndarray:
+        """The memory's points less moving tracks' cells; along-path tracks where they are now.
+
+        Sets :attr:`crossing` (the tracks to yield to).
+        """
+        self.crossing = []
+        if self.moving is None:
+            return changes
+        tracks = self.moving.moving()
+        if not tracks:
+            return changes
+        path = self.planner.frame.points  # the teach path
+        self.crossing = [k for k in tracks if crossing(k, path, self._config.yield_crossing_deg)]
+        along = [self._now(k, t) for k in tracks if not any(k is c for c in self.crossing)]
+        static = changes[~self.moving.trail_mask(changes)]
+        return np.vstack([static, *along])
+
+    @staticmethod
+    def _now(track: Track, t: float) -> np.ndarray:
+        """A track's newest points, moved on at its velocity to time ``t`` [s]."""
+        return track.points + track.velocity * (t - track.times[-1])
+
     def command(self, T_world_vehicle: np.ndarray, speed_mps: float, t: float
                 ) -> tuple[float, float]:
         """The (v [m/s], omega [rad/s]) command for the wheels at sim time ``t`` [s].
@@ -120,7 +162,28 @@ class Planning:
         """
         x, y, yaw = matrix_to_pose2d(T_world_vehicle)
         v, w = self.tracker.command(x, y, yaw, speed_mps, t=t)
+        v, w = self._yield(v, w, speed_mps, t)
         return self.guard(T_world_vehicle, v, w, speed_mps, t)
+
+    def _yield(self, v: float, w: float, speed_mps: float, t: float) -> tuple[float, float]:
+        """Lower a forward command so that crossing traffic passes clear (planner.yielding)."""
+        was = self.yielding
+        self.yielding = False
+        if self.crossing and v > 0.0:
+            cfg = self._config
+            tr = self.tracker
+            ahead = tr.progress_s + np.arange(0.0, cfg.yield_horizon_s * cfg.max_speed_mps
+                                              + 0.1, 0.1)
+            ahead = np.clip(ahead, 0.0, tr.frame.length)
+            path = tr.frame.to_xy(np.c_[ahead, np.zeros_like(ahead)])
+            v_y = yield_speed(path, v, speed_mps, self.crossing, t, self._robot_radius_m,
+                              cfg.yield_clearance_m, cfg.safety_decel_mps2,
+                              horizon_s=cfg.yield_horizon_s)
+            if v_y < v:
+                self.yielding = True
+                w, v = w * v_y / v, v_y
+        self.yield_started = self.yielding and not was
+        return v, w
 
     def guard(self, T_world_vehicle: np.ndarray, v: float, w: float, speed_mps: float,
               t: float) -> tuple[float, float]:
@@ -135,8 +198,11 @@ class Planning:
             return v, w
         # one stop per hold of the monitor (a stop, held until released), not per zeroed command
         was_holding = self.safety.holding
+        obstacles = self.safety_obstacles
+        if self.crossing:  # crossing traffic where it is now
+            obstacles = np.vstack([obstacles, *(self._now(k, t) for k in self.crossing)])
         dec = self.safety.check(matrix_to_pose2d(T_world_vehicle), v, w, speed_mps,
-                                self.safety_obstacles, self.tracker.yaw_rate_ratio)
+                                obstacles, self.tracker.yaw_rate_ratio)
         self.safety_stop_started = self.safety.holding and not was_holding
         if dec.replan:
             self.next_t = min(self.next_t, t)

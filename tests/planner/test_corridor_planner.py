@@ -163,3 +163,21 @@ def test_plans_leave_the_robot_along_its_heading(straight_frame: CurvilinearFram
     # Hermite start slope: dq/dp = tan(-0.1) at p0 (first 0.25 m chord: within 1 cm)
     assert d[1] / d[0] == pytest.approx(np.tan(-0.1), abs=0.04)
     assert free.path_pq[-1, 1] == pytest.approx(0.0, abs=1e-9)
+
+
+def test_robot_deep_in_the_margin_can_leave_it(straight_frame: CurvilinearFrame) -> None:
+    # a cone 1.1 m ahead and 0.2 m left of a robot that turned towards the path (flat_lot seed
+    # 13): clearance 1.12 - 0.05 = 1.07 m, inside the inflation (1.227) but outside the bare
+    # footprint (1.027). Leaving the margin sideways takes more than the start's relaxed
+    # neighbourhood (margin + 1 cell = 0.3 m): q <= -0.37 at p = 12.5. It was "blocked" for good.
+    cone = disc((13.6, 0.23), radius=0.05)
+    pose = (12.5, 0.02, np.radians(-55.0))
+    res = CorridorPlanner(straight_frame).plan(pose, cone)
+    assert res.status == "avoid"
+    xy = straight_frame.to_xy(densify(res.path_pq, 0.02))
+    d = cKDTree(cone).query(xy)[0]
+    # never closer than the robot is now, and clear of the full inflation once away
+    assert d.min() >= 1.07 - GRID_TOL
+    assert d[np.hypot(*(xy - pose[:2]).T) > FP.radius_m + GRID_TOL].min() >= (
+        FP.inflation_m - GRID_TOL)
+    assert res.path_pq[-1, 1] == 0.0  # and back on the teach path

@@ -1,0 +1,335 @@
+"""Yield to crossing traffic: track moving obstacles, slow down before their predicted path.
+
+A pedestrian walking across the path ahead is neither an obstacle to drive around (when the
+robot gets there it has gone, and the detour is a false evasion) nor one to brake hard for at
+the last moment (a safety stop): a driver slows early, so that it has crossed when the robot
+arrives.
+
+Tracking (:class:`MovingObstacles`): each perception frame's obstacle points, stamped with the
+scan's time, are clustered on a ``cell_m`` grid (8-connected occupied cells, a sparse
+connected-components labelling); a cluster of at least ``min_points`` points and at most
+``max_extent_m`` across is matched to the track whose constant-velocity prediction is nearest
+within ``gate_m`` (greedy, nearest pair first). A track's velocity is the least-squares slope
+of its centroids over the last ``window_s``. It is **moving** when it has ``min_observations``
+centroids there, a speed of at least ``min_speed_mps``, and its newest cluster has left the
+cells of its oldest one in the window (at most ``max_overlap`` of its cells, the neighbours
+counted, lie there): a static object's centroid may drift while more of it comes into view,
+but its points stay where they were. A moving track **crosses** when its velocity makes at
+least ``crossing_deg`` with the path at the point nearest to it; traffic along the path
+(towards the robot, or ahead of it) stays the planner's, which drives around it.
+
+Yield (:func:`yield_speed`): for each speed of a ladder from the commanded one down to 0, the
+robot drives the path ahead at that speed (reached at ``decel_mps2`` from its measured speed),
+each crossing track moves on at its velocity, and the robot's disc (the footprint's
+half-diagonal) must stay ``clearance_m`` plus the track's radius from the track's centre over
+``horizon_s``. The command is the largest speed that keeps clear; if none does, the one whose
+closest approach is largest (usually 0: a crossing pedestrian passes a waiting robot).
+
+The points of crossing tracks (the cells their clusters covered in the last
+``trail_s``) are left out of what the planner avoids (it would swerve for where the pedestrian
+was); the safety monitor checks the tracks' newest points, moved on to the present, instead.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import sparse
+from scipy.sparse import csgraph
+
+from planner.errors import PlannerInputError
+
+_NEIGHBOURS = np.array([(i, j) for i in (-1, 0, 1) for j in (-1, 0, 1)], np.int64)
+_KEY = np.int64(1 << 31)  # cell (i, j) -> one int64 key
+
+
+def _keys(cells: np.ndarray) -> np.ndarray:
+    """``(M,)`` int64 keys of ``(M, 2)`` int64 cells."""
+    return (cells[:, 0] + (_KEY >> 1)) * _KEY + (cells[:, 1] + (_KEY >> 1))
+
+
+def _dilated_keys(cells: np.ndarray) -> np.ndarray:
+    """Keys of ``cells`` and of their 8 neighbours (unique)."""
+    if not len(cells):
+        return np.zeros(0, np.int64)
+    return np.unique(_keys((cells[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 2)))
+
+
+def cluster_points(points_xy: np.ndarray, cell_m: float) -> list[np.ndarray]:
+    """Index arrays of the 8-connected clusters of ``points_xy`` (M, 2) on a ``cell_m`` grid."""
+    pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+    if not len(pts):
+        return []
+    cells, inverse = np.unique(np.floor(pts / cell_m).astype(np.int64), axis=0,
+                               return_inverse=True)
+    keys = _keys(cells)  # sorted, since the cells are (lexicographic order = key order)
+    rows, cols = [], []
+    for off in _NEIGHBOURS:
+        nb = _keys(cells + off)
+        j = np.minimum(np.searchsorted(keys, nb), len(keys) - 1)
+        hit = keys[j] == nb
+        rows.append(np.flatnonzero(hit))
+        cols.append(j[hit])
+    r, c = np.concatenate(rows), np.concatenate(cols)
+    graph = sparse.coo_matrix((np.ones(len(r), bool), (r, c)), shape=(len(cells),) * 2)
+    n, lab_cell = csgraph.connected_components(graph, directed=False)
+    lab = lab_cell[inverse.reshape(-1)]
+    order = np.argsort(lab, kind="stable")
+    bounds = np.searchsorted(lab[order], np.arange(n + 1))
+    return [order[bounds[k]:bounds[k + 1]] for k in range(n)]
+
+
+@dataclass
+class Track:
+    """One tracked cluster: its centroid history and newest points.
+
+    Attributes:
+        times: capture time of each observation [s].
+        centroids: ``(2,)`` centroid of each observation, map frame [m].
+        cells: the grid cells of each observation's cluster.
+        points: the newest cluster's points (P, 2) [m].
+        radius_m: the newest cluster's largest distance from its centroid [m].
+        velocity: least-squares velocity over the window [m/s] (zero until two observations).
+    """
+
+    times: list[float] = field(default_factory=list)
+    centroids: list[np.ndarray] = field(default_factory=list)
+    cells: list[np.ndarray] = field(default_factory=list)
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    radius_m: float = 0.0
+    velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    moving: bool = False
+    trail: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (time, cells)
+
+    def predict(self, t: float) -> np.ndarray:
+        """Centroid [m] at time ``t`` [s], constant velocity from the last observation."""
+        return self.centroids[-1] + self.velocity * (t - self.times[-1])
+
+    @property
+    def speed(self) -> float:
+        """|velocity| [m/s]."""
+        return float(np.hypot(*self.velocity))
+
+
+class MovingObstacles:
+    """Cluster each frame's obstacle points and track the clusters (see the module).
+
+    Args:
+        cell_m: clustering grid [m].
+        min_points: smallest cluster tracked.
+        max_extent_m: largest cluster (bounding-box diagonal) tracked [m].
+        gate_m: a cluster joins a track whose prediction is within this [m].
+        window_s: velocity fit window [s].
+        max_age_s: a track not seen for this long is dropped [s].
+        min_observations: observations in the window before a track can be moving.
+        min_speed_mps: slowest moving track [m/s].
+        max_overlap: most of the newest cluster's cells that may lie in (or next to) the
+            oldest one's for the track to be moving, in [0, 1].
+        trail_s: how long the cells a moving track covered are left out of the planner's
+            obstacles [s] (all its cells, from its first observation on).
+    """
+
+    def __init__(
+        self,
+        cell_m: float = 0.25,
+        min_points: int = 10,
+        max_extent_m: float = 2.5,
+        gate_m: float = 1.0,
+        window_s: float = 1.5,
+        max_age_s: float = 1.0,
+        min_observations: int = 3,
+        min_speed_mps: float = 0.3,
+        max_overlap: float = 0.2,
+        trail_s: float = 3.5,
+    ) -> None:
+        for name, val in (("cell_m", cell_m), ("max_extent_m", max_extent_m),
+                          ("gate_m", gate_m), ("window_s", window_s),
+                          ("max_age_s", max_age_s), ("trail_s", trail_s)):
+            if not (math.isfinite(val) and val > 0):
+                raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
+        if not 0.0 <= max_overlap <= 1.0:
+            raise PlannerInputError(f"max_overlap must be in [0, 1], got {max_overlap}")
+        if min_observations < 2:
+            raise PlannerInputError(f"min_observations must be >= 2, got {min_observations}")
+        self.cell_m = float(cell_m)
+        self.min_points = int(min_points)
+        self.max_extent_m = float(max_extent_m)
+        self.gate_m = float(gate_m)
+        self.window_s = float(window_s)
+        self.max_age_s = float(max_age_s)
+        self.min_observations = int(min_observations)
+        self.min_speed_mps = float(min_speed_mps)
+        self.max_overlap = float(max_overlap)
+        self.trail_s = float(trail_s)
+        self.tracks: list[Track] = []
+        self._trail: list[tuple[float, np.ndarray]] = []  # (time, cells) of moving tracks
+        self._t: float | None = None
+
+    def clear(self) -> None:
+        """Forget every track."""
+        self.tracks.clear()
+        self._trail.clear()
+        self._t = None
+
+    def update(self, points_xy: np.ndarray, t: float) -> None:
+        """Add one frame's obstacle points (M, 2) [m], captured at time ``t`` [s]."""
+        pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        if not np.all(np.isfinite(pts)) or not math.isfinite(t):
+            raise PlannerInputError("points_xy and t must be finite")
+        if self._t is not None and t < self._t:
+            raise PlannerInputError(f"t went backwards: {t} < {self._t}")
+        self._t = float(t)
+        # a moving track that is dropped leaves its trail behind for trail_s
+        self._trail += [c for k in self.tracks if k.moving and t - k.times[-1] > self.max_age_s
+                        for c in k.trail]
+        self.tracks = [k for k in self.tracks if t - k.times[-1] <= self.max_age_s]
+        clusters = []
+        for idx in cluster_points(pts, self.cell_m):
+            if len(idx) < self.min_points:
+                continue
+            c = pts[idx]
+            if float(np.hypot(*np.ptp(c, axis=0))) > self.max_extent_m:
+                continue
+            clusters.append(c)
+        self._associate(clusters, float(t))
+        for k in self.tracks:
+            self._fit(k, float(t))
+            k.trail = [(tt, c) for tt, c in k.trail if t - tt <= self.trail_s]
+        self._trail = [(tt, c) for tt, c in self._trail if t - tt <= self.trail_s]
+
+    def _associate(self, clusters: list[np.ndarray], t: float) -> None:
+        cents = [c.mean(axis=0) for c in clusters]
+        pairs = []
+        for ci, c in enumerate(cents):
+            for ki, k in enumerate(self.tracks):
+                d = float(np.hypot(*(c - k.predict(t))))
+                if d <= self.gate_m:
+                    pairs.append((d, ci, ki))
+        used_c, used_k = set(), set()
+        for _, ci, ki in sorted(pairs):
+            if ci in used_c or ki in used_k:
+                continue
+            used_c.add(ci)
+            used_k.add(ki)
+            self._observe(self.tracks[ki], clusters[ci], cents[ci], t)
+        for ci, c in enumerate(clusters):
+            if ci not in used_c:
+                k = Track()
+                self._observe(k, c, cents[ci], t)
+                self.tracks.append(k)
+
+    def _observe(self, k: Track, pts: np.ndarray, cent: np.ndarray, t: float) -> None:
+        k.times.append(t)
+        k.centroids.append(cent)
+        k.cells.append(np.unique(np.floor(pts / self.cell_m).astype(np.int64), axis=0))
+        k.trail.append((t, k.cells[-1]))
+        k.points = pts
+        k.radius_m = float(np.sqrt(((pts - cent) ** 2).sum(axis=1).max()))
+        while t - k.times[0] > self.window_s:
+            k.times.pop(0)
+            k.centroids.pop(0)
+            k.cells.pop(0)
+
+    def _fit(self, k: Track, t: float) -> None:
+        n = len(k.times)
+        if n < 2:
+            k.velocity, k.moving = np.zeros(2), False
+            return
+        tt = np.asarray(k.times) - k.times[-1]
+        cc = np.asarray(k.centroids)
+        dt = tt - tt.mean()
+        k.velocity = (dt[:, None] * (cc - cc.mean(axis=0))).sum(axis=0) / float((dt * dt).sum())
+        if n < self.min_observations or k.speed < self.min_speed_mps:
+            k.moving = False
+            return
+        old = _dilated_keys(k.cells[0])
+        new = _keys(k.cells[-1])
+        k.moving = bool(np.isin(new, old).mean() <= self.max_overlap)
+
+    def moving(self) -> list[Track]:
+        """The tracks that are moving now."""
+        return [k for k in self.tracks if k.moving]
+
+    def trail_mask(self, points_xy: np.ndarray) -> np.ndarray:
+        """``(K,)`` bool: points (K, 2) [m] in (or next to) a cell a moving track covered."""
+        pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        cells = [c for _, c in self._trail] + [c for k in self.moving() for _, c in k.trail]
+        if not cells or not len(pts):
+            return np.zeros(len(pts), bool)
+        trail = _dilated_keys(np.unique(np.vstack(cells), axis=0))
+        return np.isin(_keys(np.floor(pts / self.cell_m).astype(np.int64)), trail)
+
+
+def crossing(track: Track, path_xy: np.ndarray, min_angle_deg: float) -> bool:
+    """True if ``track`` moves across ``path_xy`` (N, 2) at ``min_angle_deg`` or more."""
+    path = np.asarray(path_xy, np.float64).reshape(-1, 2)
+    if len(path) < 2 or track.speed <= 0.0:
+        return False
+    i = int(np.argmin(((path - track.centroids[-1]) ** 2).sum(axis=1)))
+    i = min(max(i, 0), len(path) - 2)
+    tan = path[i + 1] - path[i]
+    norm = float(np.hypot(*tan))
+    if norm <= 0.0:
+        return False
+    cos = abs(float(tan @ track.velocity)) / (norm * track.speed)
+    return cos <= math.cos(math.radians(min_angle_deg))
+
+
+def yield_speed(
+    path_ahead_xy: np.ndarray,
+    v_cmd: float,
+    v_measured: float,
+    tracks: list[Track],
+    t: float,
+    robot_radius_m: float,
+    clearance_m: float,
+    decel_mps2: float,
+    horizon_s: float = 5.0,
+    dt_s: float = 0.1,
+    levels: int = 6,
+) -> float:
+    """The forward speed [m/s] to drive so that crossing ``tracks`` pass clear (see the module).
+
+    Args:
+        path_ahead_xy: ``(N, 2)`` the path from the robot on, map frame [m] (N >= 1).
+        v_cmd: the tracker's speed [m/s] (returned when nothing conflicts, or it is <= 0).
+        v_measured: the measured forward speed [m/s].
+        tracks: the crossing tracks.
+        t: now [s] (tracks are predicted from their last observation to ``t + tau``).
+        robot_radius_m: the robot's disc [m].
+        clearance_m: kept between the robot's disc and a track's [m].
+        decel_mps2: speed change per second towards each candidate speed [m/s^2].
+        horizon_s: how far ahead the motion is predicted [s].
+        dt_s: prediction step [s].
+        levels: candidate speeds ``v_cmd * k / (levels - 1)``, k = levels-1 .. 0.
+    """
+    if v_cmd <= 0.0 or not tracks:
+        return v_cmd
+    path = np.asarray(path_ahead_xy, np.float64).reshape(-1, 2)
+    seg = np.hypot(*np.diff(path, axis=0).T) if len(path) > 1 else np.zeros(0)
+    s_path = np.concatenate([[0.0], np.cumsum(seg)])
+    tau = np.arange(0.0, horizon_s + 1e-9, dt_s)
+    centres = np.stack([k.predict(t) for k in tracks])  # (T, 2) now
+    vel = np.stack([k.velocity for k in tracks])
+    reach = np.array([k.radius_m for k in tracks]) + robot_radius_m + clearance_m
+    traffic = centres[None] + tau[:, None, None] * vel[None]  # (S, T, 2)
+    v0 = max(float(v_measured), 0.0)
+    best_v, best_gap = 0.0, -math.inf
+    for k in range(levels - 1, -1, -1):
+        v = v_cmd * k / (levels - 1)
+        # speed from v0 to v at decel_mps2, then constant: distance driven by each tau
+        t_ramp = abs(v - v0) / decel_mps2
+        a = math.copysign(decel_mps2, v - v0)
+        ramp = np.minimum(tau, t_ramp)
+        s = v0 * ramp + 0.5 * a * ramp * ramp + v * np.maximum(tau - t_ramp, 0.0)
+        s = np.clip(s, 0.0, s_path[-1])
+        robot = np.stack([np.interp(s, s_path, path[:, 0]), np.interp(s, s_path, path[:, 1])],
+                         axis=1)
+        gap = (np.hypot(*(traffic - robot[:, None]).transpose(2, 0, 1)) - reach[None]).min()
+        if gap >= 0.0:
+            return max(v, 0.0) if k < levels - 1 else v_cmd
+        if gap > best_gap + 1e-9:
+            best_v, best_gap = v, gap
+    return best_v

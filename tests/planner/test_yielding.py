@@ -1,0 +1,106 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planner.errors import PlannerInputError
+from planner.yielding import MovingObstacles, Track, cluster_points, crossing, yield_speed
+
+
+def blob(cx: float, cy: float, half: float = 0.2, step: float = 0.05) -> np.ndarray:
+    """Points filling a square of side ``2 half`` centred on (cx, cy) [m]."""
+    g = np.arange(-half, half + 1e-9, step)
+    xs, ys = np.meshgrid(cx + g, cy + g)
+    return np.stack([xs.ravel(), ys.ravel()], axis=1)
+
+
+def track(xy: tuple[float, float], v: tuple[float, float], t: float = 0.0,
+          radius: float = 0.0) -> Track:
+    k = Track(times=[t], centroids=[np.array(xy, float)], cells=[np.zeros((0, 2), np.int64)])
+    k.velocity, k.radius_m, k.moving = np.array(v, float), radius, True
+    return k
+
+
+def test_clusters_are_8_connected_cells() -> None:
+    # cells (0,0), (0,0), (1,0) and (2,1) (diagonal): one cluster; (20,20) and (-12,-12) alone
+    pts = np.array([[0.0, 0.0], [0.1, 0.1], [0.3, 0.0], [0.55, 0.3], [5.0, 5.0], [-3.0, -3.0]])
+    got = sorted(sorted(c.tolist()) for c in cluster_points(pts, 0.25))
+    assert got == [[0, 1, 2, 3], [4], [5]]
+    assert cluster_points(np.zeros((0, 2)), 0.25) == []
+
+
+def test_walking_blob_is_tracked_with_its_velocity() -> None:
+    mo = MovingObstacles()
+    for i in range(5):  # 1 m/s along +y, frames at 3 Hz: exact linear centroids
+        t = i / 3.0
+        mo.update(blob(4.0, -2.0 + t), t)
+    (k,) = mo.tracks
+    np.testing.assert_allclose(k.velocity, [0.0, 1.0], atol=1e-9)
+    assert k.moving and mo.moving() == [k]
+    # predicted 0.5 s after the last frame: y = -2 + 4/3 + 0.5
+    np.testing.assert_allclose(k.predict(4 / 3 + 0.5), [4.0, -2.0 + 4 / 3 + 0.5], atol=1e-9)
+    # the cells it covered are its trail; a point far from them is not
+    mask = mo.trail_mask(np.array([[4.0, -1.0], [4.0, -0.6], [8.0, 0.0]]))
+    assert mask.tolist() == [True, True, False]
+
+
+def test_static_object_coming_into_view_is_not_moving() -> None:
+    # the visible part grows towards +x at 0.6 m/s of centroid drift: its old cells stay
+    # occupied, so it is not moving
+    mo = MovingObstacles()
+    for i in range(5):
+        t = i / 3.0
+        pts = np.vstack([blob(0.2 * j, 0.0) for j in range(i + 1)])
+        mo.update(pts, t)
+    (k,) = mo.tracks
+    assert k.speed >= 0.3  # the centroid did drift
+    assert not k.moving and mo.moving() == []
+    assert not mo.trail_mask(blob(0.0, 0.0)).any()
+
+
+def test_small_and_huge_clusters_are_not_tracked() -> None:
+    mo = MovingObstacles(min_points=10, max_extent_m=2.5)
+    mo.update(np.array([[0.0, 0.0], [0.05, 0.0]]), 0.0)  # 2 points
+    mo.update(blob(0.0, 0.0, half=2.0, step=0.2), 0.1)  # 4 m x 4 m
+    assert mo.tracks == []
+
+
+def test_track_expires_and_time_must_not_go_back() -> None:
+    mo = MovingObstacles(max_age_s=1.0)
+    mo.update(blob(0.0, 0.0), 0.0)
+    mo.update(np.zeros((0, 2)), 1.5)
+    assert mo.tracks == []
+    with pytest.raises(PlannerInputError, match="backwards"):
+        mo.update(blob(0.0, 0.0), 1.0)
+    with pytest.raises(PlannerInputError, match="max_overlap"):
+        MovingObstacles(max_overlap=2.0)
+
+
+def test_crossing_is_the_angle_to_the_path() -> None:
+    path = np.array([[0.0, 0.0], [10.0, 0.0]])
+    assert crossing(track((5.0, -3.0), (0.0, 1.0)), path, 30.0)  # 90 deg
+    assert crossing(track((5.0, -3.0), (1.0, 1.0)), path, 30.0)  # 45 deg
+    assert not crossing(track((5.0, 2.0), (-1.0, 0.2)), path, 30.0)  # 11 deg: along
+    assert not crossing(track((5.0, 2.0), (0.0, 0.0)), path, 30.0)  # standing
+
+
+def test_yield_speed_hand_computed() -> None:
+    path = np.stack([np.linspace(0, 20, 201), np.zeros(201)], axis=1)
+    # a pedestrian at (3, -3) walking +y at 1 m/s; reach = robot 1 m (+0 clearance, radius 0)
+    ped = [track((3.0, -3.0), (0.0, 1.0))]
+    kw = dict(robot_radius_m=1.0, clearance_m=0.0, decel_mps2=1e6, horizon_s=6.0, dt_s=0.01)
+    # at 1 m/s robot and pedestrian meet at (3, 0) at t = 3 s: conflict. At 0.5 m/s the
+    # squared distance (3 - 0.5 t)^2 + (t - 3)^2 is smallest at t = 3.6: 1.8 -> 1.34 m > 1 m
+    assert yield_speed(path, 1.0, 1.0, ped, 0.0, levels=3, **kw) == pytest.approx(0.5)
+    # only 1 or 0 to choose from: 0 (3 m from the walk at the least)
+    assert yield_speed(path, 1.0, 1.0, ped, 0.0, levels=2, **kw) == 0.0
+    # the same walk last seen 1 s ago, predicted on: at (3, -2) now; a 1 m/s robot:
+    # distance^2 = (3 - t)^2 + (t - 2)^2, smallest at t = 2.5: 0.5 -> 0.71 m < 1 m: conflict
+    assert yield_speed(path, 1.0, 1.0, [track((3.0, -3.0), (0.0, 1.0), t=-1.0)], 0.0,
+                       levels=2, **kw) == 0.0
+    # walking the other way (away from the path): nothing to yield to
+    away = [track((3.0, -3.0), (0.0, -1.0))]
+    assert yield_speed(path, 1.0, 1.0, away, 0.0, levels=3, **kw) == 1.0
+    # reversing or standing commands are returned as they are
+    assert yield_speed(path, -0.5, 0.0, ped, 0.0, **kw) == -0.5
+    assert yield_speed(path, 1.0, 1.0, [], 0.0, **kw) == 1.0

@@ -1,0 +1,59 @@
+from __future__ import annotations
+
+import numpy as np
+
+from planner.config import PlannerConfig
+from sim.robot.planning import Planning
+from tests.planner.test_yielding import blob
+
+
+def planning(**cfg: object) -> Planning:
+    path = np.stack([np.linspace(0.0, 40.0, 161), np.zeros(161)], axis=1)
+    return Planning(PlannerConfig(**cfg), path, rate_hz=2.0, start_t=0.0)
+
+
+def feed(pl: Planning, n: int = 6) -> float:
+    """A pedestrian walking +y at 1 m/s across the path at x = 4 (from y = -4) and a static
+    box at (12, 3), seen at 3 Hz by a robot standing at the origin. Returns the last time."""
+    T = np.eye(4)
+    t = 0.0
+    for i in range(n):
+        t = i / 3.0
+        pts = np.vstack([blob(4.0, -4.0 + t), blob(12.0, 3.0)])
+        pl.add_obstacles(pts, t, T, t_capture=t)
+    return t
+
+
+def test_crossing_pedestrian_is_yielded_to_not_avoided() -> None:
+    pl = planning()
+    t = feed(pl)
+    pl.replan(t, np.eye(4))
+    assert len(pl.crossing) == 1
+    k = pl.crossing[0]
+    np.testing.assert_allclose(k.velocity, [0.0, 1.0], atol=1e-9)
+    # the memory holds the walk's trail; the planner and the monitor do not (the static box
+    # stays)
+    walk = (np.abs(pl.changes_xy[:, 0] - 4.0) < 0.5)
+    assert walk.any()
+    obs = pl.safety_obstacles
+    assert not (np.abs(obs[:, 0] - 4.0) < 0.5).any()
+    assert (np.hypot(obs[:, 0] - 12.0, obs[:, 1] - 3.0) < 0.5).any()
+    # robot (tau, 0) at 1 m/s, pedestrian (4, -2.33 + tau): distance^2 = (4 - tau)^2 +
+    # (tau - 2.33)^2, smallest at tau = 3.17: 1.39 -> 1.18 m, less than the 1.03 m robot +
+    # 0.4 m clearance + 0.28 m pedestrian (the blob's half-diagonal): the command is slowed
+    v, w = pl.command(np.eye(4), 1.0, t)
+    assert pl.yielding and pl.yield_started
+    assert 0.0 <= v < 0.9
+    # a second command while still yielding is no new onset
+    pl.command(np.eye(4), v, t + 0.01)
+    assert pl.yielding and not pl.yield_started
+
+
+def test_yielding_off_keeps_the_trail_as_obstacles() -> None:
+    pl = planning(yield_enabled=False)
+    t = feed(pl)
+    pl.replan(t, np.eye(4))
+    assert pl.crossing == [] and pl.moving is None
+    assert (np.abs(pl.safety_obstacles[:, 0] - 4.0) < 0.5).any()
+    pl.command(np.eye(4), 1.0, t)
+    assert not pl.yielding
