@@ -11,7 +11,9 @@
 * Tall objects are not stored (``blind_height_m``): a point with a point of its own frame
   higher than ``blind_height_m`` above the vehicle's ground within ``support_radius_m`` belongs to
   something the LiDAR still sees beside the vehicle (a standing person, a sign), so the queue
-  keeps it while it is there, and a walking pedestrian's trail does not outlive it.
+  keeps it while it is there, and a walking pedestrian's trail does not outlive it. Points the
+  caller marks as moving (:meth:`ObstacleMemory.add`) are not stored either: close to the
+  vehicle a pedestrian's head is out of view, and its legs alone are low.
 * Expiry: frames older than ``max_age_s`` leave the queue; stored points farther than
   ``blind_radius_m`` from the vehicle, or older than ``blind_max_age_s``, are dropped.
 * Clearing (:meth:`ObstacleMemory.clear_free`): points, queued or stored, that lie in space a
@@ -99,6 +101,7 @@ class ObstacleMemory:
         t: float,
         robot_xy: np.ndarray | tuple[float, float],
         heights_m: np.ndarray | None = None,
+        moving: np.ndarray | None = None,
     ) -> None:
         """Queue one detection.
 
@@ -109,6 +112,9 @@ class ObstacleMemory:
             robot_xy: vehicle position at detection, map frame [m].
             heights_m: ``(M,)`` height of each point above the vehicle's ground [m], or None
                 (no point counts as tall).
+            moving: ``(M,)`` bool, points of an object seen moving (a walking pedestrian whose
+                top the LiDAR no longer sees beside the vehicle): kept out of the blind-spot
+                store like tall ones, or None (none).
         """
         pts = _check_points(points_xy, "points_xy")
         tall = np.zeros(len(pts), bool)
@@ -124,6 +130,11 @@ class ObstacleMemory:
                 nb = np.asarray(nb).reshape(len(pts), k)
                 top = np.r_[h, -np.inf][np.minimum(nb, len(pts))].max(axis=1)
                 tall = top > self.blind_height_m
+        if moving is not None and len(pts):
+            mv = np.asarray(moving, bool).reshape(-1)
+            if mv.shape != (len(pts),):
+                raise PlannerInputError(f"moving must be {len(pts)} booleans, got {mv.shape}")
+            tall = tall | mv
         _check_xy(robot_xy)
         if not math.isfinite(t):
             raise PlannerInputError(f"t must be finite, got {t}")

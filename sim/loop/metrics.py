@@ -280,10 +280,6 @@ class EpisodeMetrics:
         else:
             st.active = False
 
-    def stopped_for(self, t: float) -> float:
-        """Seconds the vehicle has been standing still at time ``t`` (0 when moving)."""
-        return t - self._stop.start if self._stop.active else 0.0
-
     def record_perception(
         self, pred: np.ndarray, truth: np.ndarray, in_view: np.ndarray, in_corridor: np.ndarray
     ) -> None:

@@ -24,8 +24,9 @@ End reasons (``end_reason``): ``"goal"`` (within ``goal_tolerance_m`` of the rou
 ``"collision"`` (a new contact between a vehicle geom and any non-ground geom), ``"timeout"``
 (``repeat.timeout_s``), ``"left_corridor"`` (true ``|q|`` beyond ``q_max + 0.5 m``, or the planner
 finds the estimated pose outside its corridor), ``"non_finite"`` (physics state or pose NaN/inf),
-``"blocked"`` (the plan is blocked and the robot has stood still for
-:data:`~sim.loop.truth.BLOCKED_STOP_S`), and
+``"blocked"`` (the plan is blocked and the robot has stayed within
+:data:`~sim.loop.truth.BLOCKED_MOVE_M` of where it is for :data:`~sim.loop.truth.BLOCKED_STOP_S`:
+creeping a few cm at a time before a barrier is still being stuck), and
 ``"interrupted"`` / another reason given to :meth:`RepeatSession.stop` (set by
 :func:`sim.loop.runner.run_episode` on Ctrl-C or SIGTERM).
 """

@@ -29,6 +29,7 @@ positions, the scan's per-point ``changed`` flags) and feeds the episode's metri
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -43,12 +44,43 @@ from sim.sensors.lidar import Scan
 from sim.teach.record import TeachRecord
 from sim.world.build import World
 
-BLOCKED_STOP_S = 10.0  # standing still this long with a blocked plan ends the episode
+BLOCKED_STOP_S = 10.0  # standing this long with a blocked plan ends the episode
 # (long enough for a crossing pedestrian to clear the corridor and the obstacle memory)
+BLOCKED_MOVE_M = 0.25  # "standing": the vehicle stayed within this of where it is [m]
+# (a robot that creeps a few cm at a time before a barrier is still stuck)
 CORRIDOR_TOLERANCE_M = 0.5  # true |q| beyond q_max + this ends the episode ("left_corridor")
 UNLABELLED_GEOM_ID = 1_000_000  # contact keys of geoms without an instance: this + geom id
 HELD_TOL_M = 0.3  # the memory holds a change when a point lies within its radius + this [m]
 STANDING_MPS = 0.1  # below this speed the robot is standing (a pedestrian walked into it)
+
+
+class Standstill:
+    """Whether the vehicle stayed within ``radius_m`` of where it is for the last ``window_s``.
+
+    Fed with positions (:meth:`add`, times not decreasing); :meth:`held` answers for the
+    newest one. A robot that creeps a few cm at a time stays within the radius: it is
+    standing, whatever its speed samples say.
+    """
+
+    def __init__(self, window_s: float, radius_m: float) -> None:
+        self.window_s = float(window_s)
+        self.radius_m = float(radius_m)
+        self._h: deque[tuple[float, float, float]] = deque()  # (t, x, y)
+
+    def add(self, t: float, x: float, y: float) -> None:
+        """One position (x, y) [m] at time ``t`` [s]."""
+        self._h.append((float(t), float(x), float(y)))
+        # keep one sample at or before the window's start
+        while len(self._h) >= 2 and self._h[1][0] <= t - self.window_s:
+            self._h.popleft()
+
+    def held(self, t: float) -> bool:
+        """True if the positions since ``t - window_s`` all lie within the radius of the last."""
+        h = self._h
+        if not h or h[0][0] > t - self.window_s + 1e-9:
+            return False
+        x, y = h[-1][1], h[-1][2]
+        return all(math.hypot(hx - x, hy - y) <= self.radius_m for _, hx, hy in h)
 
 
 class TruthObserver:
@@ -100,6 +132,7 @@ class TruthObserver:
         self.p = 0.0
         self.q = 0.0
         self._p_hint: float | None = None  # the projection searches near the last p
+        self._standing = Standstill(BLOCKED_STOP_S, BLOCKED_MOVE_M)
         self.T_world_vehicle = self.vehicle.base_pose()
         self._observe()
 
@@ -116,6 +149,7 @@ class TruthObserver:
         """Sample the truth for the metrics at sim time ``t`` [s] (at the tracker rate)."""
         self._observe()
         pose = matrix_to_pose2d(self.T_world_vehicle)
+        self._standing.add(t, pose[0], pose[1])
         self._fire_triggers(t, pose)
         cxy = self.change_positions(t)
         cp = self._static_change_p.copy()
@@ -269,7 +303,7 @@ class TruthObserver:
             return "goal"
         if abs(self.q) > sc.planner.q_max_m + CORRIDOR_TOLERANCE_M or outside_corridor:
             return "left_corridor"
-        if blocked and self.metrics.stopped_for(t) >= BLOCKED_STOP_S:
+        if blocked and self._standing.held(t):
             return "blocked"
         if t >= sc.repeat.timeout_s:
             return "timeout"

@@ -94,9 +94,11 @@ class Planning:
         stay out of the memory's blind-spot store). ``t_capture``: when the scan was taken [s]
         (default ``t``): moving tracks are predicted from it.
         """
-        self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy(), heights_m)
+        moving = None
         if self.moving is not None:
             self.moving.update(points_xy, t if t_capture is None else t_capture)
+            moving = self.moving.trail_mask(points_xy)  # out of the blind-spot store
+        self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy(), heights_m, moving)
         if free_xy is not None and len(free_xy):
             self.memory.clear_free(free_xy, FREE_CELL_M / 2)
 

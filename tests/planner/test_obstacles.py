@@ -104,3 +104,25 @@ def test_tall_objects_stay_out_of_the_blind_spot_store() -> None:
     assert np.any(np.linalg.norm(pts - [1.5, -1.0], axis=1) < 0.3)  # the low one is kept
     with pytest.raises(PlannerInputError, match="heights_m"):
         mem.add(CONE, 5.0, (0.0, 0.0), np.zeros(3))
+
+
+def test_moving_points_stay_out_of_the_blind_spot_store() -> None:
+    # two low objects beside a standing vehicle (0.4 m tall, below blind_height_m); the caller
+    # marks the first as moving (a pedestrian's legs, its head out of view)
+    mem = ObstacleMemory(blind_radius_m=3.0, blind_max_age_s=10.0, max_age_s=3.0,
+                         blind_height_m=1.2)
+    legs = disc((1.5, 1.0), radius=0.15, n=8)
+    cone = disc((1.5, -1.0), radius=0.15, n=8)
+    heights = np.full(16, 0.4)
+    moving = np.r_[np.ones(8, bool), np.zeros(8, bool)]
+    for k in range(3):
+        mem.add(np.vstack([legs, cone]), 0.3 * k, (0.0, 0.0), heights, moving)
+        pts = mem.points(0.3 * k, (0.0, 0.0))
+    assert np.any(np.linalg.norm(pts - [1.5, 1.0], axis=1) < 0.3)  # queued: both
+    for k in range(12):
+        mem.add(np.zeros((0, 2)), 1.0 + 0.3 * k, (0.0, 0.0), np.zeros(0))
+    pts = mem.points(4.5, (0.0, 0.0))  # the queue has forgotten both (3 s)
+    assert not np.any(np.linalg.norm(pts - [1.5, 1.0], axis=1) < 0.3)  # the moving one: gone
+    assert np.any(np.linalg.norm(pts - [1.5, -1.0], axis=1) < 0.3)  # the static one: kept
+    with pytest.raises(PlannerInputError, match="moving"):
+        mem.add(CONE, 5.0, (0.0, 0.0), None, np.zeros(2, bool))

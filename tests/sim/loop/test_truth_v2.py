@@ -176,3 +176,20 @@ def test_collisions_are_classified(monkeypatch) -> None:
     assert obs2.classify_collision(seen.id, 2.7)[0] == "detected_object"
     obs2.observe_obstacles(2.8, np.zeros((0, 2)))  # the memory lost it
     assert obs2.classify_collision(seen.id, 3.0) == ("undetected_object", None)
+
+
+def test_standstill_counts_creeping_as_standing() -> None:
+    from sim.loop.truth import Standstill
+
+    st = Standstill(window_s=10.0, radius_m=0.25)
+    for i in range(101):  # 10 s at 10 Hz, creeping 2 cm every second: 0.2 m in all
+        t = 0.1 * i
+        st.add(t, 0.02 * int(t), 0.0)
+        if t < 10.0 - 1e-9:
+            assert not st.held(t)  # not 10 s of history yet
+    assert st.held(10.0)
+    st.add(10.1, 0.35, 0.0)  # 0.35 m from the sample at 0.1 s: moving
+    assert not st.held(10.1)
+    for i in range(102, 203):  # standing at 0.35 for 10 s more
+        st.add(0.1 * i, 0.35, 0.0)
+    assert st.held(20.2)
