@@ -21,6 +21,8 @@ Definitions (all distances in metres, world frame; p/q in the teach path's curvi
   own min clearance.
 - stops: intervals of speed < ``stop_speed_mps`` lasting >= ``stop_min_s`` after the robot first
   moved, except a final stop at the goal.
+- safety_stops: safety-monitor stop onsets (one per hold, :mod:`planner.safety`); yields: onsets
+  of the tracker's speed being lowered for crossing traffic (:mod:`planner.yielding`).
 - perception: TP/FP/FN pooled over frames (point-wise, live points in the camera view), and the
   same restricted to the corridor (|q| <= half-width, within the planning horizon ahead).
 - perception.removed (only when the detector reports ``Detection.removed``): teach map points

@@ -145,8 +145,8 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     not pedestrians, passed without contact) and ``static_changes_untouched`` (never touched,
     passed or not), ``collisions_by_kind`` (per :data:`~sim.loop.metrics.COLLISION_KINDS`:
     the count and the Wilson rate of episodes with one), ``distance_km`` (driven) and
-    ``per_km`` (``false_evasions``, ``safety_stops``, ``evasions``, ``collisions`` per km
-    driven, exact Poisson intervals).
+    ``per_km`` (``false_evasions``, ``safety_stops``, ``yields``, ``evasions``, ``collisions``
+    per km driven, exact Poisson intervals).
     """
     n = len(metrics)
     collisions = [int(_get(m, "collisions") or 0) for m in metrics]
@@ -195,7 +195,8 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
     km = sum(_numbers(metrics, "distance_m")) / 1000.0
     out["distance_km"] = km
     out["per_km"] = {key: _per_km(sum(int(_get(m, key) or 0) for m in metrics), km)
-                     for key in ("false_evasions", "safety_stops", "evasions", "collisions")}
+                     for key in ("false_evasions", "safety_stops", "yields", "evasions",
+                                 "collisions")}
     return out
 
 
