@@ -55,6 +55,7 @@ from lasersam.prompts import (
     connected_point_components,
     diff_3d,
     pixel_difference_prompts,
+    query_workers,
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
@@ -317,12 +318,12 @@ class LaserSAM:
 
         def map_distance(p: NDArray) -> NDArray:
             assert index.tree is not None
-            return index.tree.query(transform_points(T_map_live, p),
-                                    distance_upper_bound=surface)[0]
+            return index.tree.query(transform_points(T_map_live, p), distance_upper_bound=surface,
+                                    workers=query_workers(len(p)))[0]
 
         # float32 (what the evidence works in), from the cloud's cached (3, N) float32 copy
         R32, t32 = T_live_map[:3, :3].astype(np.float32), T_live_map[:3, 3].astype(np.float32)
-        map_live = (R32 @ map_cloud.xyz32_t[:, msel]).T
+        map_live = (R32 @ np.take(map_cloud.xyz32_t, msel, axis=1)).T
         map_live += t32
         sub = visibility_evidence(live_cloud.xyz[lsel], map_live,
                                   cfg.visibility, map_distance if index.tree is not None else None,

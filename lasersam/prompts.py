@@ -138,9 +138,22 @@ class MapIndex:
             out[rest[near]] = self.cell_m * np.sqrt(3.0)
             rest = rest[~near]
         if len(rest):
-            d, _ = self.tree.query(xyz[rest], distance_upper_bound=self.threshold_m)
+            d, _ = self.tree.query(xyz[rest], distance_upper_bound=self.threshold_m,
+                                   workers=query_workers(len(rest)))
             out[rest] = d
         return out
+
+
+PARALLEL_QUERY_MIN = 4096  # KD-tree queries of at least this many points use every core
+
+
+def query_workers(n: int) -> int:
+    """``workers`` for a ``cKDTree`` query of ``n`` points.
+
+    Every core for long queries (the result is the same; only the wall time changes), one for
+    short ones (where starting the threads costs more than it saves).
+    """
+    return -1 if n >= PARALLEL_QUERY_MIN else 1
 
 
 _FORWARD_OFFSETS = np.array(

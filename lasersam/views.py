@@ -36,6 +36,9 @@ class _CellGrid:
         cells, self.starts, counts = np.unique(flat[self.order], return_index=True,
                                                return_counts=True)
         self.ends = self.starts + counts
+        # the (3, N) float32 points in cell order: a frustum's cells are runs of this array,
+        # so gathering them reads memory in order
+        self.xyz32_t = np.ascontiguousarray(xyz[self.order].T, dtype=np.float32)
         # cell centre = mean of its points; radius = farthest point from it
         sums = np.add.reduceat(xyz[self.order], self.starts, axis=0)
         self.centres = sums / counts[:, None]
@@ -43,7 +46,11 @@ class _CellGrid:
         self.radius = np.maximum.reduceat(d, self.starts)
 
     def candidates(self, T: NDArray, cam: PinholeCamera, min_depth_m: float) -> NDArray:
-        """Indices of points in cells whose bounding sphere meets the view frustum."""
+        """Points in cells whose bounding sphere meets the view frustum.
+
+        Returns their positions in the cell order (ascending); ``order[positions]`` are their
+        cloud indices.
+        """
         c = self.centres @ T[:3, :3].T + T[:3, 3]
         r = self.radius
         W, H = cam.width, cam.height
@@ -59,7 +66,7 @@ class _CellGrid:
             return np.zeros(0, np.int64)
         lens = self.ends[sel] - self.starts[sel]
         offs = np.repeat(self.starts[sel] - np.cumsum(lens) + lens, lens)
-        return self.order[offs + np.arange(int(lens.sum()))]  # cell order, not sorted
+        return offs + np.arange(int(lens.sum()))
 
 
 _GRIDS: weakref.WeakKeyDictionary[PointCloud, _CellGrid] = weakref.WeakKeyDictionary()
@@ -160,6 +167,21 @@ def fill_empty(image: NDArray, occupied: NDArray[np.bool_]) -> tuple[NDArray, ND
     return out, occupied | take
 
 
+def _fill_zero_empty(image: NDArray[np.float32], occupied: NDArray[np.bool_]
+                     ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """:func:`fill_empty` of an (H, W, C) float32 image that is 0 wherever not occupied.
+
+    The same result, without masking the image first; the image is filled in place.
+    """
+    occ = occupied.astype(np.float32)
+    sums = cv2.boxFilter(image, -1, (3, 3), normalize=False,
+                         borderType=cv2.BORDER_CONSTANT).reshape(image.shape)
+    counts = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
+    take = (~occupied) & (counts > 0.5)
+    image[take] = sums[take] / counts[take][:, None]
+    return image, occupied | take
+
+
 def hsv_to_rgb(hsv: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """(H, W, 3) uint8 HSV (hue 0-255 scale) -> (H, W, 3) uint8 RGB via OpenCV's FULL mode."""
     return cv2.cvtColor(np.ascontiguousarray(hsv), cv2.COLOR_HSV2RGB_FULL)
@@ -205,10 +227,15 @@ def render_virtual_view(
     if n:
         T = np.asarray(T_cam_cloud, dtype=np.float64)
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
-        xyz_t = cloud.xyz32_t
-        base = _grid_of(cloud).candidates(T, cam, min_depth_m) if cull else None
-        if base is not None:
-            xyz_t = xyz_t[:, base]
+        base = None
+        if cull:
+            grid = _grid_of(cloud)
+            pos = grid.candidates(T, cam, min_depth_m)
+            # np.take on axis 1 is several times faster than xyz_t[:, pos]
+            xyz_t = np.take(grid.xyz32_t, pos, axis=1)
+            base = grid.order
+        else:
+            xyz_t = cloud.xyz32_t
         # Frustum test on per-axis row-vector products (cheap), full transform only inside.
         z = R[2] @ xyz_t
         z += t[2]
@@ -219,14 +246,14 @@ def render_virtual_view(
         inside &= fx >= np.float32(-cam.c_u) * z
         inside &= fx < np.float32(W - cam.c_u) * z
         sel = np.flatnonzero(inside)
-        y = R[1] @ xyz_t[:, sel]
+        y = R[1] @ np.take(xyz_t, sel, axis=1)
         y += t[1]
         zs = z[sel]
         fy = y * np.float32(cam.f_v)
         keep = (fy >= np.float32(-cam.c_v) * zs) & (fy < np.float32(H - cam.c_v) * zs)
         sel, xs, ys, zs = sel[keep], x[sel[keep]], y[keep], zs[keep]
         if base is not None:
-            sel = base[sel]  # back to cloud indices
+            sel = base[pos[sel]]  # back to cloud indices
         inv_z = np.float32(1.0) / zs
         # clip guards the float edge cases of the inequality tests above
         col = np.clip((xs * inv_z * np.float32(cam.f_u) + np.float32(cam.c_u)).astype(np.int64),
@@ -260,7 +287,7 @@ def render_virtual_view(
     if fill and valid.any():
         # one 7-channel fill (HSV, xyz, range) shares the neighbour counts
         stack = np.concatenate([hsv.astype(np.float32), xyz_img, rng_img[..., None]], axis=2)
-        stack, filled = fill_empty(stack, valid)
+        stack, filled = _fill_zero_empty(stack, valid)
         new = filled & ~valid
         hsv[new] = np.rint(stack[new, :3]).astype(np.uint8)
         xyz_img, rng_img = stack[..., 3:6], stack[..., 6]

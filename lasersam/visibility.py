@@ -34,6 +34,7 @@ from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
+from lasersam.prompts import query_workers
 
 NO_RETURN_RANGE_M = 1.0e6  # the range a ray that returned nothing stands for [m]
 
@@ -147,7 +148,8 @@ def visibility_evidence(
     cand = np.flatnonzero(np.isfinite(predicted) & (r_l < predicted - s.margin(r_l)))
     if len(cand):
         if map_distance is None:
-            d = cKDTree(mp).query(live[cand], distance_upper_bound=s.surface_m)[0]
+            d = cKDTree(mp).query(live[cand], distance_upper_bound=s.surface_m,
+                                  workers=query_workers(len(cand)))[0]
         else:
             d = np.asarray(map_distance(live[cand]), np.float64)
         short[cand[d > s.surface_m]] = True
@@ -161,7 +163,8 @@ def visibility_evidence(
     lm = live_min[cell_m]
     cand = np.flatnonzero((support[cell_m] >= 0.5) & np.isfinite(lm) & (lm > r_m + s.margin(r_m)))
     if len(cand):
-        d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
+        d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m,
+                                workers=query_workers(len(cand)))[0]
         through[cand[~np.isfinite(d)]] = True
     passed = None
     if no_return_dirs is not None and len(no_return_dirs):
@@ -184,7 +187,8 @@ def visibility_evidence(
                               & (r_m <= s.no_return_range_m)
                               & np.isfinite(lm_n) & (lm_n > r_m + s.margin(r_m)))
         if len(cand):
-            d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m)[0]
+            d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m,
+                                    workers=query_workers(len(cand)))[0]
             passed[cand[~np.isfinite(d)]] = True
     revealed = np.zeros(n, bool)
     if through.any():  # behind a surface that is gone (the window's nearest such surface)

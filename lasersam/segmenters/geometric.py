@@ -104,7 +104,7 @@ class GeometricSegmenter(Segmenter):
         self.intensity_edge = float(intensity_edge)
         up = np.asarray(up_cam, np.float32)
         self.up = up / np.linalg.norm(up)
-        self._alpha_cache: dict[PinholeCamera, tuple[NDArray, NDArray]] = {}
+        self._alpha_cache: dict[PinholeCamera, tuple[NDArray, ...]] = {}
         self.labels: NDArray[np.int64] | None = None
         self.ground: NDArray[np.bool_] | None = None
         self._filled: NDArray[np.bool_] | None = None
@@ -131,14 +131,16 @@ class GeometricSegmenter(Segmenter):
                       view.hsv[..., 2].astype(np.float32), view.range_m)
 
     # ---- segmentation --------------------------------------------------------------------
-    def _alphas(self, cam: PinholeCamera) -> tuple[NDArray, NDArray]:
-        """Angles [rad] between horizontally (H, W-1) and vertically (H-1, W) adjacent rays."""
+    def _alphas(self, cam: PinholeCamera) -> tuple[NDArray, ...]:
+        """(sin_h, cos_h, sin_v, cos_v) of the angles between adjacent pixel rays.
+
+        Horizontal neighbours (H, W-1), vertical ones (H-1, W); float32, cached per camera.
+        """
         if cam not in self._alpha_cache:
             r = cam.pixel_rays()
-            ah = np.arccos(np.clip((r[:, 1:] * r[:, :-1]).sum(-1), -1.0, 1.0))
-            av = np.arccos(np.clip((r[1:] * r[:-1]).sum(-1), -1.0, 1.0))
-            self._alpha_cache[cam] = (ah.astype(np.float32), av.astype(np.float32))
-        # sin/cos are recomputed per call; they are cheap next to the rest
+            ah = np.arccos(np.clip((r[:, 1:] * r[:, :-1]).sum(-1), -1.0, 1.0)).astype(np.float32)
+            av = np.arccos(np.clip((r[1:] * r[:-1]).sum(-1), -1.0, 1.0)).astype(np.float32)
+            self._alpha_cache[cam] = (np.sin(ah), np.cos(ah), np.sin(av), np.cos(av))
         return self._alpha_cache[cam]
 
     def _segment(
@@ -164,9 +166,10 @@ class GeometricSegmenter(Segmenter):
         height = P[0] * up[0] + P[1] * up[1] + P[2] * up[2]
         if rng is None:
             rng = np.sqrt(P[0] * P[0] + P[1] * P[1] + P[2] * P[2])
-        ah, av = self._alphas(cam)
+        sin_h, cos_h, sin_v, cos_v = self._alphas(cam)
 
-        def pairs(sl_a: tuple, sl_b: tuple, alpha: NDArray, step: NDArray) -> tuple:
+        def pairs(sl_a: tuple, sl_b: tuple, sin_a: NDArray, cos_a: NDArray, step: NDArray
+                  ) -> tuple:
             both = filled[sl_a] & filled[sl_b]
             dh = np.abs(height[sl_a] - height[sl_b])
             g = both & cand[sl_a] & cand[sl_b] & (dh <= self.ground_step_m)
@@ -174,15 +177,15 @@ class GeometricSegmenter(Segmenter):
             g &= dh <= self.tan_slope * horiz + 0.05
             d1 = np.maximum(rng[sl_a], rng[sl_b])
             d2 = np.minimum(rng[sl_a], rng[sl_b])
-            beta = np.arctan2(d2 * np.sin(alpha), d1 - d2 * np.cos(alpha))
+            beta = np.arctan2(d2 * sin_a, d1 - d2 * cos_a)
             o = both & (beta > self.beta)
             o &= np.abs(value[sl_a] - value[sl_b]) <= self.intensity_edge
             return g, o
 
         cols = ((slice(None), slice(0, -1)), (slice(None), slice(1, None)))
         rows = ((slice(0, -1), slice(None)), (slice(1, None), slice(None)))
-        hg, ho = pairs(*cols, ah, step_col)
-        vg, vo = pairs(*rows, av, step_row)
+        hg, ho = pairs(*cols, sin_h, cos_h, step_col)
+        vg, vo = pairs(*rows, sin_v, cos_v, step_row)
 
         # Pass 1: ground regions.
         glab = self._components(filled, hg, vg)

@@ -12,7 +12,7 @@ from lasersam import (
     render_virtual_view,
     transform_points,
 )
-from lasersam.views import fill_empty, hsv_colour, hsv_to_rgb
+from lasersam.views import _fill_zero_empty, fill_empty, hsv_colour, hsv_to_rgb
 
 I4 = np.eye(4)
 
@@ -76,6 +76,31 @@ def test_fill_touches_only_empty_pixels():
     assert out[0, 0] == pytest.approx(10.0)
     assert not filled[4, 0] and out[4, 0] == 0.0  # no occupied neighbour: stays empty
     assert filled[occ].all()
+
+
+def test_fill_of_an_image_zero_where_empty_is_fill_empty():
+    rng = np.random.default_rng(3)
+    occ = rng.random((9, 12)) < 0.3
+    img = np.where(occ[..., None], rng.normal(size=(9, 12, 7)), 0.0).astype(np.float32)
+    want, want_filled = fill_empty(img, occ)
+    got, got_filled = _fill_zero_empty(img.copy(), occ)
+    assert (got_filled == want_filled).all() and (got == want).all()
+
+
+def test_culled_render_is_the_full_render():
+    # points all around the camera, in and out of view, some in cells that straddle the
+    # frustum's edges: culling by 4 m cells must change nothing
+    rng = np.random.default_rng(5)
+    cloud = PointCloud(rng.uniform(-30.0, 30.0, (20000, 3)), rng.uniform(0, 100, 20000))
+    T = np.eye(4)
+    T[:3, 3] = [0.7, -0.4, 2.0]
+    full = render_virtual_view(cloud, T)
+    for _ in range(2):  # the cell grid is built on the first call and reused
+        culled = render_virtual_view(cloud, T, cull=True)
+        for name in ("index", "valid", "filled", "range_m", "xyz_cam", "hsv", "point_pixel",
+                     "point_depth"):
+            assert (getattr(culled, name) == getattr(full, name)).all(), name
+    assert full.in_view.sum() > 1000
 
 
 def test_fill_in_view_never_marks_interpolated_valid():
