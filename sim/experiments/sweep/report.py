@@ -34,10 +34,11 @@ def format_aggregate(agg: dict[str, Any]) -> str:
     "criteria held": the episodes whose scenario's own ``[criteria]`` held (a ``blocked``
     scenario that must stop holds its criteria with 0% success). "static avoided": changes
     other than pedestrians; "detected hit": collisions with a change the obstacle memory held
-    for at least the stopping time; per km: over the distance driven, exact Poisson intervals.
+    for at least the stopping time; per km (false evasions, safety stops, yields to crossing
+    traffic): over the distance driven, exact Poisson intervals.
     """
     header = ("scenario", "n", "criteria held", "success", "static avoided", "collisions/ep",
-              "detected hit", "false ev/km", "stops/km", "IoU")
+              "detected hit", "false ev/km", "stops/km", "yields/km", "IoU")
     rows = [header]
     items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
     for name, s in items:
@@ -54,6 +55,7 @@ def format_aggregate(agg: dict[str, Any]) -> str:
                 if "collisions_by_kind" in s else "-",
                 _fmt_per_km(s["per_km"]["false_evasions"]) if "per_km" in s else "-",
                 _fmt_per_km(s["per_km"]["safety_stops"]) if "per_km" in s else "-",
+                _fmt_per_km(s["per_km"]["yields"]) if "per_km" in s else "-",
                 _fmt_mean(s["iou"]),
             )
         )
