@@ -87,4 +87,6 @@ def make_moving_obstacles(config: PlannerConfig) -> MovingObstacles | None:
     """Tracker of moving obstacles for yielding (None if ``yield_enabled`` is false)."""
     if not config.yield_enabled:
         return None
-    return MovingObstacles(trail_s=config.memory_max_age_s + 0.5)
+    return MovingObstacles(trail_s=config.memory_max_age_s + 0.5,
+                           static_keep_s=max(config.blind_max_age_s, config.memory_max_age_s)
+                           + 0.5)

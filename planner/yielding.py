@@ -28,6 +28,12 @@ closest approach is largest (usually 0: a crossing pedestrian passes a waiting r
 The points of crossing tracks (the cells their clusters covered in the last
 ``trail_s``) are left out of what the planner avoids (it would swerve for where the pedestrian
 was); the safety monitor checks the tracks' newest points, moved on to the present, instead.
+**Static cells never count as trail**: a cell that the frames' obstacle points kept occupied
+for at least ``static_s`` (no gap longer than ``static_gap_s``, at least ``min_observations``
+frames) holds something that stays, such as a cone that a pedestrian walked past (its
+points then join the pedestrian's cluster); it stays static for ``static_keep_s`` after it
+was last seen (the LiDAR no longer sees a low object next to the vehicle, and the obstacle
+memory keeps it that long). A walking pedestrian covers a cell for a fraction of a second.
 """
 
 from __future__ import annotations
@@ -129,6 +135,10 @@ class MovingObstacles:
             oldest one's for the track to be moving, in [0, 1].
         trail_s: how long the cells a moving track covered are left out of the planner's
             obstacles [s] (all its cells, from its first observation on).
+        static_s: a cell occupied this long [s] is static: never trail.
+        static_gap_s: longest gap [s] between two observations of a cell that is not static
+            yet (longer: it starts over).
+        static_keep_s: how long [s] a static cell stays static after it was last seen.
     """
 
     def __init__(
@@ -143,10 +153,15 @@ class MovingObstacles:
         min_speed_mps: float = 0.3,
         max_overlap: float = 0.2,
         trail_s: float = 3.5,
+        static_s: float = 1.0,
+        static_gap_s: float = 1.0,
+        static_keep_s: float = 10.5,
     ) -> None:
         for name, val in (("cell_m", cell_m), ("max_extent_m", max_extent_m),
                           ("gate_m", gate_m), ("window_s", window_s),
-                          ("max_age_s", max_age_s), ("trail_s", trail_s)):
+                          ("max_age_s", max_age_s), ("trail_s", trail_s),
+                          ("static_s", static_s), ("static_gap_s", static_gap_s),
+                          ("static_keep_s", static_keep_s)):
             if not (math.isfinite(val) and val > 0):
                 raise PlannerInputError(f"{name} must be a finite positive number, got {val}")
         if not 0.0 <= max_overlap <= 1.0:
@@ -163,15 +178,66 @@ class MovingObstacles:
         self.min_speed_mps = float(min_speed_mps)
         self.max_overlap = float(max_overlap)
         self.trail_s = float(trail_s)
+        self.static_s = float(static_s)
+        self.static_gap_s = float(static_gap_s)
+        self.static_keep_s = float(static_keep_s)
         self.tracks: list[Track] = []
         self._trail: list[tuple[float, np.ndarray]] = []  # (time, cells) of moving tracks
         self._t: float | None = None
+        self._reset_cells()
+
+    def _reset_cells(self) -> None:
+        # every occupied cell (sorted keys): first and last observation [s], frames seen
+        self._cell_keys = np.zeros(0, np.int64)
+        self._cell_first = np.zeros(0)
+        self._cell_last = np.zeros(0)
+        self._cell_count = np.zeros(0, np.int64)
 
     def clear(self) -> None:
-        """Forget every track."""
+        """Forget every track and cell."""
         self.tracks.clear()
         self._trail.clear()
         self._t = None
+        self._reset_cells()
+
+    def _static(self) -> np.ndarray:
+        """(C,) bool: which of the remembered cells are static."""
+        return ((self._cell_last - self._cell_first >= self.static_s - 1e-9)
+                & (self._cell_count >= self.min_observations))
+
+    def _observe_cells(self, pts: np.ndarray, t: float) -> None:
+        """Update the occupancy record of every cell with this frame's points."""
+        static = self._static()
+        age = t - self._cell_last
+        keep = (age <= self.static_gap_s) | (static & (age <= self.static_keep_s))
+        keys, first = self._cell_keys[keep], self._cell_first[keep]
+        last, count, static = self._cell_last[keep], self._cell_count[keep], static[keep]
+        seen = np.unique(_keys(np.floor(pts / self.cell_m).astype(np.int64)))
+        pos = np.minimum(np.searchsorted(keys, seen), max(len(keys) - 1, 0))
+        known = (keys[pos] == seen) if len(keys) else np.zeros(len(seen), bool)
+        i = pos[known]
+        restart = ~static[i] & (t - last[i] > self.static_gap_s)
+        first[i[restart]] = t
+        count[i[restart]] = 0
+        last[i] = t
+        count[i] += 1
+        new = seen[~known]
+        keys = np.concatenate([keys, new])
+        order = np.argsort(keys, kind="stable")
+        self._cell_keys = keys[order]
+        self._cell_first = np.concatenate([first, np.full(len(new), t)])[order]
+        self._cell_last = np.concatenate([last, np.full(len(new), t)])[order]
+        self._cell_count = np.concatenate([count, np.ones(len(new), np.int64)])[order]
+
+    def static_mask(self, points_xy: np.ndarray) -> np.ndarray:
+        """``(K,)`` bool: points (K, 2) [m] in (or next to) a static cell."""
+        pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        static = self._cell_keys[self._static()]
+        if not len(static) or not len(pts):
+            return np.zeros(len(pts), bool)
+        cells = np.floor(pts / self.cell_m).astype(np.int64)
+        near = _keys((cells[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 2))
+        return np.isin(near, static).reshape(len(pts), len(_NEIGHBOURS)).any(axis=1)
 
     def update(self, points_xy: np.ndarray, t: float) -> None:
         """Add one frame's obstacle points (M, 2) [m], captured at time ``t`` [s]."""
@@ -181,6 +247,7 @@ class MovingObstacles:
         if self._t is not None and t < self._t:
             raise PlannerInputError(f"t went backwards: {t} < {self._t}")
         self._t = float(t)
+        self._observe_cells(pts, float(t))
         # a moving track that is dropped leaves its trail behind for trail_s
         self._trail += [c for k in self.tracks if k.moving and t - k.times[-1] > self.max_age_s
                         for c in k.trail]
@@ -253,13 +320,19 @@ class MovingObstacles:
         return [k for k in self.tracks if k.moving]
 
     def trail_mask(self, points_xy: np.ndarray) -> np.ndarray:
-        """``(K,)`` bool: points (K, 2) [m] in (or next to) a cell a moving track covered."""
+        """``(K,)`` bool: points (K, 2) [m] that are a moving track's trail.
+
+        In (or next to) a cell a moving track covered, and not in (or next to) a static cell.
+        """
         pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
         cells = [c for _, c in self._trail] + [c for k in self.moving() for _, c in k.trail]
         if not cells or not len(pts):
             return np.zeros(len(pts), bool)
         trail = _dilated_keys(np.unique(np.vstack(cells), axis=0))
-        return np.isin(_keys(np.floor(pts / self.cell_m).astype(np.int64)), trail)
+        mask = np.isin(_keys(np.floor(pts / self.cell_m).astype(np.int64)), trail)
+        if mask.any():
+            mask[mask] = ~self.static_mask(pts[mask])
+        return mask
 
 
 def crossing(track: Track, path_xy: np.ndarray, min_angle_deg: float) -> bool:

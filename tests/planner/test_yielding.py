@@ -58,6 +58,32 @@ def test_static_object_coming_into_view_is_not_moving() -> None:
     assert not mo.trail_mask(blob(0.0, 0.0)).any()
 
 
+def test_a_cone_a_pedestrian_walks_past_is_never_trail() -> None:
+    # a cone at (4, 0), seen at 3 Hz for 2 s (static: occupied >= 1 s); then a pedestrian
+    # walks along +y at 1.2 m/s and brushes past it at x = 4.35 (one cluster with the cone
+    # while it passes). The pedestrian's old cells are trail; the cone's, and those next to
+    # them, are not; the cone stays static while the LiDAR no longer sees it (blind spot)
+    mo = MovingObstacles()
+    cone = blob(4.0, 0.0, half=0.15)
+    t = 0.0
+    for _ in range(7):
+        mo.update(cone, t)
+        t += 1 / 3
+    for i in range(9):
+        mo.update(np.vstack([cone, blob(4.35, -2.0 + 1.2 * (i / 3))]), t)
+        t += 1 / 3
+    assert mo.moving(), "the pedestrian is tracked as moving"
+    assert mo.trail_mask(np.array([[4.35, -1.6], [4.35, -1.2]])).all()
+    assert not mo.trail_mask(cone).any()
+    for _ in range(12):  # 4 s unseen (next to the vehicle), the pedestrian still passing
+        mo.update(blob(4.35, -2.0 + 1.2 * (i / 3)), t)
+        t += 1 / 3
+        i += 1
+    assert not mo.trail_mask(cone).any()
+    # a cell seen only while a pedestrian covers it is not static
+    assert not mo.static_mask(np.array([[4.35, -1.6]])).any()
+
+
 def test_small_and_huge_clusters_are_not_tracked() -> None:
     mo = MovingObstacles(min_points=10, max_extent_m=2.5)
     mo.update(np.array([[0.0, 0.0], [0.05, 0.0]]), 0.0)  # 2 points
