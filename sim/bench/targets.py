@@ -101,7 +101,10 @@ def format_target_table(rows: list[dict[str, Any]]) -> str:
     def cell(v: Any, unit: str) -> str:
         if v is None:
             return "-"
-        return f"{v}{' ' + unit if unit and not isinstance(v, bool) else ''}"
+        text = f"{v}"
+        if isinstance(v, float):  # 4 significant digits below 1, 3 decimals at most above
+            text = f"{v:.4g}" if abs(v) < 1 else f"{round(v, 3)}"
+        return f"{text}{' ' + unit if unit and not isinstance(v, bool) else ''}"
 
     def verdict(r: dict[str, Any]) -> str:
         if r["measured"] is None:

@@ -108,6 +108,14 @@ def test_cli_bench_fails_when_sweep_results_differ(
                                              "ray": False})
 
 
+def test_format_target_table_rounds_floats_to_four_digits() -> None:
+    rows = target_rows({"tracking": {"lateral_median_m_at_1.0": 0.02433866412582663},
+                        "sweep": {"speedup": 1.903, "identical_results": True}})
+    text = format_target_table(rows)
+    assert "0.02434 m" in text and "1.903 x" in text and "True " in text + " "
+    assert "0.0243386" not in text
+
+
 def test_format_target_table_marks_missing_figures() -> None:
     rows = target_rows({"perception": {"render_ms": 1.0}})  # no total_ms
     assert len(rows) == 1 and rows[0]["measured"] is None and rows[0]["met"] is None
