@@ -53,6 +53,7 @@ from lasersam.prompts import (
     MapIndex,
     component_prompts,
     connected_point_components,
+    cut_to_evidence,
     diff_3d,
     pixel_difference_prompts,
     query_workers,
@@ -68,7 +69,7 @@ from lasersam.types import (
     transform_points,
 )
 from lasersam.views import VirtualView, render_virtual_view
-from lasersam.visibility import Visibility, visibility_evidence
+from lasersam.visibility import Visibility, grow_unseen, visibility_evidence
 
 
 def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
@@ -374,54 +375,11 @@ class LaserSAM:
         steps = math.ceil(cfg.visibility.removed_grow_m / cfg.cluster_radius_m - 1e-9)
         inst = []
         for c in comps:
-            pts = _grow_unseen(cand[c], mxyz, index.tree, live_tree, cfg.cluster_radius_m,
+            pts = grow_unseen(cand[c], mxyz, index.tree, live_tree, cfg.cluster_radius_m,
                                cfg.visibility.surface_m, steps, cfg.visibility.removed_ground_m)
             removed[pts] = True
             inst.append(ChangeInstance(pts, off_map_fraction=1.0))
         return removed, inst
-
-
-def _grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
-                 live_tree: cKDTree | None, radius_m: float, surface_m: float, steps: int,
-                 ground_m: float = 0.0) -> NDArray[np.int64]:
-    """``seeds`` grown ``steps`` times by ``radius_m`` through unseen map points.
-
-    Unseen: no live point within ``surface_m`` (flood fill, breadth first). Returns the sorted
-    unique map indices.
-    """
-    have = np.unique(seeds).astype(np.int64)
-    frontier = have
-    for _ in range(steps):
-        if not len(frontier):
-            break
-        near = np.unique(np.concatenate(map_tree.query_ball_point(map_xyz[frontier], radius_m))
-                         ).astype(np.int64)
-        near = np.setdiff1d(near, have, assume_unique=True)
-        if live_tree is not None and len(near):
-            d, _ = live_tree.query(map_xyz[near], distance_upper_bound=surface_m)
-            near = near[~np.isfinite(d)]
-        if ground_m > 0 and len(near):  # not into the ground: keep points above the local floor
-            nb = map_tree.query_ball_point(map_xyz[near], radius_m)
-            floor = np.array([map_xyz[i, 2].min() for i in nb])
-            near = near[map_xyz[near, 2] - floor > ground_m]
-        have = np.union1d(have, near)
-        frontier = near
-    return have
-
-
-def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live_xyz: NDArray,
-                    radius_m: float) -> NDArray[np.int64]:
-    """The mask points within ``radius_m`` [m] (3D) of the evidence points, ascending.
-
-    ``points`` and ``evidence`` index ``live_xyz`` (N, 3). A large mask (a near object filling
-    the view, or one that leaked into the ground or a wall) is cut back to the object that the
-    evidence (its prompt's 3D-difference component) shows, plus its parts within ``radius_m``
-    (the object's own low points, which lie within the 3D threshold of the map's ground).
-    """
-    if not len(points) or not len(evidence):
-        return np.zeros(0, np.int64)
-    d, _ = cKDTree(live_xyz[evidence]).query(live_xyz[points], distance_upper_bound=radius_m)
-    return np.union1d(points[np.isfinite(d)], evidence).astype(np.int64)
 
 
 def _keep_3d_evidence(diff: Diff3D, vis: Visibility, changed: NDArray[np.bool_],

@@ -248,6 +248,21 @@ def diff_3d(
     return Diff3D(cand, dist, changed, comps)
 
 
+def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live_xyz: NDArray,
+                    radius_m: float) -> NDArray[np.int64]:
+    """The mask points within ``radius_m`` [m] (3D) of the evidence points, ascending.
+
+    ``points`` and ``evidence`` index ``live_xyz`` (N, 3). A large mask (a near object filling
+    the view, or one that leaked into the ground or a wall) is cut back to the object that the
+    evidence (its prompt's 3D-difference component) shows, plus its parts within ``radius_m``
+    (the object's own low points, which lie within the 3D threshold of the map's ground).
+    """
+    if not len(points) or not len(evidence):
+        return np.zeros(0, np.int64)
+    d, _ = cKDTree(live_xyz[evidence]).query(live_xyz[points], distance_upper_bound=radius_m)
+    return np.union1d(points[np.isfinite(d)], evidence).astype(np.int64)
+
+
 def component_prompts(
     components: list[NDArray[np.int64]],
     live_view: VirtualView,

@@ -196,3 +196,31 @@ def visibility_evidence(
                               mode="nearest").reshape(-1)[cell_l]
         revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone))
     return Visibility(short, through, predicted.astype(np.float32), revealed, passed)
+
+
+def grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
+                live_tree: cKDTree | None, radius_m: float, surface_m: float, steps: int,
+                ground_m: float = 0.0) -> NDArray[np.int64]:
+    """``seeds`` grown ``steps`` times by ``radius_m`` through unseen map points.
+
+    Unseen: no live point within ``surface_m`` (flood fill, breadth first). Returns the sorted
+    unique map indices.
+    """
+    have = np.unique(seeds).astype(np.int64)
+    frontier = have
+    for _ in range(steps):
+        if not len(frontier):
+            break
+        near = np.unique(np.concatenate(map_tree.query_ball_point(map_xyz[frontier], radius_m))
+                         ).astype(np.int64)
+        near = np.setdiff1d(near, have, assume_unique=True)
+        if live_tree is not None and len(near):
+            d, _ = live_tree.query(map_xyz[near], distance_upper_bound=surface_m)
+            near = near[~np.isfinite(d)]
+        if ground_m > 0 and len(near):  # not into the ground: keep points above the local floor
+            nb = map_tree.query_ball_point(map_xyz[near], radius_m)
+            floor = np.array([map_xyz[i, 2].min() for i in nb])
+            near = near[map_xyz[near, 2] - floor > ground_m]
+        have = np.union1d(have, near)
+        frontier = near
+    return have

@@ -74,8 +74,6 @@ class Planning:
         self.yielding = False  # the last command was slowed for crossing traffic
         self.yield_started = False  # ... and the one before it was not (a yield onset)
         self._config = config
-        self._robot_radius_m = float(np.hypot(config.footprint_length_m,
-                                              config.footprint_width_m)) / 2.0
 
     @property
     def window_m(self) -> float:
@@ -145,8 +143,12 @@ class Planning:
         if not tracks:
             return changes
         path = self.planner.frame.points  # the teach path
-        self.crossing = [k for k in tracks if crossing(k, path, self._config.yield_crossing_deg)]
-        along = [self._now(k, t) for k in tracks if not any(k is c for c in self.crossing)]
+        along = []
+        for k in tracks:
+            if crossing(k, path, self._config.yield_crossing_deg):
+                self.crossing.append(k)
+            else:
+                along.append(self._now(k, t))
         static = changes[~self.moving.trail_mask(changes)]
         return np.vstack([static, *along])
 
@@ -178,7 +180,8 @@ class Planning:
                                               + 0.1, 0.1)
             ahead = np.clip(ahead, 0.0, tr.frame.length)
             path = tr.frame.to_xy(np.c_[ahead, np.zeros_like(ahead)])
-            v_y = yield_speed(path, v, speed_mps, self.crossing, t, self._robot_radius_m,
+            v_y = yield_speed(path, v, speed_mps, self.crossing, t,
+                              self.planner.footprint.radius_m,
                               cfg.yield_clearance_m, cfg.safety_decel_mps2,
                               horizon_s=cfg.yield_horizon_s)
             if v_y < v:
