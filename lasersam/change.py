@@ -48,6 +48,7 @@ from scipy.spatial import cKDTree
 from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.config import LaserSAMConfig, as_config
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
+from lasersam.parallel import beside, single_threaded_blas
 from lasersam.prompts import (
     Diff3D,
     MapIndex,
@@ -56,7 +57,6 @@ from lasersam.prompts import (
     cut_to_evidence,
     diff_3d,
     pixel_difference_prompts,
-    query_workers,
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
@@ -151,6 +151,19 @@ class LaserSAM:
             A :class:`Detection` (empty with a ``reason`` if the live cloud is empty or has no
             point in the camera view). Raises :class:`LaserSAMError` for bad input.
         """
+        with single_threaded_blas():  # see lasersam.parallel: spinning BLAS workers steal a core
+            return self._detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
+                                no_return_dirs)
+
+    def _detect(
+        self,
+        map_cloud: PointCloud,
+        live_cloud: PointCloud,
+        T_cam_map: NDArray,
+        T_cam_live: NDArray,
+        map_key: Hashable | None,
+        no_return_dirs: NDArray | None,
+    ) -> Detection:
         cfg = self.config
         t0 = time.perf_counter()
         cached = self._map_cache is not None and self._map_cache[0] is map_cloud
@@ -168,12 +181,14 @@ class LaserSAM:
         if n == 0:
             return empty_detection(cfg.method, 0, "live cloud is empty")
 
-        # 1. Virtual views.
+        # 1. Virtual views (the map's on the worker thread).
+        pending = beside(render_virtual_view, map_cloud, T_cam_map, self.camera,
+                                  cfg.min_depth_m, cull=True)
         live = render_virtual_view(live_cloud, T_cam_live, self.camera, cfg.min_depth_m)
+        mview = pending.result()
         if live.is_empty:
             return empty_detection(cfg.method, n, "no live point in the camera view",
                                    live_view=live)
-        mview = render_virtual_view(map_cloud, T_cam_map, self.camera, cfg.min_depth_m, cull=True)
         t1 = time.perf_counter()
         timings = {"render": (t1 - t0) * 1e3}
         T_map_live = invert_pose(T_cam_map) @ T_cam_live
@@ -318,9 +333,7 @@ class LaserSAM:
         surface = cfg.visibility.surface_m
 
         def map_distance(p: NDArray) -> NDArray:
-            assert index.tree is not None
-            return index.tree.query(transform_points(T_map_live, p), distance_upper_bound=surface,
-                                    workers=query_workers(len(p)))[0]
+            return index.distance(transform_points(T_map_live, p), bound_m=surface)
 
         # float32 (what the evidence works in), from the cloud's cached (3, N) float32 copy
         R32, t32 = T_live_map[:3, :3].astype(np.float32), T_live_map[:3, 3].astype(np.float32)

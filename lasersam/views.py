@@ -12,6 +12,7 @@ import weakref
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -171,20 +172,123 @@ def _fill_zero_empty(image: NDArray[np.float32], occupied: NDArray[np.bool_]
                      ) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
     """:func:`fill_empty` of an (H, W, C) float32 image that is 0 wherever not occupied.
 
-    The same result, without masking the image first; the image is filled in place.
+    The same result, without masking the image first; the image is filled in place (OpenCV's
+    box filter sums, then one compiled pass for the neighbour counts and the means).
     """
-    occ = occupied.astype(np.float32)
     sums = cv2.boxFilter(image, -1, (3, 3), normalize=False,
                          borderType=cv2.BORDER_CONSTANT).reshape(image.shape)
-    counts = cv2.boxFilter(occ, -1, (3, 3), normalize=False, borderType=cv2.BORDER_CONSTANT)
-    take = (~occupied) & (counts > 0.5)
-    image[take] = sums[take] / counts[take][:, None]
-    return image, occupied | take
+    filled = occupied.copy()
+    _fill_zero_empty_kernel(image, sums, occupied, filled)
+    return image, filled
+
+
+@numba.njit(cache=True, nogil=True)
+def _fill_zero_empty_kernel(image, sums, occupied, filled):  # pragma: no cover (compiled)
+    H, W, C = image.shape
+    for r in range(H):
+        for c in range(W):
+            if occupied[r, c]:
+                continue
+            count = 0
+            for rr in range(max(r - 1, 0), min(r + 2, H)):
+                for cc in range(max(c - 1, 0), min(c + 2, W)):
+                    count += occupied[rr, cc]
+            if count:
+                filled[r, c] = True
+                k = np.float32(count)
+                for ch in range(C):
+                    image[r, c, ch] = sums[r, c, ch] / k
 
 
 def hsv_to_rgb(hsv: NDArray[np.uint8]) -> NDArray[np.uint8]:
     """(H, W, 3) uint8 HSV (hue 0-255 scale) -> (H, W, 3) uint8 RGB via OpenCV's FULL mode."""
     return cv2.cvtColor(np.ascontiguousarray(hsv), cv2.COLOR_HSV2RGB_FULL)
+
+
+_NO_INDEX = np.zeros(0, np.int64)  # "candidate i is cloud point i"
+_NO_KEY = np.iinfo(np.int64).max
+
+
+@numba.njit(cache=True, nogil=True)
+def _zbuffer(xyz_t, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, intensity,
+             point_pixel, point_depth, index, stack, inten_img):  # pragma: no cover (compiled)
+    """One pass of the z-buffer: project every candidate point, keep the nearest per pixel.
+
+    ``xyz_t`` (3, M) float32 candidates; ``base`` (M,) their cloud indices (empty: identity).
+    All arithmetic is float32 in the order of the numpy expressions it replaced (the frustum
+    tests, ``col = int(x / z * f_u + c_u)``, the 1 mm range key), so results are bit-identical.
+    Writes ``point_pixel``/``point_depth`` per cloud point and, per pixel, ``index``, the 7
+    ``stack`` channels (H, S, V, x, y, z, range) and ``inten_img`` of the winning point.
+    """
+    mask = (np.int64(1) << 26) - 1
+    zbuf = np.full(W * H, _NO_KEY, np.int64)
+    win_x = np.empty(W * H, np.float32)
+    win_y = np.empty(W * H, np.float32)
+    win_z = np.empty(W * H, np.float32)
+    win_r = np.empty(W * H, np.float32)
+    lo_u, hi_u = -c_u, np.float32(W) - c_u
+    lo_v, hi_v = -c_v, np.float32(H) - c_v
+    one, mm = np.float32(1.0), np.float32(1000.0)
+    identity = len(base) == 0
+    for i in range(xyz_t.shape[1]):
+        p0, p1, p2 = xyz_t[0, i], xyz_t[1, i], xyz_t[2, i]
+        z = R[2, 0] * p0 + R[2, 1] * p1 + R[2, 2] * p2
+        z += t[2]
+        if not z >= min_depth:
+            continue
+        x = R[0, 0] * p0 + R[0, 1] * p1 + R[0, 2] * p2
+        x += t[0]
+        fx = x * f_u
+        if not (fx >= lo_u * z and fx < hi_u * z):
+            continue
+        y = R[1, 0] * p0 + R[1, 1] * p1 + R[1, 2] * p2
+        y += t[1]
+        fy = y * f_v
+        if not (fy >= lo_v * z and fy < hi_v * z):
+            continue
+        inv_z = one / z
+        col = min(max(np.int64(x * inv_z * f_u + c_u), 0), W - 1)
+        row = min(max(np.int64(y * inv_z * f_v + c_v), 0), H - 1)
+        pix = row * W + col
+        k = i if identity else base[i]
+        point_pixel[k] = pix
+        point_depth[k] = z
+        rng = np.sqrt(x * x + y * y + z * z)
+        key = (np.int64(np.rint(rng * mm)) << 26) | k
+        if key < zbuf[pix]:
+            zbuf[pix] = key
+            win_x[pix], win_y[pix], win_z[pix], win_r[pix] = x, y, z, rng
+    hue_gain = np.float32(255.0 / HUE_RANGE_M)
+    top, zero = np.float32(255.0), np.float32(0.0)
+    for pix in range(W * H):
+        if zbuf[pix] == _NO_KEY:
+            continue
+        k = zbuf[pix] & mask
+        index[pix] = k
+        inten = intensity[k]
+        inten_img[pix] = inten
+        stack[pix, 0] = np.uint8(min(max(win_z[pix] * hue_gain, zero), top))
+        stack[pix, 1] = SATURATION
+        stack[pix, 2] = np.uint8(min(np.sqrt(max(inten, zero)) * np.float32(VALUE_GAIN), top))
+        stack[pix, 3] = win_x[pix]
+        stack[pix, 4] = win_y[pix]
+        stack[pix, 5] = win_z[pix]
+        stack[pix, 6] = win_r[pix]
+
+
+@numba.njit(cache=True, nogil=True)
+def _hsv_bytes_kernel(stack, out):  # pragma: no cover (compiled)
+    for r in range(stack.shape[0]):
+        for c in range(stack.shape[1]):
+            for ch in range(3):
+                out[r, c, ch] = np.uint8(np.rint(stack[r, c, ch]))
+
+
+def _hsv_bytes(stack: NDArray[np.float32]) -> NDArray[np.uint8]:
+    """(H, W, 3) uint8 HSV from the first three (float, possibly filled) channels of ``stack``."""
+    out = np.empty(stack.shape[:2] + (3,), np.uint8)
+    _hsv_bytes_kernel(stack, out)
+    return out
 
 
 def render_virtual_view(
@@ -209,8 +313,8 @@ def render_virtual_view(
 
     Returns:
         A :class:`VirtualView`. "Nearest" is by Euclidean range, quantised to 1 mm; ties go to
-        the lower point index. Fully vectorised (a z-buffer via ``np.minimum.at`` on packed
-        range/index keys).
+        the lower point index (a z-buffer of packed range/index keys, one compiled pass over
+        the points).
     """
     cam = camera or PinholeCamera()
     H, W = cam.shape
@@ -220,79 +324,34 @@ def render_virtual_view(
     point_pixel = np.full(n, -1, np.int64)
     point_depth = np.zeros(n, np.float32)
     index = np.full(H * W, -1, np.int64)
-    xyz_img = np.zeros((H * W, 3), np.float32)
-    rng_img = np.zeros(H * W, np.float32)
+    # channels: H, S, V (as floats, for the fill), x, y, z (camera frame), range
+    stack = np.zeros((H * W, 7), np.float32)
     inten_img = np.zeros(H * W, np.float32)
-    hsv = np.zeros((H * W, 3), np.uint8)
     if n:
         T = np.asarray(T_cam_cloud, dtype=np.float64)
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
-        base = None
         if cull:
             grid = _grid_of(cloud)
             pos = grid.candidates(T, cam, min_depth_m)
             # np.take on axis 1 is several times faster than xyz_t[:, pos]
             xyz_t = np.take(grid.xyz32_t, pos, axis=1)
-            base = grid.order
+            base = grid.order[pos]  # candidate -> cloud index
         else:
             xyz_t = cloud.xyz32_t
-        # Frustum test on per-axis row-vector products (cheap), full transform only inside.
-        z = R[2] @ xyz_t
-        z += t[2]
-        x = R[0] @ xyz_t
-        x += t[0]
-        fx = x * np.float32(cam.f_u)
-        inside = z >= np.float32(min_depth_m)
-        inside &= fx >= np.float32(-cam.c_u) * z
-        inside &= fx < np.float32(W - cam.c_u) * z
-        sel = np.flatnonzero(inside)
-        y = R[1] @ np.take(xyz_t, sel, axis=1)
-        y += t[1]
-        zs = z[sel]
-        fy = y * np.float32(cam.f_v)
-        keep = (fy >= np.float32(-cam.c_v) * zs) & (fy < np.float32(H - cam.c_v) * zs)
-        sel, xs, ys, zs = sel[keep], x[sel[keep]], y[keep], zs[keep]
-        if base is not None:
-            sel = base[pos[sel]]  # back to cloud indices
-        inv_z = np.float32(1.0) / zs
-        # clip guards the float edge cases of the inequality tests above
-        col = np.clip((xs * inv_z * np.float32(cam.f_u) + np.float32(cam.c_u)).astype(np.int64),
-                      0, W - 1)
-        row = np.clip((ys * inv_z * np.float32(cam.f_v) + np.float32(cam.c_v)).astype(np.int64),
-                      0, H - 1)
-        pix = row * W + col
-        point_pixel[sel] = pix
-        point_depth[sel] = zs
-        if len(sel):
-            rng = np.sqrt(xs * xs + ys * ys + zs * zs)
-            key = (np.rint(rng * np.float32(1000.0)).astype(np.int64) << _KEY_BITS) | sel
-            zbuf = np.full(H * W, np.iinfo(np.int64).max, np.int64)
-            np.minimum.at(zbuf, pix, key)
-            hit = np.flatnonzero(zbuf != np.iinfo(np.int64).max)
-            win = zbuf[hit] & ((1 << _KEY_BITS) - 1)
-            local = np.empty(n, np.int64)
-            local[sel] = np.arange(len(sel))
-            pos = local[win]
-            index[hit] = win
-            xyz_img[hit, 0] = xs[pos]
-            xyz_img[hit, 1] = ys[pos]
-            xyz_img[hit, 2] = zs[pos]
-            rng_img[hit] = rng[pos]
-            inten_img[hit] = cloud.intensity[win]
-            hsv[hit] = hsv_colour(zs[pos], cloud.intensity[win])
+            base = _NO_INDEX
+        f32 = np.float32
+        _zbuffer(xyz_t, base, R, t, f32(cam.f_u), f32(cam.c_u), f32(cam.f_v), f32(cam.c_v),
+                 W, H, f32(min_depth_m), cloud.intensity, point_pixel, point_depth, index,
+                 stack, inten_img)
     valid = (index >= 0).reshape(H, W)
-    hsv = hsv.reshape(H, W, 3)
-    xyz_img = xyz_img.reshape(H, W, 3)
-    rng_img = rng_img.reshape(H, W)
+    stack = stack.reshape(H, W, 7)
     if fill and valid.any():
         # one 7-channel fill (HSV, xyz, range) shares the neighbour counts
-        stack = np.concatenate([hsv.astype(np.float32), xyz_img, rng_img[..., None]], axis=2)
         stack, filled = _fill_zero_empty(stack, valid)
-        new = filled & ~valid
-        hsv[new] = np.rint(stack[new, :3]).astype(np.uint8)
-        xyz_img, rng_img = stack[..., 3:6], stack[..., 6]
     else:
         filled = valid.copy()
+    hsv = _hsv_bytes(stack)
+    xyz_img, rng_img = stack[..., 3:6], stack[..., 6]
     return VirtualView(
         camera=cam,
         index=index.reshape(H, W),

@@ -28,12 +28,14 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
+from lasersam.parallel import beside
 from lasersam.prompts import query_workers
 
 NO_RETURN_RANGE_M = 1.0e6  # the range a ray that returned nothing stands for [m]
@@ -66,12 +68,14 @@ class Visibility:
 class _AngularGrid:
     """Azimuth x elevation cells of ``bin_rad`` covering given directions (sensor frame)."""
 
-    def __init__(self, az: NDArray, el: NDArray, bin_rad: float) -> None:
+    def __init__(self, az: NDArray, el: NDArray, az_b: NDArray, el_b: NDArray,
+                 bin_rad: float) -> None:
+        """Cover the directions (az, el) and (az_b, el_b) [rad], two sets of N and M >= 1."""
         self.bin = bin_rad
-        self.az0 = float(az.min()) - 2 * bin_rad
-        self.el0 = float(el.min()) - 2 * bin_rad
-        self.n_az = int((float(az.max()) - self.az0) / bin_rad) + 3
-        self.n_el = int((float(el.max()) - self.el0) / bin_rad) + 3
+        self.az0 = min(float(az.min()), float(az_b.min())) - 2 * bin_rad
+        self.el0 = min(float(el.min()), float(el_b.min())) - 2 * bin_rad
+        self.n_az = int((max(float(az.max()), float(az_b.max())) - self.az0) / bin_rad) + 3
+        self.n_el = int((max(float(el.max()), float(el_b.max())) - self.el0) / bin_rad) + 3
 
     def contains(self, az: NDArray, el: NDArray) -> NDArray[np.bool_]:
         """(N,) bool: the direction falls inside the grid (not clipped to its border)."""
@@ -80,24 +84,50 @@ class _AngularGrid:
         return (ia >= 0) & (ia < self.n_az) & (ie >= 0) & (ie < self.n_el)
 
     def cells(self, az: NDArray, el: NDArray) -> NDArray[np.int64]:
-        """Flat cell index (row = elevation, column = azimuth) per direction."""
-        inv = np.float32(1.0 / self.bin)
-        ia = np.clip(((az - np.float32(self.az0)) * inv).astype(np.int64), 0, self.n_az - 1)
-        ie = np.clip(((el - np.float32(self.el0)) * inv).astype(np.int64), 0, self.n_el - 1)
-        return ie * self.n_az + ia
+        """Flat cell index (row = elevation, column = azimuth) per (float32) direction."""
+        out = np.empty(len(az), np.int64)
+        _cells(az, el, np.float32(self.az0), np.float32(self.el0), np.float32(1.0 / self.bin),
+               self.n_az, self.n_el, out)
+        return out
 
     def zbuffer(self, cell: NDArray[np.int64], r: NDArray) -> NDArray[np.float32]:
         """(n_el, n_az) nearest range per cell [m], ``inf`` where empty."""
         z = np.full(self.n_el * self.n_az, np.inf, np.float32)
-        np.minimum.at(z, cell, r.astype(np.float32))
+        _cell_minimum(z, cell, r.astype(np.float32, copy=False))
         return z.reshape(self.n_el, self.n_az)
 
 
+@numba.njit(cache=True, nogil=True)
+def _cells(az, el, az0, el0, inv, n_az, n_el, out):  # pragma: no cover (compiled)
+    for i in range(len(az)):
+        ia = min(max(np.int64((az[i] - az0) * inv), 0), n_az - 1)
+        ie = min(max(np.int64((el[i] - el0) * inv), 0), n_el - 1)
+        out[i] = ie * n_az + ia
+
+
+@numba.njit(cache=True, nogil=True)
+def _cell_minimum(z, cell, r):  # pragma: no cover (compiled)
+    for i in range(len(cell)):
+        if r[i] < z[cell[i]]:
+            z[cell[i]] = r[i]
+
+
+@numba.njit(cache=True, nogil=True)
+def _spherical_kernel(xyz, az, el, r):  # pragma: no cover (compiled)
+    for i in range(xyz.shape[0]):
+        x, y, z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
+        rho2 = x * x + y * y
+        az[i] = np.arctan2(y, x)
+        el[i] = np.arctan2(z, np.sqrt(rho2))
+        r[i] = np.sqrt(rho2 + z * z)
+
+
 def _spherical(xyz: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """Azimuth, elevation [rad] and range [m] of (N, 3) sensor-frame points."""
-    x, y, z = xyz[:, 0], xyz[:, 1], xyz[:, 2]
-    rho2 = x * x + y * y
-    return np.arctan2(y, x), np.arctan2(z, np.sqrt(rho2)), np.sqrt(rho2 + z * z)
+    """Azimuth, elevation [rad] and range [m] of (N, 3) sensor-frame points (float32)."""
+    xyz = np.asarray(xyz, np.float32)
+    az, el, r = (np.empty(len(xyz), np.float32) for _ in range(3))
+    _spherical_kernel(xyz, az, el, r)
+    return az, el, r
 
 
 def visibility_evidence(
@@ -134,10 +164,10 @@ def visibility_evidence(
     through = np.zeros(m, bool)
     if n == 0 or m == 0:
         return Visibility(short, through, np.full(n, np.inf, np.float32), np.zeros(n, bool))
+    pending = beside(_spherical, mp)  # the map's on the worker thread
     az_l, el_l, r_l = _spherical(live)
-    az_m, el_m, r_m = _spherical(mp)
-    grid = _AngularGrid(np.concatenate([az_l, az_m]), np.concatenate([el_l, el_m]),
-                        float(np.deg2rad(s.bin_deg)))
+    az_m, el_m, r_m = pending.result()
+    grid = _AngularGrid(az_l, el_l, az_m, el_m, float(np.deg2rad(s.bin_deg)))
     size = (2 * s.window_el + 1, 2 * s.window_az + 1)
     cell_l = grid.cells(az_l, el_l)
     cell_m = grid.cells(az_m, el_m)

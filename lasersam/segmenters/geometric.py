@@ -21,49 +21,126 @@ In the style of Bogoslavskyi & Stachniss (2016), on the rendered virtual view:
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 
 import cv2
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
+from lasersam.parallel import beside
 from lasersam.segmenters.base import Segmenter, register_segmenter
 from lasersam.types import LaserSAMError, PinholeCamera
 from lasersam.views import HUE_RANGE_M, VirtualView
 
 
-def _one_sided_tangent(
-    P: NDArray, ok: NDArray, axis: int
-) -> tuple[NDArray, NDArray]:
-    """Tangent along image ``axis`` (0 rows, 1 cols) of the planar xyz image P (3, H, W).
+@numba.njit(cache=True, nogil=True)
+def _steps(xyz, filled, dr, dc):  # pragma: no cover (compiled)
+    """3D steps from each pixel to its neighbour at (+dr, +dc).
 
-    Per pixel, the one-sided difference with the smaller 3D step among valid neighbours
-    (zero where neither neighbour is valid). Returns (tangent (3, H, W), step length between
-    pixel i and i+1 along ``axis``, shape (H-1, W) or (H, W-1); inf where a pixel is invalid).
+    Returns the (h, w, 3) difference, (h, w) length and (h, w) both-valid, with
+    (h, w) = (H - dr, W - dc).
     """
-    d = np.diff(P, axis=axis + 1)
-    if axis == 0:
-        pair_ok = ok[:-1] & ok[1:]
+    H, W = filled.shape
+    h, w = H - dr, W - dc
+    d = np.empty((h, w, 3), np.float32)
+    n = np.empty((h, w), np.float32)
+    ok = np.empty((h, w), np.bool_)
+    for r in range(h):
+        for c in range(w):
+            d0 = xyz[r + dr, c + dc, 0] - xyz[r, c, 0]
+            d1 = xyz[r + dr, c + dc, 1] - xyz[r, c, 1]
+            d2 = xyz[r + dr, c + dc, 2] - xyz[r, c, 2]
+            d[r, c, 0], d[r, c, 1], d[r, c, 2] = d0, d1, d2
+            n[r, c] = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+            ok[r, c] = filled[r, c] & filled[r + dr, c + dc]
+    return d, n, ok
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _tangent(d, n, ok, r, c, dr, dc, H, W):  # pragma: no cover (compiled)
+    """Tangent at pixel (r, c) along (dr, dc) from that direction's :func:`_steps`.
+
+    The one-sided difference with the smaller 3D step among valid neighbours (forward on
+    ties; zero where neither neighbour is valid), so depth edges do not bend the normal.
+    """
+    inf = np.float32(np.inf)
+    zero = np.float32(0.0)
+    n_fwd = n_bwd = inf
+    f0 = f1 = f2 = b0 = b1 = b2 = zero
+    if r + dr < H and c + dc < W:
+        f0, f1, f2 = d[r, c, 0], d[r, c, 1], d[r, c, 2]
+        if ok[r, c]:
+            n_fwd = n[r, c]
+    if r - dr >= 0 and c - dc >= 0:
+        rb, cb = r - dr, c - dc
+        b0, b1, b2 = d[rb, cb, 0], d[rb, cb, 1], d[rb, cb, 2]
+        if ok[rb, cb]:
+            n_bwd = n[rb, cb]
+    if n_fwd <= n_bwd:
+        t0, t1, t2, m = f0, f1, f2, n_fwd
     else:
-        pair_ok = ok[:, :-1] & ok[:, 1:]
-    n = np.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
-    n[~pair_ok] = np.inf
-    # pad so that index i holds the step i -> i+1 (forward) or i-1 -> i (backward)
-    if axis == 0:
-        pad_n = np.full((1, n.shape[1]), np.inf, np.float32)
-        pad_d = np.zeros((3, 1, n.shape[1]), np.float32)
-        n_fwd, n_bwd = np.vstack([n, pad_n]), np.vstack([pad_n, n])
-        d_fwd, d_bwd = np.concatenate([d, pad_d], 1), np.concatenate([pad_d, d], 1)
-    else:
-        pad_n = np.full((n.shape[0], 1), np.inf, np.float32)
-        pad_d = np.zeros((3, n.shape[0], 1), np.float32)
-        n_fwd, n_bwd = np.hstack([n, pad_n]), np.hstack([pad_n, n])
-        d_fwd, d_bwd = np.concatenate([d, pad_d], 2), np.concatenate([pad_d, d], 2)
-    # where both are inf, d_bwd is taken; its entries there are zeros or an invalid pair's
-    # difference, so zero them via the finiteness of the chosen length
-    use_fwd = n_fwd <= n_bwd
-    t = np.where(use_fwd, d_fwd, d_bwd)
-    t *= np.isfinite(np.where(use_fwd, n_fwd, n_bwd))
-    return t, n
+        t0, t1, t2, m = b0, b1, b2, n_bwd
+    if not np.isfinite(m):  # zeroed as a product with 0 (keeps the sign of zero)
+        t0, t1, t2 = t0 * zero, t1 * zero, t2 * zero
+    return t0, t1, t2
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _pair_links(filled, cand, height, value, rng, step, ra, ca, rb, cb, sin_a, cos_a,
+                tan_slope, step_m, beta_min, edge):  # pragma: no cover (compiled)
+    """(ground link, object link) of neighbouring pixels a = (ra, ca), b = (rb, cb).
+
+    ``step`` is their 3D distance. Branch-free, so that the loops over pixels vectorise.
+    """
+    both = filled[ra, ca] & filled[rb, cb]
+    dh = abs(height[ra, ca] - height[rb, cb])
+    horiz = np.sqrt(max(step * step - dh * dh, np.float32(0.0)))
+    g = (both & cand[ra, ca] & cand[rb, cb] & (dh <= step_m)
+         & (dh <= tan_slope * horiz + np.float32(0.05)))
+    far = max(rng[ra, ca], rng[rb, cb])
+    near = min(rng[ra, ca], rng[rb, cb])
+    beta = np.arctan2(near * sin_a, far - near * cos_a)
+    o = both & (beta > beta_min) & (abs(value[ra, ca] - value[rb, cb]) <= edge)
+    return g, o
+
+
+@numba.njit(cache=True, nogil=True)
+def _links(xyz, filled, value, rng, sin_h, cos_h, sin_v, cos_v, up, cos_slope, tan_slope,
+           step_m, beta_min, edge, cand, hg, ho, vg, vo):  # pragma: no cover (compiled)
+    """Steps 1-3 of the module docstring over the (H, W, 3) float32 camera-frame xyz image.
+
+    Writes ``cand`` (H, W) ground candidates and the ground/object links ``hg``/``ho``
+    (H, W-1: pixel and its right neighbour) and ``vg``/``vo`` (H-1, W: pixel and the one
+    below). All arithmetic is float32 (thresholds as float32), in the order of the numpy
+    expressions this replaced, so the links are bit-for-bit the same.
+    """
+    H, W = filled.shape
+    d_h, n_h, ok_h = _steps(xyz, filled, 0, 1)
+    d_v, n_v, ok_v = _steps(xyz, filled, 1, 0)
+    height = np.empty((H, W), np.float32)
+    eps = np.float32(1e-9)
+    for r in range(H):
+        for c in range(W):
+            height[r, c] = xyz[r, c, 0] * up[0] + xyz[r, c, 1] * up[1] + xyz[r, c, 2] * up[2]
+            a0, a1, a2 = _tangent(d_h, n_h, ok_h, r, c, 0, 1, H, W)  # along columns
+            b0, b1, b2 = _tangent(d_v, n_v, ok_v, r, c, 1, 0, H, W)  # along rows
+            n0 = a1 * b2 - a2 * b1  # normal = column tangent x row tangent
+            n1 = a2 * b0 - a0 * b2
+            n2 = a0 * b1 - a1 * b0
+            nlen = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+            n_up = abs(n0 * up[0] + n1 * up[1] + n2 * up[2])
+            cand[r, c] = filled[r, c] & (nlen > eps) & (n_up > cos_slope * nlen)
+    for r in range(H):
+        for c in range(W - 1):
+            hg[r, c], ho[r, c] = _pair_links(
+                filled, cand, height, value, rng, n_h[r, c], r, c, r, c + 1,
+                sin_h[r, c], cos_h[r, c], tan_slope, step_m, beta_min, edge)
+    for r in range(H - 1):
+        for c in range(W):
+            vg[r, c], vo[r, c] = _pair_links(
+                filled, cand, height, value, rng, n_v[r, c], r, c, r + 1, c,
+                sin_v[r, c], cos_v[r, c], tan_slope, step_m, beta_min, edge)
 
 
 class GeometricSegmenter(Segmenter):
@@ -123,14 +200,40 @@ class GeometricSegmenter(Segmenter):
         u, v = np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5)
         xyz = np.stack([(u - cam.c_u) / cam.f_u * z, (v - cam.c_v) / cam.f_v * z, z], -1)
         xyz = (xyz * filled[..., None]).astype(np.float32)
-        self._segment(cam, xyz, filled, hsv[..., 2].astype(np.float32))
+        self._set(self._regions(cam, xyz, filled, hsv[..., 2].astype(np.float32)))
 
     def set_view(self, view: VirtualView) -> None:
         """Segment a rendered view using its exact (filled) camera-frame xyz image."""
-        self._segment(view.camera, view.xyz_cam, view.filled,
-                      view.hsv[..., 2].astype(np.float32), view.range_m)
+        self._set(self._view_regions(view))
+
+    def segment_pair(
+        self,
+        live: VirtualView,
+        map_view: VirtualView,
+        points: NDArray[np.int64],
+        map_key: Hashable | None = None,
+    ) -> tuple[NDArray[np.bool_], NDArray[np.bool_]]:
+        """Masks at the same prompts in both views, the two views segmented in parallel.
+
+        The map view is segmented on the worker thread (:func:`lasersam.parallel.beside`)
+        while this one segments the live view (the kernels release the GIL). Same masks as
+        ``set_view`` + ``predict`` on each view.
+        """
+        pending = beside(self._view_regions, map_view)
+        self._set(self._view_regions(live))
+        live_masks = self.predict(points)
+        self._set(pending.result())
+        return live_masks, self.predict(points)
 
     # ---- segmentation --------------------------------------------------------------------
+    def _set(self, regions: tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]
+             ) -> None:
+        self.labels, self.ground, self._filled = regions
+
+    def _view_regions(self, view: VirtualView) -> tuple[NDArray, NDArray, NDArray]:
+        return self._regions(view.camera, view.xyz_cam, view.filled,
+                             view.hsv[..., 2].astype(np.float32), view.range_m)
+
     def _alphas(self, cam: PinholeCamera) -> tuple[NDArray, ...]:
         """(sin_h, cos_h, sin_v, cos_v) of the angles between adjacent pixel rays.
 
@@ -143,49 +246,30 @@ class GeometricSegmenter(Segmenter):
             self._alpha_cache[cam] = (np.sin(ah), np.cos(ah), np.sin(av), np.cos(av))
         return self._alpha_cache[cam]
 
-    def _segment(
+    def _regions(
         self,
         cam: PinholeCamera,
         xyz: NDArray,
         filled: NDArray[np.bool_],
         value: NDArray,
         rng: NDArray | None = None,
-    ) -> None:
+    ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
+        """(labels (H, W) int64, ground (H, W) bool, filled) of one image; no state changed."""
         H, W = filled.shape
-        P = np.ascontiguousarray(np.moveaxis(xyz.astype(np.float32, copy=False), -1, 0))
-        t_col, step_col = _one_sided_tangent(P, filled, axis=1)
-        t_row, step_row = _one_sided_tangent(P, filled, axis=0)
-        # normal = t_col x t_row, planar
-        n0 = t_col[1] * t_row[2] - t_col[2] * t_row[1]
-        n1 = t_col[2] * t_row[0] - t_col[0] * t_row[2]
-        n2 = t_col[0] * t_row[1] - t_col[1] * t_row[0]
-        nlen = np.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
-        up = self.up
-        n_up = np.abs(n0 * up[0] + n1 * up[1] + n2 * up[2])
-        cand = filled & (nlen > 1e-9) & (n_up > self.cos_slope * nlen)
-        height = P[0] * up[0] + P[1] * up[1] + P[2] * up[2]
+        xyz = np.ascontiguousarray(xyz, np.float32)
+        filled = np.ascontiguousarray(filled, bool)
         if rng is None:
-            rng = np.sqrt(P[0] * P[0] + P[1] * P[1] + P[2] * P[2])
+            x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
+            rng = np.sqrt(x * x + y * y + z * z)
         sin_h, cos_h, sin_v, cos_v = self._alphas(cam)
-
-        def pairs(sl_a: tuple, sl_b: tuple, sin_a: NDArray, cos_a: NDArray, step: NDArray
-                  ) -> tuple:
-            both = filled[sl_a] & filled[sl_b]
-            dh = np.abs(height[sl_a] - height[sl_b])
-            g = both & cand[sl_a] & cand[sl_b] & (dh <= self.ground_step_m)
-            horiz = np.sqrt(np.maximum(np.where(np.isfinite(step), step, 0.0) ** 2 - dh**2, 0.0))
-            g &= dh <= self.tan_slope * horiz + 0.05
-            d1 = np.maximum(rng[sl_a], rng[sl_b])
-            d2 = np.minimum(rng[sl_a], rng[sl_b])
-            beta = np.arctan2(d2 * sin_a, d1 - d2 * cos_a)
-            o = both & (beta > self.beta)
-            o &= np.abs(value[sl_a] - value[sl_b]) <= self.intensity_edge
-            return g, o
-
-        cols = ((slice(None), slice(0, -1)), (slice(None), slice(1, None)))
-        rows = ((slice(0, -1), slice(None)), (slice(1, None), slice(None)))
-        hg, ho = pairs(*cols, sin_h, cos_h, step_col)
-        vg, vo = pairs(*rows, sin_v, cos_v, step_row)
+        f32 = np.float32
+        cand = np.empty((H, W), bool)
+        hg, ho = np.empty((H, W - 1), bool), np.empty((H, W - 1), bool)
+        vg, vo = np.empty((H - 1, W), bool), np.empty((H - 1, W), bool)
+        _links(xyz, filled, np.ascontiguousarray(value, np.float32),
+               np.ascontiguousarray(rng, np.float32), sin_h, cos_h, sin_v, cos_v, self.up,
+               f32(self.cos_slope), f32(self.tan_slope), f32(self.ground_step_m),
+               f32(self.beta), f32(self.intensity_edge), cand, hg, ho, vg, vo)
 
         # Pass 1: ground regions.
         glab = self._components(filled, hg, vg)
@@ -202,9 +286,7 @@ class GeometricSegmenter(Segmenter):
         vo &= ng[:-1] & ng[1:]
         hg &= ground[:, :-1] & ground[:, 1:]
         vg &= ground[:-1] & ground[1:]
-        self.labels = self._components(filled, ho | hg, vo | vg)
-        self.ground = ground
-        self._filled = filled
+        return self._components(filled, ho | hg, vo | vg), ground, filled
 
     @staticmethod
     def _components(
