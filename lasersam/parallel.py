@@ -13,6 +13,8 @@ segmented in parallel, took 10 ms instead of 5 (``lasersam bench perception``).
 the SAM backends, is left alone) to one thread for the duration of a ``with`` block.
 
 Results do not depend on either: the same inputs give the same bits on any number of cores.
+``LASERSAM_NUM_THREADS=1`` runs everything on the calling thread (a sweep's worker processes
+set it: two workers on two cores are already busy).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def beside(fn: Callable[..., T], *args: Any, **kwargs: Any) -> Future[T]:
     itself would hang).
     """
     global _WORKER
-    if threading.get_ident() == _WORKER_IDENT[0]:
+    if threading.get_ident() == _WORKER_IDENT[0] or not _use_worker():
         done: Future[T] = Future()
         try:
             done.set_result(fn(*args, **kwargs))
@@ -62,6 +64,23 @@ def beside(fn: Callable[..., T], *args: Any, **kwargs: Any) -> Future[T]:
 
 
 _WORKER_IDENT = [-1]
+THREADS_ENV = "LASERSAM_NUM_THREADS"  # "1": no worker thread (e.g. in a sweep's workers)
+
+
+def _use_worker() -> bool:
+    return os.environ.get(THREADS_ENV, "").strip() != "1"
+
+
+def limit_blas_threads() -> None:
+    """From now on, OpenBLAS on one thread in this whole process (the CLI's commands).
+
+    The simulator's numpy products are small too; one thread avoids the spinning workers
+    (module docstring) between detections as well.
+    """
+    global _CONTROLLER
+    if _CONTROLLER is None:
+        _CONTROLLER = ThreadpoolController()
+    _CONTROLLER.select(internal_api="openblas").limit(limits=1)
 
 
 def _remember_worker() -> None:

@@ -71,6 +71,9 @@ def main(argv: list[str] | None = None) -> int:
                 sys.argv = [sys.argv[0], *argv]
             parser = build_parser()
             args = parser.parse_args(sys.argv[1:])
+            from lasersam.parallel import limit_blas_threads
+
+            limit_blas_threads()  # small products only; spinning BLAS workers steal a core
             if args.command is None:
                 parser.print_help()
                 return 0

@@ -38,6 +38,7 @@ THREAD_ENV: dict[str, str] = {
     "OPENBLAS_NUM_THREADS": "1",
     "NUMEXPR_NUM_THREADS": "1",
     "VECLIB_MAXIMUM_THREADS": "1",
+    "LASERSAM_NUM_THREADS": "1",  # no perception worker thread (lasersam.parallel)
 }
 
 PR_SET_PDEATHSIG = 1  # <linux/prctl.h>

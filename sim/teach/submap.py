@@ -40,6 +40,9 @@ def voxel_downsample_labelled(xyz: np.ndarray, intensity: np.ndarray,
         labels = np.asarray(labels, dtype=np.int64).reshape(-1)
         if len(labels) != len(xyz):
             raise ValueError(f"xyz has {len(xyz)} points but labels has {len(labels)}")
+        info = np.iinfo(np.int32)
+        if len(labels) and (labels.min() < info.min or labels.max() > info.max):
+            raise ValueError("labels must fit in int32 (instance ids)")
     if len(xyz) == 0:
         return (np.zeros((0, 3), np.float32), np.zeros(0, np.float32),
                 None if labels is None else np.zeros(0, np.int32))
@@ -61,7 +64,12 @@ def voxel_downsample_labelled(xyz: np.ndarray, intensity: np.ndarray,
 
 def _mode_per_voxel(inv: np.ndarray, labels: np.ndarray, m: int) -> np.ndarray:
     """(m,) int32 most frequent label per voxel (smallest label on a tie)."""
-    pairs, pair_counts = np.unique(np.stack([inv, labels], axis=1), axis=0, return_counts=True)
+    # one int64 key per (voxel, label) pair sorts as the pairs do (labels span < 2^32 and
+    # m < 2^30), and a 1-D unique is ~15x faster than np.unique(..., axis=0)
+    lo = int(labels.min())
+    span = int(labels.max()) - lo + 1
+    keys, pair_counts = np.unique(inv * span + (labels - lo), return_counts=True)
+    pairs = np.stack([keys // span, keys % span + lo], axis=1)
     # pairs are sorted by voxel, then label: order each voxel's pairs by count, descending
     order = np.lexsort((pairs[:, 1], -pair_counts, pairs[:, 0]))
     first = np.ones(len(order), bool)

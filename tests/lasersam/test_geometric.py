@@ -73,3 +73,18 @@ def test_segmenter_errors():
         seg.set_image(np.zeros((128, 256), np.uint8))
     with pytest.raises(LaserSAMError, match="unknown segmenter"):
         make_segmenter("nope")
+
+
+def test_segment_pair_equals_each_view_alone(box_view):
+    view, labels = box_view
+    scene = SyntheticScene(boxes=(Box((5.0, 0.5, 0.0), (5.5, 1.5, 0.6), 101, 80.0),))
+    cloud = scene.scan(sensor_pose(0.5, 0.0), np.random.default_rng(1), beams=64, columns=512)
+    other = render_virtual_view(cloud, T_cam_vehicle())
+    prompts = np.array([_pixel_of(labels, 100), (3, 3), (100, 120)], np.int64)
+    live_masks, map_masks = GeometricSegmenter().segment_pair(view, other, prompts)
+    alone = GeometricSegmenter()
+    alone.set_view(view)
+    assert np.array_equal(live_masks, alone.predict(prompts))
+    alone.set_view(other)
+    assert np.array_equal(map_masks, alone.predict(prompts))
+    assert live_masks[0].sum() > 50 and not np.array_equal(live_masks, map_masks)

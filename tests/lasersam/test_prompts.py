@@ -87,3 +87,46 @@ def test_3d_centroid_projection_prompt():
     v = render_virtual_view(PointCloud(pts), I4)
     p = component_prompts([np.arange(20)], v, k=5, live_xyz=pts, T_cam_live=I4)
     assert p[0, 0] == 134 and v.index[p[0, 1], p[0, 0]] >= 0
+
+
+def test_map_index_distance_equals_the_kd_tree_bit_for_bit():
+    from scipy.spatial import cKDTree
+
+    rng = np.random.default_rng(3)
+    for trial in range(40):
+        m = rng.uniform(-2, 2, (int(rng.integers(1, 300)), 3))
+        if trial % 4 == 0:
+            m = np.round(m, 1)  # duplicates and points on voxel faces
+        th = float(rng.uniform(0.05, 1.0))
+        idx, tree = MapIndex(m, th), cKDTree(m)
+        q = np.vstack([rng.uniform(-3, 3, (200, 3)), m + rng.normal(0, th, m.shape)])
+        d = idx.distance(q)
+        ref = tree.query(q, distance_upper_bound=th)[0]
+        # where the voxel shortcut answers, the value is its bound; elsewhere the tree's
+        shortcut = d == idx.cell_m * np.sqrt(3.0)
+        assert (ref[shortcut] <= th).all()
+        assert np.array_equal(d[~shortcut], ref[~shortcut])
+        for bound in (th / 3, th, 2 * th):  # exact below a bound (beyond th: the tree itself)
+            assert np.array_equal(idx.distance(q, bound_m=bound),
+                                  tree.query(q, distance_upper_bound=bound)[0])
+
+
+def test_connected_components_match_a_graph_library():
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        xyz = rng.uniform(-3, 3, (int(rng.integers(1, 400)), 3))
+        cell = float(rng.uniform(0.2, 1.0))
+        comps = connected_point_components(xyz, cell, 1)
+        v = np.floor(xyz / cell).astype(int)
+        near = (np.abs(v[:, None] - v[None]) <= 1).all(-1)  # same or 26-neighbour voxels
+        n, lab = connected_components(coo_matrix(near), directed=False)
+        assert len(comps) == n
+        assert sorted(map(tuple, comps)) == sorted(
+            tuple(np.flatnonzero(lab == c)) for c in range(n))
+        sizes = [len(c) for c in comps]
+        assert sizes == sorted(sizes, reverse=True)
+        for a, b in zip(comps, comps[1:]):  # ties: the lower first point first
+            assert len(a) > len(b) or a[0] < b[0]

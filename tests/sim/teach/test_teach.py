@@ -114,6 +114,15 @@ def test_voxel_labels_take_the_most_frequent_instance() -> None:
     assert lab.dtype == np.int32 and lab.tolist() == [3, 2]  # 3 twice; a 7/2 tie -> 2
 
 
+def test_voxel_labels_span_the_int32_range() -> None:
+    xyz = np.array([[0.01, 0, 0], [0.02, 0, 0], [0.03, 0, 0], [0.51, 0, 0], [0.52, 0, 0]])
+    ids = np.array([2**31 - 1, -(2**31), -(2**31), 7, 2])
+    _, _, lab = voxel_downsample_labelled(xyz, np.arange(5.0), ids, 0.1)
+    assert lab.tolist() == [-(2**31), 2]
+    with pytest.raises(ValueError, match="int32"):
+        voxel_downsample_labelled(xyz, np.arange(5.0), ids * 4, 0.1)
+
+
 def test_submap_instances_follow_their_points() -> None:
     T_vs = np.eye(4)
     pts = np.array([[2.0, 0.0, 0.0], [4.0, 0.0, 0.0]])
