@@ -56,6 +56,7 @@ from lasersam.prompts import (
     connected_point_components,
     cut_to_evidence,
     diff_3d,
+    map_distances,
     pixel_difference_prompts,
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
@@ -207,15 +208,21 @@ class LaserSAM:
         # 2. Evidence and prompts.
         diff = None
         vis = None
+        distances = None
+        want_3d = cfg.method == "3d_baseline" or cfg.prompts == "3d"
+        if want_3d:  # the map lookups on the worker thread, beside the visibility test
+            distances = beside(map_distances, live_cloud.xyz, T_map_live, live, index,
+                               cfg.max_diff_depth_m)
         if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
             vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index,
                                    no_return_dirs)
-        if cfg.method == "3d_baseline" or cfg.prompts == "3d":
+        if distances is not None:
             use = vis is not None and cfg.visibility.enabled
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
                            cfg.min_cluster_points, cfg.max_diff_depth_m,
                            also_off_map=vis.short if use else None,
-                           never_off_map=vis.revealed if use else None)
+                           never_off_map=vis.revealed if use else None,
+                           distances=distances.result())
         if cfg.method == "3d_baseline":
             assert diff is not None
             changed, inst = diff3d_baseline(diff, n)

@@ -360,6 +360,23 @@ def _voxel_components(key, delta, bits):  # pragma: no cover (compiled)
     return out
 
 
+def map_distances(
+    live_xyz: NDArray,
+    T_map_live: NDArray,
+    live_view: VirtualView,
+    index: MapIndex,
+    max_depth_m: float = np.inf,
+) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]:
+    """The first half of :func:`diff_3d` (same arguments): the map lookups.
+
+    Returns the in-view live points up to ``max_depth_m`` camera depth: (indices (M,),
+    map-frame xyz (M, 3), map distance (M,)).
+    """
+    cand = np.flatnonzero((live_view.point_pixel >= 0) & (live_view.point_depth <= max_depth_m))
+    xyz_map = transform_points(T_map_live, live_xyz[cand])
+    return cand, xyz_map, index.distance(xyz_map)
+
+
 def diff_3d(
     live_xyz: NDArray,
     T_map_live: NDArray,
@@ -370,6 +387,7 @@ def diff_3d(
     max_depth_m: float = np.inf,
     also_off_map: NDArray[np.bool_] | None = None,
     never_off_map: NDArray[np.bool_] | None = None,
+    distances: tuple[NDArray, NDArray, NDArray] | None = None,
 ) -> Diff3D:
     """3D difference of the in-view live points against the map index.
 
@@ -386,10 +404,12 @@ def diff_3d(
             distance (other evidence, e.g. :mod:`lasersam.visibility`'s short returns).
         never_off_map: (N,) bool live points that never count as off the map (e.g. ground
             revealed behind a removed object); applied after ``also_off_map``.
+        distances: :func:`map_distances` of these arguments, if already computed (e.g. on
+            another thread while the visibility evidence was found).
     """
-    cand = np.flatnonzero((live_view.point_pixel >= 0) & (live_view.point_depth <= max_depth_m))
-    xyz_map = transform_points(T_map_live, live_xyz[cand])
-    dist = index.distance(xyz_map)
+    if distances is None:
+        distances = map_distances(live_xyz, T_map_live, live_view, index, max_depth_m)
+    cand, xyz_map, dist = distances
     changed = dist > index.threshold_m
     if also_off_map is not None:
         changed |= np.asarray(also_off_map, bool)[cand]

@@ -47,10 +47,10 @@ class _CellGrid:
         self.radius = np.maximum.reduceat(d, self.starts)
 
     def candidates(self, T: NDArray, cam: PinholeCamera, min_depth_m: float) -> NDArray:
-        """Points in cells whose bounding sphere meets the view frustum.
+        """Runs of points in cells whose bounding sphere meets the view frustum.
 
-        Returns their positions in the cell order (ascending); ``order[positions]`` are their
-        cloud indices.
+        Returns (K, 2) int64 [start, end) ranges of positions in the cell order, ascending;
+        ``order[positions]`` are their cloud indices.
         """
         c = self.centres @ T[:3, :3].T + T[:3, 3]
         r = self.radius
@@ -63,11 +63,7 @@ class _CellGrid:
         ok = c[:, 2] >= min_depth_m - r
         ok &= ((c @ planes.T) >= -r[:, None]).all(axis=1)
         sel = np.flatnonzero(ok)
-        if not len(sel):
-            return np.zeros(0, np.int64)
-        lens = self.ends[sel] - self.starts[sel]
-        offs = np.repeat(self.starts[sel] - np.cumsum(lens) + lens, lens)
-        return offs + np.arange(int(lens.sum()))
+        return np.stack([self.starts[sel], self.ends[sel]], axis=1).astype(np.int64)
 
 
 _GRIDS: weakref.WeakKeyDictionary[PointCloud, _CellGrid] = weakref.WeakKeyDictionary()
@@ -210,11 +206,12 @@ _NO_KEY = np.iinfo(np.int64).max
 
 
 @numba.njit(cache=True, nogil=True)
-def _zbuffer(xyz_t, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, intensity,
+def _zbuffer(xyz_t, runs, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, intensity,
              point_pixel, point_depth, index, stack, inten_img):  # pragma: no cover (compiled)
     """One pass of the z-buffer: project every candidate point, keep the nearest per pixel.
 
-    ``xyz_t`` (3, M) float32 candidates; ``base`` (M,) their cloud indices (empty: identity).
+    ``xyz_t`` (3, M) float32 points; the candidates are the columns in the (K, 2) [start, end)
+    ``runs``; ``base`` (M,) the columns' cloud indices (empty: column i is cloud point i).
     All arithmetic is float32 in the order of the numpy expressions it replaced (the frustum
     tests, ``col = int(x / z * f_u + c_u)``, the 1 mm range key), so results are bit-identical.
     Writes ``point_pixel``/``point_depth`` per cloud point and, per pixel, ``index``, the 7
@@ -228,36 +225,37 @@ def _zbuffer(xyz_t, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, intensity,
     win_r = np.empty(W * H, np.float32)
     lo_u, hi_u = -c_u, np.float32(W) - c_u
     lo_v, hi_v = -c_v, np.float32(H) - c_v
-    one, mm = np.float32(1.0), np.float32(1000.0)
     identity = len(base) == 0
-    for i in range(xyz_t.shape[1]):
-        p0, p1, p2 = xyz_t[0, i], xyz_t[1, i], xyz_t[2, i]
-        z = R[2, 0] * p0 + R[2, 1] * p1 + R[2, 2] * p2
-        z += t[2]
-        if not z >= min_depth:
-            continue
-        x = R[0, 0] * p0 + R[0, 1] * p1 + R[0, 2] * p2
-        x += t[0]
-        fx = x * f_u
-        if not (fx >= lo_u * z and fx < hi_u * z):
-            continue
-        y = R[1, 0] * p0 + R[1, 1] * p1 + R[1, 2] * p2
-        y += t[1]
-        fy = y * f_v
-        if not (fy >= lo_v * z and fy < hi_v * z):
-            continue
-        inv_z = one / z
-        col = min(max(np.int64(x * inv_z * f_u + c_u), 0), W - 1)
-        row = min(max(np.int64(y * inv_z * f_v + c_v), 0), H - 1)
-        pix = row * W + col
-        k = i if identity else base[i]
-        point_pixel[k] = pix
-        point_depth[k] = z
-        rng = np.sqrt(x * x + y * y + z * z)
-        key = (np.int64(np.rint(rng * mm)) << 26) | k
-        if key < zbuf[pix]:
-            zbuf[pix] = key
-            win_x[pix], win_y[pix], win_z[pix], win_r[pix] = x, y, z, rng
+    one, mm = np.float32(1.0), np.float32(1000.0)
+    for run in range(runs.shape[0]):
+        for i in range(runs[run, 0], runs[run, 1]):
+            p0, p1, p2 = xyz_t[0, i], xyz_t[1, i], xyz_t[2, i]
+            z = R[2, 0] * p0 + R[2, 1] * p1 + R[2, 2] * p2
+            z += t[2]
+            if not z >= min_depth:
+                continue
+            x = R[0, 0] * p0 + R[0, 1] * p1 + R[0, 2] * p2
+            x += t[0]
+            fx = x * f_u
+            if not (fx >= lo_u * z and fx < hi_u * z):
+                continue
+            y = R[1, 0] * p0 + R[1, 1] * p1 + R[1, 2] * p2
+            y += t[1]
+            fy = y * f_v
+            if not (fy >= lo_v * z and fy < hi_v * z):
+                continue
+            inv_z = one / z
+            col = min(max(np.int64(x * inv_z * f_u + c_u), 0), W - 1)
+            row = min(max(np.int64(y * inv_z * f_v + c_v), 0), H - 1)
+            pix = row * W + col
+            k = i if identity else base[i]
+            point_pixel[k] = pix
+            point_depth[k] = z
+            rng = np.sqrt(x * x + y * y + z * z)
+            key = (np.int64(np.rint(rng * mm)) << 26) | k
+            if key < zbuf[pix]:
+                zbuf[pix] = key
+                win_x[pix], win_y[pix], win_z[pix], win_r[pix] = x, y, z, rng
     hue_gain = np.float32(255.0 / HUE_RANGE_M)
     top, zero = np.float32(255.0), np.float32(0.0)
     for pix in range(W * H):
@@ -330,17 +328,13 @@ def render_virtual_view(
     if n:
         T = np.asarray(T_cam_cloud, dtype=np.float64)
         R, t = T[:3, :3].astype(np.float32), T[:3, 3].astype(np.float32)
-        if cull:
+        if cull:  # the frustum's cells are runs of the grid's points, read in place
             grid = _grid_of(cloud)
-            pos = grid.candidates(T, cam, min_depth_m)
-            # np.take on axis 1 is several times faster than xyz_t[:, pos]
-            xyz_t = np.take(grid.xyz32_t, pos, axis=1)
-            base = grid.order[pos]  # candidate -> cloud index
+            xyz_t, runs, base = grid.xyz32_t, grid.candidates(T, cam, min_depth_m), grid.order
         else:
-            xyz_t = cloud.xyz32_t
-            base = _NO_INDEX
+            xyz_t, runs, base = cloud.xyz32_t, np.array([[0, n]], np.int64), _NO_INDEX
         f32 = np.float32
-        _zbuffer(xyz_t, base, R, t, f32(cam.f_u), f32(cam.c_u), f32(cam.f_v), f32(cam.c_v),
+        _zbuffer(xyz_t, runs, base, R, t, f32(cam.f_u), f32(cam.c_u), f32(cam.f_v), f32(cam.c_v),
                  W, H, f32(min_depth_m), cloud.intensity, point_pixel, point_depth, index,
                  stack, inten_img)
     valid = (index >= 0).reshape(H, W)

@@ -88,7 +88,7 @@ def _tangent(d, n, ok, r, c, dr, dc, H, W):  # pragma: no cover (compiled)
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _pair_links(filled, cand, height, value, rng, step, ra, ca, rb, cb, sin_a, cos_a,
-                tan_slope, step_m, beta_min, edge):  # pragma: no cover (compiled)
+                tan_slope, step_m, beta_min, tan_beta, edge):  # pragma: no cover (compiled)
     """(ground link, object link) of neighbouring pixels a = (ra, ca), b = (rb, cb).
 
     ``step`` is their 3D distance. Branch-free, so that the loops over pixels vectorise.
@@ -100,14 +100,33 @@ def _pair_links(filled, cand, height, value, rng, step, ra, ca, rb, cb, sin_a, c
          & (dh <= tan_slope * horiz + np.float32(0.05)))
     far = max(rng[ra, ca], rng[rb, cb])
     near = min(rng[ra, ca], rng[rb, cb])
-    beta = np.arctan2(near * sin_a, far - near * cos_a)
-    o = both & (beta > beta_min) & (abs(value[ra, ca] - value[rb, cb]) <= edge)
+    o = both & (abs(value[ra, ca] - value[rb, cb]) <= edge)
+    if o:
+        o = _beta_above(near * sin_a, far - near * cos_a, beta_min, tan_beta)
     return g, o
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _beta_above(y, x, beta_min, tan_beta):  # pragma: no cover (compiled)
+    """``arctan2(y, x) > beta_min`` for y >= 0 and beta_min in (0, pi/2), float32.
+
+    Decided by ``y`` against ``x tan(beta_min)`` where the two differ by more than 1e-4
+    (relative: far beyond float32 rounding), by ``arctan2`` itself in between, so the answer
+    is always the one ``arctan2`` gives.
+    """
+    if x <= 0:
+        return np.arctan2(y, x) > beta_min  # 90 deg or more (or a degenerate pair)
+    edge = x * tan_beta
+    if y > edge * np.float32(1.0001):
+        return True
+    if y < edge * np.float32(0.9999):
+        return False
+    return np.arctan2(y, x) > beta_min
 
 
 @numba.njit(cache=True, nogil=True)
 def _links(xyz, filled, value, rng, sin_h, cos_h, sin_v, cos_v, up, cos_slope, tan_slope,
-           step_m, beta_min, edge, cand, hg, ho, vg, vo):  # pragma: no cover (compiled)
+           step_m, beta_min, tan_beta, edge, cand, hg, ho, vg, vo):  # pragma: no cover (compiled)
     """Steps 1-3 of the module docstring over the (H, W, 3) float32 camera-frame xyz image.
 
     Writes ``cand`` (H, W) ground candidates and the ground/object links ``hg``/``ho``
@@ -135,12 +154,12 @@ def _links(xyz, filled, value, rng, sin_h, cos_h, sin_v, cos_v, up, cos_slope, t
         for c in range(W - 1):
             hg[r, c], ho[r, c] = _pair_links(
                 filled, cand, height, value, rng, n_h[r, c], r, c, r, c + 1,
-                sin_h[r, c], cos_h[r, c], tan_slope, step_m, beta_min, edge)
+                sin_h[r, c], cos_h[r, c], tan_slope, step_m, beta_min, tan_beta, edge)
     for r in range(H - 1):
         for c in range(W):
             vg[r, c], vo[r, c] = _pair_links(
                 filled, cand, height, value, rng, n_v[r, c], r, c, r + 1, c,
-                sin_v[r, c], cos_v[r, c], tan_slope, step_m, beta_min, edge)
+                sin_v[r, c], cos_v[r, c], tan_slope, step_m, beta_min, tan_beta, edge)
 
 
 class GeometricSegmenter(Segmenter):
@@ -269,7 +288,8 @@ class GeometricSegmenter(Segmenter):
         _links(xyz, filled, np.ascontiguousarray(value, np.float32),
                np.ascontiguousarray(rng, np.float32), sin_h, cos_h, sin_v, cos_v, self.up,
                f32(self.cos_slope), f32(self.tan_slope), f32(self.ground_step_m),
-               f32(self.beta), f32(self.intensity_edge), cand, hg, ho, vg, vo)
+               f32(self.beta), f32(math.tan(self.beta)), f32(self.intensity_edge), cand, hg, ho,
+               vg, vo)
 
         # Pass 1: ground regions.
         glab = self._components(filled, hg, vg)

@@ -88,3 +88,17 @@ def test_segment_pair_equals_each_view_alone(box_view):
     alone.set_view(other)
     assert np.array_equal(map_masks, alone.predict(prompts))
     assert live_masks[0].sum() > 50 and not np.array_equal(live_masks, map_masks)
+
+
+def test_beta_test_answers_as_arctan2_does_at_the_boundary():
+    from lasersam.segmenters.geometric import _beta_above
+
+    rng = np.random.default_rng(2)
+    for deg in (1.0, 10.0, 45.0, 89.0):
+        b, tb = np.float32(np.radians(deg)), np.float32(np.tan(np.radians(deg)))
+        assert _beta_above(np.float32(1.0), np.float32(0.0), b, tb)  # 90 deg
+        assert not _beta_above(np.float32(0.0), np.float32(1.0), b, tb)  # 0 deg
+        x = rng.uniform(-1.0, 40.0, 3000).astype(np.float32)
+        y = (np.abs(x) * tb * rng.uniform(0.9995, 1.0005, 3000)).astype(np.float32)
+        got = [_beta_above(yi, xi, b, tb) for yi, xi in zip(y, x)]
+        assert got == (np.arctan2(y, x) > b).tolist()
