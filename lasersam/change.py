@@ -48,10 +48,10 @@ from scipy.spatial import cKDTree
 from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.config import LaserSAMConfig, as_config
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
+from lasersam.map_index import MapIndex
 from lasersam.parallel import beside, single_threaded_blas
 from lasersam.prompts import (
     Diff3D,
-    MapIndex,
     component_prompts,
     connected_point_components,
     cut_to_evidence,

@@ -35,8 +35,8 @@ from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
+from lasersam.map_index import query_workers
 from lasersam.parallel import beside
-from lasersam.prompts import query_workers
 
 NO_RETURN_RANGE_M = 1.0e6  # the range a ray that returned nothing stands for [m]
 

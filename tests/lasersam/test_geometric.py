@@ -100,5 +100,5 @@ def test_beta_test_answers_as_arctan2_does_at_the_boundary():
         assert not _beta_above(np.float32(0.0), np.float32(1.0), b, tb)  # 0 deg
         x = rng.uniform(-1.0, 40.0, 3000).astype(np.float32)
         y = (np.abs(x) * tb * rng.uniform(0.9995, 1.0005, 3000)).astype(np.float32)
-        got = [_beta_above(yi, xi, b, tb) for yi, xi in zip(y, x)]
+        got = [_beta_above(yi, xi, b, tb) for yi, xi in zip(y, x, strict=True)]
         assert got == (np.arctan2(y, x) > b).tolist()

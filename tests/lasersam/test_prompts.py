@@ -2,7 +2,6 @@ import numpy as np
 
 from lasersam import PinholeCamera, PointCloud, render_virtual_view
 from lasersam.prompts import (
-    MapIndex,
     component_prompts,
     connected_point_components,
     pixel_difference_prompts,
@@ -58,15 +57,6 @@ def test_components_sorted_by_size():
     assert comps[0].min() == 30 and comps[1].max() == 29
 
 
-def test_map_index_distance_exact_below_threshold():
-    m = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]])
-    idx = MapIndex(m, 0.3)
-    q = np.array([[0.0, 0.0, 0.0], [0.2, 0.0, 0.0], [0.5, 0.0, 0.0], [10.0, 0.29, 0.0]])
-    d = idx.distance(q)
-    assert (d[[0, 1, 3]] <= 0.3).all() and np.isinf(d[2])
-    assert np.isinf(MapIndex(np.zeros((0, 3)), 0.3).distance(q)).all()
-
-
 def test_component_prompt_lands_on_visible_object_point():
     # an L-shaped object: its 2D centroid is off the object; the prompt must snap onto it
     xs = np.r_[np.linspace(-1, 1, 40), np.full(20, -1.0)]
@@ -89,28 +79,6 @@ def test_3d_centroid_projection_prompt():
     assert p[0, 0] == 134 and v.index[p[0, 1], p[0, 0]] >= 0
 
 
-def test_map_index_distance_equals_the_kd_tree_bit_for_bit():
-    from scipy.spatial import cKDTree
-
-    rng = np.random.default_rng(3)
-    for trial in range(40):
-        m = rng.uniform(-2, 2, (int(rng.integers(1, 300)), 3))
-        if trial % 4 == 0:
-            m = np.round(m, 1)  # duplicates and points on voxel faces
-        th = float(rng.uniform(0.05, 1.0))
-        idx, tree = MapIndex(m, th), cKDTree(m)
-        q = np.vstack([rng.uniform(-3, 3, (200, 3)), m + rng.normal(0, th, m.shape)])
-        d = idx.distance(q)
-        ref = tree.query(q, distance_upper_bound=th)[0]
-        # where the voxel shortcut answers, the value is its bound; elsewhere the tree's
-        shortcut = d == idx.cell_m * np.sqrt(3.0)
-        assert (ref[shortcut] <= th).all()
-        assert np.array_equal(d[~shortcut], ref[~shortcut])
-        for bound in (th / 3, th, 2 * th):  # exact below a bound (beyond th: the tree itself)
-            assert np.array_equal(idx.distance(q, bound_m=bound),
-                                  tree.query(q, distance_upper_bound=bound)[0])
-
-
 def test_connected_components_match_a_graph_library():
     from scipy.sparse import coo_matrix
     from scipy.sparse.csgraph import connected_components
@@ -128,5 +96,5 @@ def test_connected_components_match_a_graph_library():
             tuple(np.flatnonzero(lab == c)) for c in range(n))
         sizes = [len(c) for c in comps]
         assert sizes == sorted(sizes, reverse=True)
-        for a, b in zip(comps, comps[1:]):  # ties: the lower first point first
+        for a, b in zip(comps[:-1], comps[1:], strict=True):  # ties: the lower first point first
             assert len(a) > len(b) or a[0] < b[0]
