@@ -184,7 +184,7 @@ class LaserSAM:
 
         # 1. Virtual views (the map's on the worker thread).
         pending = beside(render_virtual_view, map_cloud, T_cam_map, self.camera,
-                                  cfg.min_depth_m, cull=True)
+                         cfg.min_depth_m, cull=True)
         live = render_virtual_view(live_cloud, T_cam_live, self.camera, cfg.min_depth_m)
         mview = pending.result()
         if live.is_empty:

@@ -217,7 +217,7 @@ def _zbuffer(xyz_t, runs, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, inten
     Writes ``point_pixel``/``point_depth`` per cloud point and, per pixel, ``index``, the 7
     ``stack`` channels (H, S, V, x, y, z, range) and ``inten_img`` of the winning point.
     """
-    mask = (np.int64(1) << 26) - 1
+    mask = (np.int64(1) << _KEY_BITS) - 1
     zbuf = np.full(W * H, _NO_KEY, np.int64)
     win_x = np.empty(W * H, np.float32)
     win_y = np.empty(W * H, np.float32)
@@ -252,7 +252,7 @@ def _zbuffer(xyz_t, runs, base, R, t, f_u, c_u, f_v, c_v, W, H, min_depth, inten
             point_pixel[k] = pix
             point_depth[k] = z
             rng = np.sqrt(x * x + y * y + z * z)
-            key = (np.int64(np.rint(rng * mm)) << 26) | k
+            key = (np.int64(np.rint(rng * mm)) << _KEY_BITS) | k
             if key < zbuf[pix]:
                 zbuf[pix] = key
                 win_x[pix], win_y[pix], win_z[pix], win_r[pix] = x, y, z, rng
