@@ -45,9 +45,8 @@ class MapIndex:
                           for s in (0.0, self._shift)]
         # the exact search's grid: edge >= threshold, map points bucketed by voxel
         self._near_cell = self.threshold_m * (1.0 + 1e-9)
-        self._near_table, self._near_bucket, start, order = hash_buckets(
+        self._near_table, self._near_bucket, self._near_start, order, _ = hash_buckets(
             _voxel_keys(map_xyz, 0.0, self._near_cell), self._bits)
-        self._near_start = start
         self._near_xyz = map_xyz[order]
 
     def distance(self, xyz: NDArray, bound_m: float | None = None) -> NDArray[np.float64]:
@@ -80,20 +79,26 @@ _EMPTY = -1  # an empty hash slot (packed keys are >= 0)
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)  # Fibonacci hashing multiplier
 
 
-def _voxel_keys(xyz: NDArray, shift: float, cell: float) -> NDArray[np.int64]:
-    """(N,) int64 packed voxel keys of (N, 3) points.
-
-    The grid has edge ``cell`` and is shifted by ``shift`` along every axis
-    (:func:`_voxel_coord` per axis, vectorised).
-    """
-    v = np.floor((xyz + shift) / cell).astype(np.int64) + _VOXEL_OFFSET
-    v = np.clip(v, 0, (1 << 21) - 1)
-    return (v[:, 0] << 42) | (v[:, 1] << 21) | v[:, 2]
+@numba.njit(cache=True, nogil=True, inline="always")
+def _voxel_coord(x, shift, cell):  # pragma: no cover (compiled)
+    """Voxel coordinate of ``x`` in a grid of edge ``cell`` shifted by ``shift``, in [0, 2^21)."""
+    return min(max(np.int64(np.floor((x + shift) / cell)) + _VOXEL_OFFSET, 0), (1 << 21) - 1)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _voxel_coord(x, shift, cell):  # pragma: no cover (compiled)
-    return min(max(np.int64(np.floor((x + shift) / cell)) + _VOXEL_OFFSET, 0), (1 << 21) - 1)
+def _voxel_key(x, y, z, shift, cell):  # pragma: no cover (compiled)
+    """Packed int64 key of the voxel holding (x, y, z)."""
+    return ((_voxel_coord(x, shift, cell) << 42) | (_voxel_coord(y, shift, cell) << 21)
+            | _voxel_coord(z, shift, cell))
+
+
+@numba.njit(cache=True, nogil=True)
+def _voxel_keys(xyz, shift, cell):  # pragma: no cover (compiled)
+    """(N,) :func:`_voxel_key` of (N, 3) points."""
+    out = np.empty(xyz.shape[0], np.int64)
+    for i in range(xyz.shape[0]):
+        out[i] = _voxel_key(xyz[i, 0], xyz[i, 1], xyz[i, 2], shift, cell)
+    return out
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -110,8 +115,9 @@ def hash_slot(table, key, bits):  # pragma: no cover (compiled)
 def hash_buckets(keys, bits):  # pragma: no cover (compiled)
     """Hash the (N,) keys into a table of 2^bits slots, one bucket per distinct key.
 
-    Returns (table (slot -> key), bucket (slot -> bucket id), start (B + 1,), order (N,)):
-    bucket b holds the key indices ``order[start[b]:start[b + 1]]``, in input order.
+    Returns (table (slot -> key), bucket (slot -> bucket id), start (B + 1,), order (N,),
+    ids (N,)): bucket b holds the key indices ``order[start[b]:start[b + 1]]``, in input
+    order; ``ids[p]`` is key p's bucket. Buckets are numbered in order of first appearance.
     """
     table = np.full(1 << bits, _EMPTY, np.int64)
     bucket = np.empty(1 << bits, np.int64)
@@ -133,7 +139,12 @@ def hash_buckets(keys, bits):  # pragma: no cover (compiled)
     for p in range(len(keys)):
         order[fill[ids[p]]] = p
         fill[ids[p]] += 1
-    return table, bucket, start, order
+    return table, bucket, start, order, ids
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _occupied(table, key, bits):  # pragma: no cover (compiled)
+    return table[hash_slot(table, key, bits)] == key
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -154,20 +165,12 @@ def _distance_kernel(xyz, shortcut, cell, shift, occupied_a, occupied_b, diag, n
     bound2 = bound * bound
     for i in range(xyz.shape[0]):
         x, y, z = xyz[i, 0], xyz[i, 1], xyz[i, 2]
-        hit = False
-        for s, table in ((0.0, occupied_a), (shift, occupied_b)):
-            if not shortcut:
-                break
-            key = ((_voxel_coord(x, s, cell) << 42) | (_voxel_coord(y, s, cell) << 21)
-                   | _voxel_coord(z, s, cell))
-            if table[hash_slot(table, key, bits)] == key:
-                hit = True
-                break
-        if hit:
+        if shortcut and (_occupied(occupied_a, _voxel_key(x, y, z, 0.0, cell), bits)
+                         or _occupied(occupied_b, _voxel_key(x, y, z, shift, cell), bits)):
             out[i] = diag
             continue
         vx, vy, vz = (_voxel_coord(x, 0.0, near_cell), _voxel_coord(y, 0.0, near_cell),
-                      _voxel_coord(z, 0.0, near_cell))
+                      _voxel_coord(z, 0.0, near_cell))  # the point's threshold-voxel
         best = np.inf
         for ix in range(vx - 1, vx + 2):
             gx = _gap(x, ix, near_cell)
@@ -180,7 +183,7 @@ def _distance_kernel(xyz, shortcut, cell, shift, occupied_a, occupied_b, diag, n
                     key = (ix << 42) | (iy << 21) | iz
                     j = hash_slot(near_table, key, bits)
                     if near_table[j] != key:
-                        continue
+                        continue  # no map point there
                     b = near_bucket[j]
                     for k in range(near_start[b], near_start[b + 1]):
                         d0 = x - near_xyz[k, 0]

@@ -33,12 +33,17 @@ _WORKER: ThreadPoolExecutor | None = None
 T = TypeVar("T")
 
 
+def _openblas() -> Any:
+    """The loaded OpenBLAS libraries (numpy's, scipy's, ...) as one threadpoolctl controller."""
+    global _CONTROLLER
+    if _CONTROLLER is None:  # scans the loaded libraries once
+        _CONTROLLER = ThreadpoolController()
+    return _CONTROLLER.select(internal_api="openblas")
+
+
 def single_threaded_blas() -> AbstractContextManager[Any]:
     """Context manager: OpenBLAS on one thread inside, its previous setting restored after."""
-    global _CONTROLLER
-    if _CONTROLLER is None:  # scans the loaded libraries once (numpy's and scipy's OpenBLAS)
-        _CONTROLLER = ThreadpoolController()
-    openblas = _CONTROLLER.select(internal_api="openblas")
+    openblas = _openblas()
     return openblas.limit(limits=1) if openblas.lib_controllers else nullcontext()
 
 
@@ -77,10 +82,7 @@ def limit_blas_threads() -> None:
     The simulator's numpy products are small too; one thread avoids the spinning workers
     (module docstring) between detections as well.
     """
-    global _CONTROLLER
-    if _CONTROLLER is None:
-        _CONTROLLER = ThreadpoolController()
-    _CONTROLLER.select(internal_api="openblas").limit(limits=1)
+    _openblas().limit(limits=1)
 
 
 def _remember_worker() -> None:

@@ -144,7 +144,7 @@ def _voxel_components(key, delta, bits):  # pragma: no cover (compiled)
 
     Labels are 0, 1, ... in order of each component's first point.
     """
-    table, bucket, start, order = hash_buckets(key, bits)
+    table, bucket, start, order, vox = hash_buckets(key, bits)
     n_vox = len(start) - 1
     parent = np.arange(n_vox)
     for b in range(n_vox):
@@ -155,10 +155,6 @@ def _voxel_components(key, delta, bits):  # pragma: no cover (compiled)
                 ra, rb = _root(parent, b), _root(parent, bucket[j])
                 if ra != rb:
                     parent[max(ra, rb)] = min(ra, rb)
-    vox = np.empty(len(key), np.int64)
-    for b in range(n_vox):
-        for p in range(start[b], start[b + 1]):
-            vox[order[p]] = b
     label = np.full(n_vox, -1, np.int64)
     out = np.empty(len(key), np.int64)
     n_lab = 0

@@ -35,7 +35,7 @@ def test_map_index_distance_equals_the_kd_tree_bit_for_bit():
 
 def test_hash_buckets_group_equal_keys_in_input_order():
     keys = np.array([7, 3, 7, 9, 3, 7], np.int64)
-    table, bucket, start, order = hash_buckets(keys, 4)
+    table, bucket, start, order, _ = hash_buckets(keys, 4)
     groups = [order[start[b]:start[b + 1]].tolist() for b in range(len(start) - 1)]
     assert groups == [[0, 2, 5], [1, 4], [3]]  # buckets numbered by first appearance
     assert sorted(table[table >= 0].tolist()) == [3, 7, 9]
