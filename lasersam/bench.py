@@ -266,6 +266,7 @@ def format_lever_table(result: dict[str, Any]) -> str:
     lines = [f"CPU: {cpu.get('model', '?')}, {result.get('cpu_count')} cores, flags "
              f"{' '.join(cpu.get('flags', [])) or '-'}; bf16 hardware: "
              f"{'yes' if cpu.get('bf16') else 'no (bf16 levers not run, never a default)'}; "
+             f"INT8 (VNNI) hardware: {'yes (INT8 on by default)' if cpu.get('int8') else 'no'}; "
              f"OpenVINO: {' '.join(cpu.get('openvino') or []) or '-'}"]
     head = ("lever", "segment ms", "encoder", "decoder", "cpu ms", "x eager", "IoU mean",
             "IoU min")

@@ -108,20 +108,21 @@ def _pair_links(filled, cand, height, value, rng, step, ra, ca, rb, cb, sin_a, c
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _beta_above(y, x, beta_min, tan_beta):  # pragma: no cover (compiled)
-    """``arctan2(y, x) > beta_min`` for y >= 0 and beta_min in (0, pi/2), float32.
+    """``arctan2(y, x) > beta_min`` for ``y >= 0`` and ``beta_min`` in (0, pi/2), decided exactly.
 
-    Decided by ``y`` against ``x tan(beta_min)`` where the two differ by more than 1e-4
-    (relative: far beyond float32 rounding), by ``arctan2`` itself in between, so the answer
-    is always the one ``arctan2`` gives.
+    The boundary is the ray ``y = x * tan_beta`` with ``tan_beta`` the float32 tangent of
+    ``beta_min``. For ``x > 0`` the pair is above it when ``y > x * tan_beta``, compared in
+    float64, where the product of two float32 numbers is exact: no rounding anywhere, so the
+    answer is the same on every CPU and in every build (no libm ``atan2``, whose last bit
+    differs between numpy's and numba's and between SIMD paths). It equals float32 ``arctan2``'s
+    answer except within a few float32 ULP of the boundary (the rounding of ``tan_beta`` and of
+    ``arctan2`` itself), where this rule is the definition. A pair exactly on the boundary is
+    not above it. ``x <= 0`` is 90 deg or more: above when ``y > 0`` or ``x < 0``
+    (``arctan2(0, 0) = 0``: a degenerate pair is not above).
     """
     if x <= 0:
-        return np.arctan2(y, x) > beta_min  # 90 deg or more (or a degenerate pair)
-    edge = x * tan_beta
-    if y > edge * np.float32(1.0001):
-        return True
-    if y < edge * np.float32(0.9999):
-        return False
-    return np.arctan2(y, x) > beta_min
+        return y > 0 or x < 0
+    return np.float64(y) > np.float64(x) * np.float64(tan_beta)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -90,15 +90,44 @@ def test_segment_pair_equals_each_view_alone(box_view):
     assert live_masks[0].sum() > 50 and not np.array_equal(live_masks, map_masks)
 
 
-def test_beta_test_answers_as_arctan2_does_at_the_boundary():
+def _beta_cases(rng, deg, n=3000, spread=5e-4):
+    b, tb = np.float32(np.radians(deg)), np.float32(np.tan(np.radians(deg)))
+    x = rng.uniform(-1.0, 40.0, n).astype(np.float32)
+    y = (np.abs(x) * tb * rng.uniform(1 - spread, 1 + spread, n)).astype(np.float32)
+    return b, tb, x, y
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["numba", "python"])
+def test_beta_test_is_exact_and_agrees_with_arctan2_outside_a_few_ulp(compiled):
+    """The documented rule: above iff y > x * tan_beta in exact float64 (x > 0); x <= 0 is 90 deg+.
+
+    Hand-computed cases first, then agreement with the true angle test (float64 ``arctan2`` of
+    the float32 inputs against the float64 angle) wherever ``y`` is more than 8 float32 ULP from
+    the boundary, and the exact rule (not any ``arctan2``) inside that band.
+    """
     from lasersam.segmenters.geometric import _beta_above
 
+    fn = _beta_above if compiled else _beta_above.py_func
+    f = np.float32
     rng = np.random.default_rng(2)
     for deg in (1.0, 10.0, 45.0, 89.0):
-        b, tb = np.float32(np.radians(deg)), np.float32(np.tan(np.radians(deg)))
-        assert _beta_above(np.float32(1.0), np.float32(0.0), b, tb)  # 90 deg
-        assert not _beta_above(np.float32(0.0), np.float32(1.0), b, tb)  # 0 deg
-        x = rng.uniform(-1.0, 40.0, 3000).astype(np.float32)
-        y = (np.abs(x) * tb * rng.uniform(0.9995, 1.0005, 3000)).astype(np.float32)
-        got = [_beta_above(yi, xi, b, tb) for yi, xi in zip(y, x, strict=True)]
-        assert got == (np.arctan2(y, x) > b).tolist()
+        b, tb, x, y = _beta_cases(rng, deg)
+        assert fn(f(1.0), f(0.0), b, tb)  # 90 deg: the x <= 0 branch
+        assert fn(f(1.0), f(-2.0), b, tb)  # 153 deg
+        assert fn(f(0.0), f(-1.0), b, tb)  # 180 deg
+        assert not fn(f(0.0), f(0.0), b, tb)  # arctan2(0, 0) = 0
+        assert not fn(f(0.0), f(1.0), b, tb)  # 0 deg: the x > 0 branch
+        # exactly on the boundary (y = x * tb exactly representable: x = 1): not above
+        assert not fn(tb, f(1.0), b, tb)
+        assert fn(np.nextafter(tb, f(np.inf)), f(1.0), b, tb)
+        got = np.array([fn(yi, xi, b, tb) for yi, xi in zip(y, x, strict=True)])
+        exact = np.where(x <= 0, (y > 0) | (x < 0),
+                         y.astype(np.float64) > x.astype(np.float64) * np.float64(tb))
+        assert np.array_equal(got, exact)
+        edge = np.abs(x).astype(np.float64) * np.float64(tb)
+        far = np.abs(y - edge) > 8 * np.spacing(np.abs(y)).astype(np.float64)
+        assert far.sum() > 2000 and (~far).sum() > 0  # both sides of the band are exercised
+        true = np.arctan2(y.astype(np.float64), x.astype(np.float64)) > np.radians(deg)
+        assert np.array_equal(got[far], true[far])
+
+

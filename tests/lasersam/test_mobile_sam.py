@@ -159,12 +159,32 @@ def test_openvino_missing_falls_back_to_torch(seg, monkeypatch):
     assert "\n" not in str(err.value)
 
 
+@pytest.mark.cpu_levers
 def test_bf16_levers_follow_the_hardware(seg):
     from lasersam.segmenters.mobile_sam.cpu import has_bf16
 
     # on by default only where the CPU computes bf16 (AMX, AVX-512 BF16): else emulated, slower
-    assert seg.bfloat16 is has_bf16() and seg.decoder_bfloat16 is has_bf16()
-    assert seg.int8 is False  # INT8 was not faster on the measured AVX2 CPU
+    default = MobileSamSegmenter(model=seg.model)
+    assert default.bfloat16 is has_bf16() and default.decoder_bfloat16 is has_bf16()
     forced = MobileSamSegmenter(options=MobileSamOptions(bfloat16=True, encoder="torch",
                                                          decoder="torch"), model=seg.model)
     assert forced.bfloat16 is True
+
+
+@pytest.mark.parametrize("vnni", [True, False])
+def test_int8_lever_follows_the_cpu_either_way(seg, monkeypatch, vnni):
+    """INT8 defaults on exactly where the CPU reports VNNI / AMX INT8 (faked both ways here).
+
+    Construction only: the quantization (an NNCF calibration) runs at the first encode.
+    """
+    import importlib.util
+
+    from lasersam.segmenters.mobile_sam import cpu
+
+    monkeypatch.setattr(cpu, "has_int8", lambda: vnni)
+    nncf = importlib.util.find_spec("nncf") is not None
+    s = MobileSamSegmenter(model=seg.model)
+    assert s.int8 is (vnni and nncf and s.encoder_backend == "openvino")
+    assert MobileSamSegmenter(options=MobileSamOptions(encoder="torch"),
+                              model=seg.model).int8 is False  # torch never quantizes
+    assert MobileSamSegmenter(options=MobileSamOptions(int8=False), model=seg.model).int8 is False

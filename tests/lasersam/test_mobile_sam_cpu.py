@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pytest
+
 from lasersam.segmenters.mobile_sam import cpu
 
 AVX2_ONLY = """processor\t: 0
@@ -36,11 +38,24 @@ def test_bf16_only_where_the_hardware_has_it(tmp_path):
     assert cpu.bf16_from(frozenset(), ("FP32", "BF16")) is True  # OpenVINO's word suffices
 
 
+def test_int8_only_where_the_cpu_has_vnni(tmp_path):
+    p = tmp_path / "cpuinfo"
+    p.write_text(AVX2_ONLY)
+    assert cpu.int8_from(cpu._cpuinfo(str(p))[1]) is False
+    p.write_text(SAPPHIRE)
+    assert cpu.int8_from(cpu._cpuinfo(str(p))[1]) is True
+    assert cpu.int8_from(frozenset({"avx512f", "avx512_vnni"})) is True  # Zen 4 / Cascade Lake
+    assert cpu.int8_from(frozenset({"avx2", "avx_vnni"})) is True  # Alder Lake: VEX VNNI
+    assert cpu.int8_from(frozenset({"avx512f", "avx512bw"})) is False  # Skylake-SP: no VNNI
+
+
+@pytest.mark.cpu_levers
 def test_cpu_info_reports_this_machine():
     info = cpu.cpu_info()
     assert info["model"] and isinstance(info["flags"], list)
     assert set(info["flags"]) <= set(cpu.SIMD_FLAGS)
     assert info["bf16"] is cpu.has_bf16()
+    assert info["int8"] is cpu.has_int8() is cpu.int8_from(set(info["flags"]))
 
 
 def test_lever_table_shows_the_cpu_and_each_lever():

@@ -33,8 +33,10 @@ switch in :class:`MobileSamOptions` so the benchmark can measure it against the 
   it bf16 is emulated and several times slower than float32.
 - ``int8``: the OpenVINO encoder quantized to INT8 by NNCF (post-training, calibrated on
   :func:`.calibration.calibration_views`, the quantized IR cached; the first use per input
-  shape takes minutes). Off by default: on the 2-core AVX2 machine (no VNNI) it passed the
-  accuracy gate but was not faster than f32 (README, "MobileSAM speed on a CPU").
+  shape takes minutes). Default (None): on only where the CPU computes 8-bit dot products in
+  hardware (VNNI or AMX INT8, :func:`.cpu.has_int8`) and the encoder runs in OpenVINO on the
+  CPU; on the 2-core AVX2 machine (no VNNI) it passed the accuracy gate but was not faster
+  than f32.
 - ``channels_last``: the encoder in channels-last memory format.
 - ``cache_size``: embeddings of map views given a ``map_key`` are kept (LRU), so a map view
   rendered from the same pose (e.g. a camera at the teach vertex) is encoded once.
@@ -122,7 +124,7 @@ class MobileSamOptions:
     decoder: Literal["auto", "torch", "openvino"] = "auto"
     bfloat16: bool | None = None
     decoder_bfloat16: bool | None = None
-    int8: bool = False
+    int8: bool | None = None
     channels_last: bool = False
     cache_size: int = 8
     content_cache: int = 4
@@ -173,10 +175,11 @@ class MobileSamSegmenter(Segmenter):
         self.transform = sa.utils.transforms.ResizeLongestSide(side)
         self.bfloat16 = self._bf16(self.options.bfloat16)
         self.decoder_bfloat16 = self._bf16(self.options.decoder_bfloat16)
-        self.int8 = bool(self.options.int8)
+        self.int8 = self._int8(self.options.int8)
         self._view_shape: tuple[int, int] = (0, 0)  # of the images encoded last
         self._ov = self._openvino("encoder", self.model.image_encoder, "tinyvit",
                                   opt_bf16=self.bfloat16, int8=self.int8)
+        self.int8 = self.int8 and self._ov is not None  # torch's encoder is never quantized
         self._ov_dec = self._openvino("decoder", _MultimaskDecoder(self.model.mask_decoder),
                                       "sam_decoder", opt_bf16=self.decoder_bfloat16)
         self._mean = torch.tensor(PIXEL_MEAN, device=self.device).view(3, 1, 1)
@@ -199,6 +202,22 @@ class MobileSamSegmenter(Segmenter):
             return has_bf16()
         torch = self._torch
         return bool(str(self.device).startswith("cuda") and torch.cuda.is_bf16_supported())
+
+    def _int8(self, choice: bool | None) -> bool:
+        """The INT8 switch resolved: as given, or (None) whether the CPU has VNNI / AMX INT8.
+
+        Only an OpenVINO encoder on the CPU quantizes (with NNCF installed), so None is off on a
+        GPU, with ``encoder="torch"`` or without NNCF.
+        """
+        if choice is not None:
+            return bool(choice)
+        if self.device != "cpu" or self.options.encoder == "torch":
+            return False
+        import importlib.util
+
+        from lasersam.segmenters.mobile_sam.cpu import has_int8
+
+        return has_int8() and importlib.util.find_spec("nncf") is not None
 
     # -- encoder ---------------------------------------------------------------------------
     @property
