@@ -23,6 +23,11 @@ VALUE_GAIN = 15.5  # V = sqrt(intensity) * gain
 SATURATION = 255
 _KEY_BITS = 26  # low bits of the z-buffer key hold the point index (up to 67M points)
 CULL_CELL_M = 4.0  # cell size of the frustum-culling grid of large (map) clouds
+# the cull's spheres are padded by this [m]: the z-buffer tests each point in float32 (and the
+# cell test's products are BLAS's, rounded per CPU), so a point exactly on its cell's sphere and
+# on a frustum plane must not be culled by a last-bit difference; 1 cm >> float32 rounding of
+# coordinates below 10 km, and adds almost no candidates to 4 m cells
+CULL_PAD_M = 0.01
 
 
 class _CellGrid:
@@ -47,13 +52,13 @@ class _CellGrid:
         self.radius = np.maximum.reduceat(d, self.starts)
 
     def candidates(self, T: NDArray, cam: PinholeCamera, min_depth_m: float) -> NDArray:
-        """Runs of points in cells whose bounding sphere meets the view frustum.
+        """Runs of points in cells whose padded bounding sphere meets the view frustum.
 
         Returns (K, 2) int64 [start, end) ranges of positions in the cell order, ascending;
         ``order[positions]`` are their cloud indices.
         """
         c = self.centres @ T[:3, :3].T + T[:3, 3]
-        r = self.radius
+        r = self.radius + CULL_PAD_M
         W, H = cam.width, cam.height
         planes = np.array([
             [cam.f_u, 0.0, cam.c_u], [-cam.f_u, 0.0, W - cam.c_u],

@@ -103,6 +103,21 @@ def test_culled_render_is_the_full_render():
     assert full.in_view.sum() > 1000
 
 
+def test_a_point_on_the_frustum_edge_and_on_its_cells_sphere_is_not_culled():
+    # p on the left frustum plane x = -z (u = 128 x / z + 128 = 0: column 0, in view) and a
+    # second point 2 r outside along the plane's normal: the cell's sphere (centre between them,
+    # radius r) touches the plane at p, so the cell test is a tie that rounding decides;
+    # the cull's padding (CULL_PAD_M) keeps the cell whatever the rounding
+    n = np.array([1.0, 0.0, 1.0]) / np.sqrt(2.0)  # the plane's inward unit normal
+    for z, y, r in ((5.0, 0.3, 0.05), (10.0, -0.7, 0.2), (17.3, 0.0, 0.5), (29.0, 0.9, 0.35)):
+        p = np.array([-z, y, z])
+        cloud = PointCloud(np.array([p, p - 2 * r * n]), [1.0, 1.0])
+        full = render_virtual_view(cloud, I4)
+        assert full.index[:, 0].tolist().count(0) == 1 and full.in_view.tolist() == [True, False]
+        culled = render_virtual_view(cloud, I4, cull=True)
+        assert (culled.index == full.index).all() and (culled.valid == full.valid).all(), z
+
+
 def test_fill_in_view_never_marks_interpolated_valid():
     pts = np.array([[0.0, 0.0, 10.0], [0.16, 0.0, 10.0]])  # pixels 128 and 130 of row 64
     v = render_virtual_view(PointCloud(pts, [25.0, 25.0]), I4)
