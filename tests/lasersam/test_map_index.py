@@ -14,6 +14,9 @@ def test_map_index_distance_exact_below_threshold():
 
 
 def test_map_index_distance_equals_the_kd_tree_bit_for_bit():
+    # exact on any CPU, not only here: both sides compute (dx*dx + dy*dy) + dz*dz and sqrt in
+    # float64, correctly rounded, in that order (numba contracts no FMA without fastmath; the
+    # scipy wheel's cKDTree is SSE2 code) and take the minimum, which rounding cannot reorder
     rng = np.random.default_rng(3)
     for trial in range(40):
         m = rng.uniform(-2, 2, (int(rng.integers(1, 300)), 3))

@@ -205,7 +205,11 @@ def test_near_origins_only_skip_work_and_threads_change_nothing(monkeypatch,
     ref = EmbreeCaster(model, data, labels, [mover], threads=1).cast(o, d, 50.0, groups=plain)
     assert np.count_nonzero(ref.geom == 1) > 20  # the box is hit at several times
     for threads, groups in ((1, near), (2, plain), (3, near)):
-        # every backend and thread count gives Embree's one-thread scan bit for bit
+        # every backend and thread count gives Embree's one-thread scan bit for bit: distances
+        # and normals are finished from the face id by the same numpy code, threads and the
+        # cone only split or skip work; open3d (another Embree build, its own ISA choice) could
+        # differ only by reporting another face at a tie, and coplanar faces here share their
+        # exact plane (axis-aligned box, flat ground), so only an exact edge hit could show it
         got = make_caster(backend, model, data, labels, [mover], threads=threads).cast(
             o, d, 50.0, groups=groups)
         for a, b in zip((got.distance, got.geom, got.normal), (ref.distance, ref.geom,
