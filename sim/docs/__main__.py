@@ -62,7 +62,7 @@ def record_command(name: str, command: list[str], *, data_file: str | None = Non
                    kind: str | None = None, records_dir: Path = RECORDS_DIR) -> int:
     """Run ``command`` and write its record ``records_dir/NAME.json``; returns the exit status."""
     from sim.docs.render import RENDERERS
-    from sim.io.records import load_average, record
+    from sim.io.records import git_state, load_average, record
 
     if not NAME.match(name):
         raise DocsError(f"record name {name!r}: use 1-64 of A-Z a-z 0-9 . _ - (no .json)")
@@ -73,7 +73,7 @@ def record_command(name: str, command: list[str], *, data_file: str | None = Non
         raise DocsError(f"--kind {kind!r}: known kinds are {', '.join(sorted(RENDERERS))}")
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(
         p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)}
-    load0, t0 = load_average(), time.perf_counter()
+    git, load0, t0 = git_state(), load_average(), time.perf_counter()
     try:
         proc = subprocess.run(command_argv(command), stdout=subprocess.PIPE, text=True, env=env)
     except OSError as exc:
@@ -94,7 +94,7 @@ def record_command(name: str, command: list[str], *, data_file: str | None = Non
         if data is None:
             raise DocsError(f"{shlex.join(command)} printed no JSON: add --json or give --data")
     path = record(shlex.join(command), data, records_dir / f"{name}.json", kind=kind,
-                  load_at_start=load0, wall_s=wall)
+                  load_at_start=load0, wall_s=wall, git=git)
     print(f"wrote {path}", file=sys.stderr)
     return 0
 
@@ -106,20 +106,25 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python3 -m sim.docs", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="job", required=True)
-    p = sub.add_parser("record", help="run a command and keep its output as a record")
+    p = sub.add_parser("record", help="run a command and keep its output as a record",
+                       usage="python3 -m sim.docs record NAME [--data FILE] [--kind KIND] "
+                             "-- COMMAND ...")
     p.add_argument("name", help="record name: docs/results/records/NAME.json")
     p.add_argument("--data", default=None, help="JSON file the command writes (else its stdout)")
     p.add_argument("--kind", default=None, help="how the manual renders it (default: from the "
                                                 "command: bench, eval, sweep, run)")
-    p.add_argument("command", nargs=argparse.REMAINDER, help="-- COMMAND ...")
     p = sub.add_parser("render", help="print a docs page with its markers expanded")
     p.add_argument("page", help="a Markdown file under docs/")
     sub.add_parser("check", help="expand every page of docs/ and validate every record")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    command: list[str] = []
+    if "--" in argv:  # what follows "--" is the command to record, options and all
+        at = argv.index("--")
+        argv, command = argv[:at], argv[at + 1:]
     args = parser.parse_args(argv)
     try:
         if args.job == "record":
-            cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
-            return record_command(args.name, cmd, data_file=args.data, kind=args.kind)
+            return record_command(args.name, command, data_file=args.data, kind=args.kind)
         if args.job == "render":
             page = Path(args.page)
             try:

@@ -98,8 +98,11 @@ def utc_now() -> str:
 
 
 def provenance(command: str, *, kind: str, load_at_start: list[float] | None = None,
-               wall_s: float | None = None) -> dict[str, Any]:
-    """The stamp of a record made now: everything of a record but its ``data``."""
+               wall_s: float | None = None, git: dict[str, Any] | None = None) -> dict[str, Any]:
+    """The stamp of a record made now: everything of a record but its ``data``.
+
+    ``git`` is :func:`git_state` taken when the work began (the code that ran); by default now.
+    """
     if not command.strip():
         raise ValueError("a record needs the command that produced it")
     return {
@@ -110,17 +113,19 @@ def provenance(command: str, *, kind: str, load_at_start: list[float] | None = N
         "wall_s": None if wall_s is None else round(float(wall_s), 3),
         "machine": machine(),
         "load_average": {"start": load_at_start, "end": load_average()},
-        "git": git_state(),
+        "git": git_state() if git is None else git,
     }
 
 
 def record(command: str, data: Any, path: str | Path, *, kind: str,
-           load_at_start: list[float] | None = None, wall_s: float | None = None) -> Path:
+           load_at_start: list[float] | None = None, wall_s: float | None = None,
+           git: dict[str, Any] | None = None) -> Path:
     """Write ``data`` with its provenance to ``path`` atomically; returns the path.
 
     ``command`` is the command line that produced ``data``, as a user would type it;
     ``kind`` names how the manual renders it (:data:`sim.docs.render.RENDERERS`);
-    ``load_at_start`` is :func:`load_average` taken before the work began.
+    ``load_at_start`` is :func:`load_average` and ``git`` :func:`git_state` taken before the
+    work began; ``wall_s`` is how long it took.
     """
-    return write_json_atomic(path, {**provenance(command, kind=kind, load_at_start=load_at_start,
-                                                 wall_s=wall_s), "data": data})
+    stamp = provenance(command, kind=kind, load_at_start=load_at_start, wall_s=wall_s, git=git)
+    return write_json_atomic(path, {**stamp, "data": data})
