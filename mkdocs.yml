@@ -14,7 +14,6 @@ hooks:
 exclude_docs: |
   records/
   hooks.py
-  tutorials/*.toml
   tutorials/*.py
 validation:
   links:
@@ -39,7 +38,10 @@ plugins:
         python:
           paths: [.]
           options:
-            docstring_style: sphinx
+            docstring_style: google
+            docstring_options:
+              returns_multiple_items: false
+              returns_named_value: false
             show_source: false
             show_root_heading: true
             show_root_full_path: false

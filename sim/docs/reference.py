@@ -23,7 +23,10 @@ from sim.schema_doc import (
 
 
 def _cell(text: str) -> str:
-    return text.replace("|", "\\|").replace("\n", " ")
+    """Text for a Markdown table cell: pipes and brackets escaped (``[m]`` is not a link)."""
+    for c in "|[]":
+        text = text.replace(c, "\\" + c)
+    return text.replace("\n", " ")
 
 
 def schema_markdown() -> str:

@@ -26,6 +26,7 @@ from typing import Any
 from sim.docs import RECORDS_DIR
 
 MARKER = re.compile(r"<!--\s*lasersam:([a-z-]+)((?:\s+[^\s>]+)*)\s*-->")
+FENCE = re.compile(r"^\s*(`{3,}|~{3,})")
 REQUIRED = ("format", "kind", "command", "date", "machine", "load_average", "git", "data")
 #: The CPU flags a provenance line names (SIMD and matrix units), when the CPU has them.
 SIMD_FLAGS = ("sse4_2", "avx", "avx2", "fma", "f16c", "avx512f", "avx512_vnni", "avx_vnni",
@@ -223,14 +224,24 @@ def expand(kind: str, args: list[str], records_dir: Path) -> str:
 
 def render_page(markdown: str, *, where: str = "<page>",
                 records_dir: Path = RECORDS_DIR) -> str:
-    """``markdown`` with every ``lasersam:`` marker expanded; errors name ``where``."""
+    """``markdown`` with its markers expanded (not those in code blocks); errors name ``where``."""
     def one(m: re.Match[str]) -> str:
         try:
             return expand(m.group(1), m.group(2).split(), records_dir)
         except RecordError as exc:
             raise RecordError(f"{where}: {exc}") from None
 
-    return MARKER.sub(one, markdown)
+    out, fence = [], None  # the open code fence (``` or ~~~), if any
+    for line in markdown.splitlines(keepends=True):
+        m = FENCE.match(line)
+        if fence is None:
+            fence = m.group(1) if m else None
+            out.append(line if m else MARKER.sub(one, line))
+            continue
+        if m and m.group(1).startswith(fence) and not line.strip().strip(fence[0]):
+            fence = None
+        out.append(line)
+    return "".join(out)
 
 
 def check_all(docs_dir: Path, records_dir: Path = RECORDS_DIR) -> list[str]:
