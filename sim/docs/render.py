@@ -103,11 +103,15 @@ def render_bench(rec: dict[str, Any], view: str = "targets") -> str:
     if not rows:
         return render_figures(rec)
     verdict = {True: "met", False: "not met", None: "reported"}
+
+    def measured(r: dict[str, Any]) -> str:
+        v, unit = r["measured"], r.get("unit")
+        return number(v) + (f" {unit}" if unit and v is not None and not isinstance(v, bool)
+                            else "")
+
     return table(("figure", "measured", "target", "met"), [
-        (r["label"], number(r["measured"]) + (f" {r['unit']}" if r.get("unit") and
-                                              not isinstance(r["measured"], bool) else ""),
-         r["target"], "missing" if r["measured"] is None else verdict[r["met"]])
-        for r in rows])
+        (r["label"], measured(r), r["target"],
+         "missing" if r["measured"] is None else verdict[r["met"]]) for r in rows])
 
 
 def render_eval(rec: dict[str, Any], view: str = "table") -> str:
