@@ -83,4 +83,4 @@ nav:
       - How these are made: results/index.md
       - Benchmarks: results/benchmarks.md
       - Table I: results/table1.md
-      - Closed-loop sweeps: results/sweeps.md
+      - Closed loop: results/sweeps.md
