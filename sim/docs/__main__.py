@@ -40,8 +40,11 @@ def command_argv(command: list[str]) -> list[str]:
 
 
 def infer_kind(command: list[str]) -> str:
-    """The record kind of a ``lasersam`` command (``bench``, ``eval``, ``sweep``, ``run``)."""
+    """The record kind of a ``lasersam`` command: ``bench``, ``eval`` (``sensitivity`` with
+    ``--vary`` or ``--vary-file``), ``sweep``, ``run``."""
     if len(command) >= 2 and command[0] == "lasersam" and command[1] in KINDS_BY_COMMAND:
+        if command[1] == "eval" and any(a.startswith("--vary") for a in command[2:]):
+            return "sensitivity"
         return KINDS_BY_COMMAND[command[1]]
     raise DocsError(f"cannot tell the record kind of {shlex.join(command)!r}: give --kind")
 
@@ -112,7 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("name", help="record name: docs/results/records/NAME.json")
     p.add_argument("--data", default=None, help="JSON file the command writes (else its stdout)")
     p.add_argument("--kind", default=None, help="how the manual renders it (default: from the "
-                                                "command: bench, eval, sweep, run)")
+                                                "command: bench, eval, sensitivity, sweep, "
+                                                "run)")
     p = sub.add_parser("render", help="print a docs page with its markers expanded")
     p.add_argument("page", help="a Markdown file under docs/")
     sub.add_parser("check", help="expand every page of docs/ and validate every record")

@@ -151,6 +151,31 @@ def render_sweep(rec: dict[str, Any], view: str = "aggregate") -> str:
     return "```text\n" + format_aggregate(rec["data"]) + "\n```"
 
 
+def render_sensitivity(rec: dict[str, Any], view: str = "summary") -> str:
+    """``lasersam eval --vary`` (``sensitivity.json``): the summary table, or its ``curves``.
+
+    ``curves`` is the sweep's own figure (IoU, precision, recall against the first axis),
+    drawn from the record at build time and inlined as a PNG.
+    """
+    import base64
+    import tempfile
+
+    from sim.experiments.sensitivity.report import format_summary, plot_curves
+
+    if view == "figures":
+        return render_figures(rec)
+    if view == "summary":
+        return format_summary(rec["data"]["pooled"]).rstrip()
+    if view != "curves":
+        raise RecordError(f"sensitivity records have the views summary, curves and figures, "
+                          f"not {view!r}")
+    with tempfile.TemporaryDirectory() as tmp:
+        png = plot_curves(rec["data"]["pooled"], Path(tmp) / "curves.png").read_bytes()
+    axes = ", ".join(rec["data"]["axes"])
+    return (f"![IoU, precision and recall against {axes}]"
+            f"(data:image/png;base64,{base64.b64encode(png).decode()})")
+
+
 def render_run(rec: dict[str, Any], view: str = "figures") -> str:
     """``lasersam run`` (``metrics.json``): its figures."""
     if view != "figures":
@@ -160,6 +185,7 @@ def render_run(rec: dict[str, Any], view: str = "figures") -> str:
 
 RENDERERS: dict[str, Callable[..., str]] = {
     "bench": render_bench, "eval": render_eval, "sweep": render_sweep, "run": render_run,
+    "sensitivity": render_sensitivity,
 }
 
 
