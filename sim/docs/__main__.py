@@ -40,8 +40,10 @@ def command_argv(command: list[str]) -> list[str]:
 
 
 def infer_kind(command: list[str]) -> str:
-    """The record kind of a ``lasersam`` command: ``bench``, ``eval`` (``sensitivity`` with
-    ``--vary`` or ``--vary-file``), ``sweep``, ``run``."""
+    """The record kind of a ``lasersam`` command (``bench``, ``eval``, ``sweep``, ``run``).
+
+    ``eval`` with ``--vary`` or ``--vary-file`` is a ``sensitivity`` record.
+    """
     if len(command) >= 2 and command[0] == "lasersam" and command[1] in KINDS_BY_COMMAND:
         if command[1] == "eval" and any(a.startswith("--vary") for a in command[2:]):
             return "sensitivity"

@@ -109,3 +109,30 @@ def test_cli_bad_input_is_one_line(capsys):
 
 def test_the_manual_renders():
     assert check_all(DOCS_DIR, RECORDS_DIR) == []
+
+
+def test_kind_from_the_command():
+    from sim.docs.__main__ import infer_kind
+
+    assert infer_kind(["lasersam", "bench", "planner", "--json"]) == "bench"
+    assert infer_kind(["lasersam", "eval", "flat_lot"]) == "eval"
+    assert infer_kind(["lasersam", "eval", "flat_lot", "--vary", "pose_error=0,0.1"]) == \
+        "sensitivity"
+    assert infer_kind(["lasersam", "sweep", "flat_lot"]) == "sweep"
+
+
+def test_sensitivity_summary_and_curves(tmp_path):
+    def row(iou):
+        return {"key": "3d_baseline", "label": "3D", "full": {"iou": iou, "precision": 1.0,
+                                                             "recall": iou}}
+    data = {"axes": {"pose_error": ["0", "0.1"]},
+            "pooled": [{"axes": {"pose_error": "0"}, "frames": 2, "rows": [row(0.5)]},
+                       {"axes": {"pose_error": "0.1"}, "frames": 2, "rows": [row(0.25)]}]}
+    record("lasersam eval x --vary pose_error=0,0.1", data, tmp_path / "s.json",
+           kind="sensitivity")
+    summary = render_record("s", records_dir=tmp_path)
+    assert "| 0 | 2 | 50.0 / 100.0 / 50.0 |" in summary
+    assert "| 0.1 | 2 | 25.0 / 100.0 / 25.0 |" in summary
+    curves = render_record("s", "curves", records_dir=tmp_path)
+    assert curves.startswith("![IoU, precision and recall against pose_error]"
+                             "(data:image/png;base64,iVBOR")
