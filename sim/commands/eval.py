@@ -7,7 +7,11 @@ baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario
 that segmenter; ``--method SPEC`` adds a row for a detector from an entry point or
 ``package.module:factory`` (:mod:`lasersam.detectors`). ``--out``, ``--cache-dir`` and
 ``--method`` are checked before any work, and ``--out`` is locked (``DIR/.lock``) while the
-evaluation runs.
+evaluation runs. A detector that fails during the evaluation (its factory or ``warm_up`` for a
+scenario's teach; its ``detect`` raises, breaks the detector contract or runs past
+``--detector-timeout-s``) fails its row alone: the row is marked failed with its reason in
+``table.md`` and ``table.json``, every other row is computed and written, one line per failure
+goes to stderr and the exit status is 1.
 """
 
 from __future__ import annotations
@@ -70,6 +74,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="where the virtual camera sits, for every scenario: at the live sensor "
                         "pose or at the nearest teach vertex's taught sensor pose (one map view "
                         "per vertex); default: each scenario's [perception] camera_at (live)")
+    p.add_argument("--detector-timeout-s", type=float, default=None, metavar="S",
+                   help="stop waiting for a detector's frame after S seconds: its row is "
+                        "marked failed and the others go on (the stuck call is abandoned, "
+                        "not killed; default: wait)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--rerun", default=None, metavar="PATH",
                    help="write a Rerun recording (.rrd) of every frame; needs the rerun extra")
@@ -85,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
 
     if args.teach_workers < 1:
         raise UsageError(f"--teach-workers must be >= 1, got {args.teach_workers}")
+    if args.detector_timeout_s is not None and not args.detector_timeout_s > 0:
+        raise UsageError(f"--detector-timeout-s must be > 0, got {args.detector_timeout_s}")
     if args.checkpoint is not None and args.segmenter is None:
         raise UsageError("--checkpoint needs --segmenter (e.g. --segmenter sam_vit_b)")
     if args.rerun is not None and not vary.wants_sweep(args):  # before any work, as the hint
@@ -127,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
                 detectors=args.method,
                 ablation=args.ablation,
                 camera_at=args.camera_at,
+                detector_timeout_s=args.detector_timeout_s,
             )
         except EvaluationError as exc:
             raise UsageError(str(exc)) from None
@@ -143,4 +154,6 @@ def run(args: argparse.Namespace) -> int:
         file=sys.stderr,
     )
     print(f"wrote {md} and {js}")
-    return 0
+    for failure in result["failed"]:
+        print(f"failed: {failure['reason']}", file=sys.stderr)
+    return 1 if result["failed"] else 0

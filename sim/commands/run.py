@@ -9,7 +9,12 @@ exits with status 2 and one line, checked before the teach starts: a malformed s
 unknown segmenter or ``--method``, a missing checkpoint, an ``--out`` or ``--cache-dir`` that
 cannot be used, or an ``--out`` another run is writing (``<out>/.lock``). Ctrl-C, SIGTERM
 and SIGHUP leave readable partial files (``metrics.json`` with ``complete: false`` and
-``end_reason`` ``"interrupted"`` or ``"terminated"``) and exit with status 130, 143 or 129.
+``end_reason`` ``"interrupted"`` or ``"terminated"``) and exit with status 130, 143 or 129. A
+detector that fails during the run (raises, breaks the detector contract, or its factory or
+``warm_up`` fails for the teach) ends the episode with ``end_reason`` ``"detector_error"``: the
+files are whole (``metrics.json`` ``complete: true`` up to that frame, with the method and the
+message), one line on stderr names the method, the frame and the field, and the exit status
+is 1.
 """
 
 from __future__ import annotations
@@ -162,6 +167,11 @@ def run(args: argparse.Namespace) -> int:
         except EpisodeError as exc:
             raise UsageError(str(exc)) from None
     print(summary_table(metrics))
+    failure = metrics.get("detector_error")
+    if failure is not None:  # the detector failed: one line, exit 1
+        print(f"{failure['reason']} (end_reason detector_error; wrote {out}/metrics.json, "
+              "frames.jsonl)", file=sys.stderr)
+        return 1
     print(criteria_verdict(metrics, sc))
     print(f"wrote {out}/metrics.json, frames.jsonl, trajectory.png"
           + (", scans.npz" if args.record_scans else "")

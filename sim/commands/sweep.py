@@ -4,7 +4,10 @@ Results go to ``<out>/episodes/<scenario>/seed_<n>.json`` as each episode finish
 the same arguments runs only the missing episodes (resume after a crash or Ctrl-C). Each
 episode jitters its changes from its seed (``jitter_m``) unless ``--no-jitter``; ``--jitter-m M``
 jitters every change that has no ``jitter_m`` of its own within M m; ``--method SPEC``
-drives every episode with that detector (:mod:`lasersam.detectors`). The aggregate (the fraction
+drives every episode with that detector (:mod:`lasersam.detectors`). An episode whose detector
+fails (raises, breaks the detector contract, runs past ``--detector-timeout-s`` on a frame, or
+its factory or ``warm_up`` fails) is recorded as failed with its reason; the others go on, the
+aggregate counts the failures per scenario, and the exit status is 1. The aggregate (the fraction
 of seeds whose scenario's own ``[criteria]`` held, success rate, static changes avoided,
 collisions per episode and by kind, false evasions and safety stops per km driven, perception
 IoU, each with a 95% interval) is written to ``<out>/aggregate.json`` and printed. ``--out``
@@ -64,6 +67,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="drive every episode with this detector instead of LaserSAM: an "
                         "entry-point name of the lasersam.detectors group (e.g. dufomap) or "
                         "package.module:factory, either with [key=value,...] options")
+    p.add_argument("--detector-timeout-s", type=float, default=None, metavar="S",
+                   help="stop waiting for a detector's frame after S seconds: the episode is "
+                        "recorded as failed and the others go on (the stuck call is "
+                        "abandoned in its worker, not killed; default: wait)")
     p.add_argument("--vary", action="append", default=[], metavar="SECTION.FIELD=V1,V2,...",
                    help="run each scenario with a field set to each value (repeatable: every "
                         "combination), e.g. weather.returns_per_scan=0,1000,3000; writes "
@@ -80,6 +87,8 @@ def run(args: argparse.Namespace) -> int:
     from lasersam.detectors import DetectorSpecError
     from sim.cli import UsageError
 
+    if args.detector_timeout_s is not None and not args.detector_timeout_s > 0:
+        raise UsageError(f"--detector-timeout-s must be > 0, got {args.detector_timeout_s}")
     try:
         seeds = parse_seeds(args.seeds)
         args.vary_points = vary_points(args.vary)
@@ -117,6 +126,7 @@ def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
             jitter_m=args.jitter_m,
             method=args.method,
             vary=args.vary_points,
+            detector_timeout_s=args.detector_timeout_s,
         )
     except SweepError as exc:
         raise UsageError(str(exc)) from None

@@ -62,7 +62,7 @@ def run(args: argparse.Namespace) -> int:
                 checkpoint=args.checkpoint, detectors=tuple(args.method),
                 ablation=args.ablation, workers=args.workers, backend=args.backend,
                 ray_address=args.ray_address, cache_dir=args.cache_dir,
-                progress=not args.no_progress,
+                progress=not args.no_progress, detector_timeout_s=args.detector_timeout_s,
             )
         except EvaluationError as exc:
             raise UsageError(str(exc)) from None

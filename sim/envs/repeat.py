@@ -16,6 +16,12 @@ exact); ``changes`` are placed with the localization estimate, as the robot woul
 The action scales are the scenario's commanded limits ``[planner] max_speed_mps`` /
 ``max_omega_radps``; ``omega`` is the commanded (wheel-level) yaw rate, the one the built-in
 tracker sends; the skid-steer realises only a fraction of it (wheel scrub).
+
+A change detector that fails (it raises, breaks the detector contract or overruns
+``detector_timeout_s`` on a frame; its factory or ``warm_up`` fails for the teach) raises one
+exception type from :meth:`RepeatEnv.reset` or :meth:`RepeatEnv.step`:
+:class:`lasersam.detectors.DetectorError`, naming the method (``.method``), the frame
+(``.frame``) and what went wrong (``.message``); the episode has ended (reset again).
 """
 
 from __future__ import annotations
@@ -111,6 +117,8 @@ class RepeatEnv(gym.Env):
         method: the change detector's method spec (``"dufomap"``, ``"pkg.mod:factory"``; see
             :mod:`lasersam.detectors`) used instead of LaserSAM; None: LaserSAM. Built once
             here (a bad one raises now), then per episode.
+        detector_timeout_s: stop waiting for a frame's ``detect`` after this long [s]; None:
+            wait. A detector's failure raises :class:`lasersam.detectors.DetectorError`.
 
     Raises:
         EnvConfigError: a bad value (a ``ValueError``); a wrong type raises
@@ -133,12 +141,22 @@ class RepeatEnv(gym.Env):
         cache_dir: str | Path | None = None,
         render_size: int = 512,
         method: str | None = None,
+        detector_timeout_s: float | None = None,
     ) -> None:
         super().__init__()
         _check_arguments(max_episode_steps, render_mode, path_points, path_spacing_m,
                          change_points, render_size, cache_dir)
         if method is not None and not isinstance(method, str):
             raise EnvArgumentTypeError(f"method must be None or a str, got {type(method).__name__}")
+        if detector_timeout_s is not None and (
+                isinstance(detector_timeout_s, bool)
+                or not isinstance(detector_timeout_s, (int, float))):
+            raise EnvArgumentTypeError("detector_timeout_s must be None or a number, got "
+                                       f"{type(detector_timeout_s).__name__}")
+        if detector_timeout_s is not None and not (math.isfinite(detector_timeout_s)
+                                                   and detector_timeout_s > 0):
+            raise EnvConfigError(f"detector_timeout_s must be > 0, got {detector_timeout_s!r}")
+        self.detector_timeout_s = detector_timeout_s
         self.reward_weights: RewardWeights = RewardWeights.coerce(reward_weights)
         self.scenario: Scenario = resolve_scenario(scenario)
         self.method = method
@@ -203,6 +221,9 @@ class RepeatEnv(gym.Env):
         self._session = self._new_session(episode_sc, session_seed)
         self._episode_scenario = episode_sc
         info = self._session.reset()
+        if self._session.detector_error is not None:  # its factory or warm_up failed
+            self._done = True
+            raise self._session.detector_error
         self._reset_scan = _scan_at_rest(self._session)
         self._last_info = info
         self._trail = [info.pose2d[:2]]
@@ -219,6 +240,9 @@ class RepeatEnv(gym.Env):
             raise gym.error.ResetNeeded("call reset() before step() (the episode has ended)")
         v, omega = scale_action(action, self.max_speed, self.max_omega)
         info = self._session.step((v, omega))
+        if self._session.detector_error is not None:  # the episode has ended
+            self._done = True
+            raise self._session.detector_error
         self._last_info = info
         self._trail.append(info.pose2d[:2])
         self._steps += 1
@@ -290,7 +314,7 @@ class RepeatEnv(gym.Env):
     def _new_session(self, sc: Scenario, seed: int) -> RepeatSession:
         key = sc.teach_hash()
         session = RepeatSession(sc, teach=self._teach.get(key), seed=seed, cache_dir=self.cache_dir,
-                                method=self.method)
+                                method=self.method, detector_timeout_s=self.detector_timeout_s)
         if key not in self._teach and session.teach is not None:
             self._teach[key] = session.teach
         return session

@@ -20,6 +20,10 @@ holds) is a plain dict::
 
 ``removed`` scores removed-object detection over map points (LaserSAM rows that report
 removed objects, on frames with removed-object truth); None ("n/a") without such truth.
+``failed``: None, or the method's failure (``{"method", "scenario", "frame", "kind",
+"message", "reason"}``, :class:`lasersam.detectors.DetectorError`): the row's figures are then
+those of the frames before it, and the Markdown shows the row as failed, its reason listed
+under "Failed rows"; the result's ``failed`` lists every failure.
 
 Figures that are undefined (no positive prediction for a precision, say) are None.
 """
@@ -124,6 +128,11 @@ def format_rows_markdown(
     for row in rows:
         paper = paper_figures(row["key"]) if with_paper else None
         cells = [row["label"], row.get("segmenter", "-"), str(row.get("frames", "-"))]
+        if row.get("failed"):  # no figures for a method that did not finish
+            cells[0] += " **(failed)**"
+            cells += ["failed"] * 7 + (["-"] if counts else [])
+            lines.append("| " + " | ".join(cells) + " |")
+            continue
         for view in ("full", "corridor"):
             for fig in _FIGURES:
                 ref = _pct(paper[view][fig]) if paper else None
@@ -175,6 +184,10 @@ def format_markdown(result: dict[str, Any]) -> str:
     for name, sc in result.get("scenarios", {}).items():
         parts += ["", f"## {name} ({sc.get('frames', 0)} frames)", ""]
         parts.append(format_rows_markdown(sc["rows"], with_paper=False, counts=True))
+    failed = result.get("failed") or []
+    if failed:
+        parts += ["", "## Failed rows", ""]
+        parts += [f"- {f['reason']}" for f in failed]
     if settings:
         parts += ["", "## Settings", ""]
         parts += [f"- {k}: {v}" for k, v in settings.items()]

@@ -79,6 +79,7 @@ def run_episode(
     observers: Sequence[EpisodeObserver] = (),
     jitter: bool = True,
     method: str | None = None,
+    detector_timeout_s: float | None = None,
 ) -> dict:
     """Teach (cached) and repeat ``scenario`` once; return the metrics dict.
 
@@ -98,6 +99,14 @@ def run_episode(
         method: a detector's method spec (``dufomap``, ``pkg.mod:factory``; see
             :mod:`lasersam.detectors`) used instead of LaserSAM; None: LaserSAM. The metrics
             then say ``"method"``.
+        detector_timeout_s: stop waiting for a frame's ``detect`` after this long [s]
+            (``--detector-timeout-s``); None: wait.
+
+    A detector that fails (raises, breaks the detector contract, overruns the timeout; its
+    factory or ``warm_up`` raises) ends the episode with ``end_reason`` ``"detector_error"``:
+    the files are written as for any other end (``metrics.json`` ``complete: true`` with the
+    metrics up to that frame and ``detector_error``: method, frame, message), and the metrics
+    are returned (:class:`~sim.loop.session.RepeatSession`).
 
     On a ``KeyboardInterrupt`` (or a subclass: its ``end_reason`` attribute, default
     ``"interrupted"``, becomes the episode's end reason) the partial metrics are written with
@@ -112,7 +121,8 @@ def run_episode(
         sc = jittered_episode(sc)
     if method is not None and not isinstance(method, str):
         raise TypeError(f"method must be None or a str, got {type(method).__name__}")
-    session = RepeatSession(sc, teach=teach, cache_dir=cache, progress=progress, method=method)
+    session = RepeatSession(sc, teach=teach, cache_dir=cache, progress=progress, method=method,
+                            detector_timeout_s=detector_timeout_s)
     own: list[RunFiles | ProgressBar] = []
     if out is not None:
         own.append(RunFiles(out, sc, frame_panels))

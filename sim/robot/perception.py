@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud, vertex_camera_poses
-from lasersam.detectors import ChangeDetector
+from lasersam.detectors import ChangeDetector, call_detect
 from sim.robot.declutter import Declutter
 from sim.robot.drive_over import driven_over, height_above_ground
 from sim.robot.free_space import FREE_CELL_M, GroundGrid, free_cells
@@ -142,6 +142,13 @@ class ChangeDetection:
             the detector's own ``config``, LaserSAM's).
         declutter: the weather pre-filter (:class:`sim.robot.declutter.Declutter`); None:
             :func:`~sim.robot.preprocess.isolated_returns`.
+        method: the detector's name in errors (its ``--method`` spec; ``lasersam``).
+        timeout_s: stop waiting for a frame's ``detect`` after this long [s]
+            (:func:`lasersam.detectors.call_detect`); None: wait.
+
+    Every frame's detection is checked against the detector contract
+    (:mod:`lasersam.detectors.contract`): a detector that raises, breaks the contract or
+    overruns ``timeout_s`` raises :class:`lasersam.detectors.DetectorError`.
 
     A detector other than LaserSAM gets no obstacle gate: its changed points (with its
     ``off_map``, if any, ignored) are the obstacles, as it decided.
@@ -159,8 +166,12 @@ class ChangeDetection:
         drive_over_m: float | None = None,
         perception: LaserSAMConfig | None = None,
         declutter: Declutter | None = None,
+        method: str = "lasersam",
+        timeout_s: float | None = None,
     ) -> None:
         self.declutter = declutter
+        self.method = method
+        self.timeout_s = timeout_s
         self.detector = detector
         self.perception: LaserSAMConfig = (perception if perception is not None
                                            else detector.config)  # type: ignore[attr-defined]
@@ -180,14 +191,15 @@ class ChangeDetection:
         self.next_t += 1.0 / self.rate_hz
         return True
 
-    def detect(self, scan: Scan, T_world_vehicle: np.ndarray, T_end_start: np.ndarray
-               ) -> ChangeFrame:
+    def detect(self, scan: Scan, T_world_vehicle: np.ndarray, T_end_start: np.ndarray,
+               frame: int | None = None) -> ChangeFrame:
         """One frame on ``scan`` seen from the estimated pose at its end.
 
         Args:
             scan: the live scan (sensor frame, points at their own times).
             T_world_vehicle: (4, 4) estimated vehicle pose at the scan end.
             T_end_start: (4, 4) the scan's motion (see :func:`~sim.robot.preprocess.deskew_to_end`).
+            frame: the frame's number in errors (``frames.jsonl``'s ``frame``).
         """
         k = self.nearest_vertex((T_world_vehicle[0, 3], T_world_vehicle[1, 3]))
         map_cloud = self.map_clouds(k)
@@ -205,11 +217,15 @@ class ChangeDetection:
             health = self.declutter.health(scan, clutter)
         index, xyz = camera_points(scan, self.period, T_end_start, cfg.camera, cfg.min_depth_m,
                                    clutter, T_view_sensor)
-        det = self.detector.detect(
+        det = call_detect(
+            self.detector,
+            self.method,
             map_cloud,
             PointCloud(xyz.astype(np.float64), scan.intensity[index]),
             T_cam_map,
             T_cam_live,
+            frame=frame,
+            timeout_s=self.timeout_s,
             T_world_map=self.teach.vertex_poses[k],
         )
         det.changed = _scatter(det.changed, index, len(scan))

@@ -19,7 +19,12 @@ from typing import Any
 
 from sim.config import load_scenario
 from sim.experiments.sensitivity.axes import point_name, sweep_points
-from sim.experiments.sensitivity.points import PointJob, load_record, run_point
+from sim.experiments.sensitivity.points import (
+    PointJob,
+    load_failed_record,
+    load_record,
+    run_point,
+)
 from sim.experiments.sensitivity.report import write_outputs
 from sim.experiments.sweep.backends import import_ray, run_process_backend, run_ray_backend
 from sim.experiments.table1.methods import EvaluationError
@@ -31,7 +36,11 @@ from sim.teach.cache import teach_all
 
 @dataclass
 class SensitivityOutcome:
-    """What one call of :func:`run_sensitivity` did: points run, skipped (done), failed."""
+    """What one call of :func:`run_sensitivity` did: points run, skipped (done), failed.
+
+    ``failed``: (job, one line) of the points that raised, and of those whose record holds a
+    failed method (one entry per failed method: its reason); ``records`` includes the latter.
+    """
 
     ran: list[PointJob]
     skipped: list[PointJob]
@@ -44,7 +53,8 @@ class SensitivityOutcome:
 def make_point_jobs(scenario_paths: Sequence[str | Path], axes: dict[str, tuple[str, ...]], *,
                     frames_per_scenario: int, seed: int | None, clutter_filter: bool,
                     segmenter: str | None, checkpoint: str | None,
-                    detectors: Sequence[str] = (), ablation: bool = False) -> list[PointJob]:
+                    detectors: Sequence[str] = (), ablation: bool = False,
+                    detector_timeout_s: float | None = None) -> list[PointJob]:
     """One job per (point, scenario), sorted by (scenario, point); each with its digest."""
     if not scenario_paths:
         raise EvaluationError("no scenario files given")
@@ -60,7 +70,8 @@ def make_point_jobs(scenario_paths: Sequence[str | Path], axes: dict[str, tuple[
         names[sc.name] = str(path)
         for point in sweep_points(axes):
             job = PointJob(sc.name, point, str(path), frames_per_scenario, seed,
-                           clutter_filter, segmenter, checkpoint, tuple(detectors), ablation)
+                           clutter_filter, segmenter, checkpoint, tuple(detectors), ablation,
+                           detector_timeout_s=detector_timeout_s)
             jobs.append(job.with_digest())
     return sorted(jobs)
 
@@ -82,6 +93,7 @@ def run_sensitivity(
     ray_address: str | None = None,
     cache_dir: str | Path | None = None,
     progress: bool = True,
+    detector_timeout_s: float | None = None,
 ) -> SensitivityOutcome:
     """Run every point of the sweep without a valid record under ``out_dir``; write outputs.
 
@@ -103,6 +115,12 @@ def run_sensitivity(
         ray_address: the Ray cluster to join (default: a local Ray).
         cache_dir: teach cache folder.
         progress: a progress bar over the points (stderr).
+        detector_timeout_s: stop waiting for a method's ``detect`` after this long [s]
+            (``--detector-timeout-s``): the method fails at that point. None: wait.
+
+    A point whose record holds a failed method is written (the other methods' figures are
+    in it, the failed one is marked in the tables and ``sensitivity.json``) and counted in
+    ``failed``; a rerun runs it again.
     """
     if workers < 1:
         raise EvaluationError(f"--workers must be >= 1, got {workers}")
@@ -114,7 +132,8 @@ def run_sensitivity(
     out = Path(out_dir)
     jobs = make_point_jobs(scenario_paths, axes, frames_per_scenario=frames_per_scenario,
                            seed=seed, clutter_filter=clutter_filter, segmenter=segmenter,
-                           checkpoint=checkpoint, detectors=detectors, ablation=ablation)
+                           checkpoint=checkpoint, detectors=detectors, ablation=ablation,
+                           detector_timeout_s=detector_timeout_s)
     todo = [j for j in jobs if load_record(j, out) is None]
     skipped = [j for j in jobs if j not in set(todo)]
     ran: list[PointJob] = []
@@ -127,6 +146,9 @@ def run_sensitivity(
         if record is not None:
             write_json_atomic(job.result_path(out), record)
             ran.append(job)
+            for f in record.get("failed") or []:
+                failed.append((job, f["reason"]))
+                bar.write(f"point {job.scenario_name} {point_name(job.point)}: {f['reason']}")
         else:
             failed.append((job, (error or "unknown error").splitlines()[0]))
             bar.write(f"point {job.scenario_name} {point_name(job.point)} failed: "
@@ -152,7 +174,8 @@ def run_sensitivity(
             run_ray_backend(todo, workers, (cache,), on_done, ray_address, worker=run_point)
     finally:
         bar.close()
-    records = [r for r in (load_record(j, out) for j in jobs) if r is not None]
+    records = [r for r in (load_record(j, out) or load_failed_record(j, out) for j in jobs)
+               if r is not None]
     settings = {
         "frames_per_scenario": frames_per_scenario or "LiDAR rate",
         "seed": "scenario seed" if seed is None else seed,

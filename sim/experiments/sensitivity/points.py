@@ -94,6 +94,7 @@ class PointJob:
     detectors: tuple[str, ...] = field(compare=False, default=())
     ablation: bool = field(compare=False, default=False)
     digest: str = field(compare=False, default="")
+    detector_timeout_s: float | None = field(compare=False, default=None)  # not in the digest
 
     def result_path(self, out_dir: str | Path) -> Path:
         """``<out_dir>/points/<scenario>/<axis=value+...>.json``."""
@@ -118,15 +119,29 @@ class PointJob:
 
 
 def load_record(job: PointJob, out_dir: str | Path) -> dict[str, Any] | None:
-    """The stored record of ``job`` if its file exists, parses and has the job's digest."""
+    """The stored record of ``job`` if its file exists, parses and has the job's digest.
+
+    A record with a failed method (``failed`` not empty) is not done: a rerun runs it again.
+    """
     try:
         data = json.loads(job.result_path(out_dir).read_text(encoding="utf-8"))
     except (OSError, ValueError):
         return None
     if not isinstance(data, dict) or data.get("digest") != job.digest \
-            or not isinstance(data.get("methods"), list):
+            or not isinstance(data.get("methods"), list) or data.get("failed"):
         return None
     return data
+
+
+def load_failed_record(job: PointJob, out_dir: str | Path) -> dict[str, Any] | None:
+    """The stored record of ``job`` if it has the job's digest and a failed method, else None."""
+    try:
+        data = json.loads(job.result_path(out_dir).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if isinstance(data, dict) and data.get("digest") == job.digest and data.get("failed"):
+        return data
+    return None
 
 
 def _shift_left(T: np.ndarray, offset_m: float) -> np.ndarray:
@@ -142,8 +157,11 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
     Returns:
         ``{"version", "digest", "scenario", "axes", "seed", "frames", "methods": [{"key",
         "label", "method", "prompts", "segmenter", "counts", "runtimes_ms", "removed",
-        "row"}], "pose_error": {"translation_m", "rotation_deg"} (medians over frames, of
-        the pose handed to the detectors), "icp_fallbacks", "wall_s", "worker_pid"}``.
+        "row", "failed"}], "pose_error": {"translation_m", "rotation_deg"} (medians over
+        frames, of the pose handed to the detectors), "icp_fallbacks", "failed", "wall_s",
+        "worker_pid"}``. A method that failed (:class:`lasersam.detectors.DetectorError`:
+        its factory, ``warm_up`` or a frame's ``detect``) has its failure's JSON in
+        ``failed`` (and in the record's ``failed`` list); the other methods are scored as usual.
     """
     from lasersam import LaserSAM
     from sim.experiments.table1.evaluator import ScenarioEvaluator
@@ -171,7 +189,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
                                 sc.lidar.intensity_max, localizer)
     ev = ScenarioEvaluator(sc, teach, methods, seed=seed, checkpoint=job.checkpoint,
                            segmenters=shared, clutter_filter=job.clutter_filter,
-                           perturbation=perturb)
+                           perturbation=perturb, detector_timeout_s=job.detector_timeout_s)
     off = settings.lateral_offset_m
     frames = make_frames(teach, sc, job.frames_per_scenario,
                          lambda T, t: ev.is_clear(_shift_left(T, off), t))
@@ -187,6 +205,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
             "key": m.key, "label": m.label, "method": m.method, "prompts": m.prompts,
             "segmenter": seg, "counts": tally.counts, "runtimes_ms": tally.runtimes_ms,
             "removed": tally.removed, "row": tally.row(m, seg),
+            "failed": ev.failures[m.key].to_json() if m.key in ev.failures else None,
         })
     return {
         "version": RECORD_VERSION,
@@ -199,6 +218,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
         "pose_error": {"translation_m": float(np.median(err[:, 0])) if len(err) else None,
                        "rotation_deg": float(np.median(err[:, 1])) if len(err) else None},
         "icp_fallbacks": perturb.icp_fallbacks,
+        "failed": [e.to_json() for e in ev.failures.values()],
         "wall_s": time.perf_counter() - t0,
         "worker_pid": os.getpid(),
     }

@@ -32,7 +32,9 @@ UNITS = {"pose_error": "sigma [m]", "lateral_offset": "[m]", "weather": "[return
 def pool(records: Sequence[dict[str, Any]], points: Sequence[Point]) -> list[dict[str, Any]]:
     """``[{"axes": {...}, "scenarios": [...], "frames": n, "rows": [...]}]`` per point, in order.
 
-    Points without any record are left out; rows follow the records' method order.
+    Points without any record are left out; rows follow the records' method order. A
+    method that failed in any record of the point has its row's ``failed`` set (that
+    failure's JSON), else None.
     """
     out = []
     for point in points:
@@ -40,8 +42,11 @@ def pool(records: Sequence[dict[str, Any]], points: Sequence[Point]) -> list[dic
         if not recs:
             continue
         tallies: dict[str, tuple[MethodSpec, str, MethodTally]] = {}
+        failed: dict[str, Any] = {}
         for rec in recs:
             for m in rec["methods"]:
+                if m.get("failed"):
+                    failed.setdefault(m["key"], m["failed"])
                 t = MethodTally(counts={k: list(v) for k, v in m["counts"].items()},
                                 runtimes_ms=list(m["runtimes_ms"]),
                                 removed=None if m["removed"] is None else list(m["removed"]))
@@ -53,7 +58,8 @@ def pool(records: Sequence[dict[str, Any]], points: Sequence[Point]) -> list[dic
             "axes": dict(point),
             "scenarios": sorted(r["scenario"] for r in recs),
             "frames": sum(int(r["frames"]) for r in recs),
-            "rows": [t.row(spec, seg) for spec, seg, t in tallies.values()],
+            "rows": [{**t.row(spec, seg), "failed": failed.get(spec.key)}
+                     for spec, seg, t in tallies.values()],
         })
     return out
 
@@ -70,12 +76,18 @@ def format_summary(pooled: Sequence[dict[str, Any]]) -> str:
         by_key = {r["key"]: r for r in p["rows"]}
         cells = [str(v) for v in p["axes"].values()] + [str(p["frames"])]
         for k in keys:
+            if k in by_key and by_key[k].get("failed"):
+                cells.append("failed")
+                continue
             f = by_key[k]["full"] if k in by_key else None
             cells.append("-" if f is None else " / ".join(
                 "-" if f[x] is None else f"{100 * f[x]:.1f}" for x in FIGURES))
         lines.append("| " + " | ".join(cells) + " |")
+    failures = sorted({r["failed"]["reason"] for p in pooled for r in p["rows"]
+                       if r.get("failed")})
+    notes = "".join(f"\n- failed: {f}" for f in failures)
     return "\n".join(lines) + "\n\nCells: IoU / precision / recall (full view, %), pooled " \
-        "over scenarios and frames.\n"
+        "over scenarios and frames; failed: the method failed at that point." + notes + "\n"
 
 
 def _is_number(v: str) -> bool:

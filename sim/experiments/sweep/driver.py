@@ -3,6 +3,9 @@
 Results are written atomically (temp file + ``os.replace``), so a sweep stopped at any moment
 (Ctrl-C, SIGKILL, a crash) leaves only complete result files, and a rerun runs only the jobs
 without one (resume). ``<out>/aggregate.json`` is rewritten at the end from all results on disk.
+An episode whose detector failed is written with its ``"failed"`` reason and counted failed
+(:mod:`~sim.experiments.sweep.jobs`); one that raised writes nothing; both are run again by a
+rerun.
 """
 
 from __future__ import annotations
@@ -20,6 +23,7 @@ from sim.experiments.sweep.jobs import (
     EpisodeJob,
     SweepError,
     episode_scenario,
+    load_failed,
     load_result,
     make_jobs,
     pending_jobs,
@@ -41,8 +45,9 @@ class SweepOutcome:
 
     ran: jobs run in this call (in completion order); skipped: jobs whose valid result was
     already on disk; failed: (job, one-line error) of episodes that raised (no result file is
-    written for them, so a rerun tries them again); aggregate: the aggregate of all results on
-    disk for the sweep's jobs; wall_s: this call's wall time.
+    written for them) or whose detector failed (their record says ``"failed"``): a rerun tries
+    them again; aggregate: the aggregate of all results on disk for the sweep's jobs; wall_s:
+    this call's wall time.
     """
 
     ran: list[EpisodeJob]
@@ -61,7 +66,13 @@ class _Recorder:
         self.failed: list[tuple[EpisodeJob, str]] = []
 
     def __call__(self, job: EpisodeJob, result: dict[str, Any] | None, error: str | None) -> None:
-        if result is not None:
+        if result is not None and result.get("failed"):  # recorded, counted failed
+            write_json_atomic(job.result_path(self.out_dir), result)
+            self.failed.append((job, str(result["failed"]["reason"])))
+            if self.bar is not None:
+                self.bar.write(f"episode {job.scenario_name} seed {job.seed} failed: "
+                               f"{self.failed[-1][1]}")
+        elif result is not None:
             write_json_atomic(job.result_path(self.out_dir), result)
             self.ran.append(job)
         else:
@@ -91,6 +102,7 @@ def run_sweep(
     jitter_m: float = 0.0,
     method: str | None = None,
     vary: Sequence[Point] = ((),),
+    detector_timeout_s: float | None = None,
 ) -> SweepOutcome:
     """Run every (scenario, seed) episode that has no valid result under ``out_dir`` yet.
 
@@ -103,10 +115,14 @@ def run_sweep(
     on up to ``workers`` processes. ``jitter=False``: the changes as written (``--no-jitter``);
     ``jitter_m``: the jitter radius of changes without their own (``--jitter-m``);
     ``method``: the detector's method spec (``--method``), resolved in each worker; ``vary``:
-    the ``--vary`` points (:mod:`sim.experiments.sweep.vary`), each scenario run at each.
+    the ``--vary`` points (:mod:`sim.experiments.sweep.vary`), each scenario run at each;
+    ``detector_timeout_s``: each frame's ``detect`` is waited for at most this long [s]
+    (``--detector-timeout-s``): a stuck one fails its episode, the others go on.
     """
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
+    if detector_timeout_s is not None and not detector_timeout_s > 0:
+        raise SweepError(f"--detector-timeout-s must be > 0, got {detector_timeout_s}")
     if backend not in ("process", "ray"):
         raise SweepError(f"unknown backend {backend!r} (process or ray)")
     if backend == "ray":
@@ -115,7 +131,7 @@ def run_sweep(
     out_dir = Path(out_dir)
     t0 = time.perf_counter()
     jobs = make_jobs(scenario_paths, seeds, jitter=jitter, jitter_m=jitter_m, method=method,
-                     vary=vary)
+                     vary=vary, detector_timeout_s=detector_timeout_s)
     todo = pending_jobs(jobs, out_dir)
     todo_set = set(todo)
     skipped = [j for j in jobs if j not in todo_set]
@@ -137,6 +153,7 @@ def run_sweep(
         if bar is not None:
             bar.close()
     results = [r for r in (load_result(j, out_dir) for j in jobs) if r is not None]
-    agg = aggregate(results, expected=jobs)
+    failed = [r for r in (load_failed(j, out_dir) for j in jobs) if r is not None]
+    agg = aggregate(results, expected=jobs, failed=failed)
     write_json_atomic(out_dir / "aggregate.json", agg)
     return SweepOutcome(record.ran, skipped, record.failed, agg, time.perf_counter() - t0)

@@ -5,8 +5,13 @@ A job's result record also holds whether the scenario's own ``[criteria]`` held
 episode jitters its changes from its seed (``jitter_m``) unless the job says ``jitter=False``.
 
 A job's result lives at ``<out>/episodes/<scenario name>/seed_<n>.json``; a valid file there
-means the job is done (resume). :func:`run_job` is what a worker runs for one job, on either
-backend: it returns the result record and writes nothing (the driver writes it).
+means the job is done (resume). An episode whose detector failed (``end_reason``
+``"detector_error"``: it raised, broke the detector contract, ran past
+``--detector-timeout-s``, or its factory or ``warm_up`` failed) is recorded there too, with
+``"failed": {"kind": "detector_error", "reason": ...}`` beside its metrics; such a record is
+counted as failed by the aggregate, and a rerun runs the episode again. :func:`run_job` is
+what a worker runs for one job, on either backend: it returns the result record and writes
+nothing (the driver writes it).
 """
 
 from __future__ import annotations
@@ -48,7 +53,8 @@ class EpisodeJob:
     (``--jitter-m``; 0: as written). ``method``: the detector's method spec (``--method``,
     a string resolved in the worker; :mod:`lasersam.detectors`), None for LaserSAM.
     ``point``: the ``--vary`` fields set on the scenario (:mod:`sim.experiments.sweep.vary`;
-    ``scenario_name`` then names the point too).
+    ``scenario_name`` then names the point too). ``detector_timeout_s``: the episode's
+    ``--detector-timeout-s`` (not in the digest: it changes no result that finishes).
     """
 
     scenario_name: str
@@ -59,6 +65,7 @@ class EpisodeJob:
     jitter_m: float = field(compare=False, default=0.0)
     method: str | None = field(compare=False, default=None)
     point: Point = field(compare=False, default=())
+    detector_timeout_s: float | None = field(compare=False, default=None)
 
     def result_path(self, out_dir: str | Path) -> Path:
         """``<out_dir>/episodes/<scenario_name>/seed_<seed>.json``."""
@@ -93,7 +100,8 @@ def scenario_digest(scenario: Scenario) -> str:
 
 def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
               jitter: bool = True, jitter_m: float = 0.0,
-              method: str | None = None, vary: Sequence[Point] = ((),)) -> list[EpisodeJob]:
+              method: str | None = None, vary: Sequence[Point] = ((),),
+              detector_timeout_s: float | None = None) -> list[EpisodeJob]:
     """One job per (scenario, ``--vary`` point, seed), sorted by (scenario name, seed).
 
     ``jitter=False`` runs the placements as written (``--no-jitter``); ``jitter_m`` > 0 jitters
@@ -132,7 +140,8 @@ def make_jobs(scenario_paths: Sequence[str | Path], seeds: Sequence[int], *,
                 f"-jitter{jitter_m:g}" if jitter_m > 0 else "") + (
                 f"-method-{method}" if method is not None else "")
             jobs += [EpisodeJob(point_name(sc.name, point), int(s), str(path), digest, jitter,
-                                float(jitter_m), method, point) for s in seeds]
+                                float(jitter_m), method, point, detector_timeout_s)
+                     for s in seeds]
     return sorted(jobs)
 
 
@@ -140,8 +149,22 @@ def load_result(job: EpisodeJob, out_dir: str | Path) -> dict[str, Any] | None:
     """The stored result of ``job`` if its file exists and is valid, else None.
 
     Valid: parses as JSON, names the same scenario, seed and scenario digest, and holds a
-    complete metrics dict (an episode marked ``"complete": false`` is run again).
+    complete metrics dict (an episode marked ``"complete": false`` is run again) and no
+    ``"failed"`` (a failed episode is run again; :func:`load_failed`).
     """
+    data = _read_record(job, out_dir)
+    if data is None or data.get("failed"):
+        return None
+    return data
+
+
+def load_failed(job: EpisodeJob, out_dir: str | Path) -> dict[str, Any] | None:
+    """The stored record of ``job`` if it is valid but records a failure (``"failed"``)."""
+    data = _read_record(job, out_dir)
+    return data if data is not None and data.get("failed") else None
+
+
+def _read_record(job: EpisodeJob, out_dir: str | Path) -> dict[str, Any] | None:
     path = job.result_path(out_dir)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -230,8 +253,9 @@ def run_job(
     Returns:
         ``{"version", "scenario", "seed", "scenario_path", "scenario_digest", "metrics",
         "criteria", "wall_s", "worker_pid"}`` (and ``"vary"``, ``{field: value}``, for a job
-        of a ``--vary`` point); ``criteria`` is :func:`criteria_verdict`;
-        ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
+        of a ``--vary`` point; ``"failed"``, ``{"kind": "detector_error", "reason"}``, for an
+        episode that ended with ``"detector_error"``); ``criteria`` is
+        :func:`criteria_verdict`; ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
     """
     os.environ.update(THREAD_ENV)
     fn = resolve_episode_fn(episode_fn)
@@ -249,10 +273,17 @@ def run_job(
         cache_dir=cache_dir,
         **({} if job.jitter else {"jitter": False}),
         **({} if job.method is None else {"method": job.method}),
+        **({} if job.detector_timeout_s is None
+           else {"detector_timeout_s": job.detector_timeout_s}),
     )
     wall = time.perf_counter() - t0
     if not isinstance(metrics, dict):
         raise TypeError(f"{episode_fn} returned {type(metrics).__name__}, expected a metrics dict")
+    failed = None
+    if metrics.get("end_reason") == "detector_error":
+        err = metrics.get("detector_error") or {}
+        failed = {"kind": "detector_error",
+                  "reason": str(err.get("reason", "the detector failed"))}
     return {
         "version": RESULT_VERSION,
         "scenario": job.scenario_name,
@@ -265,4 +296,5 @@ def run_job(
         "worker_pid": os.getpid(),
         **({} if job.method is None else {"method": job.method}),
         **({"vary": dict(job.point)} if job.point else {}),
+        **({} if failed is None else {"failed": failed}),
     }

@@ -199,7 +199,8 @@ def summarize(metrics: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def aggregate(
-    results: Sequence[dict[str, Any]], expected: Sequence[EpisodeJob] | None = None
+    results: Sequence[dict[str, Any]], expected: Sequence[EpisodeJob] | None = None,
+    failed: Sequence[dict[str, Any]] = (),
 ) -> dict[str, Any]:
     """Aggregate of result records (``run_job`` output): per scenario and overall.
 
@@ -208,12 +209,24 @@ def aggregate(
     ``criteria_held``: the Wilson rate of episodes whose own ``[criteria]`` held. Wall-clock
     figures (realtime factor, episode wall time) go under ``"timing"``, kept apart because they
     differ between identical runs.
+
+    ``failed``: the records of episodes that failed (their detector: ``"failed"`` in the
+    record). They are left out of the figures and counted: ``failed`` per scenario (and
+    overall) is their number, and the top-level ``failures`` maps each scenario to
+    ``{"count", "seeds", "reasons"}``; they are not ``missing``.
     """
     recs = sorted(results, key=lambda r: (str(r["scenario"]), int(r["seed"])))
     by_name: dict[str, list[dict[str, Any]]] = {}
     for r in recs:
         by_name.setdefault(str(r["scenario"]), []).append(r)
-    have = {(str(r["scenario"]), int(r["seed"])) for r in recs}
+    fails = sorted(failed, key=lambda r: (str(r["scenario"]), int(r["seed"])))
+    failures: dict[str, dict[str, Any]] = {}
+    for r in fails:
+        f = failures.setdefault(str(r["scenario"]), {"count": 0, "seeds": [], "reasons": []})
+        f["count"] += 1
+        f["seeds"].append(int(r["seed"]))
+        f["reasons"].append(str((r.get("failed") or {}).get("reason", "failed")))
+    have = {(str(r["scenario"]), int(r["seed"])) for r in [*recs, *fails]}
     missing = [
         {"scenario": j.scenario_name, "seed": j.seed}
         for j in (expected or [])
@@ -226,8 +239,14 @@ def aggregate(
             "realtime_factor_mean": _mean_or_none(_numbers(ms, "realtime_factor")),
             "episode_wall_s_mean": _mean_or_none([float(r.get("wall_s", 0.0)) for r in rs]),
         }
-    scenarios = {name: {**summarize([r["metrics"] for r in rs]), "criteria_held": criteria_rate(rs)}
+    scenarios = {name: {**summarize([r["metrics"] for r in rs]), "criteria_held": criteria_rate(rs),
+                        "failed": failures.get(name, {}).get("count", 0)}
                  for name, rs in by_name.items()}
+    for name, f in failures.items():  # a scenario whose every episode failed
+        if name not in scenarios:
+            scenarios[name] = {**summarize([]), "criteria_held": criteria_rate([]),
+                               "failed": f["count"]}
+    scenarios = dict(sorted(scenarios.items()))
     return {
         "version": RESULT_VERSION,
         "confidence": CONFIDENCE,
@@ -239,7 +258,8 @@ def aggregate(
         "seeds": {name: [int(r["seed"]) for r in rs] for name, rs in by_name.items()},
         "scenarios": scenarios,
         "overall": {**summarize([r["metrics"] for r in recs]),
-                    "criteria_held": criteria_rate(recs)},
+                    "criteria_held": criteria_rate(recs), "failed": len(fails)},
+        "failures": failures,
         "timing": timing,
     }
 

@@ -80,6 +80,7 @@ def evaluate(
     detectors: Sequence[str] = (),
     ablation: bool = False,
     camera_at: str | None = None,
+    detector_timeout_s: float | None = None,
 ) -> dict[str, Any]:
     """Table I over the repeat frames of each scenario (see :mod:`sim.experiments.table1`).
 
@@ -104,14 +105,25 @@ def evaluate(
             for ``geometric`` and, when given, ``segmenter``.
         camera_at: ``"live"`` or ``"vertex"``: every scenario's ``[perception] camera_at``
             replaced by it (where the virtual camera sits); None: each scenario's own.
+        detector_timeout_s: stop waiting for a method's ``detect`` on a frame after this
+            long [s] (``--detector-timeout-s``); the row then fails. None: wait.
+
+    A method that fails (its factory or ``warm_up`` raises; its ``detect`` raises, breaks the
+    detector contract or overruns the timeout: :class:`lasersam.detectors.DetectorError`) is
+    not run again, in this scenario or the next: its rows (pooled and per scenario) hold
+    ``"failed"`` (the error's JSON: method, scenario, frame, message, reason) and the figures
+    of the frames it finished; ``result["failed"]`` lists the failures. Every other row is
+    computed as if it were not there.
 
     Returns:
         The evaluation result dict described in :mod:`sim.experiments.paper_table` (pooled
-        rows, per-scenario rows, settings, notes); write it with
+        rows, per-scenario rows, settings, notes, failed); write it with
         :func:`sim.experiments.paper_table.write_tables`.
     """
     if frames_per_scenario < 0:
         raise EvaluationError(f"--frames-per-scenario must be >= 0, got {frames_per_scenario}")
+    if detector_timeout_s is not None and not detector_timeout_s > 0:
+        raise EvaluationError(f"--detector-timeout-s must be > 0, got {detector_timeout_s}")
     scenarios = [with_camera_at(sc, camera_at) for sc in _load_scenarios(scenario_paths)]
     methods: list[MethodSpec] = list(TABLE_METHODS)
     shared: dict[str, Segmenter] = {}
@@ -127,6 +139,7 @@ def evaluate(
     pooled = {m.key: MethodTally() for m in methods}
     per_scenario: dict[str, Any] = {}
     segmenters: dict[str, str] = {}
+    failed: dict[str, dict[str, Any]] = {}  # method key -> its first failure (JSON)
     t_start = time.perf_counter()
     with progress_bar(
         total=len(scenarios), unit="frame", desc="eval", dynamic_ncols=True, disable=not progress
@@ -136,13 +149,18 @@ def evaluate(
             teach, _ = load_or_teach(sc, cache_dir=cache_dir, progress=False)
             ev = ScenarioEvaluator(
                 sc, teach, methods, seed=seed, checkpoint=checkpoint, segmenters=shared,
-                clutter_filter=clutter_filter,
+                clutter_filter=clutter_filter, detector_timeout_s=detector_timeout_s,
+                skip=list(failed),
             )
             n = _evaluate_scenario(ev, frames_per_scenario, bar, frame_hook)
+            for key, exc in ev.failures.items():
+                failed.setdefault(key, exc.to_json())
+                bar.write(f"eval: {exc}")
             rows = []
             for m in methods:
                 segmenters.setdefault(m.key, ev.configs[m.key].segmenter)
-                rows.append(ev.tallies[m.key].row(m, ev.configs[m.key].segmenter))
+                rows.append(_marked(ev.tallies[m.key].row(m, ev.configs[m.key].segmenter),
+                                    failed.get(m.key)))
                 pooled[m.key].merge(ev.tallies[m.key])
             per_scenario[sc.name] = {"frames": n, "rows": rows}
     settings = {
@@ -156,12 +174,19 @@ def evaluate(
         "wall_s": round(time.perf_counter() - t_start, 1),
     }
     return {
-        "rows": [pooled[m.key].row(m, segmenters.get(m.key, "-")) for m in methods],
+        "rows": [_marked(pooled[m.key].row(m, segmenters.get(m.key, "-")), failed.get(m.key))
+                 for m in methods],
         "scenarios": per_scenario,
         "frames": sum(s["frames"] for s in per_scenario.values()),
         "settings": settings,
         "notes": list(NOTES),
+        "failed": list(failed.values()),
     }
+
+
+def _marked(row: dict[str, Any], failure: dict[str, Any] | None) -> dict[str, Any]:
+    """``row`` with ``"failed"``: the method's failure (JSON), or None."""
+    return {**row, "failed": failure}
 
 
 def with_camera_at(scenario: Scenario, camera_at: str | None) -> Scenario:

@@ -19,6 +19,12 @@ Removed objects (teach objects gone in the repeat): the detectors that report th
 :meth:`ScenarioEvaluator.removed_truth` (the teach record's per-point instances), over the map
 points in the camera view, in scenarios that remove teach objects (else the row says "n/a").
 
+Failures are the method's alone: a detector whose factory or ``warm_up`` fails, or whose
+``detect`` raises, breaks the detector contract or overruns ``detector_timeout_s``
+(:mod:`lasersam.detectors.contract`) is recorded in :attr:`ScenarioEvaluator.failures` (a
+:class:`lasersam.detectors.DetectorError` naming the method, the scenario and the frame) and not
+called again; every other method goes on.
+
 Scores are point-wise against the scan's ground-truth ``changed`` flags
 (:func:`lasersam.metrics.pointwise_metrics`), over the live points inside the virtual camera's
 view ("full") and over those also inside the corridor (:class:`lasersam.metrics.Corridor` of
@@ -43,7 +49,14 @@ from lasersam import (
     render_virtual_view,
     vertex_camera_poses,
 )
-from lasersam.detectors import ChangeDetector, warm_up
+from lasersam.detectors import (
+    ChangeDetector,
+    DetectorError,
+    build_checked,
+    call_detect,
+    warm_up,
+    warm_up_checked,
+)
 from lasersam.metrics import Corridor, pointwise_metrics
 from lasersam.types import PointCloud, T_cam_vehicle, invert_pose
 from sim.config import Scenario
@@ -107,8 +120,13 @@ class ScenarioEvaluator:
         segmenters: dict[str, Segmenter] | None = None,
         clutter_filter: bool = True,
         perturbation: FramePerturbation | None = None,
+        detector_timeout_s: float | None = None,
+        skip: Sequence[str] = (),
     ) -> None:
         self.scenario, self.teach, self.methods = scenario, teach, tuple(methods)
+        self.detector_timeout_s = detector_timeout_s
+        self.failures: dict[str, DetectorError] = {}
+        self._skip = set(skip)
         self.perturbation = perturbation
         self.clutter_filter = clutter_filter
         self.declutter = make_declutter(scenario)  # the loop's pre-filter ([declutter])
@@ -122,11 +140,20 @@ class ScenarioEvaluator:
         self.detectors: dict[str, ChangeDetector] = {}
         for m in self.methods:  # rows with a method spec are built by its factory
             cfg = self.configs[m.key]
-            self.detectors[m.key] = (
-                LaserSAM(cfg, segmenter=shared.get(cfg.segmenter)) if m.detector is None
-                else make_method_detector(m.detector, scenario.perception, rng_seed, teach))
-        for det in self.detectors.values():  # per-teach set-up, not timed as a frame
-            warm_up(det)
+            if m.key in self._skip:
+                continue
+            if m.detector is None:
+                self.detectors[m.key] = LaserSAM(cfg, segmenter=shared.get(cfg.segmenter))
+                warm_up(self.detectors[m.key])  # per-teach set-up, not timed as a frame
+                continue
+            try:  # an outside detector's failure is its row's
+                det = build_checked(lambda m=m: make_method_detector(
+                    m.detector, scenario.perception, rng_seed, teach), m.detector, scenario.name)
+                warm_up_checked(det, m.detector, scenario.name)
+            except DetectorError as exc:
+                self.failures[m.key] = exc
+            else:
+                self.detectors[m.key] = det
         self.T_cam_sensor = T_cam_vehicle()  # camera at the LiDAR, looking along its x axis
         self.camera_at = scenario.perception.camera_at
         c = scenario.perception.camera
@@ -232,28 +259,39 @@ class ScenarioEvaluator:
         extra = {} if sigma is None else {"pose_sigma": sigma}
         dets = {}
         for spec in self.methods:
+            if spec.key not in self.detectors or spec.key in self.failures:
+                continue
             map_cloud = self._map_cloud(frame.vertex)
             t0 = time.perf_counter()
             det = self.detectors[spec.key]
-            dets[spec.key] = det.detect(
-                map_cloud, live, T_cam_map, T_cam_live, no_return_dirs=no_return,
-                T_world_map=self.teach.vertex_poses[frame.vertex],
-                **(extra if isinstance(det, LaserSAM) else {}),
-            )
+            try:
+                dets[spec.key] = call_detect(
+                    det, spec.detector or spec.key, map_cloud, live, T_cam_map, T_cam_live,
+                    frame=frame.index, scenario=self.scenario.name,
+                    timeout_s=self.detector_timeout_s, no_return_dirs=no_return,
+                    T_world_map=self.teach.vertex_poses[frame.vertex],
+                    **(extra if isinstance(det, LaserSAM) else {}),
+                )
+            except DetectorError as exc:  # the row fails; the others go on
+                self.failures[spec.key] = exc
+                continue
             self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
         self.last_frame = (scan, keep, dets)  # for a frame_hook (e.g. the Rerun log)
         # Live points in the live-pose camera's view: the same for every method (same live
         # cloud, same camera); taken from the library's own projection.
         in_view = np.zeros(n, bool)
-        if self.camera_at == "vertex":  # the detectors' camera is not the live one
+        first = next((m.key for m in self.methods if m.key in dets and m.detector is None), None)
+        if self.camera_at == "vertex" or first is None:  # not the live camera's view
             in_view[keep] = render_virtual_view(live, self.T_cam_sensor, self._camera,
                                                 self.scenario.perception.min_depth_m).in_view
         else:
-            in_view[keep] = dets[self.methods[0].key].in_view
+            in_view[keep] = dets[first].in_view
         corridor = self.in_corridor(scan.xyz, in_view, T_ws, frame.s)
         removed_truth = self.removed_truth(frame, self._map_cloud(frame.vertex))
         out: dict[str, dict[str, Any]] = {}
         for spec in self.methods:
+            if spec.key not in dets:  # failed (now or before)
+                continue
             pred = np.zeros(n, bool)
             pred[keep] = dets[spec.key].changed
             full_m = pointwise_metrics(pred, truth, in_view)

@@ -32,7 +32,7 @@ class StubPerception:
         self.vertex_threads.append(threading.get_ident())
         return 7
 
-    def detect(self, scan, T_world_vehicle, T_end_start):
+    def detect(self, scan, T_world_vehicle, T_end_start, frame=None):
         if self.gate is not None:
             assert self.gate.wait(10.0)
         if self.sleep_s:
