@@ -206,12 +206,17 @@ def failing_warm_up(context):
 
 def test_run_reports_a_failing_warm_up(world: tuple[Path, Path], tmp_path: Path,
                                        capsys: pytest.CaptureFixture[str]) -> None:
+    """A warm_up that fails for the teach ends the episode before its first frame (exit 1)."""
     from sim.cli import main
 
     path, cache = world
     spec = f"{__name__}:failing_warm_up"
-    rc = main(["run", str(path), "--method", spec, "--out", str(tmp_path / "r"), "--cache-dir",
+    out = tmp_path / "r"
+    rc = main(["run", str(path), "--method", spec, "--out", str(out), "--cache-dir",
                str(cache), "--quiet", "--no-panels"])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and err.count("\n") == 0, err
-    assert spec in err and "warm_up failed (RuntimeError: no keyframes for me)" in err
+    err = [line for line in capsys.readouterr().err.splitlines() if spec in line]
+    assert rc == 1 and len(err) == 1, err
+    assert "warm_up failed (RuntimeError: no keyframes for me)" in err[0]
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["complete"] and m["end_reason"] == "detector_error" and m["frames"] == 0
+    assert m["detector_error"]["method"] == spec and m["detector_error"]["frame"] is None

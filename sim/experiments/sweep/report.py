@@ -31,17 +31,16 @@ def _fmt_per_km(r: dict[str, Any]) -> str:
 def format_aggregate(agg: dict[str, Any]) -> str:
     """A plain-text table of the aggregate: one row per scenario and one overall row.
 
-    "n": the episodes in the figures; "failed": the episodes whose detector failed (left out
-    of the figures; their reasons are listed under the table).
-
     "criteria held": the episodes whose scenario's own ``[criteria]`` held (a ``blocked``
     scenario that must stop holds its criteria with 0% success). "static avoided": changes
     other than pedestrians; "detected hit": collisions with a change the obstacle memory held
     for at least the stopping time; per km (false evasions, safety stops, yields to crossing
-    traffic): over the distance driven, exact Poisson intervals.
+    traffic): over the distance driven, exact Poisson intervals. "n": the episodes in the
+    figures; "failed": the episodes whose detector failed (left out of the figures; their
+    reasons are listed under the table).
     """
-    header = ("scenario", "n", "failed", "criteria held", "success", "static avoided",
-              "collisions/ep", "detected hit", "false ev/km", "stops/km", "yields/km", "IoU")
+    header = ("scenario", "n", "criteria held", "success", "static avoided", "collisions/ep",
+              "detected hit", "false ev/km", "stops/km", "yields/km", "IoU", "failed")
     rows = [header]
     items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
     for name, s in items:
@@ -49,7 +48,6 @@ def format_aggregate(agg: dict[str, Any]) -> str:
             (
                 name,
                 str(s["episodes"]),
-                str(s.get("failed", 0)),
                 _fmt_rate(s["criteria_held"]) if "criteria_held" in s else "-",
                 _fmt_rate(s["success"]),
                 _fmt_rate(s["static_changes_avoided"]) if "static_changes_avoided" in s
@@ -61,6 +59,7 @@ def format_aggregate(agg: dict[str, Any]) -> str:
                 _fmt_per_km(s["per_km"]["safety_stops"]) if "per_km" in s else "-",
                 _fmt_per_km(s["per_km"]["yields"]) if "per_km" in s else "-",
                 _fmt_mean(s["iou"]),
+                str(s.get("failed", 0)),
             )
         )
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
