@@ -251,7 +251,9 @@ class RerunEvalLogger:
         scan, keep, dets = ev.last_frame
         key = self.method or [m.key for m in ev.methods
                               if m.method == "lasersam" and m.prompts == "3d"][-1]
-        det = dets[key]
+        det = dets.get(key)
+        if det is None:  # the method failed (its row is marked failed): nothing to draw
+            return
         detected = np.zeros(len(scan), bool)
         detected[keep] = det.changed
         v = sc.vehicle

@@ -205,3 +205,19 @@ def test_env_raises_detector_error_naming_the_method(tiny: tuple[Path, Path]) ->
             env.reset(seed=2)
     finally:
         env.close()
+
+
+def test_run_with_the_perception_worker_ends_the_same_way(tiny: tuple[Path, Path],
+                                                          tmp_path: Path) -> None:
+    """On the worker thread the failure surfaces when its frame is released, named the same."""
+    from sim.cli import main
+
+    path, cache = tiny
+    out = tmp_path / "run"
+    spec = "bad_detectors:raises[at=1]"
+    assert main(["run", str(path), "--method", spec, "--out", str(out), "--cache-dir",
+                 str(cache), "--quiet", "--no-panels", "--perception-worker"]) == 1
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["end_reason"] == "detector_error" and "boom on call 1" in m["detector_error"]["reason"]
+    frames = (out / "frames.jsonl").read_text().splitlines()
+    assert 1 <= m["detector_error"]["frame"] <= len(frames) == m["frames"]
