@@ -35,10 +35,12 @@ def format_aggregate(agg: dict[str, Any]) -> str:
     scenario that must stop holds its criteria with 0% success). "static avoided": changes
     other than pedestrians; "detected hit": collisions with a change the obstacle memory held
     for at least the stopping time; per km (false evasions, safety stops, yields to crossing
-    traffic): over the distance driven, exact Poisson intervals.
+    traffic): over the distance driven, exact Poisson intervals. "n": the episodes in the
+    figures; "failed": the episodes whose detector failed (left out of the figures; their
+    reasons are listed under the table).
     """
     header = ("scenario", "n", "criteria held", "success", "static avoided", "collisions/ep",
-              "detected hit", "false ev/km", "stops/km", "yields/km", "IoU")
+              "detected hit", "false ev/km", "stops/km", "yields/km", "IoU", "failed")
     rows = [header]
     items = [*agg["scenarios"].items(), ("overall", agg["overall"])]
     for name, s in items:
@@ -57,6 +59,7 @@ def format_aggregate(agg: dict[str, Any]) -> str:
                 _fmt_per_km(s["per_km"]["safety_stops"]) if "per_km" in s else "-",
                 _fmt_per_km(s["per_km"]["yields"]) if "per_km" in s else "-",
                 _fmt_mean(s["iou"]),
+                str(s.get("failed", 0)),
             )
         )
     widths = [max(len(r[i]) for r in rows) for i in range(len(header))]
@@ -67,6 +70,10 @@ def format_aggregate(agg: dict[str, Any]) -> str:
     if kinds:
         note += "\ncollisions by kind: " + ", ".join(
             f"{k} {v['count']}" for k, v in kinds.items())
+    for name, f in (agg.get("failures") or {}).items():
+        note += f"\nfailed in {name}: " + "; ".join(
+            f"seed {seed}: {reason}" for seed, reason in zip(f["seeds"], f["reasons"],
+                                                              strict=True))
     if agg["missing"]:
         note += f"; {len(agg['missing'])} of {agg['expected']} episodes missing (rerun to resume)"
     return "\n".join([*lines, note])
