@@ -112,13 +112,9 @@ def summary_table(m: dict) -> str:
 
 def criteria_verdict(metrics: dict, sc: Scenario) -> str:
     """``criteria: held`` or ``criteria: FAILED`` and one indented line per failure."""
-    from sim.loop.criteria import check_criteria
+    from sim.loop.criteria import check_criteria, verdict_text
 
-    fails = check_criteria(metrics, sc.criteria)
-    if not fails:
-        return f"criteria: held ({sc.name}'s [criteria])"
-    return "\n".join([f"criteria: FAILED ({len(fails)} of {sc.name}'s [criteria])",
-                      *(f"  - {f}" for f in fails)])
+    return verdict_text(check_criteria(metrics, sc.criteria), sc.name)
 
 
 def run(args: argparse.Namespace) -> int:

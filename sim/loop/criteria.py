@@ -2,12 +2,13 @@
 
 :func:`check_criteria` words one line per failed criterion. The criteria are checked in groups
 (outcome, perception, evasions, path, time and end, per change), always in this order, so a
-result's failure list is stable.
+result's failure list is stable. :func:`verdict_text` words the verdict as ``lasersam run``
+prints it (also the pytest plugin's failures and ``lasersam sweep --junit-xml``'s).
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 from sim.loop.metrics import false_evasions_beyond
@@ -160,3 +161,15 @@ def check_criteria(metrics: dict, criteria: object) -> list[str]:
     for group in _GROUPS:
         group(r, criteria)
     return r.fails
+
+
+def verdict_text(failures: Sequence[str], scenario_name: str) -> str:
+    """The verdict as ``lasersam run`` prints it, from :func:`check_criteria`'s lines.
+
+    ``criteria: held (NAME's [criteria])``, or ``criteria: FAILED (N of NAME's [criteria])``
+    followed by one indented ``  - reason`` line per failure.
+    """
+    if not failures:
+        return f"criteria: held ({scenario_name}'s [criteria])"
+    return "\n".join([f"criteria: FAILED ({len(failures)} of {scenario_name}'s [criteria])",
+                      *(f"  - {f}" for f in failures)])

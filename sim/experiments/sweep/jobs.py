@@ -65,24 +65,24 @@ class EpisodeJob:
         return Path(out_dir) / "episodes" / self.scenario_name / f"seed_{self.seed}.json"
 
 
-def parse_seeds(text: str) -> list[int]:
+def parse_seeds(text: str, option: str = "--seeds") -> list[int]:
     """Parse a seed selection: ``"A:B"`` (``range(A, B)``, B excluded), ``"N"`` or ``"1,4,9"``.
 
-    Raises :class:`SweepError` (one line) on anything else, on negative seeds, on an empty
-    range and on duplicates.
+    Raises :class:`SweepError` (one line, naming ``option``: how the user gave it) on anything
+    else, on negative seeds, on an empty range and on duplicates.
     """
     s = text.strip()
     if re.fullmatch(r"\d+:\d+", s):
         a, b = (int(x) for x in s.split(":"))
         if b <= a:
-            raise SweepError(f"--seeds {text!r}: empty range (A:B runs seeds A..B-1, so B > A)")
+            raise SweepError(f"{option} {text!r}: empty range (A:B runs seeds A..B-1, so B > A)")
         return list(range(a, b))
     if re.fullmatch(r"\d+(,\d+)*", s):
         seeds = [int(x) for x in s.split(",")]
         if len(set(seeds)) != len(seeds):
-            raise SweepError(f"--seeds {text!r}: repeated seed")
+            raise SweepError(f"{option} {text!r}: repeated seed")
         return seeds
-    raise SweepError(f"--seeds {text!r}: expected A:B (seeds A..B-1), N, or a list like 1,4,9")
+    raise SweepError(f"{option} {text!r}: expected A:B (seeds A..B-1), N, or a list like 1,4,9")
 
 
 def scenario_digest(scenario: Scenario) -> str:
@@ -220,6 +220,9 @@ def run_job(
 ) -> dict[str, Any]:
     """Run one episode and return its result record (JSON types only; nothing is written here).
 
+    A worker's body: it sets :data:`~sim.experiments.workers.THREAD_ENV` (one BLAS thread) in
+    the process's environment first; :func:`episode_record` is the rest.
+
     Args:
         job: the scenario file and seed.
         episode_fn: import spec of the episode function (signature of ``run_episode``).
@@ -234,6 +237,19 @@ def run_job(
         ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
     """
     os.environ.update(THREAD_ENV)
+    return episode_record(job, episode_fn, cache_dir, runs_dir)
+
+
+def episode_record(
+    job: EpisodeJob,
+    episode_fn: str = DEFAULT_EPISODE_FN,
+    cache_dir: str | None = None,
+    runs_dir: str | None = None,
+) -> dict[str, Any]:
+    """:func:`run_job` in the calling process as it is: its environment is left alone.
+
+    What the pytest plugin (:mod:`sim.pytest_plugin`) runs for each item.
+    """
     fn = resolve_episode_fn(episode_fn)
     scenario = job_scenario(job)
     out = None if runs_dir is None else Path(runs_dir) / job.scenario_name / f"seed_{job.seed}"
