@@ -10,7 +10,9 @@ collisions per episode and by kind, false evasions and safety stops per km drive
 IoU, each with a 95% interval) is written to ``<out>/aggregate.json`` and printed. ``--out``
 and ``--cache-dir`` are checked before any work and ``--out`` is locked (``<out>/.lock``) while
 the sweep runs, so two sweeps never write one folder. Ctrl-C, SIGTERM or SIGHUP stop the
-workers, keep the finished episodes and exit 130, 143 or 129.
+workers, keep the finished episodes and exit 130, 143 or 129. ``--junit-xml FILE`` writes a JUnit
+report for CI dashboards, one test case per episode (:mod:`sim.experiments.sweep.junit`),
+rewritten atomically after each episode and at the end.
 
 ``--vary SECTION.FIELD=V1,V2,...`` (repeatable: every combination) runs each scenario at each
 point as its own row ``<name>@<field>=<value>`` (:mod:`sim.experiments.sweep.vary`) and writes
@@ -22,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from sim.experiments.sweep import (
     DEFAULT_EPISODE_FN,
@@ -68,6 +71,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="run each scenario with a field set to each value (repeatable: every "
                         "combination), e.g. weather.returns_per_scan=0,1000,3000; writes "
                         "curves.md/.png")
+    p.add_argument("--junit-xml", type=Path, default=None, metavar="FILE",
+                   help="also write a JUnit XML report: one test case per episode (classname "
+                        "the scenario, name seed<n>), failing with the criteria that failed "
+                        "or the episode's error; rewritten as the sweep goes")
     p.add_argument(
         "--episode-fn",
         default=DEFAULT_EPISODE_FN,
@@ -93,6 +100,10 @@ def run(args: argparse.Namespace) -> int:
     except (SweepError, VaryError, DetectorSpecError) as exc:
         raise UsageError(str(exc)) from None
     prepare_dir(cache_root(args.cache_dir), "--cache-dir")
+    if args.junit_xml is not None:
+        if args.junit_xml.is_dir():
+            raise UsageError(f"--junit-xml {args.junit_xml}: is a folder, expected a file name")
+        prepare_dir(args.junit_xml.parent, "--junit-xml")
     with locked_dir(args.out, "--out"):
         return _sweep(args, seeds)
 
@@ -117,6 +128,7 @@ def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
             jitter_m=args.jitter_m,
             method=args.method,
             vary=args.vary_points,
+            junit_xml=args.junit_xml,
         )
     except SweepError as exc:
         raise UsageError(str(exc)) from None
@@ -132,6 +144,7 @@ def _sweep(args: argparse.Namespace, seeds: list[int]) -> int:
         f"ran {len(outcome.ran)}, skipped {len(outcome.skipped)} already done, "
         f"failed {len(outcome.failed)} in {outcome.wall_s:.1f} s; "
         f"aggregate: {args.out}/aggregate.json"
+        + (f"; JUnit report: {args.junit_xml}" if args.junit_xml is not None else "")
     )
     if args.vary:
         jobs = make_jobs(args.scenarios, seeds, jitter=not args.no_jitter,

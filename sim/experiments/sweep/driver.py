@@ -2,7 +2,9 @@
 
 Results are written atomically (temp file + ``os.replace``), so a sweep stopped at any moment
 (Ctrl-C, SIGKILL, a crash) leaves only complete result files, and a rerun runs only the jobs
-without one (resume). ``<out>/aggregate.json`` is rewritten at the end from all results on disk.
+without one (resume). ``<out>/aggregate.json`` is rewritten at the end from all results on disk;
+a JUnit report (``junit_xml``, :mod:`sim.experiments.sweep.junit`) after each episode and at the
+end.
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from sim.experiments.sweep.jobs import (
     resolve_episode_fn,
     shared_teaches,
 )
+from sim.experiments.sweep.junit import JUnitReport
 from sim.experiments.sweep.stats import aggregate
 from sim.experiments.sweep.vary import Point
 from sim.io.results import write_json_atomic
@@ -55,8 +58,8 @@ class SweepOutcome:
 class _Recorder:
     """Writes each result as it arrives and keeps the tally (and the progress bar)."""
 
-    def __init__(self, out_dir: Path, bar: Any) -> None:
-        self.out_dir, self.bar = out_dir, bar
+    def __init__(self, out_dir: Path, bar: Any, junit: JUnitReport | None = None) -> None:
+        self.out_dir, self.bar, self.junit = out_dir, bar, junit
         self.ran: list[EpisodeJob] = []
         self.failed: list[tuple[EpisodeJob, str]] = []
 
@@ -69,6 +72,9 @@ class _Recorder:
             if self.bar is not None:
                 msg = f"episode {job.scenario_name} seed {job.seed} failed: {self.failed[-1][1]}"
                 self.bar.write(msg)
+        if self.junit is not None:
+            self.junit.add(job, result, self.failed[-1][1] if result is None else None)
+            self.junit.write()
         if self.bar is not None:
             self.bar.update(1)
             self.bar.set_postfix(failed=len(self.failed))
@@ -91,6 +97,7 @@ def run_sweep(
     jitter_m: float = 0.0,
     method: str | None = None,
     vary: Sequence[Point] = ((),),
+    junit_xml: str | Path | None = None,
 ) -> SweepOutcome:
     """Run every (scenario, seed) episode that has no valid result under ``out_dir`` yet.
 
@@ -103,7 +110,9 @@ def run_sweep(
     on up to ``workers`` processes. ``jitter=False``: the changes as written (``--no-jitter``);
     ``jitter_m``: the jitter radius of changes without their own (``--jitter-m``);
     ``method``: the detector's method spec (``--method``), resolved in each worker; ``vary``:
-    the ``--vary`` points (:mod:`sim.experiments.sweep.vary`), each scenario run at each.
+    the ``--vary`` points (:mod:`sim.experiments.sweep.vary`), each scenario run at each;
+    ``junit_xml``: a JUnit report of every episode (:mod:`sim.experiments.sweep.junit`),
+    rewritten after each and at the end (also on Ctrl-C).
     """
     if workers < 1:
         raise SweepError(f"--workers must be >= 1, got {workers}")
@@ -125,7 +134,12 @@ def run_sweep(
     if progress:
         bar = progress_bar(total=len(jobs), initial=len(skipped), unit="ep", desc="sweep",
                            file=sys.stderr)
-    record = _Recorder(out_dir, bar)
+    junit = None if junit_xml is None else JUnitReport(junit_xml, jobs)
+    if junit is not None:
+        for job in skipped:
+            junit.add(job, load_result(job, out_dir), None)
+        junit.write()
+    record = _Recorder(out_dir, bar, junit)
     try:
         if todo and prefetch_teach:
             teach_all([episode_scenario(j) for j in shared_teaches(todo)], workers, cache)
@@ -136,6 +150,8 @@ def run_sweep(
     finally:
         if bar is not None:
             bar.close()
+        if junit is not None:
+            junit.write()
     results = [r for r in (load_result(j, out_dir) for j in jobs) if r is not None]
     agg = aggregate(results, expected=jobs)
     write_json_atomic(out_dir / "aggregate.json", agg)
