@@ -3,6 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 
 # imported here so that pytester's in-process runs find them in sys.modules: it drops the
@@ -154,3 +157,13 @@ def test_bad_options_are_one_line_usage_errors(pytester: pytest.Pytester, cache:
     result = pytester.runpytest(*PLUGIN, *args, f"--lasersam-cache-dir={cache}")
     assert result.ret == pytest.ExitCode.USAGE_ERROR
     assert [ln for ln in result.errlines if ln] == [line]
+
+
+def test_importing_the_plugin_imports_no_simulator() -> None:
+    # every pytest run of an environment with the testbed installed imports the plugin
+    code = ("import sys, sim.pytest_plugin; print(sorted(m for m in ('mujoco', 'numba', "
+            "'sim.config', 'sim.loop.runner', 'lasersam') if m in sys.modules))")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip() == "[]"

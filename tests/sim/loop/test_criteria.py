@@ -106,3 +106,11 @@ def test_localization_error_and_health_reach_the_metrics_and_criteria() -> None:
     assert check_criteria(r, CriteriaConfig(max_localization_error_m=0.5)) == []
     assert check_criteria(r, CriteriaConfig(max_localization_error_m=0.3)) == [
         "localization error 0.400 m > 0.3 m"]
+
+
+def test_verdict_text_is_lasersam_runs_wording() -> None:
+    from sim.loop.criteria import verdict_text
+
+    assert verdict_text([], "lot") == "criteria: held (lot's [criteria])"
+    assert verdict_text(["collisions 2 > 0", "stops 0 < 1"], "lot") == (
+        "criteria: FAILED (2 of lot's [criteria])\n  - collisions 2 > 0\n  - stops 0 < 1")
