@@ -19,8 +19,12 @@ Options: ``--lasersam-cache-dir`` (the teach cache, default as ``lasersam run``'
 another detector, :mod:`lasersam.detectors`). Items carry the ``lasersam`` marker and the
 ``end_reason`` (and ``run_dir``) as user properties (pytest's ``--junitxml`` writes them).
 
-The module imports nothing of the testbed at import time (``sim`` itself: numpy, gymnasium);
-the simulator is imported only when the plugin is asked to collect.
+Every pytest run where the testbed is installed imports this module: it imports only the
+``sim`` package (numpy, gymnasium), the simulator only when asked to collect. The entry point
+is named as the module, so ``-p sim.pytest_plugin`` works installed or not and
+``-p no:sim.pytest_plugin`` turns the plugin off. Give path options as ``--opt=PATH``: pytest
+counts a separate existing path among the arguments that decide its rootdir (and so the node
+ids) before it knows a plugin's options.
 """
 
 from __future__ import annotations
@@ -215,13 +219,16 @@ class ScenarioItem(pytest.Item):
         s, job = self.config.stash[SETTINGS], self.job
         run_dir = None if s.out is None else s.out / job.scenario_name / f"seed_{job.seed}"
         cache = None if s.cache_dir is None else str(s.cache_dir)
+        error = None
         try:
             with (contextlib.nullcontext() if run_dir is None
                   else locked_dir(run_dir, "--lasersam-out")):
                 record = episode_record(job, cache_dir=cache,
                                         runs_dir=None if s.out is None else str(s.out))
         except (ScenarioError, EpisodeError, OutputPathError, DetectorSpecError) as exc:
-            pytest.fail(f"error: {exc}", pytrace=False)
+            error = f"error: {exc}"  # as lasersam run words it; failed outside the handler
+        if error is not None:  # (so that pytest reports no chained exception)
+            pytest.fail(error, pytrace=False)
         metrics = record["metrics"]
         self.user_properties.append(("end_reason", metrics.get("end_reason")))
         if run_dir is not None:

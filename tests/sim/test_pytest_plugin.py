@@ -75,10 +75,16 @@ def test_items_are_file_and_seed_from_the_option_or_the_ini(pytester: pytest.Pyt
     assert result.outlines[:4] == ["scenarios/clear.toml::seed0", "scenarios/clear.toml::seed1",
                                    "scenarios/unmeetable.toml::seed0",
                                    "scenarios/unmeetable.toml::seed1"]
-    pytester.makepyprojecttoml("[tool.pytest.ini_options]\nlasersam_seeds = '4,7'\n")
+    pytester.makepyprojecttoml("[tool.pytest.ini_options]\nlasersam_seeds = '4,7'\n"
+                               "lasersam_files = ['c*.toml']\n")
     result = pytester.runpytest(*PLUGIN, "--collect-only", "-q", "-m", "lasersam",
-                                f"--lasersam-cache-dir={cache}", "scenarios/clear.toml")
-    assert result.outlines[:2] == ["scenarios/clear.toml::seed4", "scenarios/clear.toml::seed7"]
+                                f"--lasersam-cache-dir={cache}")
+    assert result.outlines[:3] == ["scenarios/clear.toml::seed4", "scenarios/clear.toml::seed7",
+                                   ""]
+    result = pytester.runpytest(*PLUGIN, "--collect-only", "-q", "scenarios/unmeetable.toml",
+                                f"--lasersam-cache-dir={cache}")  # named: whatever the patterns
+    assert result.outlines[:3] == ["scenarios/unmeetable.toml::seed4",
+                                   "scenarios/unmeetable.toml::seed7", ""]
 
 
 @pytest.mark.slow
@@ -167,3 +173,19 @@ def test_importing_the_plugin_imports_no_simulator() -> None:
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
                          check=True).stdout
     assert out.strip() == "[]"
+
+
+@pytest.mark.slow
+def test_an_episode_that_cannot_run_fails_with_its_error(pytester: pytest.Pytester,
+                                                         cache: Path) -> None:
+    missing = pytester.path / "no_such_sam.pth"
+    write_tiny_scenario(pytester.path / "sam.toml", name="sam", changes=[],
+                        perception={"segmenter": "sam_vit_b", "checkpoint": str(missing)},
+                        **QUICK)
+    result = pytester.runpytest(*PLUGIN, "--lasersam-seeds", "0",
+                                f"--lasersam-cache-dir={cache}")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*sam seed 0*",
+                                 f"error: perception: SAM checkpoint '{missing}' does not exist*"])
+    assert "Traceback" not in result.stdout.str()
+    assert "During handling" not in result.stdout.str()
