@@ -11,6 +11,10 @@ traceback. Exit status:
   folder that cannot be used, or is locked by another run);
 - 130: Ctrl-C (SIGINT); 143: SIGTERM; 129: SIGHUP (see :mod:`sim.signals`). Partial results
   are left readable (``metrics.json`` with ``complete: false``), finished work is kept.
+
+Warnings (``logging`` and ``warnings.warn``) are printed when the command ends, each kind once
+with its count (``... (repeated 40 times)``; :func:`sim.logs.warnings_once`), before the error
+line of a failed command.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import importlib
 import sys
 
 from sim.io.outdir import OutputPathError
+from sim.logs import warnings_once
 from sim.signals import Terminated, handle_termination
 
 # command -> (module, one-line help). Order is the order shown by --help.
@@ -77,7 +82,8 @@ def main(argv: list[str] | None = None) -> int:
             if args.command is None:
                 parser.print_help()
                 return 0
-            return int(importlib.import_module(args._module).run(args) or 0)
+            with warnings_once():  # each kind of warning once, with its count, at the end
+                return int(importlib.import_module(args._module).run(args) or 0)
         except (ScenarioError, UsageError, OutputPathError) as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2

@@ -1,10 +1,13 @@
-"""``lasersam bench TARGET [--json]``: speed benchmarks, each rated against its target.
+"""``lasersam bench TARGET [--json] [--json-out FILE]``: speed benchmarks, rated against targets.
 
 Targets: the benchmarks of :data:`sim.bench.suite.BENCHMARKS` (lidar, perception, planner, env,
-sweep, memory, tracking, localization), or ``all`` (every one with light repeats, one table of
-figure, measured, target, met).
-The targets are :data:`sim.bench.targets.TARGETS`. Exit status 1 when a benchmark's results are
-wrong (a sweep's episodes failed or its runs disagree), not when a speed target is missed.
+sweep, memory, tracking, declutter, localization), or ``all``: every one with light repeats
+(:data:`sim.bench.suite.ALL_REPEATS`, budgeted to 5 minutes on 2 quiet cores; ``--repeats N``
+for N of each), one table of figure, measured, target, met, then each benchmark's wall time.
+``--json-out FILE`` (all) rewrites FILE atomically after each benchmark, so a stopped run keeps
+what it measured. The targets are :data:`sim.bench.targets.TARGETS`. Exit status 1 when a
+benchmark's results are wrong (it raised, a sweep's episodes failed or its runs disagree), not
+when a speed target is missed.
 """
 
 from __future__ import annotations
@@ -12,6 +15,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 from typing import Any
 
 from sim.bench import suite
@@ -20,76 +24,113 @@ from sim.bench.targets import format_target_table, target_rows
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
-    p.add_argument("target", choices=[*suite.BENCHMARKS, "all"], help="what to benchmark")
+    p.add_argument("target", choices=[*suite.BENCHMARKS, "all"],
+                   help="what to benchmark (all: every one, light)")
     p.add_argument("--json", action="store_true", help="print one JSON object only")
+    p.add_argument("--json-out", default=None, metavar="FILE",
+                   help="all only: write the JSON to FILE, rewritten after each benchmark "
+                        "(complete: false until the last one ran)")
     p.add_argument("--repeats", type=int, default=None,
-                   help="timed repetitions (default: per target; for all: light ones)")
+                   help="timed repetitions (default: per target; for all: light ones, e.g. "
+                        "15 memory episodes and 4 sweep episodes; N: N of every benchmark)")
     p.add_argument("--seed", type=int, default=0, help="random seed")
-    p.add_argument("--scenario", default=None, help="sweep only: scenario (default cones_lot)")
-    p.add_argument("--ray", action="store_true", help="sweep only: also check the Ray backend")
+    p.add_argument("--scenario", default=None,
+                   help="sweep (and all) only: scenario of the sweep (default cones_lot)")
+    p.add_argument("--ray", action="store_true",
+                   help="sweep (and all) only: also check the Ray backend")
     p.add_argument("--segmenter", default="geometric",
-                   help="perception only: segmenter (geometric, mobile_sam, sam_vit_b, ...); "
-                   "mobile_sam also times the eager baseline and each speed lever")
-    p.add_argument("--checkpoint", default=None, help="perception only: SAM checkpoint file")
+                   help="perception (and all) only: segmenter (geometric, mobile_sam, "
+                        "sam_vit_b, ...); mobile_sam also times the eager baseline and each speed "
+                        "lever (all runs geometric unless told)")
+    p.add_argument("--checkpoint", default=None,
+                   help="perception (and all) only: SAM checkpoint file")
     p.add_argument("--no-levers", action="store_true",
-                   help="perception with mobile_sam only: skip the eager baseline and the lever "
-                        "table (keeps the frame with the map embedding reused)")
+                   help="perception (or all) with mobile_sam only: skip the eager baseline and "
+                        "the lever table (keeps the frame with the map embedding reused)")
 
 
-def _options(args: argparse.Namespace) -> dict[str, Any]:
-    """The flags of one target as keyword arguments of its ``run_benchmark``."""
+def _options(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The flags as keyword arguments of each benchmark's ``run_benchmark``, by benchmark."""
     from sim.cli import UsageError  # sim.cli imports this module
 
     if args.repeats is not None and args.repeats < 1:
         raise UsageError(f"--repeats must be >= 1, got {args.repeats}")
-    if args.target != "perception" and (args.segmenter != "geometric" or args.checkpoint):
-        raise UsageError("--segmenter/--checkpoint apply to the perception target only")
-    if args.target != "sweep" and (args.scenario is not None or args.ray):
-        raise UsageError("--scenario and --ray apply to the sweep target only")
-    if args.no_levers and (args.target != "perception" or args.segmenter != "mobile_sam"):
-        raise UsageError("--no-levers applies to the perception target with --segmenter "
-                         "mobile_sam only")
-    if args.target == "sweep":
-        return {"scenario": args.scenario, "ray": args.ray}
-    if args.target == "perception":
-        return {"segmenter": args.segmenter, "checkpoint": args.checkpoint,
-                **({"levers": False} if args.no_levers else {})}
-    return {}
+    target = args.target
+    if target not in ("perception", "all") and (args.segmenter != "geometric" or args.checkpoint):
+        raise UsageError("--segmenter/--checkpoint apply to the perception target (or all) only")
+    if target not in ("sweep", "all") and (args.scenario is not None or args.ray):
+        raise UsageError("--scenario and --ray apply to the sweep target (or all) only")
+    if args.no_levers and (target not in ("perception", "all") or args.segmenter != "mobile_sam"):
+        raise UsageError("--no-levers applies to the perception target (or all) with "
+                         "--segmenter mobile_sam only")
+    if args.json_out is not None and target != "all":
+        raise UsageError("--json-out applies to all only (one target: --json > FILE)")
+    out: dict[str, dict[str, Any]] = {}
+    if target in ("sweep", "all") and (args.scenario is not None or args.ray or target == "sweep"):
+        out["sweep"] = {"scenario": args.scenario, "ray": args.ray}
+    if target == "perception" or (target == "all" and args.segmenter != "geometric"):
+        out["perception"] = {"segmenter": args.segmenter, "checkpoint": args.checkpoint,
+                             **({"levers": False} if args.no_levers else {})}
+    return out
+
+
+def _json_out(path: str) -> Path:
+    """``--json-out FILE``, checked before any work: its folder made and writable."""
+    from sim.io.outdir import OutputPathError, prepare_dir
+
+    file = Path(path)
+    if file.is_dir():
+        raise OutputPathError(f"--json-out {file}: is a folder, not a file")
+    prepare_dir(file.parent if str(file.parent) else Path("."), "--json-out")
+    return file
+
+
+def _run_all(args: argparse.Namespace, options: dict[str, dict[str, Any]]) -> int:
+    """``bench all``: every benchmark, the target table and the wall times."""
+    json_out = _json_out(args.json_out) if args.json_out is not None else None
+    out = suite.run_all(repeats=args.repeats, seed=args.seed, options=options, json_out=json_out,
+                        progress=lambda name: print(f"bench {name} ...", file=sys.stderr,
+                                                    flush=True),
+                        done=lambda name, s: print(f"bench {name}: {s:.1f} s", file=sys.stderr,
+                                                   flush=True))
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(format_target_table(out["targets"]))
+        print("\n" + suite.format_wall_table(out))
+    problems = suite.broken(out["results"], out["errors"])
+    for line in problems:
+        print(line, file=sys.stderr)
+    return 1 if problems else 0
 
 
 def run(args: argparse.Namespace) -> int:
     """Run one benchmark (or all) and print its figures and targets."""
     options = _options(args)
     if args.target == "all":
-        out = suite.run_all(repeats=args.repeats, seed=args.seed,
-                      progress=lambda name: print(f"bench {name} ...", file=sys.stderr))
-        results = out["results"]
-        if args.json:
-            print(json.dumps(out))
-        else:
-            print(format_target_table(out["targets"]))
+        return _run_all(args, options)
+    try:
+        result = suite.runner(args.target)(repeats=args.repeats, seed=args.seed,
+                                           **options.get(args.target, {}))
+    except ValueError as exc:  # unknown segmenter, no torch or checkpoint (LaserSAMError)
+        from sim.cli import UsageError  # sim.cli imports this module
+
+        msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
+        raise UsageError(" ".join(msg.split())) from None
+    results = {args.target: result}
+    rows = target_rows(results)
+    if args.json:
+        print(json.dumps({**result, "targets": rows}))
     else:
-        try:
-            result = suite.runner(args.target)(repeats=args.repeats, seed=args.seed, **options)
-        except ValueError as exc:  # unknown segmenter, no torch or checkpoint (LaserSAMError)
-            from sim.cli import UsageError  # sim.cli imports this module
+        width = max(len(k) for k in result)
+        for k, v in result.items():
+            print(f"{k:<{width}}  {v}")
+        if "levers" in result:  # mobile_sam: the CPU and each lever, as a table
+            from lasersam.bench import format_lever_table
 
-            msg = exc.errors()[0]["msg"] if hasattr(exc, "errors") else str(exc)
-            raise UsageError(" ".join(msg.split())) from None
-        results = {args.target: result}
-        rows = target_rows(results)
-        if args.json:
-            print(json.dumps({**result, "targets": rows}))
-        else:
-            width = max(len(k) for k in result)
-            for k, v in result.items():
-                print(f"{k:<{width}}  {v}")
-            if "levers" in result:  # mobile_sam: the CPU and each lever, as a table
-                from lasersam.bench import format_lever_table
-
-                print("\n" + format_lever_table(result))
-            if rows:
-                print("\n" + format_target_table(rows))
+            print("\n" + format_lever_table(result))
+        if rows:
+            print("\n" + format_target_table(rows))
     problems = suite.broken(results)
     for line in problems:
         print(line, file=sys.stderr)

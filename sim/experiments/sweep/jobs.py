@@ -26,6 +26,7 @@ from sim.config import Scenario, load_scenario
 from sim.experiments.sweep.vary import Point, VaryError, apply_point, point_name
 from sim.experiments.workers import THREAD_ENV
 from sim.io.results import to_jsonable
+from sim.logs import collect_warnings
 from sim.scenarios import find_scenario, with_default_jitter
 
 DEFAULT_EPISODE_FN = "sim.loop.runner:run_episode"
@@ -229,9 +230,11 @@ def run_job(
 
     Returns:
         ``{"version", "scenario", "seed", "scenario_path", "scenario_digest", "metrics",
-        "criteria", "wall_s", "worker_pid"}`` (and ``"vary"``, ``{field: value}``, for a job
-        of a ``--vary`` point); ``criteria`` is :func:`criteria_verdict`;
-        ``wall_s`` and ``worker_pid`` are wall-clock/host facts.
+        "criteria", "wall_s", "worker_pid", "warnings"}`` (and ``"vary"``,
+        ``{field: value}``, for a job of a ``--vary`` point); ``criteria`` is
+        :func:`criteria_verdict`; ``wall_s`` and ``worker_pid`` are wall-clock/host facts;
+        ``warnings``: the episode's warnings, ``[{"message", "count"}]`` per kind
+        (:func:`sim.logs.collect_warnings`), which the sweep does not print.
     """
     os.environ.update(THREAD_ENV)
     fn = resolve_episode_fn(episode_fn)
@@ -240,16 +243,17 @@ def run_job(
     t0 = time.perf_counter()
     # jitter (method) is passed only when off (set), so an episode function without the
     # argument still works
-    metrics = fn(
-        scenario,
-        seed=job.seed,
-        out_dir=out,
-        progress=False,
-        frame_panels=False,
-        cache_dir=cache_dir,
-        **({} if job.jitter else {"jitter": False}),
-        **({} if job.method is None else {"method": job.method}),
-    )
+    with collect_warnings() as caught:  # into the record, not onto the sweep's stderr
+        metrics = fn(
+            scenario,
+            seed=job.seed,
+            out_dir=out,
+            progress=False,
+            frame_panels=False,
+            cache_dir=cache_dir,
+            **({} if job.jitter else {"jitter": False}),
+            **({} if job.method is None else {"method": job.method}),
+        )
     wall = time.perf_counter() - t0
     if not isinstance(metrics, dict):
         raise TypeError(f"{episode_fn} returned {type(metrics).__name__}, expected a metrics dict")
@@ -263,6 +267,7 @@ def run_job(
         "criteria": criteria_verdict(to_jsonable(metrics), scenario),
         "wall_s": wall,
         "worker_pid": os.getpid(),
+        "warnings": caught.records(),
         **({} if job.method is None else {"method": job.method}),
         **({"vary": dict(job.point)} if job.point else {}),
     }

@@ -205,9 +205,10 @@ def aggregate(
 
     Records are sorted by (scenario, seed) first, so the aggregate depends only on the set of
     results. Beside :func:`summarize`'s figures, each scenario (and the overall row) has
-    ``criteria_held``: the Wilson rate of episodes whose own ``[criteria]`` held. Wall-clock
-    figures (realtime factor, episode wall time) go under ``"timing"``, kept apart because they
-    differ between identical runs.
+    ``criteria_held``: the Wilson rate of episodes whose own ``[criteria]`` held, and
+    ``warnings``: :func:`warning_count` (the warnings themselves are in the episode records).
+    Wall-clock figures (realtime factor, episode wall time) go under ``"timing"``, kept apart
+    because they differ between identical runs.
     """
     recs = sorted(results, key=lambda r: (str(r["scenario"]), int(r["seed"])))
     by_name: dict[str, list[dict[str, Any]]] = {}
@@ -226,7 +227,8 @@ def aggregate(
             "realtime_factor_mean": _mean_or_none(_numbers(ms, "realtime_factor")),
             "episode_wall_s_mean": _mean_or_none([float(r.get("wall_s", 0.0)) for r in rs]),
         }
-    scenarios = {name: {**summarize([r["metrics"] for r in rs]), "criteria_held": criteria_rate(rs)}
+    scenarios = {name: {**summarize([r["metrics"] for r in rs]), "criteria_held": criteria_rate(rs),
+                        "warnings": warning_count(rs)}
                  for name, rs in by_name.items()}
     return {
         "version": RESULT_VERSION,
@@ -239,7 +241,7 @@ def aggregate(
         "seeds": {name: [int(r["seed"]) for r in rs] for name, rs in by_name.items()},
         "scenarios": scenarios,
         "overall": {**summarize([r["metrics"] for r in recs]),
-                    "criteria_held": criteria_rate(recs)},
+                    "criteria_held": criteria_rate(recs), "warnings": warning_count(recs)},
         "timing": timing,
     }
 
@@ -251,6 +253,15 @@ def criteria_rate(records: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """
     verdicts = [r["criteria"]["passed"] for r in records if isinstance(r.get("criteria"), dict)]
     return _rate(sum(bool(v) for v in verdicts), len(verdicts))
+
+
+def warning_count(records: Sequence[dict[str, Any]]) -> dict[str, int]:
+    """Warnings of result records (``run_job``'s ``warnings``): ``{"count", "episodes"}``.
+
+    ``count``: occurrences, all kinds and records; ``episodes``: records with at least one.
+    """
+    counts = [sum(int(w.get("count", 0)) for w in r.get("warnings") or []) for r in records]
+    return {"count": sum(counts), "episodes": sum(c > 0 for c in counts)}
 
 
 def _mean_or_none(values: list[float]) -> float | None:

@@ -27,7 +27,7 @@ def test_targets_are_the_briefs() -> None:
     by = {(t.benchmark, t.figure): (t.op, t.value) for t in TARGETS if t.segmenter != "mobile_sam"}
     assert by[("lidar", "lidar_scan_ms")] == ("<=", 8.0)
     assert by[("lidar", "scan_speedup_vs_mujoco")] == (">=", 50.0)
-    assert by[("memory", "growth_mb")] == ("<=", 50.0)
+    assert by[("memory", "growth_50_mb")] == ("<=", 50.0)
     assert by[("lidar", "agreement")] == (">=", 0.995)
     assert by[("perception", "total_ms")] == ("<=", 20.0)
     assert by[("planner", "replan_ms_median")] == ("<=", 30.0)
@@ -47,7 +47,7 @@ FAKE_RESULTS: dict[str, dict[str, Any]] = {
     "planner": {"replan_ms_median": 3.5, "replan_ms_p90": 9.9, "success_rate": 0.97},
     "env": {"steps_per_s_random": 37.0, "steps_per_s_reference": 33.0},
     "sweep": {"speedup": 1.9, "identical_results": True, "failed": 0},
-    "memory": {"growth_mb": 12.0},
+    "memory": {"growth_mb": 3.0, "growth_50_mb": 12.0},
     "tracking": {"lateral_median_m_at_1.0": 0.01, "lateral_p95_m_at_1.0": 0.05},
     "declutter": {"declutter_ms": 2.5},
     "localization": {"icp_max_m": 0.2, "icp_p95_minus_best_peer_m": -0.01, "icp_ms": 8.0,
@@ -77,7 +77,9 @@ def test_bench_all_runs_each_benchmark_once_with_light_repeats(
 ) -> None:
     out = suite.run_all(seed=4)
     assert [name for name, _ in fake_benchmarks] == list(suite.BENCHMARKS)
-    assert all(kw == {"repeats": suite.ALL_REPEATS[n], "seed": 4} for n, kw in fake_benchmarks)
+    assert all(kw == {"repeats": suite.ALL_REPEATS[n], "seed": 4, **suite.ALL_OPTIONS.get(n, {})}
+               for n, kw in fake_benchmarks)
+    assert fake_benchmarks[3] == ("env", {"repeats": None, "seed": 4, "steps": 100})
     assert out["results"] == FAKE_RESULTS
     met = {(r["benchmark"], r["figure"]): r["met"] for r in out["targets"]}
     assert len(out["targets"]) == len(APPLYING)
@@ -95,12 +97,19 @@ def test_cli_bench_all_prints_one_table(
     assert cli_main(["bench", "all"]) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     assert lines[0].split() == ["figure", "measured", "target", "met"]
-    assert len(lines) == 2 + len(APPLYING)
+    blank = lines.index("")
+    assert blank == 2 + len(APPLYING)  # the target table, then the wall times
+    assert lines[blank + 1].split() == ["benchmark", "repeats", "wall"]
+    assert [ln.split()[0] for ln in lines[blank + 3:-1]] == [*suite.BENCHMARKS, "all"]
+    assert lines[blank + 3].split()[:2] == ["lidar", "5"]
+    assert lines[-1].startswith("load average (1 min): ")
     assert any("LiDAR scan vs MuJoCo" in ln and ln.endswith("NOT MET") for ln in lines)
     assert any(ln.startswith("gym env steps/s, random") and "37.0 /s" in ln for ln in lines)
     assert cli_main(["bench", "all", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert set(data) == {"results", "targets", "wall_s"} and data["results"] == FAKE_RESULTS
+    assert set(data) == {"complete", "stopped_in", "results", "targets", "wall_s",
+                         "total_wall_s", "repeats", "errors", "load_avg_1min", "cpu_count"}
+    assert data["complete"] is True and data["errors"] == {} and data["results"] == FAKE_RESULTS
     assert data["targets"] == target_rows(FAKE_RESULTS)
 
 
