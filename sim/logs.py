@@ -20,6 +20,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import sys
+import warnings
 from collections.abc import Iterator
 from typing import IO, Any
 
@@ -72,7 +73,10 @@ def collect_warnings() -> Iterator[WarningTally]:
     """Collect this process's warnings (logging and ``warnings.warn``) into a tally; print none.
 
     Nested collectors: the innermost takes each warning. Python's ``warnings`` filters still
-    apply first (by default a ``warnings.warn`` comes once per place in the code).
+    apply first (by default a ``warnings.warn`` comes once per place in the code), afresh in
+    each collector: the block runs in ``warnings.catch_warnings()``, which also forgets the
+    places already warned from, so a sweep worker's second episode reports the same
+    ``warnings.warn`` as its first (records do not depend on which worker ran them).
     """
     tally = WarningTally()
     root = logging.getLogger()
@@ -82,7 +86,8 @@ def collect_warnings() -> Iterator[WarningTally]:
     if capturing:
         logging.captureWarnings(True)
     try:
-        yield tally
+        with warnings.catch_warnings():
+            yield tally
     finally:
         _active.remove(tally)
         root.removeHandler(tally)
