@@ -24,6 +24,12 @@ from sim.bench.targets import format_target_table, target_rows
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     """Add this command's arguments."""
+    p.epilog = ("all: every benchmark, light (budgeted to 5 minutes on 2 quiet cores: 15 memory "
+                "episodes with the growth over 50 projected from their trend, 4 sweep episodes, "
+                "3 localization scans per scenario, geometric perception; MobileSAM only with "
+                "--segmenter mobile_sam), then each benchmark's wall time and the load average. "
+                "A benchmark that raises is reported and the others still run. Each kind of "
+                "warning is printed once, with its count, at the end.")
     p.add_argument("target", choices=[*suite.BENCHMARKS, "all"],
                    help="what to benchmark (all: every one, light)")
     p.add_argument("--json", action="store_true", help="print one JSON object only")

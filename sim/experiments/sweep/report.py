@@ -67,6 +67,10 @@ def format_aggregate(agg: dict[str, Any]) -> str:
     if kinds:
         note += "\ncollisions by kind: " + ", ".join(
             f"{k} {v['count']}" for k, v in kinds.items())
+    warned = agg["overall"].get("warnings") or {}
+    if warned.get("count"):
+        note += (f"\nwarnings: {warned['count']} in {warned['episodes']} episode(s), in their "
+                 "records (episodes/<scenario>/seed_<n>.json: warnings)")
     if agg["missing"]:
         note += f"; {len(agg['missing'])} of {agg['expected']} episodes missing (rerun to resume)"
     return "\n".join([*lines, note])

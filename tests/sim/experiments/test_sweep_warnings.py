@@ -61,8 +61,9 @@ def test_cli_sweep_keeps_worker_warnings_off_stderr(
     out = tmp_path / "o"
     assert cli_main(["sweep", scenario, "--seeds", "0:4", "--out", str(out), "--no-progress",
                      "--episode-fn", WARNING_EPISODE]) == 0
-    err = capfd.readouterr().err  # the spawned worker's stderr too: fd 2 is captured
-    assert "late" not in err and "knob" not in err
+    captured = capfd.readouterr()  # the spawned worker's stderr too: fd 2 is captured
+    assert "late" not in captured.err and "knob" not in captured.err
+    assert "warnings: 8 in 3 episode(s), in their records" in captured.out
     agg = json.loads((out / "aggregate.json").read_text())
     assert agg["scenarios"]["alpha"]["warnings"] == {"count": 8, "episodes": 3}  # one worker
     seed_3 = json.loads((out / "episodes" / "alpha" / "seed_3.json").read_text())
