@@ -35,11 +35,12 @@ BENCHMARKS: dict[str, str] = {
     "localization": "sim.bench.localization",
 }
 
-# repeats of each benchmark in `bench all` (None: the benchmark's own default). The budget, in
-# wall seconds on the loaded 2-core machine (load 4-5) / expected on 2 quiet cores:
-# lidar 5/4, perception 12/8, planner 6/5, env 15/10, sweep ~150/90, memory ~50/30,
-# tracking 4/3, declutter 2/2, localization ~60/30: about 300 s loaded, under 200 s quiet.
-# Each benchmark alone (`lasersam bench NAME`) runs its heavier default.
+# repeats of each benchmark in `bench all` (None: the benchmark's own default), budgeted to 5
+# minutes on 2 quiet cores. Measured on 2 cores shared with other work (1-min load 3.4-6):
+# lidar 10.5 s, perception 6.6, planner 13.4, env 38.0, sweep 210.2, memory 78.2, tracking 4.1,
+# declutter 1.0, localization 48.0: 410 s in all; quiet, the README's sweep of 8 took 125 s +
+# 67 s, so these 4 take ~100 s and the whole about 200 s. Each benchmark alone
+# (`lasersam bench NAME`) runs its heavier default.
 ALL_REPEATS: dict[str, int | None] = {
     "lidar": 5,  # timed scans (the MuJoCo reference is timed 3 times regardless)
     "perception": 5,  # timed detections
