@@ -7,8 +7,8 @@ point), ``name`` ``seed<n>`` (the pytest plugin's item name), ``time`` the episo
 text the verdict as ``lasersam run`` prints it (:func:`sim.loop.criteria.verdict_text`) and
 the end reason. An episode that raised has an ``<error type="episode error">`` with its
 one-line error, one whose detector failed (:mod:`lasersam.detectors.contract`) an
-``<error type="detector_error">`` with the detector's one line; one without a result yet is ``<skipped>``. Each case's ``<properties>``:
-``end_reason``, ``success``, ``scenario_path``.
+``<error type="detector_error">`` with the detector's one line; one without a result yet is
+``<skipped>``. Each case's ``<properties>``: ``end_reason``, ``success``, ``scenario_path``.
 
 :class:`JUnitReport` is rewritten atomically (:func:`sim.io.results.atomic_file`) after each
 episode and at the end, so the file always parses and a stopped sweep's file lists what

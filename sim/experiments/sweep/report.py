@@ -74,6 +74,10 @@ def format_aggregate(agg: dict[str, Any]) -> str:
         note += f"\nfailed in {name}: " + "; ".join(
             f"seed {seed}: {reason}" for seed, reason in zip(f["seeds"], f["reasons"],
                                                               strict=True))
+    warned = agg["overall"].get("warnings") or {}
+    if warned.get("count"):
+        note += (f"\nwarnings: {warned['count']} in {warned['episodes']} episode(s), in their "
+                 "records (episodes/<scenario>/seed_<n>.json: warnings)")
     if agg["missing"]:
         note += f"; {len(agg['missing'])} of {agg['expected']} episodes missing (rerun to resume)"
     return "\n".join([*lines, note])
