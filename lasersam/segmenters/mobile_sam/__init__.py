@@ -6,11 +6,8 @@ Weights and TinyViT's model code: the official ``mobile_sam.pt`` and MobileSAM's
 """
 
 from lasersam.segmenters.mobile_sam.checkpoint import resolve_mobile_sam_checkpoint
-from lasersam.segmenters.mobile_sam.segmenter import (
-    MobileSamOptions,
-    MobileSamSegmenter,
-    build_mobile_sam,
-)
+from lasersam.segmenters.mobile_sam.options import MobileSamOptions
+from lasersam.segmenters.mobile_sam.segmenter import MobileSamSegmenter, build_mobile_sam
 
 __all__ = [
     "MobileSamOptions",
