@@ -303,6 +303,19 @@ def test_full_disk_refused_before_work(tmp_path: Path, tiny_toml: Path, cache: P
     assert not out.exists()
 
 
+def _error_line(err: str) -> str:
+    """The one error line of a command's stderr: its last, after one line per warning kind.
+
+    Warnings are counted by kind and printed once each when the command ends, before the error
+    (:mod:`sim.logs`); the tiny scenario's scan leaves directions unconstrained, so it warns.
+    """
+    lines = err.splitlines()
+    warnings = lines[:-1]
+    assert all(w.startswith("warning: ") for w in warnings), err
+    assert len(set(warnings)) == len(warnings), err  # each kind once
+    return lines[-1]
+
+
 def test_disk_full_mid_run_ends_with_one_line_and_readable_files(
     tmp_path: Path, tiny_toml: Path, cache: Path, capsys, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -318,7 +331,7 @@ def test_disk_full_mid_run_ends_with_one_line_and_readable_files(
     out = tmp_path / "out"
     assert main([str(a) for a in _run_args(tiny_toml, out, cache)]) == 1
     err = capsys.readouterr().err
-    assert err == f"error: {out / 'frames.jsonl'}: No space left on device (ENOSPC)\n"
+    assert _error_line(err) == f"error: {out / 'frames.jsonl'}: No space left on device (ENOSPC)"
     assert len(read_jsonl(out / "frames.jsonl")) == 5
     assert json.loads((out / "config.json").read_text())["name"] == "tiny"
     assert sorted(p.name for p in out.iterdir()) == [".lock", "config.json", "frames.jsonl"]
@@ -333,7 +346,7 @@ def test_real_enospc_from_dev_full_is_one_line(tmp_path: Path, tiny_toml: Path, 
     monkeypatch.setattr(sys, "argv", ["lasersam"])
     assert main([str(a) for a in _run_args(tiny_toml, out, cache)]) == 1
     err = capsys.readouterr().err
-    assert err == f"error: {out / 'frames.jsonl'}: No space left on device (ENOSPC)\n"
+    assert _error_line(err) == f"error: {out / 'frames.jsonl'}: No space left on device (ENOSPC)"
     assert json.loads((out / "config.json").read_text())["name"] == "tiny"
 
 
