@@ -94,8 +94,10 @@ class ClearanceGrid:
         if obs.shape[0] == 0:
             self.clearance = np.full((self.n_p, self.n_q), cap)
         else:
-            pp, qq = np.meshgrid(ps, qs, indexing="ij")
-            xy = frame.to_xy(np.stack([pp.ravel(), qq.ravel()], axis=1))
+            # to_xy is affine in q at a given p: one centre and one normal per row
+            base = frame.to_xy(np.stack([ps, np.zeros_like(ps)], axis=1))
+            normal = frame.to_xy(np.stack([ps, np.ones_like(ps)], axis=1)) - base
+            xy = (base[:, None, :] + qs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
             # only obstacles near the window matter
             lo = xy.min(axis=0) - cap
             hi = xy.max(axis=0) + cap
@@ -116,6 +118,18 @@ class ClearanceGrid:
         out = copy.copy(self)
         out.free = free
         out._free_list = free.tolist()
+        return out
+
+    def crop(self, p_hi: float) -> ClearanceGrid:
+        """A copy of this grid cut to its rows up to ``p_hi`` [m] (same lattice, same p_lo)."""
+        n = min(max(int(math.ceil((p_hi - self.p_lo) * self.inv_res - 1e-9)) + 1, 2), self.n_p)
+        out = copy.copy(self)
+        out.n_p = n
+        out.p_hi = self.p_lo + (n - 1) * self.res
+        out.ps = self.ps[:n]
+        out.clearance = self.clearance[:n]
+        out.free = self.free[:n].copy()
+        out._free_list = out.free.tolist()
         return out
 
     # -- lookups ----------------------------------------------------------------------------
@@ -191,6 +205,13 @@ class ClearanceGrid:
         if goal_js.size == 0:
             return None
         return float(self.qs[goal_js[np.argmin(np.abs(self.qs[goal_js]))]])
+
+    def goal_q_near(self, region: np.ndarray, q_want: float) -> float | None:
+        """The ``q`` [m] of ``region`` at the window's end nearest to ``q_want`` (None: none)."""
+        goal_js = np.flatnonzero(region[-1])
+        if goal_js.size == 0:
+            return None
+        return float(self.qs[goal_js[np.argmin(np.abs(self.qs[goal_js] - q_want))]])
 
     def shortest_path(
         self, start: tuple[int, int], goal: tuple[int, int], alpha: float

@@ -26,6 +26,10 @@ class PlannerConfig(BaseModel):
     algorithm: Literal["bitstar", "rrtstar", "informed_rrtstar"] = "bitstar"
     q_max_m: PositiveFloat = 2.5
     window_m: PositiveFloat = 14.0
+    lookahead_m: PositiveFloat = 30.0
+    """Length [m] of the field pass (planner.field): the side of every obstacle cluster this far
+    ahead is chosen together (a row of cones is seen as one thing); at least ``window_m`` is
+    used. The window plan is held to that class."""
     alpha: float = Field(0.3, ge=0.0)
     footprint_length_m: PositiveFloat = 1.52
     footprint_width_m: PositiveFloat = 1.38
@@ -70,6 +74,12 @@ class PlannerConfig(BaseModel):
     """Realised / commanded yaw rate the tracker starts from (skid-steer scrub; MuJoCo Warthog
     ~0.45); with ``adapt_slip`` it is re-estimated online while turning."""
     adapt_slip: bool = True
+    near_obstacle_speed_mps: PositiveFloat = 0.5
+    """Tracker speed [m/s] where the path passes an obstacle at the planner's inflation
+    (footprint half-diagonal + margin) or closer; rising linearly to the target speed over
+    ``near_obstacle_gap_m`` more clearance (braked to in time, like a curve)."""
+    near_obstacle_gap_m: PositiveFloat = 0.8
+    """Clearance [m] beyond the planner's inflation from which the full target speed holds."""
     # safety monitor (planner/safety.py): between the tracker and the wheels
     safety_enabled: bool = True
     """Check each wheel command against the obstacle memory; slow down or stop before contact."""

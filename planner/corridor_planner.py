@@ -4,30 +4,32 @@ One replan, in order (the cheap answers first, OMPL only when a detour is needed
 
 1. Project the robot onto the teach path; ``|q| > q_max + outside_tol_m`` raises
    :class:`~planner.errors.OutsideCorridorError`, a smaller excess is clamped into the corridor.
-2. Build a :class:`~planner.collision.ClearanceGrid` over the window ``[p0, p0 + window_m]``.
+2. Build a :class:`~planner.collision.ClearanceGrid` over the look-ahead
+   ``[p0, p0 + lookahead_m]`` (the window ``[p0, p0 + window_m]`` is its first rows).
    Near the robot (within margin + one cell) only the bare footprint counts, so a tracking
    error into the safety margin does not freeze the robot; inside the bare footprint's
    radius of an obstacle the result is "blocked" with ``stop_p = p0`` (stop now). A robot
    already inside an obstacle's margin may leave it: within one footprint radius every node
    at least as clear as the robot's own is free too (no island of a bubble around it).
 3. "free": if the smooth rejoin curve from the robot back to ``q = 0`` (then the teach path)
-   is collision-free, it is the plan.
+   is collision-free over the window, and over the look-ahead too or the look-ahead has no
+   passage to its end (a wall beyond the window: stop there when the window reaches it).
 4. "blocked": if no free node of the robot's 4-connected free region reaches the window's end
    (``scipy.ndimage.label``), no path exists inside the corridor. The plan is a straight stop
    path to ``stop_p``, ``stop_buffer_m`` before the first blocked node ahead; no planning time.
 5. Reuse: the previous avoidance path, trimmed ahead of the robot (far enough to rejoin it
    smoothly from the robot's actual pose) and extended to the new goal, is kept if it is
    still collision-free and keeps the committed sides.
-6. Otherwise OMPL (BIT* by default; RRT* and Informed RRT* selectable, see
+6. Otherwise the field pass (:mod:`planner.field`) picks the side of every obstacle cluster
+   of the look-ahead together (a DP over p-slices), held to the committed class with
+   hysteresis; OMPL (BIT* by default; RRT* and Informed RRT* selectable, see
    :mod:`planner.ompl_solver`) plans from the robot to the goal at the window's end on
-   ``q = 0`` (or the reachable free ``q`` nearest to 0).
+   the field path's ``q`` (else the reachable free ``q`` nearest to 0), on the window grid
+   closed to every other class.
 
-Detour commitment (:mod:`planner.homotopy`): every plan's side of each obstacle cluster is
-remembered. When a new plan (the rejoin curve included) passes a remembered cluster on the
-other side, the planner also plans on a grid where the committed sides are forced, and keeps
-that plan unless the other one is cheaper by more than ``homotopy_hysteresis`` (a fraction of
-the cost), or the committed side has no passage any more. A detour therefore does not flip
-sides between replans because the obstacle points moved a little.
+Detour commitment (:mod:`planner.homotopy`): every plan's side of each obstacle cluster of
+the look-ahead is remembered; the class is kept unless another is cheaper by more than
+``homotopy_hysteresis`` (a fraction of the cost), or the committed one has no passage any more.
 
 The raw OMPL path is shortcut (a chord replaces a stretch when free and no more costly), then
 smoothed by Chaikin corner cutting in (p, q), re-checked on the grid
@@ -47,7 +49,14 @@ import numpy as np
 from planner.collision import ClearanceGrid, Footprint, densify, lateral_cost, resample
 from planner.curvilinear import CurvilinearFrame
 from planner.errors import OutsideCorridorError, PlannerInputError
-from planner.homotopy import DetourCommitment, conflicts, obstacle_clusters, path_sides
+from planner.field import FieldChoice, choose_class, q_at
+from planner.homotopy import (
+    DetourCommitment,
+    conflicts,
+    constrain,
+    obstacle_clusters,
+    path_sides,
+)
 from planner.ompl_solver import ALGORITHMS, OmplSolver
 from planner.smoothing import chaikin, shortcut
 
@@ -83,6 +92,7 @@ class PlanResult:
         sides: side (+1 left, -1 right) the window path passes each obstacle cluster it spans,
             keyed by the cluster's ``(p, q)`` [m] (rounded to 0.1 m).
         kept_side: the committed sides were kept against a cheaper plan on another side.
+        field_seeded: the detour is the field pass's path (shortcut, smoothed), OMPL not run.
     """
 
     status: Status
@@ -96,6 +106,7 @@ class PlanResult:
     fallback: bool = False
     sides: dict[tuple[float, float], int] = field(default_factory=dict)
     kept_side: bool = False
+    field_seeded: bool = False
 
 
 class CorridorPlanner:
@@ -122,6 +133,7 @@ class CorridorPlanner:
         samples_per_batch: BIT* batch size.
         homotopy_hysteresis: keep a committed detour side unless the other is cheaper by more
             than this fraction of the cost (0: no commitment).
+        lookahead_m: length [m] of the field pass (at least ``window_m``).
     """
 
     def __init__(
@@ -144,6 +156,7 @@ class CorridorPlanner:
         splice_step_m: float = 0.25,
         samples_per_batch: int = 50,
         homotopy_hysteresis: float = 0.15,
+        lookahead_m: float = 30.0,
     ) -> None:
         if algorithm not in ALGORITHMS:
             raise PlannerInputError(f"algorithm must be one of {ALGORITHMS}, got {algorithm!r}")
@@ -155,6 +168,7 @@ class CorridorPlanner:
         self.frame = frame
         self.q_max = float(q_max)
         self.window_m = float(window_m)
+        self.lookahead_m = max(float(lookahead_m), self.window_m)
         self.alpha = float(alpha)
         self.algorithm = algorithm
         self.footprint = footprint or Footprint()
@@ -228,30 +242,34 @@ class CorridorPlanner:
         p0 = float(min(max(p0, 0.0), self.frame.length))
         inner = self.q_max - 0.5 * self.resolution_m
         q0 = float(np.clip(q0, -inner, inner))
-        p_hi = min(p0 + self.window_m, self.frame.length)
-        p_hi = max(p_hi, p0 + 2.0 * self.resolution_m)
-        grid = ClearanceGrid(
-            self.frame, p0, p_hi, self.q_max, obs, self.footprint.inflation_m, self.resolution_m
+        p_hi = max(min(p0 + self.window_m, self.frame.length), p0 + 2.0 * self.resolution_m)
+        p_far = max(min(p0 + self.lookahead_m, self.frame.length), p_hi)
+        field = ClearanceGrid(
+            self.frame, p0, p_far, self.q_max, obs, self.footprint.inflation_m, self.resolution_m
         )
-        self.last_grid = grid
-        p_hi = grid.p_hi
         # inside the margin (a tracking error) is not a collision: relax the start's neighbourhood
-        grid.relax_around(p0, q0, self.footprint.margin_m + grid.res, self.footprint.radius_m)
+        field.relax_around(p0, q0, self.footprint.margin_m + field.res, self.footprint.radius_m)
         # a robot already inside an obstacle's margin (it came close while the obstacle was
         # still unseen or moving) may leave it: within one footprint radius, every node no
         # closer to the obstacles than the robot is now is free (else a margin bubble around
         # the robot can be an island, and the plan is "blocked" for good)
-        c0 = float(grid.clearance[grid.node(p0, q0)])
-        if self.footprint.radius_m < c0 <= grid.inflation_m:
-            grid.relax_around(p0, q0, self.footprint.radius_m, c0 - ESCAPE_TOL_M)
+        c0 = float(field.clearance[field.node(p0, q0)])
+        if self.footprint.radius_m < c0 <= field.inflation_m:
+            field.relax_around(p0, q0, self.footprint.radius_m, c0 - ESCAPE_TOL_M)
+        grid = field.crop(p_hi)  # the window
+        self.last_grid = grid
+        p_hi = grid.p_hi
 
-        clusters, cluster_labels = obstacle_clusters(grid)
-        committed = self.commitment.sides_for(grid, clusters, cluster_labels)
+        clusters, cluster_labels = obstacle_clusters(field)
+        committed = self.commitment.sides_for(field, clusters, cluster_labels)
+        choice: list[FieldChoice | None] = []  # the field pass, once it has run
 
         def done(
             status: Status, pq: np.ndarray, stop_p: float | None = None, **kw: Any
         ) -> PlanResult:
             sides = {} if status == "blocked" else path_sides(pq, clusters)
+            if status == "avoid" and choice and choice[0] is not None:
+                sides = {**choice[0].sides, **sides}  # beyond the window: the field's class
             self.commitment.update(clusters, sides)
             self._prev_pq = pq if status == "avoid" else None
             if status == "blocked":
@@ -275,11 +293,17 @@ class CorridorPlanner:
         slope = float(np.clip(math.tan(_wrap(pose[2] - float(self.frame.heading_at(p0)))),
                               -MAX_START_SLOPE, MAX_START_SLOPE))
         rejoin = self._rejoin_curve(p0, q0, p_hi, slope)
+        si, sj = grid.node(p0, q0)
         if grid.polyline_free(rejoin) and not conflicts(path_sides(rejoin, clusters), committed):
-            return done("free", rejoin)
+            far = self._rejoin_curve(p0, q0, field.p_hi, slope)
+            if field.polyline_free(far) or not field.free[si, sj]:
+                return done("free", rejoin)
+            choice.append(choose_class(field, clusters, committed, (si, sj), self.alpha,
+                                       self.commitment.hysteresis, self.rejoin_m))
+            if choice[0] is None or not choice[0].path.reached_end:
+                return done("free", rejoin)  # no way through beyond the window: stop there
 
         # 4. any passage? connected free region from the robot to the window end
-        si, sj = grid.node(p0, q0)
         if not grid.free[si, sj]:
             return done("blocked", self._stop_path(p0, q0, p0), stop_p=p0)
         region = grid.region((si, sj))
@@ -288,24 +312,39 @@ class CorridorPlanner:
             stop_p = self._stop_p(grid, region, p0, sj)
             return done("blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p)
 
-        # 5. reuse the previous detour if it still holds (and keeps the committed sides)
+        # 5. the class over the whole look-ahead (field pass), the committed one with hysteresis
+        if not choice:
+            choice.append(choose_class(field, clusters, committed, (si, sj), self.alpha,
+                                       self.commitment.hysteresis, self.rejoin_m))
+        fc = choice[0]
+        want = committed if fc is None else fc.sides
+        # reuse the previous detour if it still holds (and keeps the chosen sides)
         reused = self._reuse(grid, p0, q0, p_hi, q_goal)
-        if reused is not None and not conflicts(path_sides(reused, clusters), committed):
+        if reused is not None and not conflicts(path_sides(reused, clusters), want):
             return done("avoid", reused, reused=True)
 
-        # 6. OMPL, in the committed class unless another is clearly cheaper or it is blocked
+        # 6. OMPL, in the chosen class (the field's; else the committed one, window Dijkstra)
         plan_grid, kept = grid, False
-        if committed:
+        if fc is not None and fc.sides:
+            cgrid = constrain(grid, clusters, fc.sides)
+            cq = cgrid.goal_q_near(cgrid.region((si, sj)), q_at(fc.path, p_hi)) \
+                if cgrid.free[si, sj] else None
+            if cq is not None:
+                plan_grid, q_goal, kept = cgrid, cq, fc.kept
+        if plan_grid is grid and committed:
             plan_grid, q_goal, kept = self.commitment.class_grid(
                 grid, clusters, committed, (si, sj), q_goal, self.alpha
             )
-        pq, fallback = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj), slope)
+        seed = fc.path.pq if fc is not None and plan_grid is not grid else None
+        pq, fallback, seeded = self._detour(plan_grid, p0, q0, p_hi, q_goal, (si, sj), slope,
+                                            seed)
         if pq is None:  # cannot happen when the labelling found a region; stay safe
             stop_p = self._stop_p(grid, region, p0, sj, first_blocked_only=True)
             return done(
                 "blocked", self._stop_path(p0, q0, stop_p), stop_p=stop_p, planner_called=True
             )
-        return done("avoid", pq, planner_called=True, fallback=fallback, kept_side=kept)
+        return done("avoid", pq, planner_called=not seeded, fallback=fallback, kept_side=kept,
+                    field_seeded=seeded)
 
     # -- detours ----------------------------------------------------------------------------
     def _detour(
@@ -317,22 +356,30 @@ class CorridorPlanner:
         q_goal: float,
         start: tuple[int, int],
         slope: float = 0.0,
-    ) -> tuple[np.ndarray | None, bool]:
-        """OMPL path on ``grid`` (grid Dijkstra if OMPL finds none), shortcut and smoothed.
+        seed: np.ndarray | None = None,
+    ) -> tuple[np.ndarray | None, bool, bool]:
+        """Field path ``seed`` if free on ``grid``, else OMPL's (or Dijkstra's), smoothed.
 
         The path leaves the robot along its heading (``slope`` = dq/dp): OMPL starts at a lead
         point ``LEAD_M`` ahead on that line when the segment to it is free, so the smoothed
         path has no corner at the robot that a skid steer could not follow.
 
-        Returns ``(pq, fallback)``: ``(L, 2)`` (p, q) [m] or None, and whether the Dijkstra
-        fallback gave it.
+        Returns ``(pq, fallback, seeded)``: ``(L, 2)`` (p, q) [m] or None, whether the Dijkstra
+        fallback gave it, and whether the field path did (no OMPL run).
         """
         d = LEAD_M / math.hypot(1.0, slope)
         lead = np.array([[p0, q0], [p0 + d, q0 + slope * d]])
         if lead[1, 0] >= p_hi - 2.0 * grid.res or not grid.polyline_free(lead):
             lead = lead[:1]
         s_p, s_q = lead[-1]
-        raw = self._solver.solve(grid, s_p, s_q, p_hi, q_goal)
+        raw = None
+        if seed is not None:  # the field path from the lead point to the window's end
+            mid = seed[(seed[:, 0] > s_p + 0.25) & (seed[:, 0] < p_hi - 0.25)]
+            raw = np.vstack([lead[-1:], mid, [[p_hi, q_goal]]])
+            raw = raw if grid.polyline_free(raw) else None
+        seeded = raw is not None
+        if raw is None:
+            raw = self._solver.solve(grid, s_p, s_q, p_hi, q_goal)
         fallback = raw is None
         if raw is None:
             # a passage exists (the grid says so) but the sampler found none within its
@@ -343,14 +390,16 @@ class CorridorPlanner:
                 raw = grid.shortest_path(start, (grid.n_p - 1, gj), self.alpha)
                 lead = lead[:1]
             if raw is None:
-                return None, True
+                return None, True, False
         raw[0] = lead[-1]
-        raw = np.vstack([lead[:-1], shortcut(grid, raw, self.alpha)])
+        if not seeded:  # (the field path is optimal on its slices already)
+            raw = shortcut(grid, raw, self.alpha)
+        raw = np.vstack([lead[:-1], raw])
         for passes in (3, 2, 1):
             cand = chaikin(raw, passes)
             if grid.polyline_free(cand):
-                return cand, fallback
-        return raw, fallback
+                return cand, fallback, seeded
+        return raw, fallback, seeded
 
     # -- helpers ----------------------------------------------------------------------------
     def _rejoin_curve(self, p0: float, q0: float, p_hi: float, slope: float = 0.0) -> np.ndarray:

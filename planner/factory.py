@@ -20,6 +20,7 @@ def make_planner(config: PlannerConfig, teach_path_xy: np.ndarray) -> CorridorPl
         CurvilinearFrame(teach_path_xy),
         q_max=config.q_max_m,
         window_m=config.window_m,
+        lookahead_m=config.lookahead_m,
         alpha=config.alpha,
         algorithm=config.algorithm,
         footprint=Footprint(config.footprint_length_m, config.footprint_width_m, config.margin_m),
@@ -52,6 +53,10 @@ def make_tracker(
         yaw_rate_ratio=config.yaw_rate_ratio,
         adapt_slip=config.adapt_slip,
         control_dt=control_dt,
+        near_speed=config.near_obstacle_speed_mps,
+        slow_clearance_m=Footprint(config.footprint_length_m, config.footprint_width_m,
+                                   config.margin_m).inflation_m,
+        near_gap_m=config.near_obstacle_gap_m,
     )
 
 

@@ -91,6 +91,8 @@ def constrain(grid: ClearanceGrid, clusters: list[Cluster], sides: dict[int, int
         if side is None:
             continue
         for i, lo, hi in zip(c.rows, c.j_lo, c.j_hi, strict=True):
+            if i >= grid.n_p:
+                break  # a cropped grid: the cluster's rows beyond its end
             if side > 0:
                 free[i, :lo] = False  # pass left: close the right side
             else:

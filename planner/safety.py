@@ -192,9 +192,15 @@ class SafetyMonitor:
         speed = max(abs(v), abs(v_measured))
         d_stop = self.stopping_distance(speed)
         obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
-        if speed < 1e-3 or obs.shape[0] == 0:
+        if obs.shape[0] == 0:
             return SafetyDecision(v, omega, "ok", d_stop, math.inf)
         x, y, yaw = (float(c) for c in pose)
+        if speed < 1e-3:
+            # standing: a turn on the spot sweeps the footprint's corners too
+            if omega == 0.0 or self._can_turn(x, y, yaw, omega * max(yaw_rate_ratio, 1.0),
+                                              self._near(x, y, obs, self._reach)):
+                return SafetyDecision(v, omega, "ok", d_stop, math.inf)
+            return SafetyDecision(0.0, 0.0, "stop", d_stop, 0.0)
         # the motion to check: the commanded one, or the measured one while the command is a
         # turn in place (a skid steer coasts on for a while)
         creeping = abs(v) < self.min_speed_mps
@@ -206,12 +212,17 @@ class SafetyMonitor:
         dx, dy = obs[:, 0] - x, obs[:, 1] - y
         fwd = direction * (c * dx + sn * dy)
         side = -sn * dx + c * dy
-        bend = min(abs(curvature) * d_stop * d_stop / 2.0, d_stop)  # the arc's lateral offset
+        k_max = max(1.5 * abs(curvature), abs(curvature))
+        bend = min(k_max * d_stop * d_stop / 2.0, d_stop)  # the arcs' lateral offset
         near = (fwd >= -reach) & (fwd <= d_stop + reach) & (np.abs(side) <= reach + bend)
         obs = obs[near]
         if obs.shape[0] == 0:
             return SafetyDecision(v, omega, "ok", d_stop, math.inf)
-        s_hit = self._first_hit(x, y, yaw, direction, curvature, d_stop, obs)
+        # the realised arc is uncertain (a skid steer's yaw response lags and slips): sweep the
+        # straight line, the estimated arc and one half again as curved; the first hit counts
+        curvatures = {0.0, curvature, math.copysign(min(1.5 * abs(curvature),
+                                                        abs(omega) / speed), curvature)}
+        s_hit = min(self._first_hit(x, y, yaw, direction, k, d_stop, obs) for k in curvatures)
         if not math.isfinite(s_hit):
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)
         v_safe = safe_speed(s_hit, self.decel_mps2, self.latency_s)
@@ -219,7 +230,7 @@ class SafetyMonitor:
             # standing, the robot may still turn on the spot towards its path if that keeps the
             # margin (or does not bring a point already inside it closer): no deadlock
             w = omega if abs(v_measured) < self.min_speed_mps and self._can_turn(
-                x, y, yaw, omega * yaw_rate_ratio, obs) else 0.0
+                x, y, yaw, omega * max(yaw_rate_ratio, 1.0), obs) else 0.0
             return SafetyDecision(0.0, w, "stop", d_stop, s_hit)
         if v_safe >= abs(v):
             return SafetyDecision(v, omega, "ok", d_stop, s_hit)
@@ -236,14 +247,26 @@ class SafetyMonitor:
         ly = np.abs(-sn * dx + c * dy) - self.half_width
         return np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)).min(axis=1)
 
+    @staticmethod
+    def _near(x: float, y: float, obs: np.ndarray, reach: float) -> np.ndarray:
+        """The points within ``reach`` [m] of (x, y) in both axes."""
+        return obs[(np.abs(obs[:, 0] - x) <= reach) & (np.abs(obs[:, 1] - y) <= reach)]
+
     def _can_turn(self, x: float, y: float, yaw: float, yaw_rate: float,
                   obs: np.ndarray) -> bool:
-        """True if turning on the spot at ``yaw_rate`` [rad/s] over the latency keeps clear."""
+        """True if turning on the spot at ``yaw_rate`` [rad/s] over the latency keeps clear.
+
+        The turn swept: ``|yaw_rate| latency + 0.05`` rad, sampled every 0.02 rad at most (a
+        corner 1.03 m out moves 2 cm between samples).
+        """
         if yaw_rate == 0.0:
             return False
+        if obs.shape[0] == 0:
+            return True
         angle = abs(yaw_rate) * self.latency_s + 0.05
-        th = yaw + math.copysign(1.0, yaw_rate) * np.linspace(0.0, angle, 6)
-        clear = self._clearance(np.full(6, x), np.full(6, y), th, obs)
+        n = max(int(math.ceil(angle / 0.02)), 5) + 1
+        th = yaw + math.copysign(1.0, yaw_rate) * np.linspace(0.0, angle, n)
+        clear = self._clearance(np.full(n, x), np.full(n, y), th, obs)
         return bool(np.all((clear[1:] >= self.margin_m) | (clear[1:] >= clear[0] - 1e-3)))
 
     def _first_hit(
@@ -257,8 +280,10 @@ class SafetyMonitor:
         obs: np.ndarray,
     ) -> float:
         """Arc length [m] of the first sampled pose that violates the margin, inf if none."""
-        n = int(math.ceil(d_stop / self.step_m))
-        s = np.linspace(0.0, n * self.step_m, n + 1)  # s[0] = 0: the current pose
+        # arc-length step, and at most 0.02 rad of rotation per step (the corners sweep too)
+        step = min(self.step_m, 0.02 / abs(curvature)) if curvature else self.step_m
+        n = int(math.ceil(d_stop / step))
+        s = np.linspace(0.0, n * step, n + 1)  # s[0] = 0: the current pose
         ds = direction * s
         th = yaw + curvature * ds
         if abs(curvature) < 1e-9:

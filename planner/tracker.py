@@ -22,6 +22,14 @@ lateral acceleration limit at each point of the preview ahead, relaxed by the di
 (``sqrt(v_kappa^2 + 2 a d)``: slow down in time for a curve, not long before it), and by a
 braking profile ``sqrt(2 a (d - tol))`` to the end of the path, so the robot stops at the path
 end (e.g. a stop point before an obstacle).
+
+Clearance: with a path's clearance profile (:meth:`PathTracker.set_clearance`: distance [m] of
+each path point to the nearest known obstacle), the speed at a point of clearance ``c`` is at
+most ``v_near + (target - v_near) clip((c - c_slow) / gap, 0, 1)`` (``c_slow`` =
+``slow_clearance_m``, the planner's inflation; ``gap`` = ``near_gap_m``), braked to in time
+over the preview like the curve limit: a slalom between cones is driven at ``v_near``, from
+which the safety monitor's stopping distance is short, rather than at cruise speed into its
+stop.
 """
 
 from __future__ import annotations
@@ -61,6 +69,9 @@ class PathTracker:
         v_turn: speed floor [m/s] in the heading term so that the robot can turn when slow.
         control_dt: fixed call period [s]; when ``command`` gets no ``t``, an internal clock
             advancing by this much per call stands in for it (so the slip estimate still runs).
+        near_speed: speed [m/s] at clearance ``slow_clearance_m`` or less (see the module).
+        slow_clearance_m: clearance [m] at or below which the speed is ``near_speed``.
+        near_gap_m: clearance above ``slow_clearance_m`` [m] from which the full speed holds.
     """
 
     def __init__(
@@ -80,6 +91,9 @@ class PathTracker:
         adapt_slip: bool = True,
         v_turn: float = 0.3,
         control_dt: float | None = None,
+        near_speed: float = 0.5,
+        slow_clearance_m: float = 1.23,
+        near_gap_m: float = 0.8,
     ) -> None:
         for name, val in (
             ("target_speed", target_speed),
@@ -108,6 +122,9 @@ class PathTracker:
         if control_dt is not None and not (math.isfinite(control_dt) and control_dt > 0):
             raise PlannerInputError(f"control_dt must be a positive number, got {control_dt}")
         self.control_dt = control_dt
+        self.near_speed = float(near_speed)
+        self.slow_clearance_m = float(slow_clearance_m)
+        self.near_gap_m = max(float(near_gap_m), 1e-6)
         self._clock = 0.0
         self._last: tuple[float, float, float] | None = None  # (t, yaw, omega_commanded)
         self.lateral_error: float = 0.0  # [m] last q
@@ -116,11 +133,30 @@ class PathTracker:
 
     # -- path -------------------------------------------------------------------------------
     def set_path(self, path_xy: np.ndarray) -> None:
-        """Replace the path (``(N, 2)`` map frame [m]); progress is re-found on the next command."""
+        """Replace the path (``(N, 2)`` map frame [m]); progress is re-found on the next command.
+
+        The clearance profile is dropped (:meth:`set_clearance` gives the new path's).
+        """
+        self._clear: np.ndarray | None = None
         self.frame = CurvilinearFrame(path_xy)
         self.path_xy: np.ndarray = self.frame.points
         self.progress_s: float = 0.0  # [m] arc length of the robot's projection
         self._have_progress = False
+
+    def set_clearance(self, clearance_m: np.ndarray | None) -> None:
+        """Set the current path's clearance profile (None: no clearance speed limit).
+
+        ``clearance_m``: ``(N,)`` distance [m] of each point of :attr:`path_xy` to the nearest
+        known obstacle.
+        """
+        if clearance_m is None:
+            self._clear = None
+            return
+        c = np.asarray(clearance_m, dtype=np.float64).ravel()
+        if c.shape[0] != self.path_xy.shape[0] or not np.all(c >= 0.0):
+            raise PlannerInputError(f"clearance_m must be one value >= 0 per path point "
+                                    f"({self.path_xy.shape[0]}), got shape {c.shape}")
+        self._clear = c
 
     def at_goal(self, x: float, y: float, tol: float = 1.0) -> bool:
         """True if (x, y) [m, map frame] is within ``tol`` [m] of the path's last point."""
@@ -173,7 +209,7 @@ class PathTracker:
 
         # speed: target, curvature ahead (braking in time for it), braking to the path end,
         # heading alignment
-        v = min(self.target_speed, self.max_speed, self._curve_speed(p))
+        v = min(self.target_speed, self.max_speed, self._curve_speed(p), self._clear_speed(p))
         v = min(v, math.sqrt(2.0 * self.max_accel * max(remaining - self.stop_tol_m, 0.0)))
         v *= max(math.cos(e), 0.0) ** 2  # turn towards the path first when badly misaligned
         v_fb = max(abs(v_measured), 0.5 * v)
@@ -212,6 +248,23 @@ class PathTracker:
             np.sqrt(self.max_lat_accel / k),
         )
         return float(np.min(np.sqrt(v_k * v_k + 2.0 * self.max_accel * d)))
+
+    def clearance_speed(self, c: np.ndarray | float) -> np.ndarray:
+        """Speed limit [m/s] at clearance ``c`` [m] (see the module)."""
+        top = min(self.target_speed, self.max_speed)
+        low = min(self.near_speed, top)
+        u = np.clip((np.asarray(c, dtype=np.float64) - self.slow_clearance_m) / self.near_gap_m,
+                    0.0, 1.0)
+        return low + (top - low) * u
+
+    def _clear_speed(self, p: float) -> float:
+        """Speed [m/s] from which the clearance limits within ``preview_m`` can be braked to."""
+        if self._clear is None:
+            return math.inf
+        s, c = self.frame.s, self._clear
+        d = np.linspace(0.0, self.preview_m, 13)
+        v_c = self.clearance_speed(np.interp(p + d, s, c))
+        return float(np.min(np.sqrt(v_c * v_c + 2.0 * self.max_accel * d)))
 
     def _curvature(self, p: np.ndarray) -> np.ndarray:
         """Curvature [1/m] at arc lengths p, from the heading change over +-0.5 m.

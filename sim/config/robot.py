@@ -146,6 +146,8 @@ class PlannerSection(PlannerConfig):
     q_max_m: float = _inherit(PlannerConfig, "q_max_m", "corridor half-width [m], (0, 20]",
                               gt=0, le=20)
     window_m: float = _inherit(PlannerConfig, "window_m", "[m], (0, 100]", gt=0, le=100)
+    lookahead_m: float = _inherit(PlannerConfig, "lookahead_m", "field pass length [m], "
+                                  "(0, 200]; at least window_m is used", gt=0, le=200)
     grid_resolution_m: float = _inherit(PlannerConfig, "grid_resolution_m", "[m], 0.02-0.5",
                                         ge=0.02, le=0.5)
     footprint_length_m: float = _inherit(PlannerConfig, "footprint_length_m",

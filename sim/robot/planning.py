@@ -23,6 +23,7 @@ newest points, moved on to the command's time.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from planner.config import PlannerConfig
 from planner.corridor_planner import PlanResult
@@ -39,6 +40,15 @@ from sim.robot.free_space import FREE_CELL_M
 from sim.robot.pose import matrix_to_pose2d
 
 SCHEDULE_TOL_S = 1e-9  # a replan due at t runs at t despite float rounding
+CLEARANCE_CAP_M = 10.0  # path points farther than this from every obstacle get this clearance
+
+
+def clearance_along(path_xy: np.ndarray, obstacles_xy: np.ndarray) -> np.ndarray:
+    """``(N,)`` distance [m] of each path point to the nearest obstacle point (capped)."""
+    if len(obstacles_xy) == 0:
+        return np.full(len(path_xy), CLEARANCE_CAP_M)
+    d, _ = cKDTree(obstacles_xy).query(path_xy, k=1, distance_upper_bound=CLEARANCE_CAP_M)
+    return np.minimum(d, CLEARANCE_CAP_M)
 
 
 class Planning:
@@ -126,6 +136,8 @@ class Planning:
         prev, self.plan = self.plan, plan
         if prev is None or plan.status != "free" or prev.status != "free":
             self.tracker.set_path(plan.path_xy)
+        # the path's clearance to what it passes: the tracker slows where it is tight
+        self.tracker.set_clearance(clearance_along(self.tracker.path_xy, obstacles))
         if plan.status != "blocked":
             self.blocked_since = None
         elif self.blocked_since is None:

@@ -78,7 +78,8 @@ def test_flips_when_the_committed_side_is_blocked(straight_frame: CurvilinearFra
     res = pl.plan(START, np.vstack([disc((8.0, 0.1)), disc((8.0, 1.4))]))
     assert res.status == "avoid" and list(res.sides.values()) == [-1]
     q = straight_frame.to_pq(res.path_xy)[:, 1]
-    assert q.min() <= -(0.1 + 0.2 + INFLATION) + 0.1
+    # past the right of the cone at q = 0.1 (radius 0.2): q <= 0.1 - 0.2 - 1.227 = -1.33
+    assert q.min() <= (0.1 - 0.2 - INFLATION) + 0.05
 
 
 def test_commitment_rules() -> None:

@@ -75,8 +75,13 @@ def test_turn_in_place_while_coasting_brakes() -> None:
     dec = mon.check(pose, 0.0, 1.5, 0.5, pts, yaw_rate_ratio=0.1)
     assert dec.action == "stop" and (dec.v, dec.omega) == (0.0, 0.0)
     assert dec.stop_distance_m == pytest.approx(0.2)
-    # standing still, a turn in place is not checked (nothing moves towards the box)
-    assert mon.check(pose, 0.0, 1.5, 0.0, pts).action == "ok"
+    # standing still, the turn on the spot is swept too: 1.5 rad/s x 0.15 s + 0.05 = 0.275 rad
+    # swings the front-right corner (0.76, -0.69) forward to x = 0.76 cos + 0.69 sin = 0.919 m,
+    # 0.04 m from the box (< 0.1 m margin): stopped, even at rest
+    turn = mon.check(pose, 0.0, 1.5, 0.0, pts)
+    assert turn.action == "stop" and (turn.v, turn.omega) == (0.0, 0.0)
+    # 0.3 m from the bumper the swing leaves 0.3 - 0.16 = 0.14 m > 0.1 m: allowed
+    assert mon.check((6.0 - 0.3 - HALF_LENGTH, 0.0, 0.0), 0.0, 1.5, 0.0, pts).action == "ok"
 
 
 def test_standing_robot_may_turn_away_but_not_towards() -> None:
@@ -176,6 +181,9 @@ def test_a_turn_in_place_does_not_release_the_hold() -> None:
     mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15, release_speed_mps=1.0)
     pts = box(HALF_LENGTH + 0.12, HALF_LENGTH + 0.5, -0.2, 0.2)
     assert mon.check((0.0, 0.0, 0.0), 1.0, 0.0, 1.0, pts).action == "stop"
-    turn = mon.check((0.0, 0.0, 0.0), 0.0, 0.5, 0.0, pts)  # standing: may turn on the spot
+    # 0.2 m from the box a 0.5 x 0.15 + 0.05 = 0.125 rad turn on the spot brings the bumper
+    # 0.2 sin(0.125) = 0.025 m nearer its corner (0.167 m > 0.1 m): allowed, the hold stays
+    back = (-0.08, 0.0, 0.0)
+    turn = mon.check(back, 0.0, 0.5, 0.0, pts)  # standing: may turn on the spot
     assert turn.action == "ok" and mon.holding
-    assert mon.check((0.0, 0.0, 0.0), 0.3, 0.0, 0.0, pts).action == "stop"
+    assert mon.check(back, 0.3, 0.0, 0.0, pts).action == "stop"
