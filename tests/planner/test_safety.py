@@ -187,3 +187,49 @@ def test_a_turn_in_place_does_not_release_the_hold() -> None:
     turn = mon.check(back, 0.0, 0.5, 0.0, pts)  # standing: may turn on the spot
     assert turn.action == "ok" and mon.holding
     assert mon.check(back, 0.3, 0.0, 0.0, pts).action == "stop"
+
+
+def test_turn_on_the_spot_into_a_known_cone_is_stopped() -> None:
+    # a cone point beside the left side near the front: robot frame (0.5, 0.84), 0.15 m from the
+    # side (margin 0.1). Turning left on the spot at 1 rad/s sweeps 1 x 0.15 + 0.05 = 0.2 rad
+    # (the commanded rate: a skid steer realises no more): in the robot frame the point moves to
+    # (0.5 cos 0.2 + 0.84 sin 0.2, -0.5 sin 0.2 + 0.84 cos 0.2) = (0.66, 0.72), 0.03 m from the
+    # side: stopped. Turning right moves it to (0.32, 0.92), 0.23 m off: allowed
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    pts = np.array([[0.5, 0.84]])
+    left = mon.check((0.0, 0.0, 0.0), 0.0, 1.0, 0.0, pts, yaw_rate_ratio=0.45)
+    assert left.action == "stop" and (left.v, left.omega) == (0.0, 0.0)
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    assert mon.check((0.0, 0.0, 0.0), 0.0, -1.0, 0.0, pts, yaw_rate_ratio=0.45).action == "ok"
+
+
+def test_creeping_turn_inside_the_margin_is_swept_straight_too() -> None:
+    # the contact: the robot stands 0.16 m from a cone point beside its front-left
+    # corner, robot frame (0.76 + 0.05, 0.69 + 0.15), inside the 0.25 m margin, and is commanded
+    # 0.29 m/s with a hard right turn (-0.92 rad/s, ratio 0.45: curvature -1.43 1/m). On that
+    # arc the corner swings away; but a skid steer starting from rest goes nearly straight at
+    # first, and straight on the corner closes in on the point (0.05 m on: 0.15 m). The straight
+    # line is swept beside the estimated arc, so the command is stopped (it used to pass)
+    mon = SafetyMonitor(margin_m=0.25, decel_mps2=1.0, latency_s=0.15)
+    pts = np.array([[0.81, 0.84]])
+    assert footprint_clearance((0.05, 0.0, 0.0), pts) < footprint_clearance((0.0, 0.0, 0.0), pts)
+    dec = mon.check((0.0, 0.0, 0.0), 0.29, -0.92, 0.0, pts, yaw_rate_ratio=0.45)
+    assert dec.action == "stop" and dec.v == 0.0
+
+
+def test_never_touches_a_known_point_while_creeping_and_turning() -> None:
+    # a unicycle whose realised yaw rate is 0.3 of the command (the monitor assumes 0.45) takes
+    # random slow commands (creeping, turning on the spot) among known cone points for 40 s:
+    # with every command through the monitor the footprint never touches a point
+    rng = np.random.default_rng(3)
+    pts = np.vstack([box(1.3, 1.5, 0.6, 0.8), box(-0.2, 0.0, 1.15, 1.35),
+                     box(0.6, 0.8, -1.3, -1.1)])
+    mon = SafetyMonitor(margin_m=0.1, decel_mps2=1.0, latency_s=0.15)
+    robot = Unicycle(0.0, 0.0, 0.0, yaw_rate_ratio=0.3, delay_s=0.05, max_accel=2.0)
+    dt = 0.05
+    for _ in range(800):
+        v = float(rng.choice([0.0, 0.02, 0.1, 0.3, 0.5]))
+        w = float(rng.uniform(-1.9, 1.9))
+        dec = mon.check((robot.x, robot.y, robot.yaw), v, w, robot.v, pts, 0.45)
+        robot.step(dec.v, dec.omega, dt)
+        assert footprint_clearance((robot.x, robot.y, robot.yaw), pts) > 0.0

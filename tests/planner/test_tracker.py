@@ -92,3 +92,30 @@ def test_brakes_in_time_for_a_curve_not_long_before_it() -> None:
     # not yet down to the curve's own speed
     near, _ = tracker.command(9.6, 0.0, 0.0, 1.0)
     assert v_k < near < 1.0
+
+
+def test_slows_where_the_path_passes_close_to_an_obstacle() -> None:
+    # clearance profile: 3 m everywhere except 1.23 m (the planner's inflation) from 6 m to 8 m.
+    # There the speed is near_speed = 0.5 m/s; at 1.63 m it would be 0.5 + 0.5 x 0.4 / 0.8 =
+    # 0.75 m/s; the robot brakes to it in time: 2 m before, sqrt(0.5^2 + 2 x 0.5 x 2) = 1.5 > 1
+    s = np.linspace(0.0, 20.0, 81)
+    path = np.c_[s, 0 * s]
+    tracker = PathTracker(path, target_speed=1.0, max_accel=0.5, preview_m=3.0, near_speed=0.5,
+                          slow_clearance_m=1.23, near_gap_m=0.8)
+    np.testing.assert_allclose(tracker.clearance_speed(np.array([1.0, 1.23, 1.63, 2.03, 3.0])),
+                               [0.5, 0.5, 0.75, 1.0, 1.0])
+    clear = np.where((s >= 6.0) & (s <= 8.0), 1.23, 3.0)
+    tracker.set_clearance(clear)
+    assert tracker.command(3.0, 0.0, 0.0, 1.0)[0] == pytest.approx(1.0)  # 3 m before: cruise
+    tracker.set_path(path)
+    tracker.set_clearance(clear)
+    assert tracker.command(7.0, 0.0, 0.0, 0.5)[0] == pytest.approx(0.5)  # beside it
+    # 0.5 m before it: sqrt(0.25 + 2 x 0.5 x 0.5) = 0.866 m/s
+    tracker.set_path(path)
+    tracker.set_clearance(clear)
+    assert tracker.command(5.5, 0.0, 0.0, 1.0)[0] == pytest.approx(np.sqrt(0.75), abs=1e-6)
+    # a new path drops the profile; a profile of the wrong length is refused
+    tracker.set_path(path)
+    assert tracker.command(7.0, 0.0, 0.0, 1.0)[0] == pytest.approx(1.0)
+    with pytest.raises(PlannerInputError):
+        tracker.set_clearance(np.ones(5))
