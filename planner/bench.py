@@ -5,6 +5,9 @@ Each layout is a teach path (straight or a 20 m radius arc), the robot on it, an
 passable), a wall across the corridor (usually blocked), or nothing in the corridor. Ground
 truth of passability is the same connectivity test on a 4x finer clearance grid (0.025 m).
 
+Dense fields (``dense_*`` figures: a plan through a whole field of cones, driven replan by
+replan): :mod:`planner.bench_dense`.
+
 Times: ``replan_ms_*`` are wall times (``PlanResult.solve_ms``) over all layouts, ``ompl_*``
 over the layouts where OMPL ran, ``replan_cpu_ms_*`` process CPU time (robust to other load on
 the machine).
@@ -22,6 +25,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
+from planner.bench_dense import run_dense
 from planner.collision import ClearanceGrid, Footprint, densify
 from planner.corridor_planner import CorridorPlanner
 from planner.curvilinear import CurvilinearFrame
@@ -189,5 +193,12 @@ def run_layouts(
 def run_benchmark(
     *, repeats: int | None = None, seed: int = 0, algorithm: str = "bitstar"
 ) -> dict[str, Any]:
-    """Entry point of ``lasersam bench planner``: ``repeats`` layouts (default 60) from ``seed``."""
-    return run_layouts(max(repeats or DEFAULT_LAYOUTS, 1), seed, algorithm=algorithm)
+    """Entry point of ``lasersam bench planner``, from ``seed``.
+
+    ``repeats`` single-object layouts (default 60) and a third as many dense fields (at least
+    4; :mod:`planner.bench_dense`).
+    """
+    n = max(repeats or DEFAULT_LAYOUTS, 1)
+    out = run_layouts(n, seed, algorithm=algorithm)
+    out.update(run_dense(max(n // 3, 4), seed, algorithm=algorithm))
+    return out

@@ -89,7 +89,7 @@ class ClearanceGrid:
         ps = self.p_lo + self.res * np.arange(self.n_p)
         qs = -self.q_max + self.res * np.arange(self.n_q)
         self.ps, self.qs = ps, qs
-        cap = self.inflation_m + 2.0
+        cap = self.inflation_m + 0.5  # only clearances up to the inflation are ever read
         obs = np.asarray(obstacles_xy, dtype=np.float64).reshape(-1, 2)
         if obs.shape[0] == 0:
             self.clearance = np.full((self.n_p, self.n_q), cap)
