@@ -145,8 +145,10 @@ def test_cli_bench_planner_real_run(capsys: pytest.CaptureFixture[str]) -> None:
     data = json.loads(capsys.readouterr().out)
     assert data["n_layouts"] == 1 and data["n_free"] + data["n_avoid"] + data["n_blocked"] == 1
     assert [r["figure"] for r in data["targets"]] == [
-        "replan_ms_median", "replan_ms_p90", "success_rate"
+        "replan_ms_median", "replan_ms_p90", "success_rate",
+        "dense_replan_ms_median", "dense_replan_ms_p90", "dense_success_rate",
     ]
+    assert data["dense_n_layouts"] == 4  # at least 4 dense fields, one of each kind
     assert data["targets"][0]["measured"] == data["replan_ms_median"]
 
 
