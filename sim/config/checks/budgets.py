@@ -84,9 +84,10 @@ def _sensors(sc: Scenario, ctx: Context) -> Iterator[Problem]:
                                            f"{keyframes * rays:,.0f} teach points; the budget "
                                            f"is {_limit('teach_points'):,}")
     p = sc.planner
-    cells = (p.window_m / p.grid_resolution_m) * (2 * p.q_max_m / p.grid_resolution_m)
+    length = max(p.window_m, p.lookahead_m)  # the grid covers the field pass's look-ahead
+    cells = (length / p.grid_resolution_m) * (2 * p.q_max_m / p.grid_resolution_m)
     if cells > _limit("planner_cells"):
-        yield "planner.grid_resolution_m", (f"the {p.window_m:g} x {2 * p.q_max_m:g} m planning "
+        yield "planner.grid_resolution_m", (f"the {length:g} x {2 * p.q_max_m:g} m planning "
                                             f"window at {p.grid_resolution_m:g} m is "
                                             f"{cells:,.0f} nodes; the budget is "
                                             f"{_limit('planner_cells'):,}")

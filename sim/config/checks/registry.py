@@ -43,7 +43,8 @@ BUDGETS: dict[str, tuple[int, str]] = {
     "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),
     "teach_keyframes": (5_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
     "teach_points": (100_000_000, "teach scan points kept, keyframes * LiDAR rays"),
-    "planner_cells": (4_000_000, "planner grid nodes, (window_m / grid_resolution_m) * "
+    "planner_cells": (4_000_000, "planner grid nodes, (max(window_m, lookahead_m) / "
+                                 "grid_resolution_m) * "
                                  "(2 q_max_m / grid_resolution_m)"),
 }
 
