@@ -30,6 +30,7 @@ from planner.curvilinear import CurvilinearFrame
 
 WARTHOG_LENGTH_M = 1.52
 WARTHOG_WIDTH_M = 1.38
+COARSE_STRIDE = 4  # the clearance's coarse pass: every 4th node in p and q
 
 
 @dataclass(frozen=True)
@@ -99,15 +100,15 @@ class ClearanceGrid:
             normal = frame.to_xy(np.stack([ps, np.ones_like(ps)], axis=1)) - base
             xy = (base[:, None, :] + qs[None, :, None] * normal[:, None, :]).reshape(-1, 2)
             # only obstacles near the window matter
-            lo = xy.min(axis=0) - cap
-            hi = xy.max(axis=0) + cap
+            reach = self.q_max * np.abs(normal)  # (the nodes' box, from the rows' ends)
+            lo = (base - reach).min(axis=0) - cap
+            hi = (base + reach).max(axis=0) + cap
             near = np.all((obs >= lo) & (obs <= hi), axis=1)
             obs = obs[near]
             if obs.shape[0] == 0:
                 self.clearance = np.full((self.n_p, self.n_q), cap)
             else:
-                d, _ = cKDTree(obs).query(xy, k=1, distance_upper_bound=cap)
-                self.clearance = np.minimum(d, cap).reshape(self.n_p, self.n_q)
+                self.clearance = _capped_distances(cKDTree(obs), xy, self.n_p, self.n_q, cap)
         self.free = self.clearance > self.inflation_m
         self._free_list = self.free.tolist()  # nested lists: fastest scalar lookup from Python
 
@@ -257,6 +258,30 @@ class ClearanceGrid:
             chain.append(int(pred[chain[-1]]))
         nodes = np.asarray(chain[::-1])
         return np.stack([self.ps[nodes // n_q], self.qs[nodes % n_q]], axis=1)
+
+
+def _capped_distances(tree: cKDTree, xy: np.ndarray, n_p: int, n_q: int, cap: float,
+                      stride: int = COARSE_STRIDE) -> np.ndarray:
+    """``(n_p, n_q)`` distance [m] from each lattice node ``xy`` to the tree's points, capped.
+
+    Coarse to fine (the distance is 1-Lipschitz): the nodes every ``stride`` rows and columns
+    are queried first; a node whose coarse representative's distance minus the two nodes'
+    map-frame distance is at least ``cap`` is at least ``cap`` away itself and is not queried.
+    Exact: the same values as querying every node.
+    """
+    xy3 = xy.reshape(n_p, n_q, 2)
+    ci, cj = np.arange(0, n_p, stride), np.arange(0, n_q, stride)
+    dc, _ = tree.query(xy3[ci][:, cj].reshape(-1, 2), k=1, distance_upper_bound=cap + 1.0)
+    dc = dc.reshape(ci.size, cj.size)
+    ri = np.minimum(np.rint(np.arange(n_p) / stride).astype(np.int64), ci.size - 1)
+    rj = np.minimum(np.rint(np.arange(n_q) / stride).astype(np.int64), cj.size - 1)
+    gap = np.linalg.norm(xy3 - xy3[ci[ri]][:, cj[rj]], axis=2)
+    need = (dc[ri][:, rj] - gap < cap).ravel()
+    out = np.full(n_p * n_q, cap)
+    if np.any(need):
+        d, _ = tree.query(xy[need], k=1, distance_upper_bound=cap)
+        out[need] = np.minimum(d, cap)
+    return out.reshape(n_p, n_q)
 
 
 def densify(pq: np.ndarray, step_m: float) -> np.ndarray:
