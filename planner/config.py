@@ -101,6 +101,15 @@ class PlannerConfig(BaseModel):
     distance at this speed [m/s] (capped at ``max_speed_mps``), in [0, 10]: the robot waits for
     a crossing pedestrian to clear the way instead of creeping after it. 0 = release at once."""
 
+    safety_backoff_s: float = Field(3.0, ge=0.0, le=60.0)
+    """Deadlock recovery [s], in [0, 60]: when the monitor has held the robot this long while the
+    plan is a detour ("avoid", not "blocked") and no crossing traffic is near, the robot backs
+    straight off ``safety_backoff_m`` at 0.2 m/s (the reverse command passes the monitor too),
+    then replans: e.g. stopped nose-in to a cone on the wrong side, where neither driving on nor
+    turning on the spot keeps the margin. 0 = never back off."""
+    safety_backoff_m: float = Field(0.5, gt=0.0, le=5.0)
+    """How far [m] the deadlock recovery backs off, in (0, 5]."""
+
     # yielding to crossing traffic (planner/yielding.py)
     yield_enabled: bool = True
     """Track moving obstacles; slow down so that one crossing the path passes clear of the

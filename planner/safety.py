@@ -239,13 +239,16 @@ class SafetyMonitor:
 
     def _clearance(self, px: np.ndarray, py: np.ndarray, th: np.ndarray,
                    obs: np.ndarray) -> np.ndarray:
-        """``(S,)`` distance [m] from the footprint at each pose to the nearest point."""
+        """``(S,)`` signed distance [m] from the footprint at each pose to the nearest point."""
         c, sn = np.cos(th)[:, None], np.sin(th)[:, None]
         dx = obs[None, :, 0] - px[:, None]
         dy = obs[None, :, 1] - py[:, None]
         lx = np.abs(c * dx + sn * dy) - self.half_length  # (S, K) outside distances per axis
         ly = np.abs(-sn * dx + c * dy) - self.half_width
-        return np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0)).min(axis=1)
+        # signed: a point inside the rectangle is at minus its depth (moving deeper is closer)
+        out = np.hypot(np.maximum(lx, 0.0), np.maximum(ly, 0.0))
+        out = np.where((lx < 0.0) & (ly < 0.0), np.maximum(lx, ly), out)
+        return out.min(axis=1)
 
     @staticmethod
     def _near(x: float, y: float, obs: np.ndarray, reach: float) -> np.ndarray:

@@ -40,6 +40,7 @@ from sim.robot.free_space import FREE_CELL_M
 from sim.robot.pose import matrix_to_pose2d
 
 SCHEDULE_TOL_S = 1e-9  # a replan due at t runs at t despite float rounding
+BACKOFF_SPEED_MPS = 0.2  # deadlock recovery: reverse speed [m/s]
 CLEARANCE_CAP_M = 10.0  # path points farther than this from every obstacle get this clearance
 
 
@@ -84,6 +85,8 @@ class Planning:
         self.yielding = False  # the last command was slowed for crossing traffic
         self.yield_started = False  # ... and the one before it was not (a yield onset)
         self.speed_scale = 1.0  # perception health's factor on every command (sim.robot.health)
+        self.held_since: float | None = None  # the monitor has held a detour since [s]
+        self.backoff_until: float | None = None  # backing off (deadlock recovery) until [s]
         self._config = config
 
     @property
@@ -177,10 +180,38 @@ class Planning:
         The tracker's command from the estimated pose and measured speed, through the safety
         monitor (:meth:`guard`).
         """
+        if self.backoff_until is not None:
+            if t < self.backoff_until:  # deadlock recovery: straight back, through the monitor
+                return self.guard(T_world_vehicle, -BACKOFF_SPEED_MPS, 0.0, speed_mps, t)
+            self.backoff_until = None
+            self.next_t = min(self.next_t, t)  # replan from where it backed off to
         x, y, yaw = matrix_to_pose2d(T_world_vehicle)
         v, w = self.tracker.command(x, y, yaw, speed_mps, t=t)
         v, w = self._yield(v, w, speed_mps, t)
-        return self.guard(T_world_vehicle, v, w, speed_mps, t)
+        out = self.guard(T_world_vehicle, v, w, speed_mps, t)
+        self._watch_deadlock(v, t)
+        return out
+
+    def _watch_deadlock(self, v: float, t: float) -> None:
+        """Start a back-off when the monitor has held a detour for ``safety_backoff_s``.
+
+        Only for a forward command held on static obstacles (no moving track: a robot waits for
+        a pedestrian, it does not back away from one) under an "avoid" plan (a "blocked" one
+        stops for good).
+        """
+        cfg = self._config
+        held = (self.safety is not None and self.safety.holding and v > 0.0
+                and self.plan is not None and self.plan.status == "avoid" and not self.crossing
+                and not (self.moving is not None and self.moving.moving())
+                and cfg.safety_backoff_s > 0.0)
+        if not held:
+            self.held_since = None
+            return
+        if self.held_since is None:
+            self.held_since = t
+        elif t - self.held_since >= cfg.safety_backoff_s:
+            self.held_since = None
+            self.backoff_until = t + cfg.safety_backoff_m / BACKOFF_SPEED_MPS
 
     def _yield(self, v: float, w: float, speed_mps: float, t: float) -> tuple[float, float]:
         """Lower a forward command so that crossing traffic passes clear (planner.yielding)."""

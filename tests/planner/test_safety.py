@@ -233,3 +233,13 @@ def test_never_touches_a_known_point_while_creeping_and_turning() -> None:
         dec = mon.check((robot.x, robot.y, robot.yaw), v, w, robot.v, pts, 0.45)
         robot.step(dec.v, dec.omega, dt)
         assert footprint_clearance((robot.x, robot.y, robot.yaw), pts) > 0.0
+
+
+def test_a_point_already_inside_the_footprint_is_not_driven_deeper() -> None:
+    # a point 0.05 m inside the front bumper (a cone seen late): clearance -0.05 m. Driving on
+    # would take it deeper (-0.1 m after 0.05 m): stopped; backing off is allowed
+    mon = SafetyMonitor(margin_m=0.25, decel_mps2=1.0, latency_s=0.15)
+    pts = np.array([[HALF_LENGTH - 0.05, 0.0]])
+    assert mon.check((0.0, 0.0, 0.0), 0.3, 0.0, 0.0, pts).action == "stop"
+    mon = SafetyMonitor(margin_m=0.25, decel_mps2=1.0, latency_s=0.15)
+    assert mon.check((0.0, 0.0, 0.0), -0.2, 0.0, 0.0, pts).action == "ok"

@@ -57,3 +57,26 @@ def test_yielding_off_keeps_the_trail_as_obstacles() -> None:
     assert (np.abs(pl.safety_obstacles[:, 0] - 4.0) < 0.5).any()
     pl.command(np.eye(4), 1.0, t)
     assert not pl.yielding
+
+
+def test_a_held_detour_backs_off_after_safety_backoff_s() -> None:
+    # a cone 0.1 m ahead of the bumper (inside the 0.25 m margin's reach of any forward move)
+    # under a detour plan: the monitor holds every forward command; after 3 s held the robot
+    # backs straight off at 0.2 m/s for 0.5 m (2.5 s), then follows its tracker again
+    from planner.plan_result import PlanResult
+
+    pl = planning(safety_backoff_s=3.0, safety_backoff_m=0.5)
+    pl.safety_obstacles = blob(0.76 + 0.1 + 0.2, 0.0)
+    pl.plan = PlanResult("avoid", pl.tracker.path_xy, None, 0.0, 0.0)
+    T = np.eye(4)
+    cmds = [(t, *pl.command(T, 0.0, t)) for t in np.arange(0.0, 6.0, 0.05)]
+    held = [c for c in cmds if c[0] < 3.0]
+    assert all(v == 0.0 for _, v, _ in held)  # held: forward blocked
+    back = [c for c in cmds if 3.05 <= c[0] < 5.5]
+    assert back and all(v == -0.2 and w == 0.0 for _, v, w in back)
+    assert all(v >= 0.0 for t, v, _ in cmds if t >= 5.55)  # done: the tracker's again
+    # a "blocked" plan is never backed off from
+    pl = planning(safety_backoff_s=3.0)
+    pl.safety_obstacles = blob(0.76 + 0.1 + 0.2, 0.0)
+    pl.plan = PlanResult("blocked", pl.tracker.path_xy, 0.0, 0.0, 0.0)
+    assert all(pl.command(T, 0.0, t)[0] >= 0.0 for t in np.arange(0.0, 6.0, 0.05))
