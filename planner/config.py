@@ -103,6 +103,12 @@ class PlannerConfig(BaseModel):
     yield_crossing_deg: float = Field(30.0, ge=0.0, le=90.0)
     """A moving track whose velocity makes at least this angle [deg] with the path crosses it
     (yield); one closer to the path's direction is along-path traffic (drive around it)."""
+    yield_standing_clearance_m: float = Field(1.0, ge=0.0, le=5.0)
+    """A walker who stands (a track that has moved, still now) is kept out of a disc this much
+    wider than it [m], in [0, 5] (planner.yielding.standing_hazard)."""
+    yield_standing_reach_m: float = Field(3.0, ge=0.0, le=20.0)
+    """... and out of the strip in front of it along the way it was heading, this long [m], in
+    [0, 20]: the robot passes behind it or waits until it has walked on."""
 
     @field_validator("safety_decel_mps2")
     @classmethod

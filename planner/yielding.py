@@ -1,22 +1,29 @@
-"""Yield to crossing traffic: track moving obstacles, slow down before their predicted path.
+"""Yield to crossing traffic: moving obstacles from perception's tracks, slow down before them.
 
 A pedestrian walking across the path ahead is neither an obstacle to drive around (when the
 robot gets there it has gone, and the detour is a false evasion) nor one to brake hard for at
 the last moment (a safety stop): a driver slows early, so that it has crossed when the robot
 arrives.
 
-Tracking (:class:`MovingObstacles`): each perception frame's obstacle points, stamped with the
-scan's time, are clustered on a ``cell_m`` grid (8-connected occupied cells, a sparse
-connected-components labelling); a cluster of at least ``min_points`` points and at most
-``max_extent_m`` across is matched to the track whose constant-velocity prediction is nearest
-within ``gate_m`` (greedy, nearest pair first). A track's velocity is the least-squares slope
-of its centroids over the last ``window_s``. It is **moving** when it has ``min_observations``
-centroids there, a speed of at least ``min_speed_mps``, and its newest cluster has left the
-cells of its oldest one in the window (at most ``max_overlap`` of its cells, the neighbours
-counted, lie there): a static object's centroid may drift while more of it comes into view,
-but its points stay where they were. A moving track **crosses** when its velocity makes at
-least ``crossing_deg`` with the path at the point nearest to it; traffic along the path
-(towards the robot, or ahead of it) stays the planner's, which drives around it.
+Tracks (:class:`MovingObstacles`): perception tracks the changed instances
+(:mod:`lasersam.tracking`: ids, filtered velocities); each frame's tracks, with the frame's
+obstacle points, stamped with the scan's time, come here. This module keeps, per track id
+seen within ``max_age_s``, the centroids and grid cells (``cell_m``) of its last ``window_s``.
+A track is **moving** when it has ``min_observations`` hits there, a speed of at least
+``min_speed_mps``, and its newest instance has left the cells of its oldest one in the window
+(at most ``max_overlap`` of its cells, the neighbours counted, lie there): a static object's
+centroid may drift while more of it comes into view, but its points stay where they were. A
+moving track **crosses** when its velocity makes at least ``crossing_deg`` with the path at the
+point nearest to it; traffic along the path (towards the robot, or ahead of it) stays the
+planner's, which drives around it.
+
+**A walker who stops stays a walker.** A track that perception says has moved (``moved``) and
+that is not moving now is **standing** (:meth:`MovingObstacles.standing`): it may walk on at
+any moment, in the direction it was heading. :func:`standing_hazard` gives the planner and the
+safety monitor a keep-out around it: a disc ``clearance_m`` wider than the track, and the strip
+in front of it along its heading for ``reach_m``, as wide as the disc. The robot does not pass
+close to it nor in front of where it was heading; it passes behind it or waits (a blocked plan:
+the robot stops until it has walked on).
 
 Yield (:func:`yield_speed`): for each speed of a ladder from the commanded one down to 0, the
 robot drives the path ahead at that speed (reached at ``decel_mps2`` from its measured speed),
@@ -25,13 +32,13 @@ half-diagonal) must stay ``clearance_m`` plus the track's radius from the track'
 ``horizon_s``. The command is the largest speed that keeps clear; if none does, the one whose
 closest approach is largest (usually 0: a crossing pedestrian passes a waiting robot).
 
-The points of crossing tracks (the cells their clusters covered in the last
+The points of crossing tracks (the cells their instances covered in the last
 ``trail_s``) are left out of what the planner avoids (it would swerve for where the pedestrian
 was); the safety monitor checks the tracks' newest points, moved on to the present, instead.
 **Static cells never count as trail**: a cell that the frames' obstacle points kept occupied
 for at least ``static_s`` (no gap longer than ``static_gap_s``, at least ``min_observations``
 frames) holds something that stays, such as a cone that a pedestrian walked past (its
-points then join the pedestrian's cluster); it stays static for ``static_keep_s`` after it
+points then join the pedestrian's instance); it stays static for ``static_keep_s`` after it
 was last seen (the LiDAR no longer sees a low object next to the vehicle, and the obstacle
 memory keeps it that long). A walking pedestrian covers a cell for a fraction of a second.
 """
@@ -39,11 +46,10 @@ memory keeps it that long). A walking pedestrian covers a cell for a fraction of
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import csgraph
 
 from planner.errors import PlannerInputError
 
@@ -63,41 +69,20 @@ def _dilated_keys(cells: np.ndarray) -> np.ndarray:
     return np.unique(_keys((cells[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 2)))
 
 
-def cluster_points(points_xy: np.ndarray, cell_m: float) -> list[np.ndarray]:
-    """Index arrays of the 8-connected clusters of ``points_xy`` (M, 2) on a ``cell_m`` grid."""
-    pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
-    if not len(pts):
-        return []
-    cells, inverse = np.unique(np.floor(pts / cell_m).astype(np.int64), axis=0,
-                               return_inverse=True)
-    keys = _keys(cells)  # sorted, since the cells are (lexicographic order = key order)
-    rows, cols = [], []
-    for off in _NEIGHBOURS:
-        nb = _keys(cells + off)
-        j = np.minimum(np.searchsorted(keys, nb), len(keys) - 1)
-        hit = keys[j] == nb
-        rows.append(np.flatnonzero(hit))
-        cols.append(j[hit])
-    r, c = np.concatenate(rows), np.concatenate(cols)
-    graph = sparse.coo_matrix((np.ones(len(r), bool), (r, c)), shape=(len(cells),) * 2)
-    n, lab_cell = csgraph.connected_components(graph, directed=False)
-    lab = lab_cell[inverse.reshape(-1)]
-    order = np.argsort(lab, kind="stable")
-    bounds = np.searchsorted(lab[order], np.arange(n + 1))
-    return [order[bounds[k]:bounds[k + 1]] for k in range(n)]
-
-
 @dataclass
 class Track:
-    """One tracked cluster: its centroid history and newest points.
+    """One perception track as the planner keeps it: its centroid history and newest points.
 
     Attributes:
-        times: capture time of each observation [s].
-        centroids: ``(2,)`` centroid of each observation, map frame [m].
-        cells: the grid cells of each observation's cluster.
-        points: the newest cluster's points (P, 2) [m].
-        radius_m: the newest cluster's largest distance from its centroid [m].
-        velocity: least-squares velocity over the window [m/s] (zero until two observations).
+        times: capture time of each hit in the window [s].
+        centroids: ``(2,)`` centroid of each hit's instance, map frame [m].
+        cells: the grid cells of each hit's instance.
+        points: the newest instance's points (P, 2) [m].
+        radius_m: the newest instance's largest distance from its centroid [m].
+        velocity: perception's filtered velocity [m/s].
+        id: perception's track id (0: none).
+        moved: perception says it has moved (see :mod:`lasersam.tracking`).
+        heading: (2,) unit vector of its last velocity while it moved (zeros: none).
     """
 
     times: list[float] = field(default_factory=list)
@@ -108,6 +93,9 @@ class Track:
     velocity: np.ndarray = field(default_factory=lambda: np.zeros(2))
     moving: bool = False
     trail: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (time, cells)
+    id: int = 0
+    moved: bool = False
+    heading: np.ndarray = field(default_factory=lambda: np.zeros(2))
 
     def predict(self, t: float) -> np.ndarray:
         """Centroid [m] at time ``t`` [s], constant velocity from the last observation."""
@@ -120,18 +108,17 @@ class Track:
 
 
 class MovingObstacles:
-    """Cluster each frame's obstacle points and track the clusters (see the module).
+    """Perception's tracks as moving, crossing or standing obstacles (see the module).
 
     Args:
-        cell_m: clustering grid [m].
-        min_points: smallest cluster tracked.
-        max_extent_m: largest cluster (bounding-box diagonal) tracked [m].
-        gate_m: a cluster joins a track whose prediction is within this [m].
-        window_s: velocity fit window [s].
+        cell_m: occupancy grid [m].
+        min_points: smallest instance counted.
+        max_extent_m: largest instance (bounding-box diagonal) counted [m].
+        window_s: moving test's window [s].
         max_age_s: a track not seen for this long is dropped [s].
-        min_observations: observations in the window before a track can be moving.
+        min_observations: hits in the window before a track can be moving.
         min_speed_mps: slowest moving track [m/s].
-        max_overlap: most of the newest cluster's cells that may lie in (or next to) the
+        max_overlap: most of the newest instance's cells that may lie in (or next to) the
             oldest one's for the track to be moving, in [0, 1].
         trail_s: how long the cells a moving track covered are left out of the planner's
             obstacles [s] (all its cells, from its first observation on).
@@ -146,7 +133,6 @@ class MovingObstacles:
         cell_m: float = 0.25,
         min_points: int = 10,
         max_extent_m: float = 2.5,
-        gate_m: float = 1.0,
         window_s: float = 1.5,
         max_age_s: float = 1.0,
         min_observations: int = 3,
@@ -158,7 +144,7 @@ class MovingObstacles:
         static_keep_s: float = 10.5,
     ) -> None:
         for name, val in (("cell_m", cell_m), ("max_extent_m", max_extent_m),
-                          ("gate_m", gate_m), ("window_s", window_s),
+                          ("window_s", window_s),
                           ("max_age_s", max_age_s), ("trail_s", trail_s),
                           ("static_s", static_s), ("static_gap_s", static_gap_s),
                           ("static_keep_s", static_keep_s)):
@@ -171,7 +157,6 @@ class MovingObstacles:
         self.cell_m = float(cell_m)
         self.min_points = int(min_points)
         self.max_extent_m = float(max_extent_m)
-        self.gate_m = float(gate_m)
         self.window_s = float(window_s)
         self.max_age_s = float(max_age_s)
         self.min_observations = int(min_observations)
@@ -239,8 +224,14 @@ class MovingObstacles:
         near = _keys((cells[:, None, :] + _NEIGHBOURS[None]).reshape(-1, 2))
         return np.isin(near, static).reshape(len(pts), len(_NEIGHBOURS)).any(axis=1)
 
-    def update(self, points_xy: np.ndarray, t: float) -> None:
-        """Add one frame's obstacle points (M, 2) [m], captured at time ``t`` [s]."""
+    def update(self, points_xy: np.ndarray, t: float, tracks: Sequence[object] = ()) -> None:
+        """One frame: its obstacle points (M, 2) [m] and perception's tracks, captured at ``t``.
+
+        ``tracks``: perception's tracks after this frame (:class:`lasersam.tracking.Track`:
+        ``id``, ``points``, ``velocity``, ``last_t``, ``radius_m``, ``moved``, ``heading``); a
+        track whose ``last_t`` is ``t`` was seen in this frame. Its instance must have at least
+        ``min_points`` points and be at most ``max_extent_m`` across to count here.
+        """
         pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
         if not np.all(np.isfinite(pts)) or not math.isfinite(t):
             raise PlannerInputError("points_xy and t must be finite")
@@ -248,44 +239,32 @@ class MovingObstacles:
             raise PlannerInputError(f"t went backwards: {t} < {self._t}")
         self._t = float(t)
         self._observe_cells(pts, float(t))
+        alive = {int(p.id) for p in tracks}
         # a moving track that is dropped leaves its trail behind for trail_s
-        self._trail += [c for k in self.tracks if k.moving and t - k.times[-1] > self.max_age_s
-                        for c in k.trail]
-        self.tracks = [k for k in self.tracks if t - k.times[-1] <= self.max_age_s]
-        clusters = []
-        for idx in cluster_points(pts, self.cell_m):
-            if len(idx) < self.min_points:
+        gone = [k for k in self.tracks
+                if t - k.times[-1] > self.max_age_s or k.id not in alive]
+        self._trail += [c for k in gone if k.moving for c in k.trail]
+        self.tracks = [k for k in self.tracks if all(k is not g for g in gone)]
+        mine = {k.id: k for k in self.tracks}
+        for p in tracks:
+            if abs(float(p.last_t) - t) > 1e-9:
+                continue  # not seen in this frame
+            c = np.asarray(p.points, np.float64).reshape(-1, 2)
+            if len(c) < self.min_points or float(np.hypot(*np.ptp(c, axis=0))) > \
+                    self.max_extent_m:
                 continue
-            c = pts[idx]
-            if float(np.hypot(*np.ptp(c, axis=0))) > self.max_extent_m:
-                continue
-            clusters.append(c)
-        self._associate(clusters, float(t))
+            k = mine.get(int(p.id))
+            if k is None:
+                k = mine[int(p.id)] = Track(id=int(p.id))
+                self.tracks.append(k)
+            self._observe(k, c, c.mean(axis=0), float(t))
+            k.velocity = np.asarray(p.velocity, np.float64).reshape(2).copy()
+            k.moved = bool(p.moved)
+            k.heading = np.asarray(p.heading, np.float64).reshape(2).copy()
         for k in self.tracks:
-            self._fit(k, float(t))
+            self._fit(k)
             k.trail = [(tt, c) for tt, c in k.trail if t - tt <= self.trail_s]
         self._trail = [(tt, c) for tt, c in self._trail if t - tt <= self.trail_s]
-
-    def _associate(self, clusters: list[np.ndarray], t: float) -> None:
-        cents = [c.mean(axis=0) for c in clusters]
-        pairs = []
-        for ci, c in enumerate(cents):
-            for ki, k in enumerate(self.tracks):
-                d = float(np.hypot(*(c - k.predict(t))))
-                if d <= self.gate_m:
-                    pairs.append((d, ci, ki))
-        used_c, used_k = set(), set()
-        for _, ci, ki in sorted(pairs):
-            if ci in used_c or ki in used_k:
-                continue
-            used_c.add(ci)
-            used_k.add(ki)
-            self._observe(self.tracks[ki], clusters[ci], cents[ci], t)
-        for ci, c in enumerate(clusters):
-            if ci not in used_c:
-                k = Track()
-                self._observe(k, c, cents[ci], t)
-                self.tracks.append(k)
 
     def _observe(self, k: Track, pts: np.ndarray, cent: np.ndarray, t: float) -> None:
         k.times.append(t)
@@ -299,21 +278,18 @@ class MovingObstacles:
             k.centroids.pop(0)
             k.cells.pop(0)
 
-    def _fit(self, k: Track, t: float) -> None:
-        n = len(k.times)
-        if n < 2:
-            k.velocity, k.moving = np.zeros(2), False
-            return
-        tt = np.asarray(k.times) - k.times[-1]
-        cc = np.asarray(k.centroids)
-        dt = tt - tt.mean()
-        k.velocity = (dt[:, None] * (cc - cc.mean(axis=0))).sum(axis=0) / float((dt * dt).sum())
-        if n < self.min_observations or k.speed < self.min_speed_mps:
+    def _fit(self, k: Track) -> None:
+        if len(k.times) < self.min_observations or k.speed < self.min_speed_mps:
             k.moving = False
             return
         old = _dilated_keys(k.cells[0])
         new = _keys(k.cells[-1])
         k.moving = bool(np.isin(new, old).mean() <= self.max_overlap)
+
+    def standing(self) -> list[Track]:
+        """The tracks that have moved and stand now: walkers who may walk on (see the module)."""
+        return [k for k in self.tracks
+                if k.moved and not k.moving and float(np.hypot(*k.heading)) > 0.0]
 
     def moving(self) -> list[Track]:
         """The tracks that are moving now."""
@@ -406,3 +382,27 @@ def yield_speed(
         if gap > best_gap + 1e-9:
             best_v, best_gap = v, gap
     return best_v
+
+
+def standing_hazard(track: Track, clearance_m: float, reach_m: float, step_m: float = 0.15
+                    ) -> np.ndarray:
+    """(H, 2) keep-out points [m] of a standing walker (see the module).
+
+    A disc of radius ``track.radius_m + clearance_m`` about its newest centroid, and the strip
+    as wide in front of it along ``track.heading`` for ``reach_m``, on a ``step_m`` grid.
+    """
+    c = track.centroids[-1]
+    r = track.radius_m + clearance_m
+    h = np.asarray(track.heading, np.float64)
+    n = float(np.hypot(*h))
+    g = np.arange(-r, r + 1e-9, step_m)
+    gx, gy = np.meshgrid(g, g)
+    disc = np.c_[gx.ravel(), gy.ravel()]
+    disc = c + disc[np.hypot(disc[:, 0], disc[:, 1]) <= r + 1e-9]
+    if n <= 0.0 or reach_m <= 0.0:
+        return disc
+    h = h / n
+    side = np.array([-h[1], h[0]])
+    a, b = np.meshgrid(np.arange(0.0, reach_m + 1e-9, step_m), g)
+    strip = c + a.ravel()[:, None] * h + b.ravel()[:, None] * side
+    return np.vstack([disc, strip])

@@ -127,9 +127,9 @@ class PeriodStages:
         """Release the frames whose latency is over (waiting for the worker if need be).
 
         Each one, oldest first: the perception health (slow, or stop when swamped), its scoring
-        against its scan's ground truth, its obstacle points and free space to the obstacle
-        memory. ``timing_ms``: ``perception`` is the frame's detector wall time,
-        ``perception_wait`` the time this step waited for the worker.
+        against its scan's ground truth, its obstacle points to perception's tracker, then they,
+        its free space and the tracks to the planning. ``timing_ms``: ``perception`` is the
+        frame's detector wall time, ``perception_wait`` the time this step waited for the worker.
         """
         robot = self.robot
         released = robot.results.release(self.time)
@@ -144,8 +144,9 @@ class PeriodStages:
                 self.truth.metrics.record_health(frame.clutter_fraction, robot.health.swamped,
                                                  robot.health.swamp_started)
             self.truth.score_perception(frame, r.scan, self.teach.T_vehicle_sensor, at=r.context)
+            tracks = robot.perception.track(r.points, r.t)
             robot.planning.add_obstacles(r.points, self.time, robot.T_est, r.free, r.heights,
-                                         t_capture=r.t)
+                                         t_capture=r.t, tracks=tracks)
         return released
 
     def _score_unreleased(self) -> None:

@@ -35,6 +35,7 @@ import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud, vertex_camera_poses
 from lasersam.detectors import ChangeDetector, call_detect
+from lasersam.tracking import Track, Tracker, instances_from_points
 from sim.robot.declutter import Declutter
 from sim.robot.drive_over import driven_over, height_above_ground
 from sim.robot.free_space import FREE_CELL_M, GroundGrid, free_cells
@@ -183,6 +184,15 @@ class ChangeDetection:
         self.next_t = float(start_t)
         self.map_clouds = MapClouds(teach)
         self.drive_over_m = drive_over_m
+        self.tracker = Tracker()  # the changed instances across frames (lasersam.tracking)
+
+    def track(self, points_xy: np.ndarray, t_capture: float) -> list[Track]:
+        """Associate a released frame's obstacle points (K, 2) world [m] with the tracks.
+
+        The frame's instances (:func:`lasersam.tracking.instances_from_points`) seen at the
+        scan's time ``t_capture`` [s]; returns the tracks (frames in capture order).
+        """
+        return self.tracker.update(instances_from_points(points_xy), t_capture)
 
     def due(self, t: float) -> bool:
         """True when a frame is due at sim time ``t`` [s]; schedules the next one."""

@@ -13,14 +13,19 @@ command then passes the safety monitor (:mod:`planner.safety`): the footprint sw
 stopping distance is checked against the obstacles of the last replan; the command is kept,
 slowed or stopped, and an intervention brings the next replan forward.
 
-Moving obstacles (:mod:`planner.yielding`): the frames' points are also tracked. The cells a
-moving track covered are left out of what the planner avoids; a track walking along the path
-is avoided where it is now (its newest points, moved on), one crossing the path is yielded to:
-the tracker's speed is lowered so that it passes clear, and the safety monitor checks its
-newest points, moved on to the command's time.
+Moving obstacles (:mod:`planner.yielding`): perception's tracks (:mod:`lasersam.tracking`)
+come with each frame's points. The cells a moving track covered are left out of what the
+planner avoids; a track walking along the path is avoided where it is now (its newest points,
+moved on), one crossing the path is yielded to: the tracker's speed is lowered so that it
+passes clear, and the safety monitor checks its newest points, moved on to the command's time.
+A walker who stands (a track that has moved, still now) is a walker still: the planner and the
+safety monitor keep out of a wider disc about it and of the strip in front of it along its
+heading (:func:`planner.yielding.standing_hazard`), so the robot passes behind it or waits.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -34,7 +39,7 @@ from planner.factory import (
     make_safety_monitor,
     make_tracker,
 )
-from planner.yielding import Track, crossing, yield_speed
+from planner.yielding import Track, crossing, standing_hazard, yield_speed
 from sim.robot.free_space import FREE_CELL_M
 from sim.robot.pose import matrix_to_pose2d
 
@@ -84,18 +89,20 @@ class Planning:
     def add_obstacles(self, points_xy: np.ndarray, t: float, T_world_vehicle: np.ndarray,
                       free_xy: np.ndarray | None = None,
                       heights_m: np.ndarray | None = None,
-                      t_capture: float | None = None) -> None:
+                      t_capture: float | None = None,
+                      tracks: Sequence[object] = ()) -> None:
         """Hand changed points (K, 2) world frame [m] seen at sim time ``t`` to the memory.
 
         ``free_xy``: (F, 2) centres of ``FREE_CELL_M`` cells the same scan observed free
         (:mod:`sim.robot.free_space`); the memory forgets what lies within half a cell of one.
         ``heights_m``: (K,) each point's height above the vehicle's ground [m] (tall objects
         stay out of the memory's blind-spot store). ``t_capture``: when the scan was taken [s]
-        (default ``t``): moving tracks are predicted from it.
+        (default ``t``): moving tracks are predicted from it. ``tracks``: perception's tracks
+        after this frame (:meth:`sim.robot.perception.ChangeDetection.track`).
         """
         moving = None
         if self.moving is not None:
-            self.moving.update(points_xy, t if t_capture is None else t_capture)
+            self.moving.update(points_xy, t if t_capture is None else t_capture, tracks)
             moving = self.moving.trail_mask(points_xy)  # out of the blind-spot store
         self.memory.add(points_xy, t, T_world_vehicle[:2, 3].copy(), heights_m, moving)
         if free_xy is not None and len(free_xy):
@@ -135,14 +142,17 @@ class Planning:
     def _without_traffic(self, changes: np.ndarray, t: float) -> np.ndarray:
         """The memory's points less moving tracks' cells; along-path tracks where they are now.
 
-        Sets :attr:`crossing` (the tracks to yield to).
+        Sets :attr:`crossing` (the tracks to yield to); adds the keep-out of standing walkers.
         """
         self.crossing = []
         if self.moving is None:
             return changes
+        cfg = self._config
+        hazards = [standing_hazard(k, cfg.yield_standing_clearance_m, cfg.yield_standing_reach_m)
+                   for k in self.moving.standing()]
         tracks = self.moving.moving()
         if not tracks:
-            return changes
+            return np.vstack([changes, *hazards])
         path = self.planner.frame.points  # the teach path
         along = []
         for k in tracks:
@@ -151,7 +161,7 @@ class Planning:
             else:
                 along.append(self._now(k, t))
         static = changes[~self.moving.trail_mask(changes)]
-        return np.vstack([static, *along])
+        return np.vstack([static, *along, *hazards])
 
     @staticmethod
     def _now(track: Track, t: float) -> np.ndarray:
