@@ -2,6 +2,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from lasersam.tracking import Tracker, instances_from_points
 from planner.config import PlannerConfig
 from sim.robot.planning import Planning
 from tests.planner.test_yielding import blob
@@ -17,10 +18,12 @@ def feed(pl: Planning, n: int = 6) -> float:
     box at (12, 3), seen at 3 Hz by a robot standing at the origin. Returns the last time."""
     T = np.eye(4)
     t = 0.0
+    tracker = Tracker()  # perception's
     for i in range(n):
         t = i / 3.0
         pts = np.vstack([blob(4.0, -4.0 + t), blob(12.0, 3.0)])
-        pl.add_obstacles(pts, t, T, t_capture=t)
+        pl.add_obstacles(pts, t, T, t_capture=t,
+                         tracks=tracker.update(instances_from_points(pts), t))
     return t
 
 
@@ -30,7 +33,7 @@ def test_crossing_pedestrian_is_yielded_to_not_avoided() -> None:
     pl.replan(t, np.eye(4))
     assert len(pl.crossing) == 1
     k = pl.crossing[0]
-    np.testing.assert_allclose(k.velocity, [0.0, 1.0], atol=1e-9)
+    assert abs(k.velocity[0]) < 1e-6 and 0.8 < k.velocity[1] < 1.2  # perception's filter
     # the memory holds the walk's trail; the planner and the monitor do not (the static box
     # stays)
     walk = (np.abs(pl.changes_xy[:, 0] - 4.0) < 0.5)
@@ -57,3 +60,22 @@ def test_yielding_off_keeps_the_trail_as_obstacles() -> None:
     assert (np.abs(pl.safety_obstacles[:, 0] - 4.0) < 0.5).any()
     pl.command(np.eye(4), 1.0, t)
     assert not pl.yielding
+
+
+def test_a_walker_standing_on_the_path_is_not_passed_in_front_of() -> None:
+    # a walker crosses towards +y at x = 6 and stops on the path (y = 0) for 3 s: the planner
+    # and the monitor keep out of a disc 1 m wider than it and of the strip ahead of it (+y,
+    # 3 m); the walker's own points alone would leave room to pass on its +y side
+    pl = planning()
+    tracker, T, t = Tracker(), np.eye(4), 0.0
+    for i in range(19):
+        t = i / 3.0
+        pts = blob(6.0, min(-2.0 + t, 0.0))
+        pl.add_obstacles(pts, t, T, t_capture=t,
+                         tracks=tracker.update(instances_from_points(pts), t))
+    pl.replan(t, np.eye(4))
+    (k,) = pl.moving.standing()
+    obs = pl.safety_obstacles
+    assert (np.hypot(obs[:, 0] - 6.0, obs[:, 1] - 1.2) < 0.1).any()  # within the disc
+    assert (np.hypot(obs[:, 0] - 6.0, obs[:, 1] - 3.0) < 0.1).any()  # the strip, ahead
+    assert not (obs[:, 1] < -1.4).any()  # behind it: only the disc's extent
