@@ -58,6 +58,7 @@ from lasersam.prompts import (
     diff_3d,
     map_distances,
     pixel_difference_prompts,
+    track_prompts,
 )
 from lasersam.segmenters.base import Segmenter, make_segmenter
 from lasersam.types import (
@@ -138,6 +139,7 @@ class LaserSAM:
         no_return_dirs: NDArray | None = None,
         T_world_map: NDArray | None = None,
         pose_sigma: tuple[float, float] | None = None,
+        track_points: NDArray | None = None,
     ) -> Detection:
         """Detect the live points that are new with respect to the map.
 
@@ -159,6 +161,8 @@ class LaserSAM:
                 pose against the map (e.g. from the localization's covariance); None: the
                 config's ``pose_sigma_m`` / ``pose_sigma_deg``. The tolerances widen with it
                 (:meth:`~lasersam.config.LaserSAMConfig.with_pose_uncertainty`).
+            track_points: optional (K, 3) tracked objects' predicted centroids, live sensor
+                frame: prompts beside the difference ones (:func:`lasersam.prompts.track_prompts`).
 
         Returns:
             A :class:`Detection` (empty with a ``reason`` if the live cloud is empty or has no
@@ -173,7 +177,7 @@ class LaserSAM:
         try:
             with single_threaded_blas():  # lasersam.parallel: spinning BLAS workers steal a core
                 return self._detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
-                                    no_return_dirs)
+                                    no_return_dirs, track_points)
         finally:
             self.config = base
 
@@ -185,6 +189,7 @@ class LaserSAM:
         T_cam_live: NDArray,
         map_key: Hashable | None,
         no_return_dirs: NDArray | None,
+        track_points: NDArray | None = None,
     ) -> Detection:
         cfg = self.config
         t0 = time.perf_counter()
@@ -259,6 +264,9 @@ class LaserSAM:
         else:
             prompts = pixel_difference_prompts(live, mview, cfg.num_prompts,
                                                cfg.prompt_window_px)
+        if track_points is not None:  # after the sourced ones: never cut, a large one rejected
+            prompts = np.vstack([prompts, track_prompts(track_points, live, T_cam_live, prompts,
+                                                        cfg.prompt_window_px, cfg.min_depth_m)])
         t2 = time.perf_counter()
         timings["prompts"] = (t2 - t1) * 1e3
 

@@ -34,6 +34,29 @@ class ChangeInstance:
     off_map_fraction: float = float("nan")
 
 
+@dataclass(frozen=True, eq=False)
+class TrackedInstance:
+    """One track a temporal detector reports (an optional output of the contract).
+
+    Attributes:
+        id: the track's id, unique over the sequence (>= 1).
+        instance: index into the frame's ``instances`` of its instance, -1 when it was not
+            seen in this frame (kept until its time to live).
+        centroid, velocity: (2,) world frame (``T_world_map``'s) [m], [m/s].
+        extent: its newest instance's bounding-box diagonal [m].
+        age: seconds since its first hit; hits, misses: frames seen / missed since the last hit.
+    """
+
+    id: int
+    instance: int
+    centroid: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    extent: float = 0.0
+    age: float = 0.0
+    hits: int = 1
+    misses: int = 0
+
+
 @dataclass(eq=False)
 class Detection:
     """Output of one ``detect`` call.
@@ -55,6 +78,8 @@ class Detection:
         off_map: (N_live,) bool, live point off the map by the detector's 3D evidence (3D
             difference beyond ``diff_threshold_m``, or a short return of the visibility test,
             less revealed returns), or None when not computed (pixel baseline).
+        tracks: a temporal detector's confirmed tracks after this frame
+            (:class:`TrackedInstance`), or None (a single-frame detector).
     """
 
     method: str
@@ -73,6 +98,7 @@ class Detection:
     removed: NDArray[np.bool_] | None = None
     removed_instances: list[ChangeInstance] = field(default_factory=list)
     off_map: NDArray[np.bool_] | None = None
+    tracks: list[TrackedInstance] | None = None
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

@@ -285,3 +285,39 @@ def component_prompts(
             src.append(ci)
     prompts = np.array(out, np.int64).reshape(-1, 2)
     return (prompts, np.array(src, np.int64)) if with_sources else prompts
+
+
+def track_prompts(track_xyz: NDArray, live_view: VirtualView, T_cam_live: NDArray,
+                  existing: NDArray[np.int64], window_px: int, min_depth_m: float = 0.1
+                  ) -> NDArray[np.int64]:
+    """Prompts at tracked objects' predicted centroids (paper, future work: re-prompting).
+
+    ``track_xyz`` (K, 3) live sensor frame [m] is projected into the live view; each prompt is
+    the live-measured pixel nearest the projection within ``window_px`` (none there: no
+    prompt), left out when an ``existing`` (E, 2) prompt lies within ``window_px`` of it.
+    Returns (k', 2) int64 (x, y).
+    """
+    pts = np.asarray(track_xyz, np.float64).reshape(-1, 3)
+    cam = live_view.camera
+    if not len(pts):
+        return np.zeros((0, 2), np.int64)
+    c = transform_points(T_cam_live, pts)
+    front = c[:, 2] > min_depth_m
+    u, v = cam.project(np.where(front[:, None], c, 1.0))
+    valid = live_view.index >= 0
+    out: list[tuple[int, int]] = [tuple(p) for p in np.asarray(existing).reshape(-1, 2)]
+    n0 = len(out)
+    for uu, vv, ok in zip(u - 0.5, v - 0.5, front, strict=True):
+        if not ok or not (-window_px <= uu < cam.width + window_px
+                          and -window_px <= vv < cam.height + window_px):
+            continue
+        r0, r1 = max(int(vv) - window_px, 0), min(int(vv) + window_px + 1, cam.height)
+        c0, c1 = max(int(uu) - window_px, 0), min(int(uu) + window_px + 1, cam.width)
+        rr, cc = np.nonzero(valid[r0:r1, c0:c1])
+        if not len(rr):
+            continue
+        j = int(np.argmin((rr + r0 - vv) ** 2 + (cc + c0 - uu) ** 2))
+        p = (int(cc[j] + c0), int(rr[j] + r0))
+        if all(max(abs(p[0] - q[0]), abs(p[1] - q[1])) > window_px for q in out):
+            out.append(p)
+    return np.array(out[n0:], np.int64).reshape(-1, 2)

@@ -123,6 +123,7 @@ class Track:
         hits, misses: frames associated / not since the last hit (misses reset on a hit).
         confirmed: ``confirm_hits`` reached; moved: see the module; heading: (2,) unit
             vector of the last velocity at ``min_speed_mps`` or more (zeros: none yet).
+        z: the newest instance's mean height [m] ((P, 3) instances; 0 for (P, 2)).
     """
 
     id: int
@@ -141,6 +142,7 @@ class Track:
     moved: bool = False
     heading: np.ndarray = field(default_factory=lambda: np.zeros(2))
     last_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    z: float = 0.0
 
     @property
     def centroid(self) -> np.ndarray:
@@ -174,6 +176,7 @@ class Tracker:
         self.config = config or TrackerConfig()
         self.tracks: list[Track] = []
         self.dropped_spurious = 0  # tracks dropped as spurious so far
+        self.assignment: dict[int, int] = {}  # the last update's track id -> instance index
         self._ids = itertools.count(1)
         self._t: float | None = None
 
@@ -186,8 +189,9 @@ class Tracker:
         """The confirmed tracks."""
         return [k for k in self.tracks if k.confirmed]
 
-    def _new(self, pts: np.ndarray, t: float) -> Track:
+    def _new(self, pts3: np.ndarray, t: float) -> Track:
         cfg = self.config
+        pts = pts3[:, :2]
         c = pts.mean(axis=0)
         kf = KalmanFilter(dim_x=4, dim_z=2)
         kf.x = np.array([[c[0]], [0.0], [c[1]], [0.0]])
@@ -195,7 +199,8 @@ class Tracker:
         kf.R = np.eye(2) * cfg.meas_std_m ** 2
         kf.P = np.diag([cfg.meas_std_m ** 2, cfg.init_speed_std_mps ** 2] * 2)
         ext, rad = _size(pts, c)
-        return Track(next(self._ids), kf, c.copy(), ext, rad, pts, t, t, t, last_xy=c.copy())
+        return Track(next(self._ids), kf, c.copy(), ext, rad, pts, t, t, t, last_xy=c.copy(),
+                     z=_mean_z(pts3))
 
     def _predict(self, k: Track, t: float) -> None:
         dt = t - k.t
@@ -209,7 +214,12 @@ class Tracker:
         k.t = t
 
     def update(self, instances: list[np.ndarray], t: float) -> list[Track]:
-        """One frame's instances (each (P, 2) world points [m]) seen at ``t`` [s]; the tracks."""
+        """One frame's instances (each (P, 2) or (P, 3) world points [m]) seen at ``t`` [s].
+
+        Returns the tracks (tentative ones included); :attr:`assignment` maps the id of each
+        track seen in this frame to its instance's index in ``instances`` (empty ones left out
+        of the count: give none).
+        """
         t = float(t)
         if not math.isfinite(t):
             raise ValueError("tracker time must be finite")
@@ -217,20 +227,23 @@ class Tracker:
             raise ValueError(f"tracker time went backwards: {t} < {self._t}")
         self._t = t
         cfg = self.config
-        insts = [np.asarray(p, np.float64).reshape(-1, 2) for p in instances]
-        insts = [p for p in insts if len(p)]
+        insts = [np.asarray(p, np.float64) for p in instances]
+        insts = [p.reshape(len(p), -1) for p in insts if len(p)]
+        if any(p.shape[1] not in (2, 3) for p in insts):
+            raise ValueError("tracker instances must be (P, 2) or (P, 3) points")
         for k in self.tracks:
             self._predict(k, t)
-        cents = np.array([p.mean(axis=0) for p in insts]).reshape(-1, 2)
+        cents = np.array([p[:, :2].mean(axis=0) for p in insts]).reshape(-1, 2)
         pred = np.array([k.centroid for k in self.tracks]).reshape(-1, 2)
         cost = np.linalg.norm(cents[:, None] - pred[None], axis=2)
         rows, cols = linear_sum_assignment(np.where(cost <= cfg.gate_m, cost, 1e6))
-        matched_i, matched_k = set(), set()
+        matched_i, matched_k, assigned = set(), set(), {}
         for i, j in zip(rows, cols, strict=True):
             if cost[i, j] <= cfg.gate_m:
                 matched_i.add(int(i))
                 matched_k.add(int(j))
                 self._hit(self.tracks[j], insts[i], cents[i], t)
+                assigned[self.tracks[j].id] = int(i)
         keep = []
         for j, k in enumerate(self.tracks):
             if j not in matched_k:
@@ -242,12 +255,14 @@ class Tracker:
                 self.dropped_spurious += 1
                 continue
             keep.append(k)
-        self.tracks = keep + [self._new(insts[i], t) for i in range(len(insts))
-                              if i not in matched_i]
+        new = {i: self._new(insts[i], t) for i in range(len(insts)) if i not in matched_i}
+        self.tracks = keep + list(new.values())
+        self.assignment = assigned | {k.id: i for i, k in new.items()}
         return self.tracks
 
-    def _hit(self, k: Track, pts: np.ndarray, c: np.ndarray, t: float) -> None:
+    def _hit(self, k: Track, pts3: np.ndarray, c: np.ndarray, t: float) -> None:
         cfg = self.config
+        pts, k.z = pts3[:, :2], _mean_z(pts3)
         ext, rad = _size(pts, c)
         lo, hi = sorted((max(ext, 0.05), max(k.extent, 0.05)))
         k.inconsistent = k.inconsistent + 1 if hi / lo > cfg.max_size_ratio else 0
@@ -272,3 +287,8 @@ def _size(pts: np.ndarray, c: np.ndarray) -> tuple[float, float]:
     ext = float(np.hypot(*np.ptp(pts, axis=0)))
     rad = float(np.sqrt(((pts - c) ** 2).sum(axis=1).max()))
     return ext, rad
+
+
+def _mean_z(pts: np.ndarray) -> float:
+    """Mean height of (P, 3) points [m]; 0 for (P, 2)."""
+    return float(pts[:, 2].mean()) if pts.shape[1] > 2 else 0.0

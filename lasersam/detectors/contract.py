@@ -108,6 +108,30 @@ def _instances(name: str, items: object, n: int, of: str) -> str | None:
     return None
 
 
+def _tracks(items: object, n_instances: int) -> str | None:
+    """The optional ``tracks`` output: None, or TrackedInstance-like items."""
+    if items is None:
+        return None
+    if not isinstance(items, (list, tuple)):
+        return f"tracks is a {type(items).__name__}, expected None or a list of TrackedInstance"
+    ids = set()
+    for i, k in enumerate(items):
+        tid, inst = getattr(k, "id", None), getattr(k, "instance", None)
+        if not isinstance(tid, (int, np.integer)) or tid < 1 or tid in ids:
+            return f"tracks[{i}].id must be a unique integer >= 1, got {tid!r}"
+        ids.add(int(tid))
+        if not isinstance(inst, (int, np.integer)) or not -1 <= inst < n_instances:
+            return f"tracks[{i}].instance must be -1 or index the {n_instances} instances"
+        for name in ("centroid", "velocity"):
+            try:
+                v = np.asarray(getattr(k, name, None), np.float64)
+            except (TypeError, ValueError):
+                v = np.zeros(0)
+            if v.shape != (2,) or not np.all(np.isfinite(v)):
+                return f"tracks[{i}].{name} must be 2 finite numbers"
+    return None
+
+
 def contract_problem(det: object, n_live: int, n_map: int) -> str | None:
     """The first way ``det`` breaks the contract for these cloud sizes, or None."""
     if not isinstance(det, Detection):
@@ -123,6 +147,7 @@ def contract_problem(det: object, n_live: int, n_map: int) -> str | None:
         lambda: None if det.map_view is None else _bool_array(
             "map_view.in_view", getattr(det.map_view, "in_view", None), n_map, map_),
         lambda: _timings(det.timings),
+        lambda: _tracks(getattr(det, "tracks", None), len(det.instances)),
     )
     for check in checks:
         problem = check()

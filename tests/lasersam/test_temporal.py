@@ -1,0 +1,69 @@
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lasersam import LaserSAM, LaserSAMConfig
+from lasersam.detectors.contract import contract_problem
+from lasersam.temporal import TemporalLaserSAM
+
+
+@pytest.fixture(scope="module")
+def box_and_person(forest, new_box, person):
+    scene = forest.static.with_new(new_box, person)
+    return scene, forest.live(scene, seed=11)
+
+
+def labels_found(det, live) -> list[int]:
+    return sorted({int(np.bincount(live.labels[i.points]).argmax()) for i in det.instances})
+
+
+def test_a_track_prompt_finds_what_the_difference_prompts_left_out(forest, box_and_person):
+    # one difference prompt: only the larger component (the box, 100) is asked about; a
+    # track's predicted centroid at the person (world (11, 1.2), 0.9 m up; the live sensor
+    # stands at (2, 0), 0.843 m up) adds the person (101)
+    scene, live = box_and_person
+    det = LaserSAM(LaserSAMConfig(num_prompts=1))
+    alone = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    assert labels_found(alone, live) == [100]
+    at_person = np.array([[9.0, 1.2, 0.9 - 0.843]])
+    both = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live,
+                      track_points=at_person)
+    assert labels_found(both, live) == [100, 101]
+    assert len(both.prompts) == 2
+    # a track point behind the camera or far outside the view adds no prompt
+    none = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live,
+                      track_points=np.array([[-5.0, 0.0, 0.0], [5.0, 60.0, 0.0]]))
+    assert len(none.prompts) == 1
+
+
+def test_temporal_detector_reports_confirmed_tracks_with_stable_ids(forest, box_and_person):
+    scene, live = box_and_person
+    det = TemporalLaserSAM(LaserSAMConfig(num_prompts=1), period_s=1 / 3)
+    first = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    assert first.tracks == []  # tentative after one frame
+    assert labels_found(first, live) == [100]
+    ids = None
+    for _ in range(3):
+        d = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+        assert contract_problem(d, len(live), len(forest.map)) is None
+        got = sorted(k.id for k in d.tracks)
+        assert ids is None or got == ids
+        ids = got
+    assert len(ids) == 1 and d.tracks[0].instance == 0 and d.tracks[0].hits == 4
+    np.testing.assert_allclose(d.tracks[0].velocity, 0.0, atol=1e-6)  # the same scan
+    det.reset()
+    assert det.tracker.tracks == []
+
+
+def test_the_contract_checks_the_optional_track_output(forest, box_and_person):
+    scene, live = box_and_person
+    det = TemporalLaserSAM(LaserSAMConfig(num_prompts=1))
+    for _ in range(2):
+        d = det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    n, m = len(live), len(forest.map)
+    assert contract_problem(d, n, m) is None
+    d.tracks = [d.tracks[0], d.tracks[0]]
+    assert "unique" in contract_problem(d, n, m)
+    d.tracks = "tracks"
+    assert "expected None" in contract_problem(d, n, m)
