@@ -90,3 +90,14 @@ class TemporalLaserSAM(LaserSAM):
                                       k.extent, k.age, k.hits, k.misses)
                       for k in self.tracker.confirmed()]
         return det
+
+
+def temporal_lasersam(context: Any) -> TemporalLaserSAM:
+    """Factory (:mod:`lasersam.detectors`, spec ``lasersam.temporal:temporal_lasersam``).
+
+    The context's ``[perception]`` with LaserSAM's 3D prompts; option ``period_s`` (default
+    1/3 s: the loop's 3 Hz perception), the frame period when ``detect`` gets no ``t``.
+    """
+    cfg = context.perception.model_copy(update={"method": "lasersam", "prompts": "3d"})
+    period = float(dict(context.options).get("period_s", 1.0 / 3.0))
+    return TemporalLaserSAM(cfg, period_s=period)

@@ -1,5 +1,9 @@
 """``lasersam eval SCENARIO... --out DIR``: open-loop Table I of the four change detectors.
 
+``--sequence``: scored over time instead (:mod:`sim.experiments.table1.sequence`: consecutive
+frames at the perception rate, the single-frame and the temporal LaserSAM-3D rows, CLEAR MOT,
+IDF1, identity switches, flicker): ``DIR/tracking.json`` and ``DIR/tracking.md``.
+
 Runs the pixel-difference baseline, LaserSAM with pixel-difference prompts, the 3D-difference
 baseline and LaserSAM with 3D prompts on the same repeat frames of each scenario, and writes
 ``DIR/table.md`` and ``DIR/table.json`` with the paper's Table I figures beside ours.
@@ -78,6 +82,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="stop waiting for a detector's frame after S seconds: its row is "
                         "marked failed and the others go on (the stuck call is abandoned, "
                         "not killed; default: wait)")
+    p.add_argument("--sequence", action="store_true",
+                   help="score over time instead: consecutive frames at the perception rate, "
+                        "single-frame and temporal LaserSAM-3D, CLEAR MOT / IDF1 / ID "
+                        "switches / flicker (DIR/tracking.json, DIR/tracking.md)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--rerun", default=None, metavar="PATH",
                    help="write a Rerun recording (.rrd) of every frame; needs the rerun extra")
@@ -116,6 +124,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError("--camera-at is not used by a sweep (--vary); set [perception] "
                              "camera_at in the scenario instead")
         return vary.run(args)
+    if args.sequence:
+        return _run_sequence(args)
     hook = None
     if args.rerun is not None:
         from sim.viz.rerun_log import RerunEvalLogger
@@ -153,6 +163,30 @@ def run(args: argparse.Namespace) -> int:
         f"{len(result['scenarios'])} scenario(s) in {result['settings']['wall_s']} s",
         file=sys.stderr,
     )
+    print(f"wrote {md} and {js}")
+    for failure in result["failed"]:
+        print(f"failed: {failure['reason']}", file=sys.stderr)
+    return 1 if result["failed"] else 0
+
+
+def _run_sequence(args: argparse.Namespace) -> int:
+    """``--sequence``: :func:`sim.experiments.table1.sequence.evaluate_sequence`."""
+    from sim.cli import UsageError
+    from sim.experiments.table1.sequence import evaluate_sequence, tracking_markdown
+    from sim.io.results import write_json_atomic, write_text_atomic
+
+    if args.method or args.segmenter or args.ablation or args.rerun:
+        raise UsageError("--sequence scores its two rows only (no --method, --segmenter, "
+                         "--ablation, --rerun)")
+    with locked_dir(args.out, "--out") as out:
+        try:
+            result = evaluate_sequence(args.scenarios, seed=args.seed, cache_dir=args.cache_dir,
+                                       progress=not args.no_progress)
+        except EvaluationError as exc:
+            raise UsageError(str(exc)) from None
+        js = write_json_atomic(out / "tracking.json", result)
+        md = write_text_atomic(out / "tracking.md", tracking_markdown(result))
+    print(tracking_markdown(result), end="")
     print(f"wrote {md} and {js}")
     for failure in result["failed"]:
         print(f"failed: {failure['reason']}", file=sys.stderr)

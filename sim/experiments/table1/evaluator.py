@@ -58,6 +58,7 @@ from lasersam.detectors import (
     warm_up_checked,
 )
 from lasersam.metrics import Corridor, pointwise_metrics
+from lasersam.temporal import TemporalLaserSAM
 from lasersam.types import PointCloud, T_cam_vehicle, invert_pose
 from sim.config import Scenario
 from sim.experiments.table1.frames import EvalFrame
@@ -271,6 +272,7 @@ class ScenarioEvaluator:
                     timeout_s=self.detector_timeout_s, no_return_dirs=no_return,
                     T_world_map=self.teach.vertex_poses[frame.vertex],
                     **(extra if isinstance(det, LaserSAM) else {}),
+                    **({"t": frame.time} if isinstance(det, TemporalLaserSAM) else {}),
                 )
             except DetectorError as exc:  # the row fails; the others go on
                 self.failures[spec.key] = exc
@@ -286,6 +288,7 @@ class ScenarioEvaluator:
                                                 self.scenario.perception.min_depth_m).in_view
         else:
             in_view[keep] = dets[first].in_view
+        self.last_in_view = in_view  # (n,) bool over the scan (for sequence scoring)
         corridor = self.in_corridor(scan.xyz, in_view, T_ws, frame.s)
         removed_truth = self.removed_truth(frame, self._map_cloud(frame.vertex))
         out: dict[str, dict[str, Any]] = {}
