@@ -27,6 +27,7 @@ from sim.experiments.sensitivity.axes import ICP, Point, PointSettings, point_na
 from sim.experiments.sensitivity.perturb import SweepPerturbation
 from sim.experiments.table1.methods import (
     TABLE_METHODS,
+    TEMPORAL_METHOD,
     MethodSpec,
     ablation_methods,
     sam_methods,
@@ -41,7 +42,7 @@ PATTERN_FIELDS = frozenset(k for p in LIDAR_PRESETS.values() for k in p) | {"ele
 
 def table_methods(segmenter: str | None = None, detectors: Sequence[str] = (),
                   ablation: bool = False) -> list[MethodSpec]:
-    """The rows every point runs: Table I's methods, the SAM rows, the ``--method`` rows.
+    """The rows every point runs: Table I's, the temporal LaserSAM-3D, SAM's, ``--method``'s.
 
     The SAM rows come with ``segmenter``; ``ablation`` adds the ablation rows (for geometric
     and ``segmenter``); ``detectors`` adds one row per ``--method`` spec, as ``lasersam eval``
@@ -49,7 +50,8 @@ def table_methods(segmenter: str | None = None, detectors: Sequence[str] = (),
     """
     from sim.experiments.table1.driver import detector_rows
 
-    base = list(TABLE_METHODS) + (list(sam_methods(segmenter)) if segmenter else [])
+    base = list(TABLE_METHODS) + [TEMPORAL_METHOD] \
+        + (list(sam_methods(segmenter)) if segmenter else [])
     if ablation:
         base += ablation_methods(["geometric"] + ([segmenter] if segmenter else []))
     return base + detector_rows(base, detectors)

@@ -131,6 +131,12 @@ def ablation_methods(segmenters: Sequence[str]) -> list[MethodSpec]:
     return rows
 
 
+# the temporal LaserSAM-3D (lasersam.temporal: tracks and track prompts), by its factory
+TEMPORAL_METHOD = MethodSpec("lasersam_3d_temporal",
+                             "LaserSAM-3D temporal (tracks + track prompts)", "lasersam", "3d",
+                             detector="lasersam.temporal:temporal_lasersam")
+
+
 def detector_method(spec: str) -> MethodSpec:
     """The row of a detector named by a method spec (``--method``): key and label from it."""
     from lasersam.detectors import method_key, parse_spec

@@ -35,7 +35,7 @@ import numpy as np
 from sim.experiments.table1.driver import _load_scenarios
 from sim.experiments.table1.evaluator import ScenarioEvaluator
 from sim.experiments.table1.frames import EvalFrame, poses_along
-from sim.experiments.table1.methods import EvaluationError, MethodSpec
+from sim.experiments.table1.methods import TEMPORAL_METHOD, EvaluationError, MethodSpec
 from sim.experiments.table1.tally import MethodTally
 from sim.progress import progress_bar
 from sim.teach.cache import load_or_teach
@@ -44,8 +44,7 @@ MIN_GT_POINTS = 10
 MATCH_IOU = 0.5
 SEQUENCE_METHODS = (
     MethodSpec("lasersam_3d", "LaserSAM-3D, each frame alone", "lasersam", "3d"),
-    MethodSpec("lasersam_3d_temporal", "LaserSAM-3D temporal (tracks + track prompts)",
-               "lasersam", "3d", detector="lasersam.temporal:temporal_lasersam"),
+    TEMPORAL_METHOD,
 )
 
 

@@ -265,7 +265,9 @@ def test_method_rows_join_every_point_and_its_digest(tmp_path: Path) -> None:
 
     rows = table_methods(None, ("dufomap", "pkg.mod:make"))
     assert [r.key for r in rows[: len(TABLE_METHODS)]] == [m.key for m in TABLE_METHODS]
-    assert [r.detector for r in rows[len(TABLE_METHODS):]] == ["dufomap", "pkg.mod:make"]
+    n = len(TABLE_METHODS)
+    assert rows[n].key == "lasersam_3d_temporal"  # the temporal row joins every sweep
+    assert [r.detector for r in rows[n + 1:]] == ["dufomap", "pkg.mod:make"]
     path = write_scenario(tmp_path / "boxes.toml", boxes_scenario_dict("boxes"))
     kw = dict(frames_per_scenario=1, seed=None, clutter_filter=True, segmenter=None,
               checkpoint=None)
