@@ -179,6 +179,7 @@ class Tracker:
         self.assignment: dict[int, int] = {}  # the last update's track id -> instance index
         self._ids = itertools.count(1)
         self._t: float | None = None
+        self._models: dict[float, tuple[np.ndarray, np.ndarray]] = {}  # dt -> (F, Q)
 
     def clear(self) -> None:
         """Forget every track (ids go on counting)."""
@@ -206,11 +207,15 @@ class Tracker:
         dt = t - k.t
         if dt <= 0:
             return
-        k.kf.F = np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
-                           [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
-        k.kf.Q = Q_discrete_white_noise(dim=2, dt=dt, var=self.config.accel_std_mps2 ** 2,
-                                        block_size=2)
-        k.kf.predict()
+        key = round(dt, 9)
+        if key not in self._models:  # frames at a fixed rate: one (F, Q) per period
+            F = np.array([[1.0, dt, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0],
+                          [0.0, 0.0, 1.0, dt], [0.0, 0.0, 0.0, 1.0]])
+            Q = Q_discrete_white_noise(dim=2, dt=dt, var=self.config.accel_std_mps2 ** 2,
+                                       block_size=2)
+            self._models = {**dict(list(self._models.items())[-7:]), key: (F, Q)}
+        F, Q = self._models[key]
+        k.kf.predict(F=F, Q=Q)
         k.t = t
 
     def update(self, instances: list[np.ndarray], t: float) -> list[Track]:
