@@ -264,9 +264,9 @@ class LaserSAM:
         else:
             prompts = pixel_difference_prompts(live, mview, cfg.num_prompts,
                                                cfg.prompt_window_px)
-        if track_points is not None:  # after the sourced ones: never cut, a large one rejected
-            prompts = np.vstack([prompts, track_prompts(track_points, live, T_cam_live, prompts,
-                                                        cfg.prompt_window_px, cfg.min_depth_m)])
+        tp = np.zeros((0, 2), np.int64) if track_points is None else track_prompts(  # last:
+            track_points, live, T_cam_live, prompts, cfg.prompt_window_px, cfg.min_depth_m)
+        prompts = np.vstack([prompts, tp])  # no source: never cut, a large one rejected
         t2 = time.perf_counter()
         timings["prompts"] = (t2 - t1) * 1e3
 
@@ -296,7 +296,8 @@ class LaserSAM:
         return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
                          live_masks=live_masks, map_masks=map_masks, ious=ious,
                          mask_changed=decided, timings=timings, removed=removed,
-                         removed_instances=removed_inst, off_map=off_map, **base)
+                         removed_instances=removed_inst, off_map=off_map,
+                         track_prompts=len(tp), **base)
 
     def _compare_masks(
         self,

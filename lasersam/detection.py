@@ -80,6 +80,8 @@ class Detection:
             less revealed returns), or None when not computed (pixel baseline).
         tracks: a temporal detector's confirmed tracks after this frame
             (:class:`TrackedInstance`), or None (a single-frame detector).
+        track_prompts: how many of the last ``prompts`` came from tracks (LaserSAM's
+            ``track_points``).
     """
 
     method: str
@@ -99,6 +101,7 @@ class Detection:
     removed_instances: list[ChangeInstance] = field(default_factory=list)
     off_map: NDArray[np.bool_] | None = None
     tracks: list[TrackedInstance] | None = None
+    track_prompts: int = 0
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

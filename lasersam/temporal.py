@@ -4,11 +4,15 @@ The paper's first future-work item. :class:`TemporalLaserSAM` is :class:`~lasers
 with a :class:`~lasersam.tracking.Tracker` of its changed instances in the world frame (the
 ``T_world_map`` each ``detect`` gets; the map frame when None). Each frame:
 
-1. the confirmed tracks' centroids, predicted to the frame's time (at their mean height), go
-   to the live sensor frame and become prompts beside the difference prompts
+1. the confirmed tracks' centroids (of tracks with ``prompt_min_hits`` hits, and not found by
+   their own prompt alone ``max_bridge`` frames in a row), predicted to the frame's time (at
+   their mean height), go to the live sensor frame and become prompts beside the difference
+   prompts
    (:func:`lasersam.prompts.track_prompts`): an object whose 3D difference is too small to
    prompt in this frame (far, partly hidden, seen by few beams) is still asked about;
-2. the frame's changed instances, in the world frame, update the tracker: a track whose
+2. a track prompt's instance that repeats a difference prompt's is dropped
+   (:func:`drop_track_duplicates`); the frame's changed instances, in the world frame, update
+   the tracker: a track whose
    instance's size keeps jumping is dropped as spurious, one whose object left the view is
    kept (predicted on, still prompting when it comes back) until its time to live;
 3. the detection reports the confirmed tracks (``Detection.tracks``, the contract's optional
@@ -40,20 +44,28 @@ class TemporalLaserSAM(LaserSAM):
         period_s: time between frames when ``detect`` gets no ``t`` [s].
         tracker: the tracker's settings (default :class:`~lasersam.tracking.TrackerConfig`).
         segmenter: as :class:`~lasersam.LaserSAM`.
+        prompt_min_hits: a confirmed track prompts once it has this many hits.
+        max_bridge: a track found by its own prompt alone this many frames in a row prompts
+            no more until a difference prompt finds it again (a false alarm does not keep
+            itself alive).
     """
 
     def __init__(self, config: Any = None, period_s: float = 1.0 / 3.0,
-                 tracker: TrackerConfig | None = None, segmenter: Any = None) -> None:
+                 tracker: TrackerConfig | None = None, segmenter: Any = None,
+                 prompt_min_hits: int = 3, max_bridge: int = 3) -> None:
         super().__init__(config, segmenter=segmenter)
         if not (np.isfinite(period_s) and period_s > 0):
             raise ValueError(f"period_s must be a finite positive number, got {period_s}")
         self.period_s = float(period_s)
         self.tracker = Tracker(tracker)
+        self.prompt_min_hits, self.max_bridge = int(prompt_min_hits), int(max_bridge)
+        self._bridged: dict[int, int] = {}  # track id -> frames in a row found by its prompt only
         self._frames = 0
 
     def reset(self) -> None:
         """Forget the tracks (a new sequence)."""
         self.tracker.clear()
+        self._bridged.clear()
         self._frames = 0
 
     def detect(
@@ -75,21 +87,63 @@ class TemporalLaserSAM(LaserSAM):
         T_wm = np.eye(4) if T_world_map is None else np.asarray(T_world_map, np.float64)
         T_world_live = T_wm @ invert_pose(np.asarray(T_cam_map, np.float64)) @ \
             np.asarray(T_cam_live, np.float64)
-        pred = [np.r_[k.predict(t), k.z] for k in self.tracker.confirmed()]
+        pred = [np.r_[k.predict(t), k.z] for k in self.tracker.confirmed()
+                if k.hits >= self.prompt_min_hits and self._bridged.get(k.id, 0) < self.max_bridge]
         prompts_at = transform_points(invert_pose(T_world_live), np.array(pred).reshape(-1, 3))
         if track_points is not None:
             prompts_at = np.vstack([prompts_at, np.asarray(track_points, np.float64)])
         det = super().detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
                              no_return_dirs, T_world_map, pose_sigma, prompts_at)
+        from_track = drop_track_duplicates(det)
         xyz = np.asarray(live_cloud.xyz, np.float64) if len(det.changed) else np.zeros((0, 3))
         world = [transform_points(T_world_live, xyz[inst.points]) for inst in det.instances]
         nonempty = [i for i, w in enumerate(world) if len(w)]
         self.tracker.update([world[i] for i in nonempty], t)
         of_track = {tid: nonempty[i] for tid, i in self.tracker.assignment.items()}
+        alive = {k.id for k in self.tracker.tracks}
+        self._bridged = {tid: (self._bridged.get(tid, 0) + 1 if from_track[i] else 0)
+                         for tid, i in of_track.items()} | \
+            {tid: n for tid, n in self._bridged.items() if tid in alive and tid not in of_track}
         det.tracks = [TrackedInstance(k.id, of_track.get(k.id, -1), k.centroid, k.velocity,
                                       k.extent, k.age, k.hits, k.misses)
                       for k in self.tracker.confirmed()]
         return det
+
+
+def drop_track_duplicates(det: Detection, share: float = 0.5) -> list[bool]:
+    """Drop (in place) the instances of track prompts that repeat a difference prompt's.
+
+    Returns, per instance kept, whether a track prompt found it.
+
+    A track prompt's instance sharing at least ``share`` of its points with an instance of a
+    difference prompt is the same object asked about twice: it goes, and its points that no
+    other instance holds are no longer changed (a track prompt's mask, never cut back to the
+    3D evidence, may leak into the ground). A track prompt's instance that repeats nothing is
+    an object the difference prompts missed in this frame: it stays.
+    """
+    n_diff = len(det.prompts) - det.track_prompts
+    if det.track_prompts == 0 or not det.instances:
+        return [False] * len(det.instances)
+    from_track = {tuple(p) for p in det.prompts[n_diff:].tolist()}
+    is_track = [inst.prompt is not None and tuple(np.asarray(inst.prompt).tolist()) in from_track
+                for inst in det.instances]
+    diff_pts = [inst.points for inst, t in zip(det.instances, is_track, strict=True) if not t]
+    ref = np.unique(np.concatenate(diff_pts)) if diff_pts else np.zeros(0, np.int64)
+    keep, drop = [], []
+    for inst, t in zip(det.instances, is_track, strict=True):
+        dup = t and len(inst.points) and \
+            np.isin(inst.points, ref).mean() >= share
+        (drop if dup else keep).append(inst)
+    flags = [t for inst, t in zip(det.instances, is_track, strict=True)
+             if any(inst is k for k in keep)]
+    if not drop:
+        return flags
+    det.instances = keep
+    for inst in drop:
+        det.changed[inst.points] = False
+    for inst in keep:
+        det.changed[inst.points] = True
+    return flags
 
 
 def temporal_lasersam(context: Any) -> TemporalLaserSAM:

@@ -146,6 +146,8 @@ def frame_objects(ev: ScenarioEvaluator, spec: MethodSpec, k: int
     track_of = {k_.instance: k_.id for k_ in (det.tracks or []) if k_.instance >= 0}
     hyp = {}
     for i, ci in enumerate(det.instances):
+        if det.tracks is not None and i not in track_of:
+            continue  # a tracker reports its confirmed tracks only
         pts = keep[np.asarray(ci.points, np.int64)]
         pts = np.unique(pts[view[pts]])
         if len(pts):

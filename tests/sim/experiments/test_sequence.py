@@ -46,3 +46,34 @@ def test_a_low_overlap_is_no_match() -> None:
     md = tracking_markdown({"methods": [{"key": "k", "label": "L", **m, "iou": None,
                                          "precision": 0.5, "recall": None, "frames": 1}]})
     assert "| L (`k`) |" in md and "| - |" in md
+
+
+def test_eval_sequence_cli_end_to_end(tmp_path, capsys) -> None:
+    import json
+
+    from sim.cli import main
+    from tests.scenario_factories import boxes_scenario_dict, write_scenario
+
+    path = write_scenario(tmp_path / "boxes.toml",
+                          boxes_scenario_dict("boxes", beams=64, columns=512))
+    out = tmp_path / "out"
+    rc = main(["eval", str(path), "--sequence", "--out", str(out), "--cache-dir",
+               str(tmp_path / "cache"), "--no-progress"])
+    assert rc == 0
+    data = json.loads((out / "tracking.json").read_text())
+    rows = {r["key"]: r for r in data["methods"]}
+    assert list(rows) == ["lasersam_3d", "lasersam_3d_temporal"]
+    keys = {"key", "label", "mota", "motp", "idf1", "hota", "id_switches", "flicker", "iou",
+            "precision", "recall"}
+    assert all(keys <= set(r) for r in rows.values())
+    single, temporal = rows["lasersam_3d"], rows["lasersam_3d_temporal"]
+    assert single["frames"] == temporal["frames"] == data["scenarios"]["boxes"] > 10
+    # one static new box: the single-frame row has a new id every frame, the temporal one
+    # keeps its track's
+    assert temporal["idf1"] > 0.8 > single["idf1"]
+    assert temporal["id_switches"] < single["id_switches"]
+    assert temporal["iou"] >= single["iou"] - 1e-9
+    assert "| LaserSAM-3D temporal" in (out / "tracking.md").read_text()
+    assert main(["eval", str(path), "--sequence", "--method", "dufomap", "--out",
+                 str(tmp_path / "o2")]) == 2
+    assert "--sequence" in capsys.readouterr().err
