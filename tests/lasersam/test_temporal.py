@@ -67,3 +67,21 @@ def test_the_contract_checks_the_optional_track_output(forest, box_and_person):
     assert "unique" in contract_problem(d, n, m)
     d.tracks = "tracks"
     assert "expected None" in contract_problem(d, n, m)
+
+
+def test_a_track_prompt_repeating_a_difference_prompt_is_dropped() -> None:
+    from lasersam.detection import ChangeInstance, Detection
+    from lasersam.temporal import drop_track_duplicates
+
+    changed = np.zeros(40, bool)
+    changed[0:15] = changed[20:30] = True
+    det = Detection("lasersam", changed, np.ones(40, bool),
+                    [ChangeInstance(np.arange(10), prompt=np.array([1, 1])),
+                     ChangeInstance(np.arange(5, 15), prompt=np.array([9, 9])),  # 5 of 10 shared
+                     ChangeInstance(np.arange(20, 30), prompt=np.array([7, 7]))],
+                    prompts=np.array([[1, 1], [7, 7], [9, 9]]), track_prompts=2)
+    # prompts [7, 7] and [9, 9] came from tracks: [9, 9]'s instance repeats the first one's
+    # (its points 10-14 are no longer changed); [7, 7]'s is new (kept, found by a track)
+    assert drop_track_duplicates(det) == [False, True]
+    assert [len(i.points) for i in det.instances] == [10, 10]
+    assert np.flatnonzero(det.changed).tolist() == list(range(10)) + list(range(20, 30))
