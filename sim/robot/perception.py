@@ -35,6 +35,7 @@ import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud, vertex_camera_poses
 from lasersam.detectors import ChangeDetector, call_detect
+from lasersam.temporal import TemporalLaserSAM
 from lasersam.tracking import Track, Tracker, instances_from_points
 from sim.robot.declutter import Declutter
 from sim.robot.drive_over import driven_over, height_above_ground
@@ -237,6 +238,9 @@ class ChangeDetection:
             frame=frame,
             timeout_s=self.timeout_s,
             T_world_map=self.teach.vertex_poses[k],
+            # a temporal detector (lasersam.temporal) is told the scan's time
+            **({"t": float(scan.time.max())} if isinstance(self.detector, TemporalLaserSAM)
+               and len(scan.time) else {}),
         )
         det.changed = _scatter(det.changed, index, len(scan))
         det.in_view = _scatter(det.in_view, index, len(scan))

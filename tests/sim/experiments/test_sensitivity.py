@@ -198,9 +198,11 @@ def test_sigma_zero_point_equals_table_one(tiny_sweep) -> None:
     d, path, _ = tiny_sweep
     plain = evaluate([path], frames_per_scenario=2, cache_dir=d / "cache", progress=False)
     rec = json.loads((d / "out" / "points" / "boxes" / "pose_error=0.json").read_text())
-    for row, m in zip(plain["rows"], rec["methods"], strict=True):
-        assert row["key"] == m["key"]
-        assert [row["full"][k] for k in ("tp", "fp", "fn")] == m["counts"]["full"]
+    by_key = {m["key"]: m for m in rec["methods"]}
+    # Table I's rows, and the temporal row that every sweep adds
+    assert list(by_key) == [r["key"] for r in plain["rows"]] + ["lasersam_3d_temporal"]
+    for row in plain["rows"]:
+        assert [row["full"][k] for k in ("tp", "fp", "fn")] == by_key[row["key"]]["counts"]["full"]
 
 
 def test_rerun_does_no_work_and_a_lost_record_comes_back_identical(tiny_sweep) -> None:
