@@ -14,7 +14,8 @@ instance's size jumps (its extent changes by more than ``max_size_ratio`` betwee
 the instance lies more than ``gate_m`` from the prediction) counts one inconsistency;
 ``max_inconsistent`` in a row drop it as spurious. A confirmed track that is not seen (its
 object left the view, or hides behind another) is kept, predicted on, until ``ttl_s`` after its
-last hit.
+last hit (``moved_ttl_s`` for one that has moved: a walker who stood beside the vehicle and
+left the view may still be there).
 
 A track has **moved** once its centroid has been ``moved_m`` (and at least its extent) away
 from where it was first seen at ``min_speed_mps`` or more: a static object's centroid drifts
@@ -99,10 +100,11 @@ class TrackerConfig:
     init_speed_std_mps: float = 1.5
     min_speed_mps: float = 0.3
     moved_m: float = 1.0
+    moved_ttl_s: float = 8.0
 
     def __post_init__(self) -> None:
-        for name in ("gate_m", "ttl_s", "max_size_ratio", "accel_std_mps2", "meas_std_m",
-                     "init_speed_std_mps", "moved_m"):
+        for name in ("gate_m", "ttl_s", "moved_ttl_s", "max_size_ratio", "accel_std_mps2",
+                     "meas_std_m", "init_speed_std_mps", "moved_m"):
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f"tracker {name} must be a finite positive number, got {val}")
@@ -253,7 +255,8 @@ class Tracker:
         for j, k in enumerate(self.tracks):
             if j not in matched_k:
                 k.misses += 1
-                if not k.confirmed or t - k.last_t > cfg.ttl_s + 1e-9:
+                ttl = cfg.moved_ttl_s if k.moved else cfg.ttl_s
+                if not k.confirmed or t - k.last_t > ttl + 1e-9:
                     self.dropped_spurious += int(not k.confirmed)
                     continue
             if k.inconsistent >= cfg.max_inconsistent:

@@ -241,8 +241,10 @@ class MovingObstacles:
         self._observe_cells(pts, float(t))
         alive = {int(p.id) for p in tracks}
         # a moving track that is dropped leaves its trail behind for trail_s
-        gone = [k for k in self.tracks
-                if t - k.times[-1] > self.max_age_s or k.id not in alive]
+        # one that stood when last seen stays (unseen: out of view beside the vehicle) while
+        # perception keeps its track
+        gone = [k for k in self.tracks if k.id not in alive or (
+            t - k.times[-1] > self.max_age_s and not (k.moved and not k.moving))]
         self._trail += [c for k in gone if k.moving for c in k.trail]
         self.tracks = [k for k in self.tracks if all(k is not g for g in gone)]
         mine = {k.id: k for k in self.tracks}
@@ -262,6 +264,8 @@ class MovingObstacles:
             k.moved = bool(p.moved)
             k.heading = np.asarray(p.heading, np.float64).reshape(2).copy()
         for k in self.tracks:
+            if t - k.times[-1] > self.max_age_s:  # unseen: no longer moving, if it was
+                continue
             self._fit(k)
             k.trail = [(tt, c) for tt, c in k.trail if t - tt <= self.trail_s]
         self._trail = [(tt, c) for tt, c in self._trail if t - tt <= self.trail_s]
@@ -287,7 +291,11 @@ class MovingObstacles:
         k.moving = bool(np.isin(new, old).mean() <= self.max_overlap)
 
     def standing(self) -> list[Track]:
-        """The tracks that have moved and stand now: walkers who may walk on (see the module)."""
+        """The tracks that have moved and stand now: walkers who may walk on (see the module).
+
+        One that stood when last seen stays standing, where it stood, while perception keeps
+        its track (out of the camera's view beside the vehicle, or hidden).
+        """
         return [k for k in self.tracks
                 if k.moved and not k.moving and float(np.hypot(*k.heading)) > 0.0]
 
