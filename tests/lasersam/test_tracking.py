@@ -103,3 +103,14 @@ def test_bad_input() -> None:
         tr.update([], 0.5)
     with pytest.raises(ValueError, match="gate_m"):
         TrackerConfig(gate_m=0.0)
+
+
+def test_a_track_that_moved_lives_longer_unseen() -> None:
+    tr = Tracker(TrackerConfig(ttl_s=1.0, moved_ttl_s=5.0))
+    for i in range(7):  # walks 2 m at 1 m/s: moved
+        tr.update([blob(0.0, i / 3)], i / 3)
+    assert tr.tracks[0].moved
+    tr.update([], 2.0 + 4.9)  # 4.9 s after its last hit at 2 s: kept
+    assert len(tr.tracks) == 1
+    tr.update([], 2.0 + 5.1)
+    assert tr.tracks == []

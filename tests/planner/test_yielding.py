@@ -175,3 +175,19 @@ def test_yield_speed_hand_computed() -> None:
     # reversing or standing commands are returned as they are
     assert yield_speed(path, -0.5, 0.0, ped, 0.0, **kw) == -0.5
     assert yield_speed(path, 1.0, 1.0, [], 0.0, **kw) == 1.0
+
+
+def test_a_standing_walker_out_of_view_stays_while_perception_keeps_it() -> None:
+    mo = MovingObstacles(max_age_s=1.0)
+    feed = Perceived(mo)
+    for i in range(7):  # walks 2 m along +y at 1 m/s, then stands 2 s
+        feed.update(blob(4.0, -2.0 + i / 3), i / 3)
+    for i in range(1, 7):
+        feed.update(blob(4.0, 0.0), 2.0 + i / 3)
+    (k,) = mo.standing()
+    # 3 s unseen (beside the vehicle, out of the camera's view): still standing where it stood
+    feed.update(np.zeros((0, 2)), 7.0)
+    assert mo.standing() == [k] and np.allclose(k.centroids[-1], [4.0, 0.0], atol=0.05)
+    # perception's moved_ttl_s (8 s) after its last hit at 4 s: gone
+    feed.update(np.zeros((0, 2)), 12.1)
+    assert feed.tracker.tracks == [] and mo.tracks == []
