@@ -68,7 +68,8 @@ def test_a_benchmark_that_raises_is_recorded_and_the_others_run(
     assert data["complete"] is True and list(data["wall_s"]) == list(suite.BENCHMARKS)
     assert "planner" not in data["results"] and len(data["results"]) == len(suite.BENCHMARKS) - 1
     planner_rows = [r for r in data["targets"] if r["benchmark"] == "planner"]
-    assert len(planner_rows) == 3 and all(r["measured"] is None for r in planner_rows)
+    # its six targets (single objects: median, p90, success; dense fields: the same three)
+    assert len(planner_rows) == 6 and all(r["measured"] is None for r in planner_rows)
     captured = capsys.readouterr()
     assert captured.err.splitlines()[-1] == "bench planner failed: RuntimeError: no OMPL at all"
     assert any(ln.split()[:2] == ["planner", "60"] and ln.endswith("(failed)")
