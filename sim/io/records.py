@@ -33,20 +33,15 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def cpu_model_and_flags(path: str | Path = "/proc/cpuinfo") -> tuple[str, list[str]]:
-    """(model name, sorted flags) from a Linux ``/proc/cpuinfo``; falls back to ``platform``."""
-    model, flags = "", []
-    try:
-        text = Path(path).read_text()
-    except OSError:
-        text = ""
-    for line in text.splitlines():
-        key, _, value = line.partition(":")
-        key = key.strip()
-        if key == "model name" and not model:
-            model = value.strip()
-        elif key in ("flags", "Features") and not flags:  # x86, arm
-            flags = sorted(set(value.split()))
-    return model or platform.processor() or platform.machine(), flags
+    """(model name, sorted flags) from a Linux ``/proc/cpuinfo``; falls back to ``platform``.
+
+    The same parse as the one that chooses MobileSAM's CPU levers
+    (:func:`lasersam.segmenters.mobile_sam.cpu._cpuinfo`).
+    """
+    from lasersam.segmenters.mobile_sam.cpu import _cpuinfo
+
+    model, flags = _cpuinfo(str(path))
+    return model or platform.processor() or platform.machine(), sorted(flags)
 
 
 def load_average() -> list[float] | None:
