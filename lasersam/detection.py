@@ -45,6 +45,10 @@ class TrackedInstance:
         centroid, velocity: (2,) world frame (``T_world_map``'s) [m], [m/s].
         extent: its newest instance's bounding-box diagonal [m].
         age: seconds since its first hit; hits, misses: frames seen / missed since the last hit.
+        moved: it has moved (:mod:`lasersam.tracking`): a walker, who may walk on when it
+            stands; a detector that cannot tell leaves it False.
+        heading: (2,) unit vector of its last velocity at walking speed, kept while it stands
+            (zeros: none).
     """
 
     id: int
@@ -55,6 +59,8 @@ class TrackedInstance:
     age: float = 0.0
     hits: int = 1
     misses: int = 0
+    moved: bool = False
+    heading: NDArray[np.float64] = field(default_factory=lambda: np.zeros(2))
 
 
 @dataclass(eq=False)

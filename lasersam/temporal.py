@@ -105,7 +105,8 @@ class TemporalLaserSAM(LaserSAM):
                          for tid, i in of_track.items()} | \
             {tid: n for tid, n in self._bridged.items() if tid in alive and tid not in of_track}
         det.tracks = [TrackedInstance(k.id, of_track.get(k.id, -1), k.centroid, k.velocity,
-                                      k.extent, k.age, k.hits, k.misses)
+                                      k.extent, k.age, k.hits, k.misses, k.moved,
+                                      k.heading.copy())
                       for k in self.tracker.confirmed()]
         return det
 

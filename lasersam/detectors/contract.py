@@ -19,7 +19,12 @@ What is checked (the fields the project reads):
 - ``instances`` and ``removed_instances``: their ``points`` integer indices into the live
   (map) cloud;
 - ``map_view``: None or a view whose ``in_view`` is (N_map,) bool (the evaluation scores
-  removed objects over it); ``timings``: finite numbers.
+  removed objects over it); ``timings``: finite numbers;
+- ``tracks`` (optional): None or a list of :class:`~lasersam.detection.TrackedInstance`-like
+  items, ids unique integers >= 1, ``instance`` -1 or an index into ``instances``,
+  ``centroid`` / ``velocity`` (and ``heading``, when given) 2 finite numbers. The loop then
+  takes its moving obstacles from these tracks (:mod:`sim.robot.perception`); a detector
+  without them is tracked by the loop from its obstacle points.
 
 Timeout (``timeout_s``, ``--detector-timeout-s``): the call runs on a daemon thread and this
 thread waits at most ``timeout_s`` for it. A call still running then is *abandoned*, not
@@ -122,7 +127,7 @@ def _tracks(items: object, n_instances: int) -> str | None:
         ids.add(int(tid))
         if not isinstance(inst, (int, np.integer)) or not -1 <= inst < n_instances:
             return f"tracks[{i}].instance must be -1 or index the {n_instances} instances"
-        for name in ("centroid", "velocity"):
+        for name in ("centroid", "velocity") + (("heading",) if hasattr(k, "heading") else ()):
             try:
                 v = np.asarray(getattr(k, name, None), np.float64)
             except (TypeError, ValueError):

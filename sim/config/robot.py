@@ -127,6 +127,12 @@ class PerceptionSection(LaserSAMConfig):
     model_config = ConfigDict(strict=True)
     camera: CameraSection = CameraSection()
     geometric: GeometricSection = GeometricSection()
+    temporal: bool = _f(
+        True, "the loop drives with the temporal LaserSAM (lasersam.temporal: tracks across "
+              "frames, prompts where the tracked objects will be; the planner's moving "
+              "obstacles are its tracks); false: single-frame LaserSAM, its obstacle points "
+              "tracked by the loop. Only for method lasersam with 3d prompts; eval's rows are "
+              "set by their keys")
     prompt_window_px: int = _inherit(LaserSAMConfig, "prompt_window_px", "[px], 1-255",
                                      ge=1, le=255)
     min_cluster_points: int = _inherit(LaserSAMConfig, "min_cluster_points", "1-100000",

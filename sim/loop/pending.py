@@ -52,7 +52,8 @@ class FrameResult:
     t: the frame's time (its scan's end) [s]; scan: the scan it was computed on; points (K, 2)
     and heights (K,): its obstacle points, world frame [m] (:meth:`ChangeDetection.obstacles`);
     free (F, 2): its free cells [m]; detect_s: the detector's wall time [s]; context: what the
-    loop handed in with it at its time (e.g. the observer's truth then).
+    loop handed in with it at its time (e.g. the observer's truth then); instance (K,): each
+    obstacle point's instance in the detection (-1: none; None: not given).
     """
 
     t: float
@@ -63,6 +64,7 @@ class FrameResult:
     free: np.ndarray
     detect_s: float
     context: Any = None
+    instance: np.ndarray | None = None
 
 
 @dataclass
@@ -99,9 +101,9 @@ def compute_frame(perception: ChangeDetection, vertex: int, scan: Scan,
     t0 = time.perf_counter()
     result = at_vertex.detect(scan, T_world_vehicle, T_end_start, frame=frame)
     detect_s = time.perf_counter() - t0
-    points, heights = perception.obstacles(result)  # off the map, world frame
+    points, heights, instance = perception.obstacle_instances(result)  # off the map, world
     free = perception.free_space(result)            # only taught ground: clears
-    return FrameResult(t, result, scan, points, heights, free, detect_s, context)
+    return FrameResult(t, result, scan, points, heights, free, detect_s, context, instance)
 
 
 class _Vertex:

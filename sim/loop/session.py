@@ -53,6 +53,7 @@ import numpy as np
 
 from lasersam.detectors import ChangeDetector, DetectorError, DetectorSpecError, warm_up
 from lasersam.metrics import Corridor
+from lasersam.temporal import TemporalLaserSAM
 from lasersam.types import T_cam_vehicle
 from planner.corridor_planner import PlanResult
 from planner.curvilinear import CurvilinearFrame
@@ -256,6 +257,8 @@ class RepeatSession(PeriodStages):
         ss = np.random.SeedSequence(self.seed)
         rng_lidar, rng_odo, rng_loc, rng_plan = (np.random.default_rng(s) for s in ss.spawn(4))
         self.close()  # the previous episode's perception worker
+        if isinstance(self.detector, TemporalLaserSAM):
+            self.detector.reset()  # a new sequence: the previous episode's tracks go
         world = build_world(sc, "repeat")
         self.sim = Simulator(world, Simulation(world), Lidar(world, sc.lidar, rng_lidar))
         self.time = self.sim.physics.time

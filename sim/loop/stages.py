@@ -144,7 +144,7 @@ class PeriodStages:
                 self.truth.metrics.record_health(frame.clutter_fraction, robot.health.swamped,
                                                  robot.health.swamp_started)
             self.truth.score_perception(frame, r.scan, self.teach.T_vehicle_sensor, at=r.context)
-            tracks = robot.perception.track(r.points, r.t)
+            tracks = robot.perception.track(r.points, r.t, frame.detection.tracks, r.instance)
             robot.planning.add_obstacles(r.points, self.time, robot.T_est, r.free, r.heights,
                                          t_capture=r.t, tracks=tracks)
         return released

@@ -27,16 +27,17 @@ Nothing here reads ground truth: the scoring observer (:mod:`sim.loop.truth`) do
 
 from __future__ import annotations
 
-from collections.abc import Callable
+import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud, vertex_camera_poses
 from lasersam.detectors import ChangeDetector, call_detect
 from lasersam.temporal import TemporalLaserSAM
-from lasersam.tracking import Track, Tracker, instances_from_points
+from lasersam.tracking import Tracker, instances_from_points
 from sim.robot.declutter import Declutter
 from sim.robot.drive_over import driven_over, height_above_ground
 from sim.robot.free_space import FREE_CELL_M, GroundGrid, free_cells
@@ -56,11 +57,16 @@ class PerceptionSetupError(ValueError):
 def make_detector(perception: LaserSAMConfig) -> LaserSAM:
     """Build the LaserSAM detector (and its segmenter) from the ``[perception]`` section.
 
+    The temporal one (:class:`~lasersam.temporal.TemporalLaserSAM`) when the section says
+    ``temporal`` (the loop's default) for LaserSAM with 3D prompts; single-frame otherwise.
+
     Raises :class:`PerceptionSetupError` with the library's one-line message when the
     segmenter is unknown or its checkpoint is missing, so that a run fails before teaching.
     """
     try:
-        detector = LaserSAM(perception)
+        temporal = bool(getattr(perception, "temporal", False)) and \
+            perception.method == "lasersam" and perception.prompts == "3d"
+        detector = TemporalLaserSAM(perception) if temporal else LaserSAM(perception)
         _ = detector.segmenter  # built lazily by the library: build it now
         return detector
     except (ValueError, ImportError, OSError) as exc:
@@ -127,6 +133,38 @@ class ChangeFrame:
     T_cam_live: np.ndarray | None = None
 
 
+@dataclass(frozen=True, eq=False)
+class TrackView:
+    """A detector's track as the planner's moving-obstacle logic reads it.
+
+    Made from a :class:`lasersam.detection.TrackedInstance` for
+    :meth:`planner.yielding.MovingObstacles.update`. id, velocity (2,) [m/s], moved,
+    heading (2,): the detector's; points: (P, 2) its instance's obstacle points in this
+    frame, world [m] (none: not seen in this frame); last_t: the frame's time [s] when seen
+    in it, else -inf; radius_m: the points' largest distance from their centroid [m].
+    """
+
+    id: int
+    points: np.ndarray
+    velocity: np.ndarray
+    last_t: float
+    radius_m: float
+    moved: bool
+    heading: np.ndarray
+
+    @classmethod
+    def of(cls, track: Any, points: np.ndarray, t: float) -> TrackView:
+        """The view of ``track`` with its instance's obstacle ``points`` at frame time ``t``."""
+        seen = len(points) > 0
+        radius = float(np.sqrt(((points - points.mean(axis=0)) ** 2).sum(axis=1).max())) \
+            if seen else 0.0
+        heading = np.asarray(getattr(track, "heading", np.zeros(2)), np.float64).reshape(2)
+        return cls(int(track.id), points,
+                   np.asarray(track.velocity, np.float64).reshape(2).copy(),
+                   float(t) if seen else -math.inf, radius,
+                   bool(getattr(track, "moved", False)), heading.copy())
+
+
 class ChangeDetection:
     """The change detector on the live scan at its own rate.
 
@@ -187,13 +225,27 @@ class ChangeDetection:
         self.drive_over_m = drive_over_m
         self.tracker = Tracker()  # the changed instances across frames (lasersam.tracking)
 
-    def track(self, points_xy: np.ndarray, t_capture: float) -> list[Track]:
-        """Associate a released frame's obstacle points (K, 2) world [m] with the tracks.
+    def track(self, points_xy: np.ndarray, t_capture: float,
+              detector_tracks: Sequence[object] | None = None,
+              instance: np.ndarray | None = None) -> list[Any]:
+        """A released frame's tracks, for the planner's moving obstacles (one tracker).
 
-        The frame's instances (:func:`lasersam.tracking.instances_from_points`) seen at the
-        scan's time ``t_capture`` [s]; returns the tracks (frames in capture order).
+        ``points_xy``: the frame's obstacle points (K, 2) world [m], seen at the scan's time
+        ``t_capture`` [s] (frames in capture order). A detector that reports tracks
+        (``Detection.tracks``, e.g. :class:`~lasersam.temporal.TemporalLaserSAM`: give them as
+        ``detector_tracks``, with ``instance`` (K,) the index of each point's instance, -1
+        for none) is taken at its word: each of its tracks becomes a :class:`TrackView` of its
+        instance's obstacle points (seen in this frame when it has any). For a detector without
+        tracks the frame's instances (:func:`lasersam.tracking.instances_from_points`) are
+        associated with :attr:`tracker`'s tracks.
         """
-        return self.tracker.update(instances_from_points(points_xy), t_capture)
+        if detector_tracks is None:
+            return self.tracker.update(instances_from_points(points_xy), t_capture)
+        pts = np.asarray(points_xy, np.float64).reshape(-1, 2)
+        lab = (np.full(len(pts), -1, np.int64) if instance is None
+               else np.asarray(instance, np.int64).reshape(-1))
+        return [TrackView.of(k, pts[lab == int(k.instance)] if int(k.instance) >= 0
+                             else pts[:0], t_capture) for k in detector_tracks]
 
     def due(self, t: float) -> bool:
         """True when a frame is due at sim time ``t`` [s]; schedules the next one."""
@@ -269,6 +321,16 @@ class ChangeDetection:
 
         Heights in metres; the vehicle frame's origin is on the ground under it.
         """
+        xy, heights, _ = self.obstacle_instances(frame)
+        return xy, heights
+
+    def obstacle_instances(self, frame: ChangeFrame
+                           ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`obstacles`, and each point's instance (K,) int64.
+
+        The instance is the point's index in the detection's ``instances``, -1 for none (a
+        changed point outside every instance).
+        """
         det = frame.detection
         idx = np.flatnonzero(det.changed[frame.index])
         if len(idx) and isinstance(self.detector, LaserSAM):  # the gate is LaserSAM's
@@ -277,6 +339,9 @@ class ChangeDetection:
             if det.off_map is not None and len(det.off_map) == len(frame.index):
                 keep |= det.off_map[idx]
             idx = idx[keep]
+        label = np.full(len(frame.index), -1, np.int64)
+        for i, inst in enumerate(det.instances):
+            label[np.asarray(inst.points, np.int64)] = i
         T = frame.T_world_sensor
         ground_z = (T @ np.linalg.inv(self.teach.T_vehicle_sensor))[2, 3]
         heights = frame.xyz[idx] @ T[2, :3] + (T[2, 3] - ground_z)
@@ -288,8 +353,8 @@ class ChangeDetection:
             # of a point ahead on a slope
             above = height_above_ground(xyz_map, self.map_clouds.ground(frame.vertex))
             keep = ~driven_over(xy, above, self.drive_over_m)
-            xy, heights = xy[keep], heights[keep]
-        return xy, heights
+            xy, heights, idx = xy[keep], heights[keep], idx[keep]
+        return xy, heights, label[idx]
 
     def free_space(self, frame: ChangeFrame) -> np.ndarray:
         """(F, 2) float64 world-frame centres of the cells the frame's scan observed free.

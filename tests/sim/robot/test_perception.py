@@ -2,6 +2,8 @@ import numpy as np
 import pytest
 
 from lasersam import Detection, LaserSAM, LaserSAMConfig
+from lasersam.detection import ChangeInstance, TrackedInstance
+from lasersam.temporal import TemporalLaserSAM
 from lasersam.types import T_cam_vehicle
 from sim.robot.perception import (
     ChangeDetection,
@@ -90,6 +92,49 @@ def test_obstacle_gate_drops_points_on_the_map():
     frame.detection.off_map = evidence
     pts = perception.obstacle_points(frame)
     np.testing.assert_allclose(pts, [[10.0, 10.0], [10.0, 10.0], [10.0, 25.0]], atol=1e-6)
+
+
+def test_obstacle_points_carry_their_instance_and_tracks_come_from_the_detector():
+    detector = LaserSAM(LaserSAMConfig(diff_threshold_m=0.3))
+    teach = _teach()
+    map_cloud = MapClouds(teach)(0)
+    T_cam_map = np.linalg.inv(pose2d_to_matrix(0.0, 0.0, 0.0) @ np.diag([1, 1, 1, 1.0]))
+    T_cam_map[2, 3] = -1.0  # sensor 1 m above the vertex frame
+    # points 0, 1 above the ground at x = 5 (instance 0), 2 on the ground (instance 0: gated
+    # out), 3 beyond the map (instance 1), 4 changed and in no instance
+    xyz = np.array([[5.0, 0.0, 0.0], [5.0, 0.2, 0.0], [5.0, 0.0, -1.0], [20.0, 0.0, -1.0],
+                    [7.0, 0.0, 0.0]], np.float32)
+    changed = np.ones(5, bool)
+    inst = [ChangeInstance(np.array([0, 1, 2])), ChangeInstance(np.array([3]))]
+    frame = ChangeFrame(Detection("lasersam", changed, np.ones(5, bool), instances=inst),
+                        np.arange(5), xyz, np.eye(4), T_cam_map, map_cloud)
+    perception = ChangeDetection(detector, teach, lambda xy: 0, np.eye(4), 0.1, 5.0, 0.0)
+    xy, heights, label = perception.obstacle_instances(frame)
+    np.testing.assert_allclose(xy, [[5.0, 0.0], [5.0, 0.2], [20.0, 0.0], [7.0, 0.0]], atol=1e-6)
+    assert label.tolist() == [0, 0, 1, -1]
+    assert [a.tolist() for a in perception.obstacles(frame)] == [xy.tolist(), heights.tolist()]
+    # the detector's tracks: id 4 seen as instance 0, id 9 unseen in this frame (-1)
+    tracks = [TrackedInstance(4, 0, np.array([5.0, 0.1]), np.array([0.0, 1.2]), moved=True,
+                              heading=np.array([0.0, 1.0])),
+              TrackedInstance(9, -1, np.array([1.0, 1.0]), np.zeros(2))]
+    views = perception.track(xy, 3.5, tracks, label)
+    assert [v.id for v in views] == [4, 9]
+    np.testing.assert_allclose(views[0].points, [[5.0, 0.0], [5.0, 0.2]], atol=1e-6)
+    assert views[0].last_t == 3.5 and views[0].moved and views[0].radius_m == pytest.approx(0.1)
+    assert views[0].velocity.tolist() == [0.0, 1.2] and views[0].heading.tolist() == [0, 1]
+    assert len(views[1].points) == 0 and views[1].last_t == -np.inf and not views[1].moved
+    assert perception.tracker.tracks == []  # the loop's own tracker is not used
+    # a detector without tracks: the loop tracks the obstacle points itself
+    own = perception.track(np.array([[0.0, 0.1 * i] for i in range(12)]), 3.5)
+    assert len(own) == 1 and perception.tracker.tracks == own
+
+
+def test_the_loop_drives_with_the_temporal_detector_by_default():
+    from sim.config.robot import PerceptionSection
+    assert isinstance(make_detector(PerceptionSection()), TemporalLaserSAM)
+    assert not isinstance(make_detector(PerceptionSection(temporal=False)), TemporalLaserSAM)
+    assert not isinstance(make_detector(PerceptionSection(prompts="pixel")), TemporalLaserSAM)
+    assert not isinstance(make_detector(LaserSAMConfig()), TemporalLaserSAM)
 
 
 def test_make_detector_fails_with_one_line():
