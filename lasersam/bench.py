@@ -80,6 +80,36 @@ def bench_scene(seed: int = 0) -> dict[str, Any]:
 SAM_REPEATS = 3
 
 
+def temporal_cost(scene: dict[str, Any], repeats: int, total_single_ms: float,
+                  seed: int = 0) -> dict[str, Any]:
+    """The temporal LaserSAM's cost on the bench scene, as a sequence of frames at 3 Hz.
+
+    The scene's frame seen again and again (a robot standing before three new objects): three
+    warm-up frames confirm their tracks, then ``repeats`` timed frames run with three track
+    prompts each. ``tracking_ms``: the median of the temporal module's own work
+    (``timings["track"]``: the tracks' prompts, duplicates, the tracker's update);
+    ``temporal_overhead_ms``: its median frame less the single-frame one
+    (``total_single_ms``, same run), track prompts' segmentation included.
+    """
+    from lasersam.temporal import TemporalLaserSAM
+
+    det = TemporalLaserSAM(LaserSAMConfig(), period_s=1.0 / 3.0)
+    args = (scene["map"], scene["live"], scene["T_cam_map"], scene["T_cam_live"])
+    for _ in range(3):
+        first = det.detect(*args)
+    runs = [det.detect(*args) for _ in range(repeats)]
+    total = float(np.median([r.timings["total"] for r in runs]))
+    m = pointwise_metrics(runs[-1].changed, scene["truth"], runs[-1].in_view)
+    return {
+        "temporal_total_ms": round(total, 3),
+        "tracking_ms": round(float(np.median([r.timings["track"] for r in runs])), 3),
+        "temporal_overhead_ms": round(total - total_single_ms, 3),
+        "temporal_track_prompts": int(runs[-1].track_prompts),
+        "temporal_tracks": len(first.tracks or []),
+        "temporal_point_iou": round(m["iou"], 4),
+    }
+
+
 def _detect_timings(
     det: LaserSAM, scene: dict[str, Any], repeats: int
 ) -> tuple[Any, list[dict[str, float]], list[float]]:
@@ -336,6 +366,7 @@ def run_benchmark(
             visibility_cpu_ms=round(float(np.median(cpu)) - float(np.median(cpu_off)), 3),
             point_iou_no_visibility=round(m_off["iou"], 4),
         )
+        result.update(temporal_cost(scene, repeats, total, seed))
     if sam_like:
         import torch
 

@@ -16,7 +16,9 @@ with a :class:`~lasersam.tracking.Tracker` of its changed instances in the world
    instance's size keeps jumping is dropped as spurious, one whose object left the view is
    kept (predicted on, still prompting when it comes back) until its time to live;
 3. the detection reports the confirmed tracks (``Detection.tracks``, the contract's optional
-   track output).
+   track output); ``timings["track"]`` is this module's own work (predicting the tracks'
+   prompts, dropping duplicates, the tracker's update) [ms], added to ``total`` (the track
+   prompts' segmentation is in LaserSAM's ``segment``).
 
 The frame's time is ``t`` when ``detect`` is given one, else the frame count times
 ``period_s`` (frames at a fixed rate).
@@ -24,6 +26,7 @@ The frame's time is ``t`` when ``detect`` is given one, else the frame count tim
 
 from __future__ import annotations
 
+import time
 from collections.abc import Hashable
 from typing import Any
 
@@ -82,6 +85,7 @@ class TemporalLaserSAM(LaserSAM):
         t: float | None = None,
     ) -> Detection:
         """:meth:`LaserSAM.detect` with the tracks' prompts; ``t``: the frame's time [s]."""
+        t0 = time.perf_counter()
         t = self._frames * self.period_s if t is None else float(t)
         self._frames += 1
         T_wm = np.eye(4) if T_world_map is None else np.asarray(T_world_map, np.float64)
@@ -92,8 +96,10 @@ class TemporalLaserSAM(LaserSAM):
         prompts_at = transform_points(invert_pose(T_world_live), np.array(pred).reshape(-1, 3))
         if track_points is not None:
             prompts_at = np.vstack([prompts_at, np.asarray(track_points, np.float64)])
+        t1 = time.perf_counter()
         det = super().detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
                              no_return_dirs, T_world_map, pose_sigma, prompts_at)
+        t2 = time.perf_counter()
         from_track = drop_track_duplicates(det)
         xyz = np.asarray(live_cloud.xyz, np.float64) if len(det.changed) else np.zeros((0, 3))
         world = [transform_points(T_world_live, xyz[inst.points]) for inst in det.instances]
@@ -108,6 +114,9 @@ class TemporalLaserSAM(LaserSAM):
                                       k.extent, k.age, k.hits, k.misses, k.moved,
                                       k.heading.copy())
                       for k in self.tracker.confirmed()]
+        track_ms = ((t1 - t0) + (time.perf_counter() - t2)) * 1e3
+        det.timings = {**det.timings, "track": track_ms,
+                       "total": det.timings.get("total", 0.0) + track_ms}
         return det
 
 

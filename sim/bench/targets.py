@@ -72,6 +72,11 @@ TARGETS: tuple[Target, ...] = (
     Target("perception", "total_ms", "perception (geometric) per frame", "<=", 20.0, "ms",
            segmenter="geometric"),
     # 3 Hz LaserSAM frames (both views, the frame's prompts) on a 2-core CPU
+    Target("perception", "tracking_ms", "temporal LaserSAM's tracking per frame (geometric)",
+           "<=", 3.0, "ms", segmenter="geometric"),
+    Target("perception", "temporal_overhead_ms",
+           "temporal frame less single-frame (track prompts' segmentation included)", unit="ms",
+           segmenter="geometric"),
     Target("perception", "total_ms", "perception (mobile_sam) per frame", "<=", 330.0, "ms",
            segmenter="mobile_sam"),
     Target("planner", "replan_ms_median", "planner replan, median", "<=", 30.0, "ms"),

@@ -26,6 +26,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=1,
                    help="with --vary: points run in parallel on this many workers (default 1: "
                    "in this process)")
+    p.add_argument("--pose-oracle", action="store_true",
+                   help="with --vary pose_error: tell LaserSAM the sigma of the pose error the "
+                   "sweep injects (an oracle no robot has; its rows are labelled so). Default: "
+                   "the detectors get the perturbed pose and nothing else, as in the loop")
     p.add_argument("--backend", choices=("process", "ray"), default="process",
                    help="with --vary: where the points run (ray needs the ray extra)")
     p.add_argument("--ray-address", default=None,
@@ -63,6 +67,7 @@ def run(args: argparse.Namespace) -> int:
                 ablation=args.ablation, workers=args.workers, backend=args.backend,
                 ray_address=args.ray_address, cache_dir=args.cache_dir,
                 progress=not args.no_progress, detector_timeout_s=args.detector_timeout_s,
+                pose_oracle=args.pose_oracle,
             )
         except EvaluationError as exc:
             raise UsageError(str(exc)) from None

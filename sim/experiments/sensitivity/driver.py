@@ -54,7 +54,8 @@ def make_point_jobs(scenario_paths: Sequence[str | Path], axes: dict[str, tuple[
                     frames_per_scenario: int, seed: int | None, clutter_filter: bool,
                     segmenter: str | None, checkpoint: str | None,
                     detectors: Sequence[str] = (), ablation: bool = False,
-                    detector_timeout_s: float | None = None) -> list[PointJob]:
+                    detector_timeout_s: float | None = None,
+                    pose_oracle: bool = False) -> list[PointJob]:
     """One job per (point, scenario), sorted by (scenario, point); each with its digest."""
     if not scenario_paths:
         raise EvaluationError("no scenario files given")
@@ -71,7 +72,7 @@ def make_point_jobs(scenario_paths: Sequence[str | Path], axes: dict[str, tuple[
         for point in sweep_points(axes):
             job = PointJob(sc.name, point, str(path), frames_per_scenario, seed,
                            clutter_filter, segmenter, checkpoint, tuple(detectors), ablation,
-                           detector_timeout_s=detector_timeout_s)
+                           detector_timeout_s=detector_timeout_s, pose_oracle=pose_oracle)
             jobs.append(job.with_digest())
     return sorted(jobs)
 
@@ -94,6 +95,7 @@ def run_sensitivity(
     cache_dir: str | Path | None = None,
     progress: bool = True,
     detector_timeout_s: float | None = None,
+    pose_oracle: bool = False,
 ) -> SensitivityOutcome:
     """Run every point of the sweep without a valid record under ``out_dir``; write outputs.
 
@@ -117,6 +119,9 @@ def run_sensitivity(
         progress: a progress bar over the points (stderr).
         detector_timeout_s: stop waiting for a method's ``detect`` after this long [s]
             (``--detector-timeout-s``): the method fails at that point. None: wait.
+        pose_oracle: tell LaserSAM the sigma of the pose error the sweep injects
+            (``--pose-oracle``; an oracle no robot has: its rows are labelled so). Off: the
+            detectors get the perturbed pose and nothing else, as in the loop.
 
     A point whose record holds a failed method is written (the other methods' figures are
     in it, the failed one is marked in the tables and ``sensitivity.json``) and counted in
@@ -133,7 +138,7 @@ def run_sensitivity(
     jobs = make_point_jobs(scenario_paths, axes, frames_per_scenario=frames_per_scenario,
                            seed=seed, clutter_filter=clutter_filter, segmenter=segmenter,
                            checkpoint=checkpoint, detectors=detectors, ablation=ablation,
-                           detector_timeout_s=detector_timeout_s)
+                           detector_timeout_s=detector_timeout_s, pose_oracle=pose_oracle)
     todo = [j for j in jobs if load_record(j, out) is None]
     skipped = [j for j in jobs if j not in set(todo)]
     ran: list[PointJob] = []
@@ -180,6 +185,7 @@ def run_sensitivity(
         "frames_per_scenario": frames_per_scenario or "LiDAR rate",
         "seed": "scenario seed" if seed is None else seed,
         "clutter_filter": clutter_filter,
+        "pose_oracle": pose_oracle,
         "segmenter": segmenter,
         "scenarios": sorted({j.scenario_name for j in jobs}),
         "points": len(jobs),

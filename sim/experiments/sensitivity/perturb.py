@@ -83,22 +83,25 @@ class SweepPerturbation:
     """
 
     def __init__(self, seed: int, scenario: str, pose: str, intensity_noise: float,
-                 intensity_max: float, localizer: Localizer | None = None) -> None:
+                 intensity_max: float, localizer: Localizer | None = None,
+                 oracle: bool = False) -> None:
         if pose == "icp" and localizer is None:
             raise ValueError("pose 'icp' needs a localizer")
         self.seed, self.scenario, self.pose = int(seed), scenario, pose
         self.a, self.intensity_max = float(intensity_noise), float(intensity_max)
         self.localizer = localizer
+        self.oracle = bool(oracle)
         self.errors: list[tuple[float, float]] = []
         self.icp_fallbacks = 0
 
     def pose_sigma(self) -> tuple[float, float] | None:
-        """(sigma [m], yaw sigma [deg]) of the drawn pose error, or None (truth, ICP).
+        """(sigma [m], yaw sigma [deg]) of the drawn pose error, or None.
 
-        What a localization reporting its covariance would tell the detector; the ICP estimate
-        has no covariance yet.
+        Only with ``oracle`` (``--pose-oracle``): the very sigma the sweep injected, which no
+        robot has; by default the detectors are told nothing (None), as in the loop. None for
+        the truth and ICP too.
         """
-        if self.pose == "icp" or float(self.pose) == 0.0:
+        if not self.oracle or self.pose == "icp" or float(self.pose) == 0.0:
             return None
         return float(self.pose), YAW_DEG_PER_M * float(self.pose)
 

@@ -34,7 +34,10 @@ from sim.experiments.table1.methods import (
 )
 from sim.experiments.workers import THREAD_ENV
 
-RECORD_VERSION = 3  # 2: LaserSAM is told the pose-error sigma; 3: the [declutter] pre-filter
+# 2: LaserSAM is told the pose-error sigma; 3: the [declutter] pre-filter; 4: told nothing
+# unless the job's pose_oracle says so
+RECORD_VERSION = 4
+ORACLE_LABEL = " [oracle: told the injected pose sigma]"
 
 #: lidar fields a preset sets (the rest, e.g. rate, noise and intensity model, stay the scenario's)
 PATTERN_FIELDS = frozenset(k for p in LIDAR_PRESETS.values() for k in p) | {"elevations_deg"}
@@ -97,6 +100,7 @@ class PointJob:
     ablation: bool = field(compare=False, default=False)
     digest: str = field(compare=False, default="")
     detector_timeout_s: float | None = field(compare=False, default=None)  # not in the digest
+    pose_oracle: bool = field(compare=False, default=False)
 
     def result_path(self, out_dir: str | Path) -> Path:
         """``<out_dir>/points/<scenario>/<axis=value+...>.json``."""
@@ -113,7 +117,7 @@ class PointJob:
             "version": RECORD_VERSION, "scenario": sc.model_dump(mode="json"),
             "point": self.point, "frames": self.frames_per_scenario, "seed": self.seed,
             "clutter_filter": self.clutter_filter, "segmenter": self.segmenter,
-            "checkpoint": self.checkpoint,
+            "checkpoint": self.checkpoint, "pose_oracle": self.pose_oracle,
             "methods": [dataclasses.astuple(m)
                         for m in table_methods(self.segmenter, self.detectors, self.ablation)],
         }, sort_keys=True, default=str)
@@ -188,7 +192,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
                               teach.T_vehicle_sensor, voxel_m=sc.localization.voxel_m,
                               max_correspondence_m=sc.localization.max_correspondence_m)
     perturb = SweepPerturbation(seed, sc.name, settings.pose_error, settings.intensity_noise,
-                                sc.lidar.intensity_max, localizer)
+                                sc.lidar.intensity_max, localizer, oracle=job.pose_oracle)
     ev = ScenarioEvaluator(sc, teach, methods, seed=seed, checkpoint=job.checkpoint,
                            segmenters=shared, clutter_filter=job.clutter_filter,
                            perturbation=perturb, detector_timeout_s=job.detector_timeout_s)
@@ -201,10 +205,14 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
         ev.run_frame(fr)
     err = np.asarray(perturb.errors, np.float64).reshape(-1, 2)
     out_methods = []
+    def told(m: MethodSpec) -> bool:  # a LaserSAM row told the oracle's sigma
+        return job.pose_oracle and m.method == "lasersam"
+
     for m in methods:
         tally, seg = ev.tallies[m.key], ev.configs[m.key].segmenter
         out_methods.append({
-            "key": m.key, "label": m.label, "method": m.method, "prompts": m.prompts,
+            "key": m.key, "label": m.label + (ORACLE_LABEL if told(m) else ""),
+            "method": m.method, "prompts": m.prompts,
             "segmenter": seg, "counts": tally.counts, "runtimes_ms": tally.runtimes_ms,
             "removed": tally.removed, "row": tally.row(m, seg),
             "failed": ev.failures[m.key].to_json() if m.key in ev.failures else None,

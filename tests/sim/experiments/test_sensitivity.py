@@ -61,6 +61,14 @@ def test_sigma_zero_hands_the_detectors_the_truth() -> None:
     assert p.errors == [(0.0, 0.0)]
 
 
+def test_the_injected_sigma_is_told_only_to_an_oracle_run() -> None:
+    # nothing told by default (the loop's robot has no such number); 0.2 m -> 1 deg yaw
+    assert SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0).pose_sigma() is None
+    assert SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0, oracle=True).pose_sigma() == \
+        pytest.approx((0.2, 1.0))
+    assert SweepPerturbation(3, "lot", "0", 0.0, 4095.0, oracle=True).pose_sigma() is None
+
+
 def test_pose_error_is_keyed_by_frame_not_by_call_order() -> None:
     """Same seed, scenario and frame: the same error, whichever order frames run in."""
     T = _frame(0).T_world_vehicle

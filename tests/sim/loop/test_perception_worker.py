@@ -42,8 +42,8 @@ class StubPerception:
         return SimpleNamespace(xyz_sum=float(scan.xyz.sum()), x=float(T_world_vehicle[0, 3]),
                                vertex=self.nearest_vertex((0.0, 0.0)), clutter_fraction=0.0)
 
-    def obstacles(self, frame):
-        return np.zeros((0, 2)), np.zeros(0)
+    def obstacle_instances(self, frame):
+        return np.zeros((0, 2)), np.zeros(0), np.zeros(0, np.int64)
 
     def free_space(self, frame):
         return np.zeros((0, 2))
