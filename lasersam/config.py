@@ -86,6 +86,9 @@ class LaserSAMConfig(BaseModel):
     map-to-live pose, so the map view (and a segmenter's embedding of it) is the same for
     every frame at that vertex (:func:`lasersam.types.vertex_camera_poses`). The detector
     itself takes whatever camera chain it is given.
+    ``temporal``: a caller that runs frames in sequence (the simulator's loop) builds
+    :class:`lasersam.temporal.TemporalLaserSAM` (tracks, track prompts) for LaserSAM with 3D
+    prompts; :class:`~lasersam.LaserSAM` itself does not read it (each frame alone).
     """
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
@@ -100,6 +103,8 @@ class LaserSAMConfig(BaseModel):
         "live", description="virtual camera at the live sensor pose, or at the nearest teach "
         "vertex's taught sensor pose (one map view, one map embedding per vertex)")
     geometric: GeometricConfig = GeometricConfig()
+    temporal: bool = Field(False, description="a caller running frames in sequence uses the "
+                           "temporal LaserSAM (lasersam.temporal)")
     min_depth_m: PosFloat = 0.1  # points nearer than this camera z [m] are not rendered
     num_prompts: Annotated[int, Field(ge=1, le=64)] = 5
     prompt_window_px: Annotated[int, Field(ge=1)] = 7  # pixel prompts: odd suppression window

@@ -18,8 +18,12 @@ IoU of their point sets (the in-view live points) is at least 0.5. The CLEAR MOT
 MOTP as the mean ``1 - IoU`` of the matches), IDF1 and the identity switches are
 :mod:`motmetrics`'s. **Flicker** (:func:`flicker`): of the objects visible in two consecutive
 frames and found (matched) in the first, the share missed in the second. IoU / precision /
-recall are the point-wise ones pooled over the frames (as Table I's "full" view). HOTA is not
-computed: ``trackeval`` is not on PyPI and :mod:`motmetrics` 1.4 has none (``hota`` null).
+recall are the point-wise ones pooled over the frames (as Table I's "full" view). **HOTA** is
+TrackEval's (:class:`trackeval.metrics.HOTA`, the mean over its localisation thresholds, on the
+same point-set IoU as similarity) when the ``trackeval`` package is installed; ``hota`` is null
+without it. It is not a dependency: its wheel requires ``opencv-python``, which clashes with the
+project's ``opencv-python-headless``; ``pip install --no-deps trackeval`` adds it (its own
+imports are numpy, scipy, pycocotools and tabulate).
 """
 
 from __future__ import annotations
@@ -90,6 +94,7 @@ class SequenceScore:
         self._frame = 0
         self._last: tuple[str, int] | None = None
         self._ids: dict[tuple[str, str, Any], int] = {}  # motmetrics wants numeric ids
+        self._hota_frames: list[tuple[list[int], list[int], np.ndarray]] = []
 
     def _id(self, key: tuple[str, str, Any]) -> int:
         return self._ids.setdefault(key, len(self._ids) + 1)
@@ -98,15 +103,16 @@ class SequenceScore:
             ) -> None:
         """Frame ``k`` of sequence ``seq``: object id -> its point indices, for both sides."""
         g_ids, h_ids = list(gt), list(hyp)
-        dist = np.full((len(g_ids), len(h_ids)), np.nan)
+        sim = np.zeros((len(g_ids), len(h_ids)))
         for i, g in enumerate(g_ids):
             for j, h in enumerate(h_ids):
                 inter = len(np.intersect1d(gt[g], hyp[h], assume_unique=True))
-                iou = inter / (len(gt[g]) + len(hyp[h]) - inter) if inter else 0.0
-                if iou >= MATCH_IOU:
-                    dist[i, j] = 1.0 - iou
-        self.acc.update([self._id(("o", seq, g)) for g in g_ids],
-                        [self._id(("h", seq, h)) for h in h_ids], dist, frameid=self._frame)
+                sim[i, j] = inter / (len(gt[g]) + len(hyp[h]) - inter) if inter else 0.0
+        dist = np.where(sim >= MATCH_IOU, 1.0 - sim, np.nan)
+        o_ids = [self._id(("o", seq, g)) for g in g_ids]
+        t_ids = [self._id(("h", seq, h)) for h in h_ids]
+        self.acc.update(o_ids, t_ids, dist, frameid=self._frame)
+        self._hota_frames.append((o_ids, t_ids, sim))
         self._frame += 1
         if self.visible:
             self.consecutive.append(self._last == (seq, k - 1))
@@ -122,9 +128,33 @@ class SequenceScore:
             v = float(m[name].iloc[0])
             return v if np.isfinite(v) else None
 
-        return {"mota": val("mota"), "motp": val("motp"), "idf1": val("idf1"), "hota": None,
+        return {"mota": val("mota"), "motp": val("motp"), "idf1": val("idf1"),
+                "hota": self.hota(),
                 "id_switches": int(m["num_switches"].iloc[0]),
                 "flicker": flicker(self.visible, self.found, self.consecutive)}
+
+
+    def hota(self) -> float | None:
+        """TrackEval's HOTA over the frames (None without ``trackeval`` or without frames)."""
+        try:
+            from trackeval.metrics import HOTA
+        except ImportError:
+            return None
+        if not self._hota_frames:
+            return None
+        g_map: dict[int, int] = {}
+        t_map: dict[int, int] = {}
+        gt_ids, tr_ids, sims = [], [], []
+        for o, t, sim in self._hota_frames:
+            gt_ids.append(np.array([g_map.setdefault(i, len(g_map)) for i in o], int))
+            tr_ids.append(np.array([t_map.setdefault(i, len(t_map)) for i in t], int))
+            sims.append(sim)
+        data = {"num_timesteps": len(sims), "num_gt_ids": len(g_map),
+                "num_tracker_ids": len(t_map), "num_gt_dets": sum(len(g) for g in gt_ids),
+                "num_tracker_dets": sum(len(t) for t in tr_ids), "gt_ids": gt_ids,
+                "tracker_ids": tr_ids, "similarity_scores": sims}
+        v = float(np.mean(HOTA().eval_sequence(data)["HOTA"]))
+        return v if np.isfinite(v) else None
 
 
 def frame_objects(ev: ScenarioEvaluator, spec: MethodSpec, k: int
@@ -201,10 +231,19 @@ def evaluate_sequence(scenario_paths: Sequence[str | Path], *, seed: int | None 
             "settings": {"frames": "one per perception period along the teach path; truth poses",
                          "match_iou": MATCH_IOU, "min_gt_points": MIN_GT_POINTS,
                          "seed": "scenario seed" if seed is None else seed,
-                         "hota": "not computed: trackeval is not on PyPI, motmetrics 1.4 has "
-                                 "no HOTA",
+                         "hota": hota_note(),
                          "wall_s": round(time.perf_counter() - t0, 1)},
             "failed": list(failed.values())}
+
+
+def hota_note() -> str:
+    """Where the HOTA column comes from (or why it is empty)."""
+    try:
+        import trackeval  # noqa: F401
+    except ImportError:
+        return ("not computed: trackeval is not installed (pip install --no-deps trackeval; its "
+                "opencv-python requirement clashes with opencv-python-headless)")
+    return "trackeval.metrics.HOTA, mean over its alpha thresholds, point-set IoU similarity"
 
 
 def tracking_markdown(result: dict[str, Any]) -> str:

@@ -35,7 +35,30 @@ def test_sequence_score_ids_switches_and_flicker() -> None:
     # IDF1 = 2 IDTP / (GT + predictions): A 2*3 / (4 + 3); B 2*1 / 7
     assert sa["idf1"] == pytest.approx(6 / 7) and sb["idf1"] == pytest.approx(2 / 7)
     # flicker: pairs 0->1 (kept), 1->2 (missed): 1 of 2
-    assert sa["flicker"] == pytest.approx(0.5) and sa["hota"] is None
+    assert sa["flicker"] == pytest.approx(0.5)
+
+
+def test_hota_is_trackeval_s_on_hand_computed_sequences() -> None:
+    pytest.importorskip("trackeval")
+    # the sequence above: 3 of 4 frames found with IoU 1, so at every threshold DetA =
+    # TP / (TP + FN + FP) = 3/4; A keeps one id: AssA = 3 / (3 + 1 + 0) = 3/4 -> HOTA 3/4;
+    # B's three ids match once each: AssA = 1 / (1 + 3 + 0) = 1/4 -> HOTA sqrt(3/16)
+    obj = np.arange(10)
+    a, b = SequenceScore(), SequenceScore()
+    for k in range(4):
+        a.add("s", k, {7: obj}, {} if k == 2 else {"t1": obj})
+        b.add("s", k, {7: obj}, {} if k == 2 else {f"f{k}": obj})
+    assert a.summary()["hota"] == pytest.approx(0.75)
+    assert b.summary()["hota"] == pytest.approx(np.sqrt(3 / 16))
+
+
+def test_hota_is_null_without_trackeval(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+    monkeypatch.setitem(sys.modules, "trackeval", None)  # import fails
+    monkeypatch.setitem(sys.modules, "trackeval.metrics", None)
+    s = SequenceScore()
+    s.add("s", 0, {1: np.arange(10)}, {"h": np.arange(10)})
+    assert s.summary()["hota"] is None
 
 
 def test_a_low_overlap_is_no_match() -> None:
