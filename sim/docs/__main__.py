@@ -42,11 +42,14 @@ def command_argv(command: list[str]) -> list[str]:
 def infer_kind(command: list[str]) -> str:
     """The record kind of a ``lasersam`` command (``bench``, ``eval``, ``sweep``, ``run``).
 
-    ``eval`` with ``--vary`` or ``--vary-file`` is a ``sensitivity`` record.
+    ``eval`` with ``--vary`` or ``--vary-file`` is a ``sensitivity`` record, with
+    ``--sequence`` a ``tracking`` one.
     """
     if len(command) >= 2 and command[0] == "lasersam" and command[1] in KINDS_BY_COMMAND:
         if command[1] == "eval" and any(a.startswith("--vary") for a in command[2:]):
             return "sensitivity"
+        if command[1] == "eval" and "--sequence" in command[2:]:
+            return "tracking"
         return KINDS_BY_COMMAND[command[1]]
     raise DocsError(f"cannot tell the record kind of {shlex.join(command)!r}: give --kind")
 

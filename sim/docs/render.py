@@ -183,9 +183,24 @@ def render_run(rec: dict[str, Any], view: str = "figures") -> str:
     return render_figures(rec)
 
 
+def render_tracking(rec: dict[str, Any], view: str = "table") -> str:
+    """``lasersam eval --sequence`` (``tracking.json``): the tracking table, or its figures."""
+    from sim.experiments.table1.sequence import tracking_markdown
+
+    if view == "figures":
+        return render_figures(rec)
+    if view != "table":
+        raise RecordError(f"tracking records have the views table and figures, not {view!r}")
+    data = rec["data"]
+    frames = ", ".join(f"{k} {v}" for k, v in sorted(data.get("scenarios", {}).items()))
+    return tracking_markdown(data).rstrip() + (f"\n\nFrames per scenario: {frames}; HOTA: "
+                                               f"{data['settings'].get('hota')}."
+                                               if frames else "")
+
+
 RENDERERS: dict[str, Callable[..., str]] = {
     "bench": render_bench, "eval": render_eval, "sweep": render_sweep, "run": render_run,
-    "sensitivity": render_sensitivity,
+    "sensitivity": render_sensitivity, "tracking": render_tracking,
 }
 
 

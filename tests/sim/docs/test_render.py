@@ -119,6 +119,19 @@ def test_kind_from_the_command():
     assert infer_kind(["lasersam", "eval", "flat_lot", "--vary", "pose_error=0,0.1"]) == \
         "sensitivity"
     assert infer_kind(["lasersam", "sweep", "flat_lot"]) == "sweep"
+    assert infer_kind(["lasersam", "eval", "flat_lot", "--sequence"]) == "tracking"
+
+
+def test_tracking_table(tmp_path):
+    row = {"key": "lasersam_3d_temporal", "label": "temporal", "mota": 0.5, "motp": 0.1,
+           "idf1": 0.9, "hota": None, "id_switches": 2, "flicker": 0.25, "iou": 0.8,
+           "precision": 0.9, "recall": 0.85, "frames": 40}
+    data = {"methods": [row], "scenarios": {"a": 40}, "settings": {"hota": "not computed"}}
+    record("lasersam eval a --sequence", data, tmp_path / "t.json", kind="tracking")
+    out = render_record("t", records_dir=tmp_path)
+    assert "| temporal (`lasersam_3d_temporal`) | 0.500 | 0.100 | 0.900 | - | 2 | 0.250 | " \
+        "0.800 | 0.900 | 0.850 | 40 |" in out
+    assert "Frames per scenario: a 40; HOTA: not computed." in out
 
 
 def test_sensitivity_summary_and_curves(tmp_path):
