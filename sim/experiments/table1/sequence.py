@@ -22,8 +22,8 @@ recall are the point-wise ones pooled over the frames (as Table I's "full" view)
 TrackEval's (:class:`trackeval.metrics.HOTA`, the mean over its localisation thresholds, on the
 same point-set IoU as similarity) when the ``trackeval`` package is installed; ``hota`` is null
 without it. It is not a dependency: its wheel requires ``opencv-python``, which clashes with the
-project's ``opencv-python-headless``; ``pip install --no-deps trackeval`` adds it (its own
-imports are numpy, scipy, pycocotools and tabulate).
+project's ``opencv-python-headless``; ``pip install --no-deps trackeval`` and then ``pip install
+pycocotools tabulate`` (what it imports beside numpy and scipy) add it.
 """
 
 from __future__ import annotations
@@ -241,8 +241,9 @@ def hota_note() -> str:
     try:
         import trackeval  # noqa: F401
     except ImportError:
-        return ("not computed: trackeval is not installed (pip install --no-deps trackeval; its "
-                "opencv-python requirement clashes with opencv-python-headless)")
+        return ("not computed: trackeval is not installed (pip install --no-deps trackeval, then "
+                "pip install pycocotools tabulate: its opencv-python requirement clashes with "
+                "opencv-python-headless)")
     return "trackeval.metrics.HOTA, mean over its alpha thresholds, point-set IoU similarity"
 
 
