@@ -87,10 +87,16 @@ def passable_ground_truth(
     q_max: float,
     obstacles: np.ndarray,
     inflation_m: float,
+    resolution_m: float = 0.025,
 ) -> bool:
-    """Fine-grid (0.025 m) connectivity: a free path from the robot to the window end."""
+    """Fine-grid connectivity: a free path from the robot to the window end.
+
+    On a ``resolution_m`` grid (0.025 m), 4-connected; the dense-field bench asks it of a whole
+    field (``window_m`` its length).
+    """
     p_hi = min(p0 + window_m, frame.length)
-    grid = ClearanceGrid(frame, p0, p_hi, q_max, obstacles, inflation_m, resolution_m=0.025)
+    grid = ClearanceGrid(frame, p0, p_hi, q_max, obstacles, inflation_m,
+                         resolution_m=resolution_m)
     si, sj = grid.node(p0, q0)
     if not grid.free[si, sj]:
         return False

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 from scipy.spatial import cKDTree
 
-from planner.collision import ClearanceGrid, Footprint, densify
+from planner.collision import Footprint, densify
 from planner.corridor_planner import CorridorPlanner
 from planner.curvilinear import CurvilinearFrame
 
@@ -87,17 +87,6 @@ def dense_layout(
     return cones, max(c[0] for c in cones) + 2.0
 
 
-def field_passable(frame: CurvilinearFrame, p0: float, q0: float, p_end: float, q_max: float,
-                   obstacles: np.ndarray, inflation_m: float) -> bool:
-    """Fine-grid (0.05 m) connectivity from the robot to ``p_end`` through the field."""
-    grid = ClearanceGrid(frame, p0, p_end, q_max, obstacles, inflation_m, resolution_m=0.05)
-    si, sj = grid.node(p0, q0)
-    if not grid.free[si, sj]:
-        return False
-    labels = grid.components(connectivity=4)
-    return bool(np.any(labels[-1] == labels[si, sj]))
-
-
 def drive_through(
     planner: CorridorPlanner,
     frame: CurvilinearFrame,
@@ -148,6 +137,8 @@ def run_dense(n_layouts: int, seed: int, algorithm: str = "bitstar",
     footprint = Footprint()
     frames = {k: CurvilinearFrame(long_path(k)) for k in ("straight", "arc")}
     ok, times, cpu_times, field_ms = [], [], [], []
+    from planner.bench import passable_ground_truth  # planner.bench imports this module
+
     n_passable = 0
     for k in range(n_layouts):
         frame = frames["straight" if k % 2 == 0 else "arc"]
@@ -157,8 +148,8 @@ def run_dense(n_layouts: int, seed: int, algorithm: str = "bitstar",
                                     footprint.inflation_m)
         centers = frame.to_xy(np.array([[c[0], c[1]] for c in cones]))
         obstacles = np.vstack([_ring(c, r[2]) for c, r in zip(centers, cones, strict=True)])
-        passable = field_passable(frame, p0, 0.0, p_end, q_max, obstacles,
-                                  footprint.inflation_m)
+        passable = passable_ground_truth(frame, p0, 0.0, p_end - p0, q_max, obstacles,
+                                         footprint.inflation_m, resolution_m=0.05)
         n_passable += int(passable)
         planner = CorridorPlanner(frame, q_max=q_max, algorithm=algorithm, footprint=footprint,
                                   seed=seed * 1000 + k)

@@ -69,3 +69,15 @@ class LinearMover:
         T = np.tile(np.eye(4), (len(t), 1, 1))
         T[:, :3, 3] = self.x0 + t[:, None] * self.v
         return T
+
+
+def blocked_metrics(scenario: str, seed: int | None) -> dict:
+    """A complete metrics dict of a run that stops before a blocked corridor (no goal)."""
+    return {"scenario": scenario, "seed": seed, "complete": True, "success": False,
+            "reached_goal": False, "end_reason": "blocked", "collisions": 0,
+            "changes": {"total": 0, "avoided": 0, "passed": 0, "per_change": []},
+            "perception": {"iou": None, "precision": None, "recall": None,
+                           "corridor": {"iou": None, "precision": None, "recall": None}},
+            "false_evasions": 0, "evasions": 0, "evasion_change_distance_m": [],
+            "max_lateral_deviation_m": 0.1, "stops": 1, "sim_time_s": 30.0,
+            "min_clearance_m": None}

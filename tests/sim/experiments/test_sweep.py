@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from scenario_factories import blocked_metrics
 
 from sim.cli import main as cli_main
 from sim.config import Scenario
@@ -597,14 +598,7 @@ def test_cli_sweep_prints_aggregate(
 def stopping_episode(scenario: Scenario, *, seed: int | None, **kw: Any) -> dict[str, Any]:
     """A complete metrics dict of a run that stops before a blocked corridor (no goal)."""
     assert kw.get("jitter", True) is (seed != 99)  # --no-jitter arrives only as jitter=False
-    return {"scenario": scenario.name, "seed": seed, "complete": True, "success": False,
-            "reached_goal": False, "end_reason": "blocked", "collisions": 0,
-            "changes": {"total": 0, "avoided": 0, "passed": 0, "per_change": []},
-            "perception": {"iou": None, "precision": None, "recall": None,
-                           "corridor": {"iou": None, "precision": None, "recall": None}},
-            "false_evasions": 0, "evasions": 0, "evasion_change_distance_m": [],
-            "max_lateral_deviation_m": 0.1, "stops": 1, "sim_time_s": 30.0,
-            "min_clearance_m": None}
+    return blocked_metrics(scenario.name, seed)
 
 
 STOPPING = f"{__name__}:stopping_episode"

@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 from junitparser import Error, Failure, JUnitXml, Properties, Skipped
-from scenario_factories import write_tiny_scenario
+from scenario_factories import blocked_metrics, write_tiny_scenario
 
 from sim.cli import main as cli_main
 from sim.config import Scenario
@@ -33,14 +33,7 @@ def blocked_episode(scenario: Scenario, *, seed: int | None, **_: Any) -> dict[s
     time.sleep(float(os.environ.get("SLEEP", "0")))
     if seed == int(os.environ.get("FAIL_SEED", "2")):
         raise RuntimeError(f"physics exploded at seed {seed}")
-    return {"scenario": scenario.name, "seed": seed, "complete": True, "success": False,
-            "reached_goal": False, "end_reason": "blocked", "collisions": 0,
-            "changes": {"total": 0, "avoided": 0, "passed": 0, "per_change": []},
-            "perception": {"iou": None, "precision": None, "recall": None,
-                           "corridor": {"iou": None, "precision": None, "recall": None}},
-            "false_evasions": 0, "evasions": 0, "evasion_change_distance_m": [],
-            "max_lateral_deviation_m": 0.1, "stops": 1, "sim_time_s": 30.0,
-            "min_clearance_m": None}
+    return blocked_metrics(scenario.name, seed)
 
 
 BLOCKED = f"{__name__}:blocked_episode"
