@@ -26,11 +26,13 @@ End reasons (``end_reason``): ``"goal"`` (within ``goal_tolerance_m`` of the rou
 ``"collision"`` (a new contact between a vehicle geom and any non-ground geom), ``"timeout"``
 (``repeat.timeout_s``), ``"left_corridor"`` (true ``|q|`` beyond ``q_max + 0.5 m``, or the planner
 finds the estimated pose outside its corridor), ``"non_finite"`` (physics state or pose NaN/inf),
-``"blocked"`` (the plan is blocked and the robot has stayed within
-:data:`~sim.loop.truth.BLOCKED_MOVE_M` of where it is for :data:`~sim.loop.truth.BLOCKED_STOP_S`:
-creeping a few cm at a time before a barrier is still being stuck), ``"perception_swamped"``
-(perception health, :mod:`sim.robot.health`: the weather pre-filter removed most of the near
-field for several frames in a row, the robot stopped and stood as long as a blocked one),
+``"blocked"`` (the plan has been blocked for :data:`~sim.loop.truth.BLOCKED_STOP_S` and the robot
+has stayed within :data:`~sim.loop.truth.BLOCKED_MOVE_M` of where it is as long: creeping a few
+cm at a time before a barrier is still being stuck; time blocked by a walker ahead, standing on
+the path or crossing it, does not count: the robot waits for a person, up to the timeout),
+``"perception_swamped"`` (perception health, :mod:`sim.robot.health`: the weather pre-filter
+removed most of the near field for several frames in a row, the robot stopped and stood as
+long as a blocked one),
 ``"detector_error"`` (the change detector raised, broke the detector contract or overran
 ``detector_timeout_s`` on a frame, or its factory or ``warm_up`` failed, which ends the episode
 at reset: :attr:`RepeatSession.detector_error`, ``metrics.json``'s ``detector_error``), and
@@ -69,7 +71,7 @@ from sim.loop.robot_setup import (
 )
 from sim.loop.stages import CONTACT_CHECK_STEPS, PeriodStages
 from sim.loop.timing import StageTimer
-from sim.loop.truth import TruthObserver
+from sim.loop.truth import BLOCKED_STOP_S, TruthObserver
 from sim.robot.detectors import check_methods
 from sim.robot.localization import PEER_MODES
 from sim.robot.peers import PeerUnavailable, require_peer
@@ -323,7 +325,7 @@ class RepeatSession(PeriodStages):
             health = self.robot.health
             reason = "detector_error" if self.detector_error is not None else \
                 self.truth.end_reason(self.time, collision, planning.outside_corridor,
-                                      planning.blocked_since is not None,
+                                      planning.blocked_for(self.time) >= BLOCKED_STOP_S,
                                       health is not None and health.swamped)
         if reason is not None and reason != "detector_error":
             try:

@@ -297,7 +297,7 @@ class TruthObserver:
             t: sim time [s].
             new_collision: a collision started in this step.
             outside_corridor: the planner found the estimated pose outside its corridor.
-            blocked: the plan is blocked.
+            blocked: the plan has been blocked (not by a walker) for ``BLOCKED_STOP_S``.
             swamped: the robot's perception health says swamped (it stopped for it).
         """
         sc = self.scenario

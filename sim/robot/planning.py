@@ -80,7 +80,9 @@ class Planning:
         self.next_t = float(start_t)
         self.plan: PlanResult | None = None
         self.outside_corridor = False  # the last replan found the robot outside the corridor
-        self.blocked_since: float | None = None  # sim time the plan became blocked [s]
+        # sim time the plan became blocked [s] (not while a walker blocks it: the robot waits)
+        self.blocked_since: float | None = None
+        self.blocked_by_walker = False  # the last plan is blocked with a walker ahead
         self.safety = make_safety_monitor(config)  # None when disabled
         self.safety_obstacles = np.zeros((0, 2))  # memory + taught obstacles at the last replan
         self.changes_xy = np.zeros((0, 2))  # the obstacle memory at the last replan
@@ -148,11 +150,45 @@ class Planning:
             self.tracker.set_path(plan.path_xy)
         # the path's clearance to what it passes: the tracker slows where it is tight
         self.tracker.set_clearance(clearance_along(self.tracker.path_xy, obstacles))
-        if plan.status != "blocked":
+        self.blocked_by_walker = plan.status == "blocked" and \
+            self._walker_ahead(T_world_vehicle[:2, 3])
+        if plan.status != "blocked" or self.blocked_by_walker:
             self.blocked_since = None
         elif self.blocked_since is None:
             self.blocked_since = t
         return plan
+
+    def blocked_for(self, t: float) -> float:
+        """How long the plan has been blocked at sim time ``t`` [s] (0: it is not).
+
+        Time blocked by a walker ahead does not count (:attr:`blocked_by_walker`): the robot
+        waits behind a person standing on the path, or one walking across it, as long as it
+        takes; the clock starts when the walker no longer blocks it.
+        """
+        return 0.0 if self.blocked_since is None else max(0.0, t - self.blocked_since)
+
+    def _walker_ahead(self, xy: np.ndarray) -> bool:
+        """A walker (a moving track, or one that has moved and stands) blocks the corridor ahead.
+
+        Its newest centroid within the planning window ahead of the robot (from 1 m behind
+        it) and laterally within the corridor's half-width plus the vehicle's half-width, the
+        standing clearance and its own radius.
+        """
+        if self.moving is None:
+            return False
+        walkers = self.moving.moving() + self.moving.standing()
+        if not walkers:
+            return False
+        cfg, frame = self._config, self.planner.frame
+        p0 = float(frame.to_pq(np.asarray(xy, np.float64).reshape(1, 2))[0, 0])
+        for k in walkers:
+            p, q = frame.to_pq(np.asarray(k.centroids[-1], np.float64).reshape(1, 2),
+                               p_hint=p0)[0]
+            reach = cfg.q_max_m + 0.5 * cfg.footprint_width_m + \
+                cfg.yield_standing_clearance_m + k.radius_m
+            if -1.0 <= p - p0 <= self.window_m and abs(q) <= reach:
+                return True
+        return False
 
     def _without_traffic(self, changes: np.ndarray, t: float) -> np.ndarray:
         """The memory's points less moving tracks' cells; along-path tracks where they are now.

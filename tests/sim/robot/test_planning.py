@@ -102,3 +102,25 @@ def test_a_walker_standing_on_the_path_is_not_passed_in_front_of() -> None:
     assert (np.hypot(obs[:, 0] - 6.0, obs[:, 1] - 1.2) < 0.1).any()  # within the disc
     assert (np.hypot(obs[:, 0] - 6.0, obs[:, 1] - 3.0) < 0.1).any()  # the strip, ahead
     assert not (obs[:, 1] < -1.4).any()  # behind it: only the disc's extent
+
+
+def test_a_walker_standing_on_the_path_stops_the_blocked_clock() -> None:
+    # the walker of the test above, standing on the path at x = 6 in a corridor 1.5 m wide: the
+    # plan is blocked, by a walker ahead, and the robot waits for it: no blocked time counts
+    pl = planning(q_max_m=1.5)
+    tracker, T, t = Tracker(), np.eye(4), 0.0
+    for i in range(19):
+        t = i / 3.0
+        pts = blob(6.0, min(-2.0 + t, 0.0))
+        pl.add_obstacles(pts, t, T, t_capture=t,
+                         tracks=tracker.update(instances_from_points(pts), t))
+    plan = pl.replan(t, T)
+    assert plan is not None and plan.status == "blocked"
+    assert pl.blocked_by_walker and pl.blocked_for(t + 30.0) == 0.0
+    # a barrier across the corridor that never moved (no tracks): blocked, and the clock runs
+    wall = planning(q_max_m=1.5)
+    for i in range(6):  # seen as often as the memory needs
+        wall.add_obstacles(np.c_[np.full(41, 6.0), np.linspace(-2.0, 2.0, 41)], i / 3.0, T,
+                           t_capture=i / 3.0, tracks=[])
+    assert wall.replan(2.0, T).status == "blocked" and not wall.blocked_by_walker
+    assert wall.blocked_for(12.0) == 10.0
