@@ -133,6 +133,12 @@ class PerceptionSection(LaserSAMConfig):
               "obstacles are its tracks); false: single-frame LaserSAM, its obstacle points "
               "tracked by the loop. Only for method lasersam with 3d prompts; eval's rows are "
               "set by their keys")
+    pose_uncertainty: Literal["none", "localization"] = _f(
+        "none", "what LaserSAM is told of its pose's uncertainty each frame: none (nothing, the "
+                "default) or localization (the localization's covariance: GICP's at the solution, "
+                "the odometry's growing one along blind directions; told as pose_sigma = (largest "
+                "xy standard deviation, yaw standard deviation), its tolerances widen). icp "
+                "localization only (other modes tell nothing); also eval --vary pose_error=icp")
     prompt_window_px: int = _inherit(LaserSAMConfig, "prompt_window_px", "[px], 1-255",
                                      ge=1, le=255)
     min_cluster_points: int = _inherit(LaserSAMConfig, "min_cluster_points", "1-100000",

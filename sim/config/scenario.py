@@ -34,6 +34,9 @@ from sim.config.world import RouteConfig, WorldConfig
 
 #: A safe run-folder name: the run writes to ``runs/<name>/``.
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
+#: (section, field) -> default of fields added after sweep and eval records began; left out of
+#: :meth:`Scenario.digest_dump` while at their default
+DIGEST_NEW_DEFAULTS: dict[tuple[str, str], Any] = {("perception", "pose_uncertainty"): "none"}
 
 
 def _filled(model: Any, values: dict[str, Any]) -> Any:
@@ -125,6 +128,19 @@ class Scenario(Section):
         if rep.target_speed_mps is None:
             self.repeat = _filled(rep, {"target_speed_mps": speed})
         return self
+
+    def digest_dump(self) -> dict[str, Any]:
+        """``model_dump(mode="json")`` less new fields that keep their defaults.
+
+        The fields of :data:`DIGEST_NEW_DEFAULTS` (added since the records began) are left out
+        while at their defaults: a record's digest (sweep, eval) changes only where such a
+        field is set, so records of default runs stay valid.
+        """
+        data = self.model_dump(mode="json")
+        for (section, key), default in DIGEST_NEW_DEFAULTS.items():
+            if data.get(section, {}).get(key, default) == default:
+                data[section].pop(key, None)
+        return data
 
     def teach_hash(self) -> str:
         """Hash of everything the teach pass depends on (cache key)."""

@@ -89,17 +89,21 @@ def use_worker(setting: bool | str, segmenter: str, method: str | None = None) -
 def compute_frame(perception: ChangeDetection, vertex: int, scan: Scan,
                   T_world_vehicle: np.ndarray, T_end_start: np.ndarray, t: float,
                   context: Any = None, started: list[float] | None = None,
-                  frame: int | None = None) -> FrameResult:
+                  frame: int | None = None,
+                  pose_sigma: tuple[float, float] | None = None) -> FrameResult:
     """One frame at teach vertex ``vertex``: detect, then the obstacle gate and free space.
 
-    ``frame``: the frame's number, named in a :class:`lasersam.detectors.DetectorError`.
+    ``frame``: the frame's number, named in a :class:`lasersam.detectors.DetectorError`;
+    ``pose_sigma``: the pose's uncertainty for the detector (see
+    :meth:`~sim.robot.perception.ChangeDetection.detect`).
     """
     if started is not None:
         started.append(time.perf_counter())
     at_vertex = copy.copy(perception)  # the same detector, map clouds and gate; a fixed vertex
     at_vertex.nearest_vertex = _Vertex(vertex)
     t0 = time.perf_counter()
-    result = at_vertex.detect(scan, T_world_vehicle, T_end_start, frame=frame)
+    told = {} if pose_sigma is None else {"pose_sigma": pose_sigma}  # nothing told by default
+    result = at_vertex.detect(scan, T_world_vehicle, T_end_start, frame=frame, **told)
     detect_s = time.perf_counter() - t0
     points, heights, instance = perception.obstacle_instances(result)  # off the map, world
     free = perception.free_space(result)            # only taught ground: clears
@@ -142,11 +146,13 @@ class PendingFrames:
         return self._pool is not None
 
     def submit(self, t: float, scan: Scan, T_world_vehicle: np.ndarray,
-               T_end_start: np.ndarray, context: Any = None, frame: int | None = None) -> None:
+               T_end_start: np.ndarray, context: Any = None, frame: int | None = None,
+               pose_sigma: tuple[float, float] | None = None) -> None:
         """Take the frame of ``scan`` at sim time ``t`` [s] from the estimated pose at its end.
 
-        ``context`` comes back with the result; ``frame``: its number (for errors). Without a
-        worker the frame is computed now.
+        ``context`` comes back with the result; ``frame``: its number (for errors);
+        ``pose_sigma``: the pose's uncertainty told to the detector (None: nothing told).
+        Without a worker the frame is computed now.
         """
         T_wv = np.array(T_world_vehicle, copy=True)
         vertex = self.perception.nearest_vertex((T_wv[0, 3], T_wv[1, 3]))  # on this thread
@@ -154,14 +160,14 @@ class PendingFrames:
             done: Future[FrameResult] = Future()
             done.set_result(compute_frame(self.perception, vertex, scan, T_wv,
                                           np.array(T_end_start, copy=True), t, context,
-                                          frame=frame))
+                                          frame=frame, pose_sigma=pose_sigma))
             self._items.append(_Pending(t, done))
             return
         item = _Pending(t, Future())
         item.future = self._pool.submit(compute_frame, self.perception, vertex,
                                         copy.deepcopy(scan), T_wv,
                                         np.array(T_end_start, copy=True), t, context,
-                                        item.started, frame)
+                                        item.started, frame, pose_sigma)
         self._items.append(item)
 
     def release(self, t: float) -> list[FrameResult]:

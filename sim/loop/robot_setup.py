@@ -140,10 +140,14 @@ def build_robot(scenario: Scenario, teach: TeachRecord, world: World, detector: 
                                  t, drive_over_height_m(sc.vehicle),
                                  perception=sc.perception, declutter=make_declutter(sc),
                                  method=method or "lasersam", timeout_s=detector_timeout_s)
+    odometry = WheelOdometry(Odometry(rng_odo), true_pose)
+    localization = make_localization(sc.localization, registration, true_pose, period, rng_loc,
+                                     odometry=odometry.odometry)
+    # the estimate's covariance follows the odometry's steps (sim.robot.covariance)
+    odometry.covariance = getattr(localization, "covariance", None)
     return Robot(
-        odometry=WheelOdometry(Odometry(rng_odo), true_pose),
-        localization=make_localization(sc.localization, registration, true_pose, period,
-                                       rng_loc),
+        odometry=odometry,
+        localization=localization,
         perception=perception,
         results=PendingFrames(perception, sc.repeat.perception_latency_s,
                               use_worker(sc.repeat.perception_worker,

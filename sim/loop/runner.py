@@ -313,6 +313,9 @@ def frame_record(session: RepeatSession, info: StepInfo) -> dict[str, Any]:
                       "corr_m": round(loc.correction_m, 4), "health": (round(loc.health, 3)
                                                           if math.isfinite(loc.health) else None),
                       "degenerate_dims": loc.degenerate_dims, "remapped": loc.remapped}
+        if estimate.cov_xy_yaw is not None:  # [m^2, m rad, rad^2], world x, y, yaw
+            rec["loc"]["cov_xy_yaw"] = [[float(f"{v:.4g}") for v in row]
+                                        for row in estimate.cov_xy_yaw.tolist()]
     return rec
 
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sim.loop.pending import FrameResult
+from sim.robot.covariance import isotropic_sigma
 from sim.robot.localization import PoseEstimate
 from sim.sensors.lidar import Scan
 
@@ -29,6 +30,18 @@ if TYPE_CHECKING:
 log = logging.getLogger("sim.loop.session")
 
 CONTACT_CHECK_STEPS = 5  # contacts are sampled every 5 physics steps (100 Hz at 500 Hz)
+
+
+def told_pose_sigma(scenario: Scenario, estimate: PoseEstimate) -> tuple[float, float] | None:
+    """The pose uncertainty told to the detector: ``[perception] pose_uncertainty``.
+
+    None (nothing told) by default (``"none"``) and wherever the estimate has no covariance;
+    with ``"localization"`` the estimate's covariance as
+    :func:`~sim.robot.covariance.isotropic_sigma`.
+    """
+    if scenario.perception.pose_uncertainty != "localization" or estimate.cov_xy_yaw is None:
+        return None
+    return isotropic_sigma(estimate.cov_xy_yaw)
 
 
 class PeriodStages:
@@ -121,7 +134,8 @@ class PeriodStages:
         if robot.perception.due(self.time):
             robot.results.submit(self.time, scan, estimate.T_world_vehicle,
                                  estimate.T_end_start, self.truth.scan_truth(),
-                                 frame=self.frame_index + 1)
+                                 frame=self.frame_index + 1,
+                                 pose_sigma=told_pose_sigma(self.scenario, estimate))
 
     def _update_obstacles(self) -> list[FrameResult]:
         """Release the frames whose latency is over (waiting for the worker if need be).

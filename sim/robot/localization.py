@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 
 from sim.config import LocalizationConfig
+from sim.robot.covariance import PoseCovariance
 from sim.robot.pose import pose2d_to_matrix
 from sim.robot.preprocess import deskew_to_end
 from sim.robot.registration import LocalizationResult, Localizer
@@ -42,13 +43,16 @@ class PoseEstimate:
     T_world_vehicle: (4, 4) float64 estimated vehicle pose. T_end_start: (4, 4) the sensor pose
     at the scan start in the end-of-scan sensor frame (the scan's motion, for deskewing).
     fallback: the registration was rejected and the prior kept. registration: the GICP result
-    (``"icp"`` mode only).
+    (``"icp"`` mode only). cov_xy_yaw: (3, 3) covariance of the estimate's world (x, y, yaw)
+    [m^2, m rad, rad^2] (:mod:`sim.robot.covariance`: the registration's, the odometry's in
+    blind directions); None where unknown (the oracles, the peers, no odometry model given).
     """
 
     T_world_vehicle: np.ndarray
     T_end_start: np.ndarray
     fallback: bool = False
     registration: LocalizationResult | None = None
+    cov_xy_yaw: np.ndarray | None = None
 
 
 class Localization(Protocol):
@@ -72,12 +76,18 @@ class IcpLocalization:
         registration: the submap registration.
         T_start: (4, 4) the known start pose (the repeat starts localized).
         period: scan duration [s].
+        odometry: the wheel odometry's noise model; given, the estimate carries its covariance
+            (``covariance``, a :class:`~sim.robot.covariance.PoseCovariance` that whoever moves
+            the estimate by odometry predicts: :class:`WheelOdometry` in the loop).
     """
 
-    def __init__(self, registration: Localizer, T_start: np.ndarray, period: float) -> None:
+    def __init__(self, registration: Localizer, T_start: np.ndarray, period: float,
+                 odometry: Odometry | None = None) -> None:
         self.registration = registration
         self.period = float(period)
         self._T_scan_start = np.array(T_start, np.float64)
+        self.covariance = (None if odometry is None
+                           else PoseCovariance(odometry, registration.T_vehicle_sensor))
 
     def localize(self, scan: Scan, T_prior: np.ndarray) -> PoseEstimate:
         """Register the scan, deskewed with the motion from the last estimate to the prior."""
@@ -88,7 +98,8 @@ class IcpLocalization:
                             T_end_start)
         res = reg.localize(xyz, T_prior)
         self._T_scan_start = res.T_world_vehicle.copy()
-        return PoseEstimate(res.T_world_vehicle, T_end_start, res.fallback, res)
+        cov = None if self.covariance is None else self.covariance.update(res)
+        return PoseEstimate(res.T_world_vehicle, T_end_start, res.fallback, res, cov)
 
 
 class TruthLocalization:
@@ -165,11 +176,16 @@ def make_localization(
     true_pose: PoseReader,
     period: float,
     rng: np.random.Generator,
+    odometry: Odometry | None = None,
 ) -> Localization:
-    """The localization of ``config.mode`` (``rng`` feeds the ``"truth_noisy"`` noise)."""
+    """The localization of ``config.mode`` (``rng`` feeds the ``"truth_noisy"`` noise).
+
+    ``odometry``: the wheel odometry's noise model, for the registration modes' covariance
+    (:class:`IcpLocalization`).
+    """
     T_vs = registration.T_vehicle_sensor
     if config.mode == "icp" or config.mode in PEER_MODES:
-        return IcpLocalization(registration, true_pose(), period)
+        return IcpLocalization(registration, true_pose(), period, odometry)
     if config.mode == "truth":
         return TruthLocalization(true_pose, T_vs)
     return NoisyTruthLocalization(true_pose, T_vs, rng, config.noise_xy_m, config.noise_yaw_deg)
@@ -207,6 +223,16 @@ class Odometry:
         noise = pose2d_to_matrix(n_xy[0], n_xy[1], n_yaw)
         return T_world_vehicle_est @ delta @ noise
 
+    def step_covariance(self, delta: np.ndarray) -> np.ndarray:
+        """(3, 3) covariance of the noise of one step ``delta`` (4, 4), in its end frame.
+
+        Diagonal: ``(trans_noise d)^2`` in x and y, ``(yaw_noise |dyaw| + yaw_drift d)^2`` in yaw,
+        with ``d`` and ``dyaw`` the step's planar distance and turn (the :meth:`predict` model).
+        """
+        dist = float(np.linalg.norm(delta[:2, 3]))
+        dyaw = float(np.arctan2(delta[1, 0], delta[0, 0]))
+        st, sy = self.trans_noise * dist, self.yaw_noise * abs(dyaw) + self.yaw_drift * dist
+        return np.diag([st * st, st * st, sy * sy])
 
 
 class WheelOdometry:
@@ -215,16 +241,22 @@ class WheelOdometry:
     Args:
         odometry: the noise model.
         true_pose: reader of the simulator's true ``T_world_vehicle``.
+
+    ``covariance``: a :class:`~sim.robot.covariance.PoseCovariance` predicted with every step
+    (the localization's, set by the loop); None: none.
     """
 
     def __init__(self, odometry: Odometry, true_pose: PoseReader) -> None:
         self.odometry = odometry
         self._true_pose = true_pose
         self._T_last = true_pose()
+        self.covariance: PoseCovariance | None = None
 
     def propagate(self, T_world_vehicle_est: np.ndarray) -> np.ndarray:
         """The estimate moved by the (noisy) motion since the previous call."""
         T_now = self._true_pose()
         T = self.odometry.predict(T_world_vehicle_est, self._T_last, T_now)
         self._T_last = T_now
+        if self.covariance is not None:
+            self.covariance.predict(T_world_vehicle_est, T)
         return T

@@ -255,7 +255,8 @@ class ChangeDetection:
         return True
 
     def detect(self, scan: Scan, T_world_vehicle: np.ndarray, T_end_start: np.ndarray,
-               frame: int | None = None) -> ChangeFrame:
+               frame: int | None = None,
+               pose_sigma: tuple[float, float] | None = None) -> ChangeFrame:
         """One frame on ``scan`` seen from the estimated pose at its end.
 
         Args:
@@ -263,6 +264,9 @@ class ChangeDetection:
             T_world_vehicle: (4, 4) estimated vehicle pose at the scan end.
             T_end_start: (4, 4) the scan's motion (see :func:`~sim.robot.preprocess.deskew_to_end`).
             frame: the frame's number in errors (``frames.jsonl``'s ``frame``).
+            pose_sigma: (translation [m], yaw [deg]) 1-sigma uncertainty of the pose, told to a
+                LaserSAM detector (``detect(pose_sigma=...)``: its tolerances widen); None:
+                nothing told (the default: ``[perception] pose_uncertainty = "none"``).
         """
         k = self.nearest_vertex((T_world_vehicle[0, 3], T_world_vehicle[1, 3]))
         map_cloud = self.map_clouds(k)
@@ -293,6 +297,8 @@ class ChangeDetection:
             # a temporal detector (lasersam.temporal) is told the scan's time
             **({"t": float(scan.time.max())} if isinstance(self.detector, TemporalLaserSAM)
                and len(scan.time) else {}),
+            **({"pose_sigma": pose_sigma} if pose_sigma is not None
+               and isinstance(self.detector, LaserSAM) else {}),
         )
         det.changed = _scatter(det.changed, index, len(scan))
         det.in_view = _scatter(det.in_view, index, len(scan))

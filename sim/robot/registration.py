@@ -30,7 +30,7 @@ from typing import NamedTuple
 import numpy as np
 import small_gicp
 
-from sim.robot.degeneracy import DEGENERATE_BELOW, analyze, remap
+from sim.robot.degeneracy import DEGENERATE_BELOW, Degeneracy, analyze, remap
 
 
 class LocalizationError(ValueError):
@@ -47,7 +47,11 @@ class LocalizationResult:
     and estimate [m]; time_ms: wall time of the call; health: information per inlier of the
     weakest direction [1/m^2] (:func:`sim.robot.degeneracy.analyze`; 0 when not run);
     degenerate_dims: directions below the threshold (their update was dropped when remapping);
-    remapped: the update was projected onto the well-constrained directions.
+    remapped: the update was projected onto the well-constrained directions. For the pose's
+    covariance (:mod:`sim.robot.covariance`): H (6, 6) small_gicp's Hessian at the solution
+    (``[rx, ry, rz, tx, ty, tz]``, right perturbation of ``T_vertex_sensor``; None when no
+    registration ran, or for a peer), cost (small_gicp's ``error``), num_inliers and
+    degeneracy (the Hessian's :class:`~sim.robot.degeneracy.Degeneracy`).
     """
 
     T_world_vehicle: np.ndarray
@@ -61,13 +65,18 @@ class LocalizationResult:
     health: float = 0.0
     degenerate_dims: int = 0
     remapped: bool = False
+    H: np.ndarray | None = None
+    cost: float = 0.0
+    num_inliers: int = 0
+    degeneracy: Degeneracy | None = None
 
 
 class Aligned(NamedTuple):
     """One alignment of a scan to a submap.
 
     ``T_target_source`` (4, 4) is ``T_vertex_sensor``; then the convergence flag, inliers /
-    source points, iterations, and the degeneracy figures of :class:`LocalizationResult`.
+    source points, iterations, and the degeneracy figures of :class:`LocalizationResult`;
+    then its covariance inputs (None, 0, 0, None from a registration without a Hessian).
     """
 
     T_target_source: np.ndarray
@@ -77,6 +86,10 @@ class Aligned(NamedTuple):
     health: float
     degenerate_dims: int
     remapped: bool
+    H: np.ndarray | None = None
+    cost: float = 0.0
+    num_inliers: int = 0
+    degeneracy: Degeneracy | None = None
 
 
 def _check_pose(T: np.ndarray, name: str) -> np.ndarray:
@@ -251,7 +264,7 @@ class Localizer:
         if aligned is None:
             self.failures += 1
             return LocalizationResult(prior, k, False, True, 0.0, 0.0, 0, _ms(t0))
-        T_ts, converged, ratio, iterations, health, dims, remapped = aligned
+        T_ts, converged, ratio, iterations, health, dims, remapped = aligned[:7]
         est = T_world_vertex @ T_ts @ self._T_sensor_vehicle
         delta = np.linalg.inv(prior) @ est
         corr_m = float(np.linalg.norm(delta[:3, 3]))
@@ -277,6 +290,10 @@ class Localizer:
             health,
             dims,
             remapped,
+            aligned.H,
+            aligned.cost,
+            aligned.num_inliers,
+            aligned.degeneracy,
         )
 
     def _align(self, k: int, scan: np.ndarray, init: np.ndarray) -> Aligned | None:
@@ -304,7 +321,8 @@ class Localizer:
             T_ts = remap(init, T_ts, deg)
         ratio = res.num_inliers / max(source.size(), 1)
         return Aligned(T_ts, bool(res.converged), float(ratio), int(res.iterations), deg.health,
-                       deg.dims, remapped)
+                       deg.dims, remapped, np.array(res.H, np.float64), float(res.error),
+                       int(res.num_inliers), deg)
 
 
 def _ms(t0: float) -> float:

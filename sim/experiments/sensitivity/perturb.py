@@ -17,6 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from lasersam.types import PointCloud
 from sim.experiments.table1.frames import EvalFrame
+from sim.robot.covariance import isotropic_sigma, result_covariance
 
 if TYPE_CHECKING:
     from sim.robot.registration import Localizer
@@ -27,6 +28,10 @@ YAW_DEG_PER_M = 5.0
 TILT_DEG_PER_M = 1.0
 #: the ICP prior: truth plus an error of this sigma [m] (odometry drift between scans)
 ICP_PRIOR_SIGMA_M = 0.1
+#: that prior's planar (x, y, yaw) covariance, the odometry's own figure (the prior's, not the
+#: registration's error): the ICP covariance keeps it along blind directions
+ICP_PRIOR_COV = np.diag([ICP_PRIOR_SIGMA_M**2, ICP_PRIOR_SIGMA_M**2,
+                         np.deg2rad(YAW_DEG_PER_M * ICP_PRIOR_SIGMA_M) ** 2])
 
 _POSE, _LIVE_INTENSITY, _MAP_INTENSITY, _ICP_PRIOR = 1, 2, 3, 4  # purposes of the generators
 
@@ -77,6 +82,10 @@ class SweepPerturbation:
         intensity_noise: blend ``a`` in [0, 1] (map and live intensities, drawn separately).
         intensity_max: top of the uniform noise (the LiDAR's intensity saturation).
         localizer: a :class:`~sim.robot.registration.Localizer` on the teach (for ``"icp"``).
+        oracle: tell LaserSAM the injected sigma (``--pose-oracle``).
+        pose_uncertainty: the scenario's ``[perception] pose_uncertainty``; ``"localization"``
+            tells LaserSAM the ICP estimate's own covariance (``"icp"`` only,
+            :mod:`sim.robot.covariance`, as the loop does).
 
     ``errors`` collects (translation [m], rotation [deg]) of the pose handed to the detectors
     against the truth, one per frame.
@@ -84,13 +93,15 @@ class SweepPerturbation:
 
     def __init__(self, seed: int, scenario: str, pose: str, intensity_noise: float,
                  intensity_max: float, localizer: Localizer | None = None,
-                 oracle: bool = False) -> None:
+                 oracle: bool = False, pose_uncertainty: str = "none") -> None:
         if pose == "icp" and localizer is None:
             raise ValueError("pose 'icp' needs a localizer")
         self.seed, self.scenario, self.pose = int(seed), scenario, pose
         self.a, self.intensity_max = float(intensity_noise), float(intensity_max)
         self.localizer = localizer
         self.oracle = bool(oracle)
+        self.pose_uncertainty = pose_uncertainty
+        self._icp_sigma: tuple[float, float] | None = None  # the last ICP estimate's
         self.errors: list[tuple[float, float]] = []
         self.icp_fallbacks = 0
 
@@ -99,9 +110,13 @@ class SweepPerturbation:
 
         Only with ``oracle`` (``--pose-oracle``): the very sigma the sweep injected, which no
         robot has; by default the detectors are told nothing (None), as in the loop. None for
-        the truth and ICP too.
+        the truth; for ICP the last frame's estimated covariance
+        (:func:`~sim.robot.covariance.isotropic_sigma`) with ``pose_uncertainty =
+        "localization"``, else None.
         """
-        if not self.oracle or self.pose == "icp" or float(self.pose) == 0.0:
+        if self.pose == "icp":
+            return self._icp_sigma
+        if not self.oracle or float(self.pose) == 0.0:
             return None
         return float(self.pose), YAW_DEG_PER_M * float(self.pose)
 
@@ -133,6 +148,9 @@ class SweepPerturbation:
                 self.seed, self.scenario, frame.index, _ICP_PRIOR))
             res = self.localizer.localize(np.asarray(live.xyz, np.float64), prior)
             self.icp_fallbacks += int(res.fallback)
+            if self.pose_uncertainty == "localization":
+                P = result_covariance(res, ICP_PRIOR_COV, self.localizer.T_vehicle_sensor)
+                self._icp_sigma = None if P is None else isotropic_sigma(P)
             T_wv_est = res.T_world_vehicle
         else:
             E = pose_error(float(self.pose), draw_rng(self.seed, self.scenario, frame.index,

@@ -38,6 +38,7 @@ from sim.experiments.workers import THREAD_ENV
 # unless the job's pose_oracle says so
 RECORD_VERSION = 4
 ORACLE_LABEL = " [oracle: told the injected pose sigma]"
+LOCALIZATION_LABEL = " [told: the ICP estimate's covariance]"
 
 #: lidar fields a preset sets (the rest, e.g. rate, noise and intensity model, stay the scenario's)
 PATTERN_FIELDS = frozenset(k for p in LIDAR_PRESETS.values() for k in p) | {"elevations_deg"}
@@ -114,7 +115,7 @@ class PointJob:
         """A copy of the job with its :attr:`digest` computed."""
         sc = self.scenario()
         blob = json.dumps({
-            "version": RECORD_VERSION, "scenario": sc.model_dump(mode="json"),
+            "version": RECORD_VERSION, "scenario": sc.digest_dump(),
             "point": self.point, "frames": self.frames_per_scenario, "seed": self.seed,
             "clutter_filter": self.clutter_filter, "segmenter": self.segmenter,
             "checkpoint": self.checkpoint, "pose_oracle": self.pose_oracle,
@@ -192,7 +193,8 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
                               teach.T_vehicle_sensor, voxel_m=sc.localization.voxel_m,
                               max_correspondence_m=sc.localization.max_correspondence_m)
     perturb = SweepPerturbation(seed, sc.name, settings.pose_error, settings.intensity_noise,
-                                sc.lidar.intensity_max, localizer, oracle=job.pose_oracle)
+                                sc.lidar.intensity_max, localizer, oracle=job.pose_oracle,
+                                pose_uncertainty=sc.perception.pose_uncertainty)
     ev = ScenarioEvaluator(sc, teach, methods, seed=seed, checkpoint=job.checkpoint,
                            segmenters=shared, clutter_filter=job.clutter_filter,
                            perturbation=perturb, detector_timeout_s=job.detector_timeout_s)
@@ -205,13 +207,17 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
         ev.run_frame(fr)
     err = np.asarray(perturb.errors, np.float64).reshape(-1, 2)
     out_methods = []
-    def told(m: MethodSpec) -> bool:  # a LaserSAM row told the oracle's sigma
-        return job.pose_oracle and m.method == "lasersam"
+    def told(m: MethodSpec) -> str:  # what a LaserSAM row is told of the pose
+        if m.method != "lasersam":
+            return ""
+        if settings.pose_error == ICP and sc.perception.pose_uncertainty == "localization":
+            return LOCALIZATION_LABEL
+        return ORACLE_LABEL if job.pose_oracle else ""
 
     for m in methods:
         tally, seg = ev.tallies[m.key], ev.configs[m.key].segmenter
         out_methods.append({
-            "key": m.key, "label": m.label + (ORACLE_LABEL if told(m) else ""),
+            "key": m.key, "label": m.label + told(m),
             "method": m.method, "prompts": m.prompts,
             "segmenter": seg, "counts": tally.counts, "runtimes_ms": tally.runtimes_ms,
             "removed": tally.removed, "row": tally.row(m, seg),

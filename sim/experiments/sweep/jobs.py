@@ -95,7 +95,7 @@ def parse_seeds(text: str, option: str = "--seeds") -> list[int]:
 
 def scenario_digest(scenario: Scenario) -> str:
     """SHA-256 (16 hex digits) of the resolved scenario, as JSON with sorted keys."""
-    blob = json.dumps(scenario.model_dump(mode="json"), sort_keys=True)
+    blob = json.dumps(scenario.digest_dump(), sort_keys=True)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
