@@ -36,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.bench.localization_sequence import sequence_errors
+from sim.bench.localization_sequence import nees_figures, sequence_errors
 from sim.config import LocalizationConfig, load_scenario
 from sim.progress import progress_bar
 from sim.robot.localization import make_registration
@@ -165,7 +165,8 @@ def run_benchmark(*, repeats: int | None = None, seed: int = 0,
         ``M_p95_m@S`` and ``M_max_m@S``; ``icp_p95_minus_best_peer_m``. Sequence
         (:mod:`sim.bench.localization_sequence`, ``FRAMES_PER_SCAN x repeats`` frames per
         scenario): the same figures prefixed ``seq_`` (``odometry`` in place of ``prior``) and
-        ``seq_frames``.
+        ``seq_frames``; the NEES of each covariance
+        (:func:`~sim.bench.localization_sequence.nees_figures`).
     """
     n = int(repeats or SCANS_PER_SCENARIO)
     frames = FRAMES_PER_SCAN * n
@@ -190,6 +191,7 @@ def run_benchmark(*, repeats: int | None = None, seed: int = 0,
                 for k, v in d.items():
                     pooled.setdefault(m, {}).setdefault(k, []).extend(v)
         _figures(fig, prefix, modes, pooled, per_scenario)
+    nees_figures(fig, halves["seq_"])
     fig["seq_frames"] = len(pooled["odometry"]["err"])
     fig["wall_s"] = round(time.perf_counter() - t0, 1)
     return fig

@@ -16,6 +16,16 @@ Figures per mode (prefix ``seq_``): position error p50 / p95 / max [m] over all 
 wall and process-CPU time per scan [ms] of the whole ``localize`` call (deskewing, registration
 and, when the vertex changes, preparing the new target submap: the mean shows that amortised
 cost; the teach record's own lazy submap assembly is done before timing), rejected registrations.
+
+Covariance (:mod:`sim.robot.covariance`): each GICP mode's estimate carries its world (x, y, yaw)
+covariance, predicted with the odometry's noise model at every increment and updated by every
+registration; ``odometry`` carries the dead-reckoned one. Per frame the NEES of the true planar
+error under it (``nees``: the calibrated covariance the estimate carries; ``nees_raw``: the same
+with the registration's residual-scaled inverse Hessian uninflated), and per scenario
+(:func:`nees_figures`) the mean NEES against its two-sided 95 % chi-square bounds for 3 degrees
+of freedom (:func:`~sim.robot.covariance.nees_bounds`). The frames of one sequence are not
+independent (the error along a blind direction carries over), so the bounds are those of
+independent samples: a yardstick, not a test of exact level.
 """
 
 from __future__ import annotations
@@ -26,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from sim.config import LocalizationConfig
+from sim.robot.covariance import PoseCovariance, nees, nees_bounds, planar_error
 from sim.robot.localization import Odometry, make_localization, make_registration
 from sim.robot.pose import pose2d_to_matrix
 
@@ -77,20 +88,29 @@ def sequence_errors(sc: Any, teach: Any, lidar: Any, modes: dict[str, dict[str, 
     for k in range(max(min(near) - 3, 0), min(max(near) + 4, len(teach.vertex_poses))):
         teach.submap(k)  # the teach record assembles submaps lazily: its cost, not a mode's
     loc = {}
+    odometry = Odometry(np.random.default_rng(rng.integers(2**31)))  # the loop's noise model
     for m, fields in modes.items():
         cfg = LocalizationConfig(**fields)
         reg = make_registration(cfg, teach.vertex_poses, lambda k: teach.submap(k)[0], T_vs)
-        loc[m] = make_localization(cfg, reg, lambda: traj[0], period, rng)
-    odometry = Odometry(np.random.default_rng(rng.integers(2**31)))  # the loop's noise model
+        loc[m] = make_localization(cfg, reg, lambda: traj[0], period, rng, odometry=odometry)
     est = {m: traj[0].copy() for m in [*modes, "odometry"]}
+    # the covariance each estimate carries (calibrated) and the raw one (inflation 1)
+    cov = {m: getattr(loc.get(m), "covariance", None) for m in est}
+    cov["odometry"] = PoseCovariance(odometry, T_vs)
+    raw = {m: PoseCovariance(odometry, T_vs, inflation=1.0) for m in est if cov[m] is not None}
     out: dict[str, dict[str, list[float]]] = {
-        m: {"err": [], "ms": [], "cpu_ms": [], "fallback": []} for m in est}
+        m: {"err": [], "ms": [], "cpu_ms": [], "fallback": [], "nees": [], "nees_raw": []}
+        for m in est}
     for i in range(1, len(traj)):
         T_prev, T_now = traj[i - 1], traj[i]
         scan = lidar.scan(T_prev @ T_vs, T_now @ T_vs, (i - 1) * period)
         step = odometry.predict(np.eye(4), T_prev, T_now)  # one noisy increment for every mode
         for m in est:
             prior = est[m] @ step
+            for c in (cov[m], raw.get(m)):
+                if c is not None:
+                    c.predict(est[m], prior)
+            P = P_raw = cov["odometry"].P if m == "odometry" else None
             if m == "odometry":
                 est[m] = prior
             else:
@@ -100,5 +120,45 @@ def sequence_errors(sc: Any, teach: Any, lidar: Any, modes: dict[str, dict[str, 
                 out[m]["ms"].append((time.perf_counter() - w0) * 1e3)
                 out[m]["fallback"].append(float(pe.fallback))
                 est[m] = pe.T_world_vehicle
+                P = pe.cov_xy_yaw
+                if m in raw and pe.registration is not None:
+                    P_raw = raw[m].update(pe.registration)
             out[m]["err"].append(float(np.linalg.norm(est[m][:2, 3] - T_now[:2, 3])))
+            e = planar_error(est[m], T_now)
+            if P is not None and P_raw is not None:
+                out[m]["nees"].append(nees(e, P))
+                out[m]["nees_raw"].append(nees(e, P_raw))
     return out
+
+
+def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str, list[float]]]]
+                 ) -> None:
+    """Add the NEES figures of the sequence half to ``fig``.
+
+    Per scenario S and mode M with a covariance: ``seq_M_nees@S`` (mean NEES, calibrated),
+    ``seq_M_nees_raw@S`` (uninflated), ``seq_M_nees_lo@S`` / ``seq_M_nees_hi@S`` (the 95 %
+    bounds of a mean of that many 3-DOF samples) and ``seq_M_nees_inside@S`` (calibrated mean
+    within them); pooled over the scenarios ``seq_M_nees_inside`` (scenarios inside) and
+    ``seq_M_nees_scenarios``.
+    """
+    inside: dict[str, int] = {}
+    counted: dict[str, int] = {}
+    for s, res in per_scenario.items():
+        for m, d in res.items():
+            x = np.asarray(d.get("nees", []), np.float64)
+            ok = np.isfinite(x)
+            if not ok.any():
+                continue
+            lo, hi = nees_bounds(int(ok.sum()))
+            mean = float(x[ok].mean())
+            raw = np.asarray(d["nees_raw"], np.float64)
+            fig[f"seq_{m}_nees@{s}"] = round(mean, 3)
+            fig[f"seq_{m}_nees_raw@{s}"] = round(float(np.nanmean(raw)), 3)
+            fig[f"seq_{m}_nees_lo@{s}"] = round(lo, 3)
+            fig[f"seq_{m}_nees_hi@{s}"] = round(hi, 3)
+            fig[f"seq_{m}_nees_inside@{s}"] = bool(lo <= mean <= hi)
+            inside[m] = inside.get(m, 0) + int(lo <= mean <= hi)
+            counted[m] = counted.get(m, 0) + 1
+    for m, n in counted.items():
+        fig[f"seq_{m}_nees_inside"] = inside[m]
+        fig[f"seq_{m}_nees_scenarios"] = n

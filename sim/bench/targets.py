@@ -56,6 +56,12 @@ class Target:
         return f"{self.op} {self.value}{' ' + self.unit if self.unit else ''}"
 
 
+#: ``lasersam bench localization``'s scenarios (:data:`sim.bench.localization.SCENARIOS`, kept
+#: equal by a test; not imported: this table loads without the robot's modules)
+LOCALIZATION_SCENARIOS: tuple[str, ...] = (
+    "flat_lot", "forest", "pedestrian_triggered@19", "loc_three_poles", "loc_straight_track",
+    "loc_tree_corridor", "loc_snowfield")
+
 TARGETS: tuple[Target, ...] = (
     Target("lidar", "lidar_scan_ms", "LiDAR scan, 128 x 1024, noise, intensity, motion", "<=", 8.0,
            "ms"),
@@ -118,6 +124,15 @@ TARGETS: tuple[Target, ...] = (
     Target("localization", "seq_genz_icp_p95_m", "localization p95, GenZ-ICP, sequence",
            unit="m"),
     Target("sweep", "identical_results", "sweep results identical on 1 and 2 workers", "==", True),
+    Target("localization", "seq_icp_nees_inside",
+           "scenarios whose mean NEES (default icp covariance) is inside its 95 % bounds",
+           ">=", len(LOCALIZATION_SCENARIOS)),
+    *(Target("localization", f"seq_icp_nees@{s}",
+             f"mean NEES, default icp covariance, sequence, {s} (3 DOF: ~3)", unit="")
+      for s in LOCALIZATION_SCENARIOS),
+    *(Target("localization", f"seq_icp_nees_inside@{s}",
+             f"mean NEES inside its 95 % chi-square bounds, sequence, {s}", "==", True)
+      for s in LOCALIZATION_SCENARIOS),
 )
 
 

@@ -23,9 +23,11 @@ since that direction was last constrained and resets where the scan constrains t
 
 Calibration (:data:`REGISTRATION_INFLATION`): the residual-scaled ``s^2 H^-1`` still treats the
 inliers as independent (neighbouring voxels share a surface and its discretisation error) and so
-is overconfident; ``lasersam bench localization`` measures its NEES (:func:`nees`) over the
-sequence half and the factor below is taken from it (documented there). It multiplies the
-registration's part only; the odometry part is the odometry's own noise model.
+is overconfident (mean NEES 20-175 instead of 3 where the scan constrains the pose);
+``lasersam bench localization`` measures the NEES (:func:`nees`) over its sequence half, raw and
+calibrated, and the factor is fitted on trajectories of another seed (documented at the
+constant). It multiplies the registration's part only; the odometry part is the odometry's own
+noise model.
 """
 
 from __future__ import annotations
@@ -41,9 +43,20 @@ if TYPE_CHECKING:
     from sim.robot.localization import Odometry
     from sim.robot.registration import LocalizationResult
 
-#: factor on the residual-scaled inverse Hessian (1: raw). Measured with ``lasersam bench
-#: localization`` (sequence half, default seed, 60 frames per scenario): see the module docstring.
-REGISTRATION_INFLATION = 1.0
+#: factor on the residual-scaled inverse Hessian (1: raw): the inliers' residuals are not
+#: independent (a surface's neighbouring voxels share its modelling error), ~1400 inliers count as
+#: ~1400 / 30 ~ 47 independent constraints. Fitted on the sequence half's trajectories drawn with
+#: a seed of their own (per scenario ``default_rng(0)``, 60 frames each, the 7 scenarios of
+#: ``lasersam bench localization``), where the raw mean NEES was 21-175 in the scenarios the scan
+#: constrains (flat_lot 98, forest 58, loc_straight_track 21, loc_tree_corridor 175) and, over
+#: factors 10-50, 30 put the most scenarios inside their bounds (flat_lot 3.3, forest 2.0,
+#: pedestrian_triggered@19 3.1, loc_three_poles 11.4, loc_straight_track 1.1, loc_tree_corridor
+#: 7.8, loc_snowfield 2.0: no single factor fits every scene; a floor of 2-15 mm / 10-60 mdeg on
+#: top did not help). The benchmark's own trajectories check it.
+REGISTRATION_INFLATION = 30.0
+#: (translation [m], yaw [rad]) standard deviations of a registration's systematic error added
+#: along the directions it constrains (0: none; see :data:`REGISTRATION_INFLATION`)
+REGISTRATION_FLOOR: tuple[float, float] = (0.0, 0.0)
 
 
 def residual_variance(cost: float, num_inliers: int) -> float:
@@ -104,7 +117,8 @@ def registration_covariance(H: np.ndarray, cost: float, num_inliers: int,
                             blind: np.ndarray | None = None,
                             degeneracy: Degeneracy | None = None,
                             P_prior: np.ndarray | None = None,
-                            inflation: float = REGISTRATION_INFLATION) -> np.ndarray:
+                            inflation: float = REGISTRATION_INFLATION,
+                            floor: tuple[float, float] = REGISTRATION_FLOOR) -> np.ndarray:
     """(3, 3) world (x, y, yaw) covariance of a registered vehicle pose [m^2, m rad, rad^2].
 
     Args:
@@ -121,6 +135,9 @@ def registration_covariance(H: np.ndarray, cost: float, num_inliers: int,
         P_prior: (3, 3) the prior's world (x, y, yaw) covariance, used along ``blind``
             (needed when any is blind).
         inflation: factor on the registration's part (:data:`REGISTRATION_INFLATION`).
+        floor: (translation [m], yaw [rad]) standard deviations added to the registration's
+            part in x, y and yaw, along the directions it constrains only
+            (:data:`REGISTRATION_FLOOR`).
     """
     from sim.robot.degeneracy import analyze
 
@@ -133,10 +150,14 @@ def registration_covariance(H: np.ndarray, cost: float, num_inliers: int,
     s = np.array([deg.lever_m] * 3 + [1.0] * 3)
     Vg = V[:, ~b]
     C = (Vg / (n * w[~b])) @ Vg.T * (residual_variance(cost, num_inliers) * float(inflation))
+    A = planar_lift(T_world_vehicle, T_vehicle_sensor) * s[:, None]  # scaled basis
+    if floor[0] > 0 or floor[1] > 0:
+        Pg = Vg @ Vg.T
+        F = np.diag([floor[0] ** 2, floor[0] ** 2, floor[1] ** 2])
+        C = C + Pg @ A @ F @ A.T @ Pg
     if b.any():
         if P_prior is None:
             raise ValueError("a blind direction needs the prior's covariance (P_prior)")
-        A = planar_lift(T_world_vehicle, T_vehicle_sensor) * s[:, None]  # scaled basis
         Pi = V[:, b] @ V[:, b].T
         C = C + Pi @ A @ np.asarray(P_prior, np.float64) @ A.T @ Pi
     C = C / s[:, None] / s[None, :]  # back to [rad, m]
@@ -152,6 +173,7 @@ class PoseCovariance:
         odometry: the wheel odometry's noise model (its configured noise).
         T_vehicle_sensor: (4, 4) the LiDAR mount.
         inflation: factor on the registrations' covariance (:data:`REGISTRATION_INFLATION`).
+        floor: the registrations' systematic floor (:data:`REGISTRATION_FLOOR`).
         P0: (3, 3) covariance of the start pose (default 0: the repeat starts localized).
 
     :meth:`predict` follows every odometry step of the estimate; :meth:`update` every
@@ -159,10 +181,13 @@ class PoseCovariance:
     """
 
     def __init__(self, odometry: Odometry, T_vehicle_sensor: np.ndarray, *,
-                 inflation: float = REGISTRATION_INFLATION, P0: np.ndarray | None = None) -> None:
+                 inflation: float = REGISTRATION_INFLATION,
+                 floor: tuple[float, float] = REGISTRATION_FLOOR,
+                 P0: np.ndarray | None = None) -> None:
         self.odometry = odometry
         self.T_vehicle_sensor = np.asarray(T_vehicle_sensor, np.float64)
         self.inflation = float(inflation)
+        self.floor = (float(floor[0]), float(floor[1]))
         self.P = np.zeros((3, 3)) if P0 is None else np.array(P0, np.float64)
 
     def predict(self, T_from: np.ndarray, T_to: np.ndarray) -> None:
@@ -181,7 +206,7 @@ class PoseCovariance:
         See :func:`result_covariance`; a registration without a Hessian (a peer's) gives None
         and leaves ``P`` as the prior's.
         """
-        P = result_covariance(result, self.P, self.T_vehicle_sensor, self.inflation)
+        P = result_covariance(result, self.P, self.T_vehicle_sensor, self.inflation, self.floor)
         if P is None:
             return None
         self.P = P
@@ -190,7 +215,8 @@ class PoseCovariance:
 
 def result_covariance(result: LocalizationResult, P_prior: np.ndarray,
                       T_vehicle_sensor: np.ndarray,
-                      inflation: float = REGISTRATION_INFLATION) -> np.ndarray | None:
+                      inflation: float = REGISTRATION_INFLATION,
+                      floor: tuple[float, float] = REGISTRATION_FLOOR) -> np.ndarray | None:
     """(3, 3) world (x, y, yaw) covariance of a localization from its prior's ``P_prior``.
 
     A rejected registration kept the prior (``P_prior``); a remapped one keeps it along its
@@ -203,7 +229,8 @@ def result_covariance(result: LocalizationResult, P_prior: np.ndarray,
     blind = result.degeneracy.degenerate if result.remapped else None
     return registration_covariance(
         result.H, result.cost, result.num_inliers, result.T_world_vehicle, T_vehicle_sensor,
-        blind=blind, degeneracy=result.degeneracy, P_prior=P_prior, inflation=inflation)
+        blind=blind, degeneracy=result.degeneracy, P_prior=P_prior, inflation=inflation,
+        floor=floor)
 
 
 def planar_error(T_est: np.ndarray, T_true: np.ndarray) -> np.ndarray:

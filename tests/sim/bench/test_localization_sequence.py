@@ -82,3 +82,48 @@ def test_every_mode_tracks_itself_from_the_same_odometry():
     # dead reckoning alone accumulates the slip noise (2% of 0.2 m per step): > 0, < 5 cm
     assert 0.0 < out["odometry"]["err"][-1] < 0.05
     assert out["odometry"]["ms"] == [] and all(t > 0 for t in out["icp"]["ms"])
+
+
+def test_every_covariance_mode_gets_a_nees_per_frame():
+    rng = np.random.default_rng(3)
+    world = _scene(rng)
+    T_vs = pose2d_to_matrix(0.0, 0.0, 0.0, z=0.843)
+    sc = SimpleNamespace(lidar=SimpleNamespace(rate_hz=10.0),
+                         repeat=SimpleNamespace(target_speed_mps=2.0))
+    out = sequence_errors(sc, _Teach(world, T_vs), _Lidar(world, np.random.default_rng(5)),
+                          {"icp": {"mode": "icp", "degeneracy": "remap"}}, 12,
+                          np.random.default_rng(0))
+    for m in ("icp", "odometry"):
+        x = np.asarray(out[m]["nees"])
+        assert len(x) == 12 and np.all(np.isfinite(x)) and np.all(x >= 0)
+        assert len(out[m]["nees_raw"]) == 12
+    # dead reckoning's covariance is its own noise model: the mean NEES of 12 frames is modest
+    assert np.mean(out["odometry"]["nees"]) < 20
+
+
+def test_nees_figures_by_hand():
+    from sim.bench.localization_sequence import nees_figures
+    from sim.robot.covariance import nees_bounds
+
+    per = {"a": {"icp": {"nees": [1.0, 2.0, 6.0], "nees_raw": [10.0, 20.0, 60.0]}},
+           "b": {"icp": {"nees": [40.0, 50.0, float("nan")], "nees_raw": [1.0, 1.0, 1.0]},
+                 "kiss_icp": {"nees": [], "nees_raw": []}}}
+    fig: dict = {}
+    nees_figures(fig, per)
+    lo3, hi3 = nees_bounds(3)
+    assert fig["seq_icp_nees@a"] == 3.0 and fig["seq_icp_nees_raw@a"] == 30.0
+    assert (fig["seq_icp_nees_lo@a"], fig["seq_icp_nees_hi@a"]) == (round(lo3, 3), round(hi3, 3))
+    assert fig["seq_icp_nees_inside@a"] is True
+    assert fig["seq_icp_nees@b"] == 45.0 and fig["seq_icp_nees_inside@b"] is False  # 2 samples
+    assert fig["seq_icp_nees_hi@b"] == round(nees_bounds(2)[1], 3)
+    assert (fig["seq_icp_nees_inside"], fig["seq_icp_nees_scenarios"]) == (1, 2)
+    assert not any(k.startswith("seq_kiss_icp") for k in fig)
+
+
+def test_nees_targets_cover_the_benchmarks_scenarios():
+    from sim.bench.localization import SCENARIOS
+    from sim.bench.targets import LOCALIZATION_SCENARIOS, TARGETS
+
+    assert LOCALIZATION_SCENARIOS == SCENARIOS
+    inside = {t.figure for t in TARGETS if t.figure.startswith("seq_icp_nees_inside@")}
+    assert inside == {f"seq_icp_nees_inside@{s}" for s in SCENARIOS}

@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from sim.robot.covariance import (
+    REGISTRATION_INFLATION,
     PoseCovariance,
     isotropic_sigma,
     nees,
@@ -25,6 +26,7 @@ H_DIAG = np.diag([4e4, 4e4, 2e4, 200.0, 50.0, 1e3])
 N, COST = 102, 75.0
 # s^2 / H: x 0.5 / 200, y 0.5 / 50, yaw 0.5 / 2e4
 PX, PY, PYAW = 0.0025, 0.01, 2.5e-5
+RAW = {"inflation": 1.0}  # the uncalibrated covariance
 
 
 def test_residual_variance_is_twice_the_cost_over_3n_minus_6():
@@ -33,18 +35,26 @@ def test_residual_variance_is_twice_the_cost_over_3n_minus_6():
 
 
 def test_diagonal_hessian_gives_its_scaled_inverse():
-    P = registration_covariance(H_DIAG, COST, N, np.eye(4), np.eye(4))
+    P = registration_covariance(H_DIAG, COST, N, np.eye(4), np.eye(4), **RAW)
     np.testing.assert_allclose(P, np.diag([PX, PY, PYAW]), rtol=1e-9, atol=1e-15)
     P2 = registration_covariance(H_DIAG, COST, N, np.eye(4), np.eye(4), inflation=4.0)
     np.testing.assert_allclose(P2, 4.0 * P, rtol=1e-12)
+    # the default is calibrated: REGISTRATION_INFLATION times the raw one
+    P3 = registration_covariance(H_DIAG, COST, N, np.eye(4), np.eye(4))
+    np.testing.assert_allclose(P3, REGISTRATION_INFLATION * P, rtol=1e-12)
+    # a floor (2 cm, 0.01 rad) adds its variances where the scan constrains the pose
+    P4 = registration_covariance(H_DIAG, COST, N, np.eye(4), np.eye(4), floor=(0.02, 0.01), **RAW)
+    np.testing.assert_allclose(P4, np.diag([PX + 4e-4, PY + 4e-4, PYAW + 1e-4]), rtol=1e-9)
 
 
 def test_rotated_to_the_world_by_the_estimates_yaw():
     # 90 deg: the sensor's x is the world's y
-    P = registration_covariance(H_DIAG, COST, N, pose2d_to_matrix(3.0, 4.0, np.pi / 2), np.eye(4))
+    P = registration_covariance(H_DIAG, COST, N, pose2d_to_matrix(3.0, 4.0, np.pi / 2), np.eye(4),
+                                **RAW)
     np.testing.assert_allclose(P, np.diag([PY, PX, PYAW]), atol=1e-12)
     # 30 deg: R diag(a, b) R^T with c = sqrt(3)/2, s = 1/2
-    P = registration_covariance(H_DIAG, COST, N, pose2d_to_matrix(0.0, 0.0, np.pi / 6), np.eye(4))
+    P = registration_covariance(H_DIAG, COST, N, pose2d_to_matrix(0.0, 0.0, np.pi / 6), np.eye(4),
+                                **RAW)
     assert P[0, 0] == pytest.approx(0.004375)  # a c^2 + b s^2
     assert P[1, 1] == pytest.approx(0.008125)  # a s^2 + b c^2
     assert P[0, 1] == pytest.approx(-0.0075 * np.sqrt(3) / 4)  # (a - b) c s
@@ -55,7 +65,7 @@ def test_the_mount_lever_turns_sensor_yaw_into_vehicle_sideways_motion():
     # sensor 1 m ahead of the vehicle: turning the sensor by rz swings the vehicle by -rz in y
     T_vs = np.eye(4)
     T_vs[0, 3] = 1.0
-    P = registration_covariance(H_DIAG, COST, N, np.eye(4), T_vs)
+    P = registration_covariance(H_DIAG, COST, N, np.eye(4), T_vs, **RAW)
     assert P[1, 1] == pytest.approx(PY + PYAW)
     assert P[1, 2] == pytest.approx(-PYAW)
     assert P[0, 0] == pytest.approx(PX)
@@ -72,11 +82,11 @@ def test_a_blind_direction_gets_the_priors_variance():
     prior = np.diag([0.04, 0.09, 1e-4])
     s2 = residual_variance(COST, 100)
     P = registration_covariance(H, COST, 100, np.eye(4), np.eye(4), blind=deg.degenerate,
-                                degeneracy=deg, P_prior=prior)
+                                degeneracy=deg, P_prior=prior, **RAW)
     np.testing.assert_allclose(P, np.diag([0.04, s2 / 1e3, s2 / 1e6]), rtol=1e-9, atol=1e-15)
     # the vehicle turned 90 deg: the sensor's blind x is the world's y, the prior's 0.09 there
     P = registration_covariance(H, COST, 100, pose2d_to_matrix(0, 0, np.pi / 2), np.eye(4),
-                                blind=deg.degenerate, degeneracy=deg, P_prior=prior)
+                                blind=deg.degenerate, degeneracy=deg, P_prior=prior, **RAW)
     np.testing.assert_allclose(P, np.diag([s2 / 1e3, 0.09, s2 / 1e6]), rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="P_prior"):
         registration_covariance(H, COST, 100, np.eye(4), np.eye(4), blind=deg.degenerate)
@@ -84,7 +94,7 @@ def test_a_blind_direction_gets_the_priors_variance():
 
 def test_odometry_variance_grows_with_distance_until_a_scan_constrains_it():
     odo = Odometry(np.random.default_rng(0))  # 0.02 per m, 0.05 per rad, 0.002 rad per m
-    cov = PoseCovariance(odo, np.eye(4))
+    cov = PoseCovariance(odo, np.eye(4), **RAW)
     T0, T1, T2 = (pose2d_to_matrix(x, 0.0, 0.0) for x in (0.0, 1.0, 2.0))
     cov.predict(T0, T1)  # (0.02 m)^2 in x and y, (0.002 rad)^2 in yaw
     np.testing.assert_allclose(cov.P, np.diag([4e-4, 4e-4, 4e-6]), atol=1e-15)
