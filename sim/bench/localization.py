@@ -22,8 +22,11 @@ Figures per mode: position error p50 / p95 / max [m] over all scans, median wall
 time per scan [ms] (the registration call; the submap's preprocessing, cached per vertex, is not
 timed: each scan forgets the previous vertex, so the one prepared is the one used), rejected
 registrations; ``icp_p95_minus_best_peer_m`` (<= 0: the default at least as good as the best
-peer). Open loop, so the remapped mode's error along a blind direction is the prior's: in closed
-loop the prior is the wheel odometry of one period, which is far better than 0.2 m.
+peer); per GICP mode the NEES of its covariance (:mod:`sim.robot.covariance`, blind directions
+keeping the prior's known covariance) over independent scans, the figures of
+:func:`~sim.bench.localization_sequence.nees_figures` unprefixed. Open loop, so the remapped
+mode's error along a blind direction is the prior's: in closed loop the prior is the wheel
+odometry of one period, which is far better than 0.2 m.
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ import numpy as np
 from sim.bench.localization_sequence import nees_figures, sequence_errors
 from sim.config import LocalizationConfig, load_scenario
 from sim.progress import progress_bar
+from sim.robot.covariance import nees, planar_error, result_covariance
 from sim.robot.localization import make_registration
 from sim.robot.pose import pose2d_to_matrix
 from sim.scenarios import find_scenario
@@ -100,8 +104,10 @@ def scenario_errors(teach: Any, lidar: Any, modes: list[str], n: int,
     loc = {m: make_registration(LocalizationConfig(**MODES[m]), teach.vertex_poses,
                                 lambda k: teach.submap(k)[0], T_vs) for m in modes}
     out: dict[str, dict[str, list[float]]] = {
-        m: {"err": [], "ms": [], "cpu_ms": [], "fallback": []} for m in [*modes, "prior"]}
+        m: {"err": [], "ms": [], "cpu_ms": [], "fallback": [], "nees": [], "nees_raw": []}
+        for m in [*modes, "prior"]}
     sy = np.deg2rad(PRIOR_YAW_DEG)
+    P_prior = np.diag([PRIOR_XY_M**2, PRIOR_XY_M**2, sy**2])  # isotropic in xy: any frame
     for T_true in _poses(teach, n, rng):
         T_ws = T_true @ T_vs
         scan = lidar.scan(T_ws, T_ws, 0.0)
@@ -119,6 +125,11 @@ def scenario_errors(teach: Any, lidar: Any, modes: list[str], n: int,
             err = float(np.linalg.norm(res.T_world_vehicle[:2, 3] - T_true[:2, 3]))
             out[m]["err"].append(err)
             out[m]["fallback"].append(float(res.fallback))
+            P = result_covariance(res, P_prior, T_vs)
+            if P is not None:  # independent scans: the prior's covariance is the one drawn
+                e = planar_error(res.T_world_vehicle, T_true)
+                out[m]["nees"].append(nees(e, P))
+                out[m]["nees_raw"].append(nees(e, result_covariance(res, P_prior, T_vs, 1.0)))
     return out
 
 
@@ -191,6 +202,7 @@ def run_benchmark(*, repeats: int | None = None, seed: int = 0,
                 for k, v in d.items():
                     pooled.setdefault(m, {}).setdefault(k, []).extend(v)
         _figures(fig, prefix, modes, pooled, per_scenario)
+    nees_figures(fig, halves[""], "")
     nees_figures(fig, halves["seq_"])
     fig["seq_frames"] = len(pooled["odometry"]["err"])
     fig["wall_s"] = round(time.perf_counter() - t0, 1)

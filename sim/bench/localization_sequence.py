@@ -131,18 +131,20 @@ def sequence_errors(sc: Any, teach: Any, lidar: Any, modes: dict[str, dict[str, 
     return out
 
 
-def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str, list[float]]]]
-                 ) -> None:
-    """Add the NEES figures of the sequence half to ``fig``.
+def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str, list[float]]]],
+                 prefix: str = "seq_") -> None:
+    """Add the NEES figures of one half (``prefix`` ``seq_`` or ``""``) to ``fig``.
 
     Per scenario S and mode M with a covariance: ``seq_M_nees@S`` (mean NEES, calibrated),
     ``seq_M_nees_raw@S`` (uninflated), ``seq_M_nees_lo@S`` / ``seq_M_nees_hi@S`` (the 95 %
     bounds of a mean of that many 3-DOF samples) and ``seq_M_nees_inside@S`` (calibrated mean
-    within them); pooled over the scenarios ``seq_M_nees_inside`` (scenarios inside) and
-    ``seq_M_nees_scenarios``.
+    within them); over the scenarios ``seq_M_nees_inside`` (scenarios inside),
+    ``seq_M_nees_scenarios``, and the pooled frames' ``seq_M_nees`` (mean NEES, calibrated),
+    ``seq_M_nees_raw``, ``seq_M_nees_lo`` / ``seq_M_nees_hi`` and ``seq_M_nees_pooled_inside``.
     """
     inside: dict[str, int] = {}
     counted: dict[str, int] = {}
+    pooled: dict[str, tuple[list[float], list[float]]] = {}
     for s, res in per_scenario.items():
         for m, d in res.items():
             x = np.asarray(d.get("nees", []), np.float64)
@@ -152,13 +154,22 @@ def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str
             lo, hi = nees_bounds(int(ok.sum()))
             mean = float(x[ok].mean())
             raw = np.asarray(d["nees_raw"], np.float64)
-            fig[f"seq_{m}_nees@{s}"] = round(mean, 3)
-            fig[f"seq_{m}_nees_raw@{s}"] = round(float(np.nanmean(raw)), 3)
-            fig[f"seq_{m}_nees_lo@{s}"] = round(lo, 3)
-            fig[f"seq_{m}_nees_hi@{s}"] = round(hi, 3)
-            fig[f"seq_{m}_nees_inside@{s}"] = bool(lo <= mean <= hi)
+            fig[f"{prefix}{m}_nees@{s}"] = round(mean, 3)
+            fig[f"{prefix}{m}_nees_raw@{s}"] = round(float(np.nanmean(raw)), 3)
+            fig[f"{prefix}{m}_nees_lo@{s}"] = round(lo, 3)
+            fig[f"{prefix}{m}_nees_hi@{s}"] = round(hi, 3)
+            fig[f"{prefix}{m}_nees_inside@{s}"] = bool(lo <= mean <= hi)
             inside[m] = inside.get(m, 0) + int(lo <= mean <= hi)
             counted[m] = counted.get(m, 0) + 1
+            cal_raw = pooled.setdefault(m, ([], []))
+            cal_raw[0].extend(x[ok].tolist())
+            cal_raw[1].extend(raw[np.isfinite(raw)].tolist())
     for m, n in counted.items():
-        fig[f"seq_{m}_nees_inside"] = inside[m]
-        fig[f"seq_{m}_nees_scenarios"] = n
+        fig[f"{prefix}{m}_nees_inside"] = inside[m]
+        fig[f"{prefix}{m}_nees_scenarios"] = n
+        cal, raw_all = pooled[m]
+        lo, hi = nees_bounds(len(cal))
+        fig[f"{prefix}{m}_nees"] = round(float(np.mean(cal)), 3)
+        fig[f"{prefix}{m}_nees_raw"] = round(float(np.mean(raw_all)), 3)
+        fig[f"{prefix}{m}_nees_lo"], fig[f"{prefix}{m}_nees_hi"] = round(lo, 3), round(hi, 3)
+        fig[f"{prefix}{m}_nees_pooled_inside"] = bool(lo <= np.mean(cal) <= hi)

@@ -24,3 +24,10 @@ def test_bench_localization_rates_every_mode_on_the_same_scans(tmp_path):
     for m in [*modes, "odometry"]:
         assert 0.0 <= fig[f"seq_{m}_p50_m"] <= fig[f"seq_{m}_p95_m"] <= fig[f"seq_{m}_max_m"]
     assert fig["seq_icp_max_m"] < 0.1 and fig["seq_icp_ms"] > 0 and fig["seq_icp_fallbacks"] == 0
+    # the NEES of the covariance in both halves, raw (uninflated) above calibrated, with bounds
+    for p in ("", "seq_"):
+        s = "@loc_tree_corridor"
+        assert fig[f"{p}icp_nees_raw{s}"] > fig[f"{p}icp_nees{s}"] > 0
+        assert fig[f"{p}icp_nees_lo{s}"] < 3.0 < fig[f"{p}icp_nees_hi{s}"]
+        assert isinstance(fig[f"{p}icp_nees_inside{s}"], bool)
+        assert fig[f"{p}odometry_nees{s}" if p else f"{p}icp_detect_nees{s}"] > 0

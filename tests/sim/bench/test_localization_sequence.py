@@ -117,6 +117,10 @@ def test_nees_figures_by_hand():
     assert fig["seq_icp_nees@b"] == 45.0 and fig["seq_icp_nees_inside@b"] is False  # 2 samples
     assert fig["seq_icp_nees_hi@b"] == round(nees_bounds(2)[1], 3)
     assert (fig["seq_icp_nees_inside"], fig["seq_icp_nees_scenarios"]) == (1, 2)
+    # pooled: the 5 finite samples, mean (1 + 2 + 6 + 40 + 50) / 5 = 19.8; raw over all 6
+    assert fig["seq_icp_nees"] == 19.8 and fig["seq_icp_nees_raw"] == 93.0 / 6
+    assert fig["seq_icp_nees_hi"] == round(nees_bounds(5)[1], 3)
+    assert fig["seq_icp_nees_pooled_inside"] is False
     assert not any(k.startswith("seq_kiss_icp") for k in fig)
 
 

@@ -1,0 +1,59 @@
+"""What the loop tells the detector of its pose: nothing by default; with ``[perception]
+pose_uncertainty = "localization"`` the localization's covariance (and frames.jsonl has it)."""
+
+import numpy as np
+import pytest
+
+from lasersam.temporal import TemporalLaserSAM
+from sim.robot.covariance import isotropic_sigma
+
+MISSING = "not passed"
+
+
+def _run(scenario, cache, monkeypatch, steps=12):
+    """Step a session; each detect call's ``pose_sigma`` (or MISSING) and the session."""
+    from sim.loop.session import RepeatSession
+
+    told, estimates = [], []
+    original = TemporalLaserSAM.detect
+
+    def spy(self, *args, **kwargs):
+        told.append(kwargs.get("pose_sigma", MISSING))
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(TemporalLaserSAM, "detect", spy)
+    s = RepeatSession(scenario, cache_dir=cache)
+    s.reset()
+    infos = []
+    for _ in range(steps):
+        infos.append(s.step())
+        estimates.append(s.robot.estimate)
+    return told, estimates, s, infos[-1]
+
+
+def test_default_loop_tells_the_detector_nothing(small_scenario, teach_cache, monkeypatch):
+    assert small_scenario.perception.pose_uncertainty == "none"
+    told, estimates, s, info = _run(small_scenario, teach_cache, monkeypatch)
+    assert len(told) >= 2 and all(t == MISSING for t in told)  # not even pose_sigma=None
+    # the estimate still carries its covariance, and frames.jsonl records it
+    P = estimates[-1].cov_xy_yaw
+    assert P.shape == (3, 3) and np.all(np.linalg.eigvalsh(P) > 0)
+    from sim.loop.runner import frame_record
+
+    rec = frame_record(s, info)
+    np.testing.assert_allclose(rec["loc"]["cov_xy_yaw"], P, rtol=1e-3)
+    s.close()
+
+
+def test_localization_option_tells_the_estimates_sigma(small_scenario, teach_cache,
+                                                       monkeypatch):
+    perception = small_scenario.perception.model_copy(update={"pose_uncertainty": "localization"})
+    sc = small_scenario.model_copy(update={"perception": perception})
+    told, estimates, s, _ = _run(sc, teach_cache, monkeypatch)
+    assert len(told) >= 2 and MISSING not in told
+    for sm, sd in told:
+        assert 0 < sm < 0.2 and 0 < sd < 2.0  # a walled lot: millimetres, hundredths of a degree
+    # the last frame's sigma is its estimate's covariance, told as the worst xy direction
+    sigmas = [isotropic_sigma(e.cov_xy_yaw) for e in estimates]
+    assert told[-1] in [pytest.approx(x) for x in sigmas]
+    s.close()
