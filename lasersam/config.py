@@ -105,6 +105,10 @@ class LaserSAMConfig(BaseModel):
     geometric: GeometricConfig = GeometricConfig()
     temporal: bool = Field(False, description="a caller running frames in sequence uses the "
                            "temporal LaserSAM (lasersam.temporal)")
+    pose_uncertainty: Literal["none", "localization"] = Field(
+        "none", description="what a caller that localizes (the simulator's loop) tells detect "
+        "of the pose's uncertainty: none, or its localization's covariance as pose_sigma "
+        "(LaserSAM itself reads only detect's pose_sigma)")
     min_depth_m: PosFloat = 0.1  # points nearer than this camera z [m] are not rendered
     num_prompts: Annotated[int, Field(ge=1, le=64)] = 5
     prompt_window_px: Annotated[int, Field(ge=1)] = 7  # pixel prompts: odd suppression window

@@ -32,7 +32,7 @@ noise model.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 from scipy.stats import chi2
@@ -40,8 +40,15 @@ from scipy.stats import chi2
 from sim.robot.degeneracy import Degeneracy
 
 if TYPE_CHECKING:
-    from sim.robot.localization import Odometry
     from sim.robot.registration import LocalizationResult
+
+
+class OdometryNoise(Protocol):
+    """The odometry's noise model (:class:`sim.robot.localization.Odometry`)."""
+
+    def step_covariance(self, delta: np.ndarray) -> np.ndarray:
+        """(3, 3) covariance of one step ``delta`` (4, 4)'s noise, in its end frame."""
+        ...
 
 #: factor on the residual-scaled inverse Hessian (1: raw): the inliers' residuals are not
 #: independent (a surface's neighbouring voxels share its modelling error), ~1400 inliers count as
@@ -180,7 +187,7 @@ class PoseCovariance:
     localization. ``P`` is the current (3, 3) covariance [m^2, m rad, rad^2].
     """
 
-    def __init__(self, odometry: Odometry, T_vehicle_sensor: np.ndarray, *,
+    def __init__(self, odometry: OdometryNoise, T_vehicle_sensor: np.ndarray, *,
                  inflation: float = REGISTRATION_INFLATION,
                  floor: tuple[float, float] = REGISTRATION_FLOOR,
                  P0: np.ndarray | None = None) -> None:
