@@ -286,3 +286,27 @@ def test_method_rows_join_every_point_and_its_digest(tmp_path: Path) -> None:
     with_method = make_point_jobs([path], axes, **kw, detectors=("dufomap",))
     assert with_method[0].detectors == ("dufomap",)
     assert with_method[0].digest != plain[0].digest  # a record without the row is stale
+
+
+def test_icp_tells_its_own_covariance_only_when_the_scenario_asks() -> None:
+    from sim.experiments.table1.frames import EvalFrame
+    from sim.robot.registration import Localizer
+
+    rng = np.random.default_rng(1)  # a box corner: floor and two walls, every direction seen
+    floor = np.c_[rng.uniform(0, 10, (3000, 2)), np.zeros(3000)]
+    wall_x = np.c_[rng.uniform(0, 10, 2000), np.zeros(2000), rng.uniform(0, 5, 2000)]
+    wall_y = np.c_[np.zeros(2000), rng.uniform(0, 10, 2000), rng.uniform(0, 5, 2000)]
+    world = np.vstack([floor, wall_x, wall_y])
+    frame = EvalFrame(0, 0.0, 0.0, np.eye(4), 0)
+    live = PointCloud(world + rng.normal(0, 0.005, world.shape), np.ones(len(world), np.float32))
+    told = {}
+    for option in ("none", "localization"):
+        loc = Localizer(np.eye(4)[None], lambda k: world, np.eye(4))
+        p = SweepPerturbation(3, "corner", "icp", 0.0, 4095.0, loc, oracle=True,
+                              pose_uncertainty=option)
+        p.sensor_pose(frame, np.eye(4), live)
+        assert p.icp_fallbacks == 0
+        told[option] = p.pose_sigma()
+    assert told["none"] is None  # not even the oracle flag tells ICP anything
+    sm, sd = told["localization"]
+    assert 5e-4 < sm < 0.01 and 2e-3 < sd < 0.1  # millimetres, hundredths of a degree
