@@ -12,8 +12,8 @@ In the style of Bogoslavskyi & Stachniss (2016), on the rendered virtual view:
    beta = atan2(d2 sin a, d1 - d2 cos a) (d1 >= d2 the two ranges, a the angle between the
    pixel rays) exceeds ``beta_deg`` (no depth discontinuity) and their intensity (HSV value)
    differs by at most ``intensity_edge`` (no intensity edge).
-4. Labels are the connected components of these links, computed once per image (OpenCV
-   labelling on a doubled grid); a prompt's mask is the component holding the prompt pixel
+4. Labels are the connected components of these links, computed once per image (union-find
+   over the pixels, compiled); a prompt's mask is the component holding the prompt pixel
    (empty if that pixel is empty). A prompt on the ground returns the ground region, and an
    object standing on the ground is cut from it: ground and non-ground pixels never link.
 """
@@ -87,6 +87,26 @@ def _tangent(d, n, ok, r, c, dr, dc, H, W):  # pragma: no cover (compiled)
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
+def _tangent_inner(d, n, ok, r, c, dr, dc):  # pragma: no cover (compiled)
+    """:func:`_tangent` at a pixel with both neighbours inside the image, branch-free.
+
+    The same choice and the same bits (a product with 1 or 0 keeps the chosen step, or zeroes
+    it keeping its sign), written as selects so that the loop over pixels has no
+    data-dependent branches (``_tangent``'s cost ~4x).
+    """
+    inf = np.float32(np.inf)
+    rb, cb = r - dr, c - dc
+    n_fwd = n[r, c] if ok[r, c] else inf
+    n_bwd = n[rb, cb] if ok[rb, cb] else inf
+    fwd = n_fwd <= n_bwd
+    k = np.float32(1.0) if min(n_fwd, n_bwd) < inf else np.float32(0.0)
+    t0 = d[r, c, 0] if fwd else d[rb, cb, 0]
+    t1 = d[r, c, 1] if fwd else d[rb, cb, 1]
+    t2 = d[r, c, 2] if fwd else d[rb, cb, 2]
+    return t0 * k, t1 * k, t2 * k
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
 def _pair_links(filled, cand, height, value, rng, step, ra, ca, rb, cb, sin_a, cos_a,
                 tan_slope, step_m, beta_min, tan_beta, edge):  # pragma: no cover (compiled)
     """(ground link, object link) of neighbouring pixels a = (ra, ca), b = (rb, cb).
@@ -141,10 +161,15 @@ def _links(xyz, filled, value, rng, sin_h, cos_h, sin_v, cos_v, up, cos_slope, t
     height = np.empty((H, W), np.float32)
     eps = np.float32(1e-9)
     for r in range(H):
+        inner_row = 0 < r < H - 1
         for c in range(W):
             height[r, c] = xyz[r, c, 0] * up[0] + xyz[r, c, 1] * up[1] + xyz[r, c, 2] * up[2]
-            a0, a1, a2 = _tangent(d_h, n_h, ok_h, r, c, 0, 1, H, W)  # along columns
-            b0, b1, b2 = _tangent(d_v, n_v, ok_v, r, c, 1, 0, H, W)  # along rows
+            if inner_row and 0 < c < W - 1:  # the border's pixels take the general path
+                a0, a1, a2 = _tangent_inner(d_h, n_h, ok_h, r, c, 0, 1)  # along columns
+                b0, b1, b2 = _tangent_inner(d_v, n_v, ok_v, r, c, 1, 0)  # along rows
+            else:
+                a0, a1, a2 = _tangent(d_h, n_h, ok_h, r, c, 0, 1, H, W)
+                b0, b1, b2 = _tangent(d_v, n_v, ok_v, r, c, 1, 0, H, W)
             n0 = a1 * b2 - a2 * b1  # normal = column tangent x row tangent
             n1 = a2 * b0 - a0 * b2
             n2 = a0 * b1 - a1 * b0
@@ -161,6 +186,49 @@ def _links(xyz, filled, value, rng, sin_h, cos_h, sin_v, cos_v, up, cos_slope, t
             vg[r, c], vo[r, c] = _pair_links(
                 filled, cand, height, value, rng, n_v[r, c], r, c, r + 1, c,
                 sin_v[r, c], cos_v[r, c], tan_slope, step_m, beta_min, tan_beta, edge)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pixel_components(nodes, h_link, v_link, out):  # pragma: no cover (compiled)
+    """:meth:`GeometricSegmenter._components` into ``out`` (H, W) int64."""
+    H, W = nodes.shape
+    parent = np.arange(H * W)
+    for r in range(H):
+        for c in range(W):
+            if not nodes[r, c]:
+                continue
+            i = r * W + c
+            if c + 1 < W and h_link[r, c] and nodes[r, c + 1]:
+                _union(parent, i, i + 1)
+            if r + 1 < H and v_link[r, c] and nodes[r + 1, c]:
+                _union(parent, i, i + W)
+    label = np.zeros(H * W, np.int64)
+    n_lab = 0
+    for r in range(H):
+        for c in range(W):
+            if not nodes[r, c]:
+                out[r, c] = 0
+                continue
+            root = _find(parent, r * W + c)
+            if label[root] == 0:
+                n_lab += 1
+                label[root] = n_lab
+            out[r, c] = label[root]
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _find(parent, i):  # pragma: no cover (compiled)
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]  # path halving
+        i = parent[i]
+    return i
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _union(parent, a, b):  # pragma: no cover (compiled)
+    ra, rb = _find(parent, a), _find(parent, b)
+    if ra != rb:
+        parent[max(ra, rb)] = min(ra, rb)
 
 
 class GeometricSegmenter(Segmenter):
@@ -276,7 +344,8 @@ class GeometricSegmenter(Segmenter):
     ) -> tuple[NDArray[np.int64], NDArray[np.bool_], NDArray[np.bool_]]:
         """(labels (H, W) int64, ground (H, W) bool, filled) of one image; no state changed."""
         H, W = filled.shape
-        xyz = np.ascontiguousarray(xyz, np.float32)
+        # a view's xyz and range are strided channels of one image: read in place, not copied
+        xyz = np.asarray(xyz, np.float32)
         filled = np.ascontiguousarray(filled, bool)
         if rng is None:
             x, y, z = xyz[..., 0], xyz[..., 1], xyz[..., 2]
@@ -287,7 +356,7 @@ class GeometricSegmenter(Segmenter):
         hg, ho = np.empty((H, W - 1), bool), np.empty((H, W - 1), bool)
         vg, vo = np.empty((H - 1, W), bool), np.empty((H - 1, W), bool)
         _links(xyz, filled, np.ascontiguousarray(value, np.float32),
-               np.ascontiguousarray(rng, np.float32), sin_h, cos_h, sin_v, cos_v, self.up,
+               np.asarray(rng, np.float32), sin_h, cos_h, sin_v, cos_v, self.up,
                f32(self.cos_slope), f32(self.tan_slope), f32(self.ground_step_m),
                f32(self.beta), f32(math.tan(self.beta)), f32(self.intensity_edge), cand, hg, ho,
                vg, vo)
@@ -315,17 +384,14 @@ class GeometricSegmenter(Segmenter):
     ) -> NDArray[np.int64]:
         """Connected components of a pixel graph -> (H, W) labels (0 for non-node pixels).
 
-        ``h_link`` (H, W-1) joins (r, c)-(r, c+1), ``v_link`` (H-1, W) joins (r, c)-(r+1, c).
-        The graph is drawn on a doubled grid (nodes at even, links at odd coordinates) and
-        labelled by OpenCV's 4-connected component labelling.
+        ``h_link`` (H, W-1) joins (r, c)-(r, c+1), ``v_link`` (H-1, W) joins (r, c)-(r+1, c),
+        where both pixels are nodes. Labels are 1, 2, ... in raster order of each component's
+        first pixel (union-find, one compiled pass).
         """
-        H, W = nodes.shape
-        grid = np.zeros((2 * H - 1, 2 * W - 1), np.uint8)
-        grid[::2, ::2] = nodes
-        grid[::2, 1::2] = h_link
-        grid[1::2, ::2] = v_link
-        _, lab = cv2.connectedComponents(grid, connectivity=4, ltype=cv2.CV_32S)
-        return lab[::2, ::2].astype(np.int64)
+        out = np.empty(nodes.shape, np.int64)
+        _pixel_components(np.ascontiguousarray(nodes), np.ascontiguousarray(h_link),
+                          np.ascontiguousarray(v_link), out)
+        return out
 
     def predict(self, points: NDArray[np.int64]) -> NDArray[np.bool_]:
         """Masks (k, H, W) bool: the labelled region holding each (x, y) prompt pixel."""
