@@ -241,7 +241,7 @@ class LaserSAM:
                                cfg.max_diff_depth_m)
         if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
             vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index,
-                                   no_return_dirs)
+                                   no_return_dirs, worker_free=distances is None)
         if distances is not None:
             use = vis is not None and cfg.visibility.enabled
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
@@ -358,10 +358,11 @@ class LaserSAM:
 
     def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
                     mview: VirtualView, T_map_live: NDArray, index: MapIndex,
-                    no_return_dirs: NDArray | None = None) -> Visibility:
+                    no_return_dirs: NDArray | None = None, worker_free: bool = True) -> Visibility:
         """Visibility evidence over the in-view points of both clouds (live sensor frame).
 
-        Returns a :class:`Visibility` whose arrays span the whole live and map clouds.
+        A :class:`Visibility` whose arrays span the whole live and map clouds; ``worker_free``
+        False: the worker is busy, so the map's directions are found on this thread.
         """
         cfg = self.config
         lsel = np.flatnonzero(live.in_view & (live.point_depth <= cfg.max_diff_depth_m))
@@ -378,7 +379,8 @@ class LaserSAM:
         map_live += t32
         sub = visibility_evidence(live_cloud.xyz[lsel], map_live,
                                   cfg.visibility, map_distance if index.tree is not None else None,
-                                  no_return_dirs if cfg.visibility.removed else None)
+                                  no_return_dirs if cfg.visibility.removed else None,
+                                  map_on_worker=worker_free)
         short = np.zeros(len(live_cloud), bool)
         short[lsel] = sub.short
         through = np.zeros(len(map_cloud), bool)

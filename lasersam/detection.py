@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -133,11 +134,27 @@ def backproject_mask(
     A point counts when its pixel is in ``mask`` and holds a real measurement (interpolated
     pixels never count) and its camera z is within ``depth_tolerance_m`` [m] of that pixel's
     nearest point, so points of the same surface sharing the pixel count but the background
-    hidden behind it does not.
+    hidden behind it does not. The points passing the depth test do not depend on the mask:
+    they are found once per view and tolerance (cached), and each mask only selects among them.
     """
+    near, near_pix = _surface_points(view, depth_tolerance_m)
+    return near[(mask & view.valid).reshape(-1)[near_pix]]
+
+
+_SURFACE: weakref.WeakKeyDictionary[VirtualView, tuple[float, NDArray, NDArray]] = \
+    weakref.WeakKeyDictionary()
+
+
+def _surface_points(view: VirtualView, depth_tolerance_m: float
+                    ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """(in-view points within the tolerance of their pixel's nearest point, their pixels)."""
+    hit = _SURFACE.get(view)
+    if hit is not None and hit[0] == depth_tolerance_m:
+        return hit[1], hit[2]
     pix = view.point_pixel
-    ok = (mask & view.valid).reshape(-1)
     sel = np.flatnonzero(pix >= 0)
-    sel = sel[ok[pix[sel]]]
     z_near = view.xyz_cam[..., 2].reshape(-1)[pix[sel]]
-    return sel[view.point_depth[sel] <= z_near + depth_tolerance_m]
+    near = sel[view.point_depth[sel] <= z_near + depth_tolerance_m]
+    out = (near, pix[near])
+    _SURFACE[view] = (depth_tolerance_m, *out)
+    return out

@@ -28,10 +28,10 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import cv2
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import maximum_filter, minimum_filter, uniform_filter
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
@@ -130,12 +130,33 @@ def _spherical(xyz: NDArray) -> tuple[NDArray, NDArray, NDArray]:
     return az, el, r
 
 
+def _window_min(z: NDArray[np.float32], size: tuple[int, int]) -> NDArray[np.float32]:
+    """Minimum over a (rows, cols) window, edges repeated.
+
+    ``scipy.ndimage.minimum_filter(z, size, mode="nearest")`` as OpenCV's erosion: the same
+    values (a minimum rounds nothing), several times faster.
+    """
+    return cv2.erode(z, np.ones(size, np.uint8), borderType=cv2.BORDER_REPLICATE)
+
+
+def _window_half(occupied: NDArray[np.bool_], size: tuple[int, int]) -> NDArray[np.bool_]:
+    """At least half of the (rows, cols) window's cells occupied, edges repeated.
+
+    Counted exactly (OpenCV's unnormalised box filter; the window's cell count is odd, so
+    "half" is ``2 * count > cells``), the decision ``uniform_filter(...) >= 0.5`` made.
+    """
+    count = cv2.boxFilter(occupied.astype(np.float32), -1, (size[1], size[0]), normalize=False,
+                          borderType=cv2.BORDER_REPLICATE)
+    return 2 * count > size[0] * size[1]
+
+
 def visibility_evidence(
     live_xyz: NDArray,
     map_xyz: NDArray,
     settings: VisibilityConfig | None = None,
     map_distance: Callable[[NDArray], NDArray] | None = None,
     no_return_dirs: NDArray | None = None,
+    map_on_worker: bool = True,
 ) -> Visibility:
     """Short live returns and seen-through map points (see the module docstring).
 
@@ -151,6 +172,10 @@ def visibility_evidence(
             (``passed_through``): a map point up to ``no_return_range_m`` away with nothing
             behind it but sky is seen through when the rays around it returned nothing (its
             own cell, or one beside it in azimuth, must hold a ray).
+        map_on_worker: find the map points' directions on the worker thread
+            (:func:`lasersam.parallel.beside`) while this one finds the live points'; False
+            when the caller has already given the worker other work (the map's would wait
+            behind it), so both are found here. The results are the same.
 
     Returns:
         A :class:`Visibility` over these points.
@@ -164,16 +189,16 @@ def visibility_evidence(
     through = np.zeros(m, bool)
     if n == 0 or m == 0:
         return Visibility(short, through, np.full(n, np.inf, np.float32), np.zeros(n, bool))
-    pending = beside(_spherical, mp)  # the map's on the worker thread
+    pending = beside(_spherical, mp) if map_on_worker else None  # the map's on the worker
     az_l, el_l, r_l = _spherical(live)
-    az_m, el_m, r_m = pending.result()
+    az_m, el_m, r_m = _spherical(mp) if pending is None else pending.result()
     grid = _AngularGrid(az_l, el_l, az_m, el_m, float(np.deg2rad(s.bin_deg)))
     size = (2 * s.window_el + 1, 2 * s.window_az + 1)
     cell_l = grid.cells(az_l, el_l)
     cell_m = grid.cells(az_m, el_m)
 
     # short returns: in front of the nearest map surface anywhere in the window
-    pred = minimum_filter(grid.zbuffer(cell_m, r_m), size=size, mode="nearest").reshape(-1)
+    pred = _window_min(grid.zbuffer(cell_m, r_m), size).reshape(-1)
     predicted = pred[cell_l]
     cand = np.flatnonzero(np.isfinite(predicted) & (r_l < predicted - s.margin(r_l)))
     if len(cand):
@@ -187,11 +212,10 @@ def visibility_evidence(
     # see-through: the live returns around the map point's cell all lie well beyond it; a
     # window needs live returns in at least half its cells (empty cells say nothing)
     live_near = grid.zbuffer(cell_l, r_l)
-    occupied = np.isfinite(live_near).astype(np.float32)
-    live_min = minimum_filter(live_near, size=size, mode="nearest").reshape(-1)
-    support = uniform_filter(occupied, size=size, mode="nearest").reshape(-1)
+    live_min = _window_min(live_near, size).reshape(-1)
+    support = _window_half(np.isfinite(live_near), size).reshape(-1)
     lm = live_min[cell_m]
-    cand = np.flatnonzero((support[cell_m] >= 0.5) & np.isfinite(lm) & (lm > r_m + s.margin(r_m)))
+    cand = np.flatnonzero(support[cell_m] & np.isfinite(lm) & (lm > r_m + s.margin(r_m)))
     if len(cand):
         d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m,
                                 workers=query_workers(len(cand)))[0]
@@ -205,15 +229,15 @@ def visibility_evidence(
         cell_n = grid.cells(az_n[inside], el_n[inside])
         beyond[cell_n[~np.isfinite(beyond[cell_n])]] = NO_RETURN_RANGE_M
         beyond = beyond.reshape(live_near.shape)
-        sup_n = uniform_filter(np.isfinite(beyond).astype(np.float32), size=size,
-                               mode="nearest").reshape(-1)
-        lm_n = minimum_filter(beyond, size=size, mode="nearest").reshape(-1)[cell_m]
+        sup_n = _window_half(np.isfinite(beyond), size).reshape(-1)
+        lm_n = _window_min(beyond, size).reshape(-1)[cell_m]
         # the map point's own cell (or one beside it in azimuth: columns can be coarser than
         # the cells) must hold a ray: just outside the LiDAR's vertical field of view there is
         # none, and the sky beside it would say nothing about the point
-        ray = maximum_filter(np.isfinite(beyond), size=(1, 3), mode="nearest").reshape(-1)
+        ray = cv2.dilate(np.isfinite(beyond).view(np.uint8), np.ones((1, 3), np.uint8),
+                         borderType=cv2.BORDER_REPLICATE).reshape(-1).view(bool)
         passed = through.copy()
-        cand = np.flatnonzero(~through & ray[cell_m] & (sup_n[cell_m] >= 0.5)
+        cand = np.flatnonzero(~through & ray[cell_m] & sup_n[cell_m]
                               & (r_m <= s.no_return_range_m)
                               & np.isfinite(lm_n) & (lm_n > r_m + s.margin(r_m)))
         if len(cand):
@@ -222,8 +246,7 @@ def visibility_evidence(
             passed[cand[~np.isfinite(d)]] = True
     revealed = np.zeros(n, bool)
     if through.any():  # behind a surface that is gone (the window's nearest such surface)
-        gone = minimum_filter(grid.zbuffer(cell_m[through], r_m[through]), size=size,
-                              mode="nearest").reshape(-1)[cell_l]
+        gone = _window_min(grid.zbuffer(cell_m[through], r_m[through]), size).reshape(-1)[cell_l]
         revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone))
     return Visibility(short, through, predicted.astype(np.float32), revealed, passed)
 
