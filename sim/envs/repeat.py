@@ -353,11 +353,12 @@ class RepeatEnv(gym.Env):
         if scan is None:
             rng_img = np.zeros(img, np.float32)
             int_img = np.zeros(img, np.float32)
-        else:  # range_image() and intensity_image() build fresh arrays
-            rng_img = np.clip(np.asarray(scan.range_image(), np.float32), 0.0, sc.lidar.max_range_m)
-            int_img = np.clip(
-                np.asarray(scan.intensity_image(), np.float32), 0.0, sc.lidar.intensity_max
-            )
+        else:  # the clipped returns put into fresh images (empty pixels: 0, inside the clip)
+            f32 = np.float32
+            rng_img = scan.image_of(np.clip(np.asarray(scan.range, f32), 0.0,
+                                            sc.lidar.max_range_m))
+            int_img = scan.image_of(np.clip(np.asarray(scan.intensity, f32), 0.0,
+                                            sc.lidar.intensity_max))
         changes = changes_array(self._changes_xy, est, self.change_points, sc.lidar.max_range_m)
         return {
             "state": state,
@@ -384,9 +385,15 @@ class RepeatEnv(gym.Env):
         }
 
     def _perception_so_far(self) -> dict[str, float | None]:
-        """Pooled point-wise figures so far; None while undefined (no points yet)."""
+        """Pooled point-wise figures so far; None while undefined (no points yet).
+
+        The ``perception`` figures of :meth:`RepeatSession.metrics`, read from the pooled
+        counts alone (the whole metrics dict, with its medians over every step's timings, grew
+        with the episode: a per-step cost that grew with its length).
+        """
         assert self._session is not None
-        perc = self._session.metrics(complete=False).get("perception", {})
+        m = self._session.truth.metrics
+        perc = {"frames": m.perception_frames, **m.counts.summary()}
         out: dict[str, float | None] = {"frames": float(perc.get("frames", 0) or 0)}
         for k in ("iou", "precision", "recall"):
             v = perc.get(k)

@@ -98,7 +98,8 @@ class Scan:
     def __len__(self) -> int:
         return len(self.range)
 
-    def _image(self, values: np.ndarray) -> np.ndarray:
+    def image_of(self, values: np.ndarray) -> np.ndarray:
+        """(beams, columns) float32 image of per-return ``values`` (N,), 0 where no return."""
         img = np.zeros((self.beams, self.columns), np.float32)
         img[self.ring, self.column] = values
         return img
@@ -111,11 +112,11 @@ class Scan:
 
     def range_image(self) -> np.ndarray:
         """(beams, columns) float32 range [m], 0 where there is no return."""
-        return self._image(self.range)
+        return self.image_of(self.range)
 
     def intensity_image(self) -> np.ndarray:
         """(beams, columns) float32 intensity [counts], 0 where there is no return."""
-        return self._image(self.intensity)
+        return self.image_of(self.intensity)
 
 
 def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
