@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 from scipy.spatial.transform import Rotation
 
@@ -119,19 +120,13 @@ class Scan:
         return self.image_of(self.intensity)
 
 
-def _rotate_components(vT: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Rotate vectors given as (3, N) float32 components by R (3,3): x, y, z (N,) float32."""
-    Rf = R.astype(np.float32)
-    return tuple(vT[0] * Rf[i, 0] + vT[1] * Rf[i, 1] + vT[2] * Rf[i, 2] for i in range(3))
-
-
 class Sweep:
     """World origin and direction of every ray of one revolution from its start and end poses.
 
     Column c fires from the pose a fraction f = c / W of the way from start to end: origin lerp,
     direction rotated by R_start, then by f of the relative rotation about its fixed axis
-    (Rodrigues: exactly the slerp of the two rotations). Elementwise float32 on (3, N)
-    components: a BLAS matmul would spawn threads (and spin) on a shared machine. Per-column
+    (Rodrigues: exactly the slerp of the two rotations). Float32, one compiled pass per chunk
+    of rays (a BLAS matmul would spawn threads, and spin, on a shared machine). Per-column
     tables (cos, sin, 1 - cos, origins) are computed once per scan.
     """
 
@@ -161,16 +156,39 @@ class Sweep:
         """Write world ``origins`` (n,3) and ``dirs`` (n,3) float32 of n rays.
 
         ``dirs_sT`` (3, n) float32: their unit directions in the sensor frame; ``col`` (n,) int:
-        the columns that fire them.
+        the columns that fire them. One compiled pass (it releases the GIL: the caster's threads
+        generate their chunks side by side), the float32 operations of the numpy expressions
+        it replaced in their order, so the rays are the same bit for bit.
         """
-        x, y, z = _rotate_components(dirs_sT, self.R0)
-        if self.axis is not None:
-            k0, k1, k2 = self.axis
-            c = np.take(self.cos, col)
-            s = np.take(self.sin, col)
-            kd1c = (k0 * x + k1 * y + k2 * z) * np.take(self.one_minus_cos, col)
+        Rf = self.R0.astype(np.float32)
+        if self.axis is None:
+            k = np.zeros(3, np.float32)
+            cos = sin = omc = np.zeros(0, np.float32)
+        else:
+            k = np.array(self.axis, np.float32)
+            cos, sin, omc = self.cos, self.sin, self.one_minus_cos
+        _sweep_rays(dirs_sT, col, Rf, self.axis is not None, k, cos, sin, omc,
+                    np.asarray(self.origins), origins, dirs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _sweep_rays(vT, col, R, rotate, k, cos, sin, omc, col_origins, origins,
+                dirs):  # pragma: no cover (compiled)
+    """:meth:`Sweep.rays`: x, y, z = R vT (row by row, left to right), then Rodrigues."""
+    k0, k1, k2 = k[0], k[1], k[2]
+    for i in range(vT.shape[1]):
+        v0, v1, v2 = vT[0, i], vT[1, i], vT[2, i]
+        x = v0 * R[0, 0] + v1 * R[0, 1] + v2 * R[0, 2]
+        y = v0 * R[1, 0] + v1 * R[1, 1] + v2 * R[1, 2]
+        z = v0 * R[2, 0] + v1 * R[2, 1] + v2 * R[2, 2]
+        j = col[i]
+        if rotate:
+            c, s = cos[j], sin[j]
+            kd1c = (k0 * x + k1 * y + k2 * z) * omc[j]
             x, y, z = (x * c + (k1 * z - k2 * y) * s + k0 * kd1c,
                        y * c + (k2 * x - k0 * z) * s + k1 * kd1c,
                        z * c + (k0 * y - k1 * x) * s + k2 * kd1c)
-        dirs[:, 0], dirs[:, 1], dirs[:, 2] = x, y, z
-        np.take(self.origins, col, axis=0, out=origins)
+        dirs[i, 0], dirs[i, 1], dirs[i, 2] = x, y, z
+        origins[i, 0] = col_origins[j, 0]
+        origins[i, 1] = col_origins[j, 1]
+        origins[i, 2] = col_origins[j, 2]
