@@ -291,11 +291,12 @@ def densify(pq: np.ndarray, step_m: float) -> np.ndarray:
     seg = np.diff(pq, axis=0)
     lens = np.linalg.norm(seg, axis=1)
     n = np.maximum(np.ceil(lens / step_m).astype(np.int64), 1)
-    out = [pq[:1]]
-    for k in range(len(seg)):
-        t = (np.arange(1, n[k] + 1) / n[k])[:, None]
-        out.append(pq[k] + t * seg[k])
-    return np.concatenate(out, axis=0)
+    # segment k gives pq[k] + (j / n_k) seg[k], j = 1 .. n_k: all segments at once, the same
+    # operations per point as one segment at a time
+    k = np.repeat(np.arange(len(seg)), n)
+    j = np.arange(1, len(k) + 1) - np.repeat(np.cumsum(n) - n, n)
+    t = (j / n[k])[:, None]
+    return np.concatenate([pq[:1], pq[k] + t * seg[k]], axis=0)
 
 
 def resample(pq: np.ndarray, step_m: float) -> np.ndarray:
