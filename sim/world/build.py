@@ -19,9 +19,10 @@ own collision bit, so they touch the vehicle but never the static scene.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import mujoco
 import numpy as np
@@ -181,13 +182,27 @@ def _pedestrians(model: mujoco.MjModel, specs: list[PedestrianSpec],
 
 
 def set_mocap_poses(world: World, t: float) -> None:
-    """Move every mover's mocap body to its pose at sim time ``t`` [s]."""
+    """Move every mover's mocap body to its pose at sim time ``t`` [s].
+
+    Called before every physics step: a mover's quaternion is kept while its rotation is
+    unchanged (a walker on a straight leg, or standing), and computed anew when it turns.
+    """
     for m in world.info.movers:
         T = m.pose_at(np.array([t]))[0]
         world.data.mocap_pos[m.mocap_id] = T[:3, 3]  # type: ignore[attr-defined]
-        q = np.zeros(4)
-        mujoco.mju_mat2Quat(q, T[:3, :3].ravel())
-        world.data.mocap_quat[m.mocap_id] = q  # type: ignore[attr-defined]
+        R = T[:3, :3].ravel()
+        key = R.tobytes()  # bit for bit: a rotation differing in a zero's sign is another one
+        last = _LAST_QUAT.get(m)
+        if last is None or last[0] != key:
+            q = np.zeros(4)
+            mujoco.mju_mat2Quat(q, R)
+            last = _LAST_QUAT[m] = (key, q)
+        world.data.mocap_quat[m.mocap_id] = last[1]  # type: ignore[attr-defined]
+
+
+# mover -> (its last rotation's bytes, that rotation's quaternion); dropped with the mover
+_LAST_QUAT: weakref.WeakKeyDictionary[Any, tuple[bytes, np.ndarray]] = \
+    weakref.WeakKeyDictionary()
 
 
 __all__ = ["World", "Terrain", "build_world", "set_mocap_poses", "WorldBuildError",

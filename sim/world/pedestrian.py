@@ -71,6 +71,7 @@ class PedestrianPath:
         self._cum_list = self.cum.tolist()
         self._points_list = self.points.tolist()
         self._yaw_list = self.seg_yaw.tolist()
+        self._last_z: tuple[float, float, float] | None = None  # (x, y, height there)
 
     @staticmethod
     def _make_timeline(pts: np.ndarray, speed: float, legs: Sequence[float] | None,
@@ -177,12 +178,23 @@ class PedestrianPath:
         yaw = self._yaw_list[i] + (math.pi if back else 0.0)
         return x0 + frac * (x1 - x0), y0 + frac * (y1 - y0), yaw
 
+    def _height_scalar(self, x: float, y: float) -> float:
+        """``height_fn`` at one point; the last point's answer reused (a standing walker)."""
+        if self.height_fn is None:
+            return 0.0
+        last = self._last_z
+        if last is not None and last[0] == x and last[1] == y:
+            return last[2]
+        z = float(self.height_fn(np.array([x]), np.array([y]))[0])
+        self._last_z = (x, y, z)
+        return z
+
     def pose_at(self, t: np.ndarray) -> np.ndarray:
         """World pose of the body frame (feet centre, x facing) at times ``t`` (n,): (n,4,4)."""
         t = np.atleast_1d(np.asarray(t, dtype=np.float64))
         if t.size == 1:  # same formulas in plain floats: ~10x cheaper than the array path
             x, y, yaw = self._xy_yaw_scalar(float(t[0]))
-            z = float(self.height_fn(np.array([x]), np.array([y]))[0]) if self.height_fn else 0.0
+            z = self._height_scalar(x, y)
             c, s = math.cos(yaw), math.sin(yaw)
             return np.array([[[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z],
                               [0.0, 0.0, 0.0, 1.0]]])

@@ -13,6 +13,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import mujoco
+import numba
 import numpy as np
 from embreex import rtcore_scene as rtcs
 from embreex.mesh_construction import TriangleMesh
@@ -126,11 +127,28 @@ class _Mesh:
 
         Outputs as in :meth:`intersect_into`.
         """
-        rows = np.take(self.table, prim, axis=0, mode="wrap")
-        normal[:] = rows[:, :3]
-        num = rows[:, 3] - _dot3(o, normal)
-        np.divide(num, _dot3(d, normal), out=dist, where=prim >= 0)
-        geom[:] = rows[:, 4].view(np.int32)
+        _finish(self.table, self.table.view(np.int32), prim, o, d, dist, geom, normal)
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf or nan, as numpy's
+def _finish(table, table_i32, prim, o, d, dist, geom, normal):  # pragma: no cover (compiled)
+    """:meth:`_Mesh.finish_into` in one compiled pass (it releases the GIL).
+
+    Per ray: the table row of its face (a miss, -1, wraps to the zero last row), then the
+    float32 operations of the numpy expressions it replaced, in their order
+    (``t = (w - ((o0 n0 + o1 n1) + o2 n2)) / ((d0 n0 + d1 n1) + d2 n2)``, hits only), so the
+    hits are the same bit for bit.
+    """
+    rows = table.shape[0]
+    for i in range(prim.shape[0]):
+        p = prim[i]
+        r = p if p >= 0 else p + rows  # numpy's mode="wrap" for the miss id
+        n0, n1, n2 = table[r, 0], table[r, 1], table[r, 2]
+        normal[i, 0], normal[i, 1], normal[i, 2] = n0, n1, n2
+        if p >= 0:
+            num = table[r, 3] - (o[i, 0] * n0 + o[i, 1] * n1 + o[i, 2] * n2)
+            dist[i] = num / (d[i, 0] * n0 + d[i, 1] * n1 + d[i, 2] * n2)
+        geom[i] = table_i32[r, 4]
 
 
 class EmbreeCaster:
