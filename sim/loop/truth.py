@@ -132,6 +132,7 @@ class TruthObserver:
         self.p = 0.0
         self.q = 0.0
         self._p_hint: float | None = None  # the projection searches near the last p
+        self._mover_last: dict[int, tuple[bytes, float]] = {}  # change -> (its xy bytes, its p)
         self._standing = Standstill(BLOCKED_STOP_S, BLOCKED_MOVE_M)
         self.T_world_vehicle = self.vehicle.base_pose()
         self._observe()
@@ -155,9 +156,17 @@ class TruthObserver:
         cp = self._static_change_p.copy()
         for j, cid in enumerate(self.change_ids):
             if cid in self._movers:
-                cp[j] = self.frame.to_pq(cxy[j:j + 1])[0, 0]
+                cp[j] = self._mover_p(j, cxy[j])
         self.metrics.record_step(t, pose, self.p, self.q, self.vehicle.velocity()[0], None,
                                  cxy, cp)
+
+    def _mover_p(self, j: int, xy: np.ndarray) -> float:
+        """Arc length [m] of change ``j`` (a mover) at ``xy`` (2,): reused while it stands."""
+        key = xy.tobytes()
+        last = self._mover_last.get(j)
+        if last is None or last[0] != key:
+            last = self._mover_last[j] = (key, float(self.frame.to_pq(xy[None])[0, 0]))
+        return last[1]
 
     def _fire_triggers(self, t: float, pose: tuple[float, float, float]) -> None:
         """Start each waiting pedestrian whose trigger holds for the true pose now."""
