@@ -11,6 +11,9 @@ Beyond the two ends the end segments are extended straight.
 
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from planner.errors import PlannerInputError
@@ -182,54 +185,86 @@ class CurvilinearFrame:
         return out
 
     def _solve(self, pts: np.ndarray, segs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Closed-form projection of ``pts`` (M, 2) onto segments ``segs``; (pq, found)."""
-        n_seg = len(self._seg_len)
-        a = self.points[segs]  # (S, 2)
-        d = self.points[segs + 1] - a
-        na = self._vnormal[segs]
-        e = self._vnormal[segs + 1] - na
-        r = pts[:, None, :] - a[None]  # (M, S, 2)
+        """Closed-form projection of ``pts`` (M, 2) onto segments ``segs``; (pq, found).
 
-        def cross(x: np.ndarray, y: np.ndarray) -> np.ndarray:
-            return x[..., 0] * y[..., 1] - x[..., 1] * y[..., 0]
+        One compiled pass (:func:`_solve_kernel`): per point and segment the float64 operations
+        of the numpy expressions it replaced, in their order, so the same (p, q) bit for bit
+        (the whole-array version cost ~0.3 ms per call, most of it numpy's per-call overhead
+        on (1, S) arrays, and it ran several times per step).
+        """
+        pq = np.empty((len(pts), 2))
+        found = np.empty(len(pts), np.bool_)
+        _solve_kernel(np.ascontiguousarray(pts, np.float64), np.asarray(segs, np.int64),
+                      self.points, self._vnormal, self.s, self._seg_len, pq, found)
+        return pq, found
 
-        # cross(r - u d, na + u e) = 0  ->  A u^2 + B u + C = 0
-        qa = np.broadcast_to(-cross(d, e)[None], r.shape[:2])
-        qb = cross(r, e[None]) - cross(d, na)[None]
-        qc = cross(r, na[None])
-        with np.errstate(divide="ignore", invalid="ignore"):
-            lin = np.abs(qa) < 1e-12 * np.maximum(np.abs(qb), 1e-12)
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf or nan, as numpy's
+def _solve_kernel(pts, segs, points, vnormal, s, seg_len, pq, found):  # pragma: no cover
+    """:meth:`CurvilinearFrame._solve` into ``pq`` (M, 2) and ``found`` (M,).
+
+    On segment k (from vertex a to b = a + d, normals na to na + e) the quadratic
+    ``qa u^2 + qb u + qc = 0`` of "xy - (a + u d) parallel to the blended normal", its two
+    roots in the numerically stable form; per root, over the segments in order, the valid
+    solution with the smallest ``|q|`` (the first of equals), the second root's replacing the
+    first's only when strictly smaller. Dot products are summed from +0 (as ``einsum``).
+    """
+    n_seg = len(seg_len)
+    S = len(segs)
+    u1 = np.empty(S)
+    u2 = np.empty(S)
+    nan, inf = np.nan, np.inf
+    for i in range(pts.shape[0]):
+        x, y = pts[i, 0], pts[i, 1]
+        for k in range(S):
+            g = segs[k]
+            a0, a1 = points[g, 0], points[g, 1]
+            d0, d1 = points[g + 1, 0] - a0, points[g + 1, 1] - a1
+            n0, n1 = vnormal[g, 0], vnormal[g, 1]
+            e0, e1 = vnormal[g + 1, 0] - n0, vnormal[g + 1, 1] - n1
+            r0, r1 = x - a0, y - a1
+            qa = -(d0 * e1 - d1 * e0)
+            qb = (r0 * e1 - r1 * e0) - (d0 * n1 - d1 * n0)
+            qc = r0 * n1 - r1 * n0
+            lin = abs(qa) < 1e-12 * max(abs(qb), 1e-12)
             disc = qb * qb - 4.0 * qa * qc
-            sq = np.sqrt(np.maximum(disc, 0.0))
-            # numerically stable roots
-            qq = -0.5 * (qb + np.copysign(sq, qb))
-            u1 = np.where(lin, -qc / qb, qq / qa)
-            u2 = np.where(lin, np.nan, qc / qq)
-            u1 = np.where((disc < 0) & ~lin, np.nan, u1)
-            u2 = np.where(disc < 0, np.nan, u2)
-        first = segs == 0
-        last = segs == n_seg - 1
-        lo_u = np.where(first, -np.inf, -1e-9)[None]
-        hi_u = np.where(last, np.inf, 1.0 + 1e-9)[None]
-        best_q = np.full(pts.shape[0], np.inf)
-        best_p = np.zeros(pts.shape[0])
-        for u in (u1, u2):
-            valid = np.isfinite(u) & (u >= lo_u) & (u <= hi_u)
-            uc = np.clip(np.where(valid, u, 0.0), 0.0, 1.0)
-            m = (1.0 - uc)[..., None] * na[None] + uc[..., None] * self._vnormal[segs + 1][None]
-            m /= np.linalg.norm(m, axis=2, keepdims=True)
-            uu = np.where(valid, u, 0.0)
-            c = a[None] + uu[..., None] * d[None]
-            q = np.einsum("msk,msk->ms", pts[:, None, :] - c, m)
-            # the root must be on the ray along +-n (not a spurious root of the squared form)
-            resid = np.linalg.norm(pts[:, None, :] - c - q[..., None] * m, axis=2)
-            valid &= resid < 1e-6 + 1e-9 * np.abs(q)
-            aq = np.where(valid, np.abs(q), np.inf)
-            j = np.argmin(aq, axis=1)
-            rows = np.arange(pts.shape[0])
-            better = aq[rows, j] < np.abs(best_q)
-            best_q = np.where(better, q[rows, j], best_q)
-            p = self.s[segs[j]] + uu[rows, j] * self._seg_len[segs[j]]
-            best_p = np.where(better, p, best_p)
-        found = np.isfinite(best_q)
-        return np.stack([best_p, np.where(found, best_q, 0.0)], axis=1), found
+            sq = math.sqrt(max(disc, 0.0))
+            qq = -0.5 * (qb + math.copysign(sq, qb))
+            v1 = -qc / qb if lin else qq / qa
+            v2 = nan if lin else qc / qq
+            if disc < 0 and not lin:
+                v1 = nan
+            if disc < 0:
+                v2 = nan
+            u1[k], u2[k] = v1, v2
+        best_q, best_p = inf, 0.0
+        for pass_ in range(2):
+            j, aq_j, q_j, uu_j = 0, inf, 0.0, 0.0
+            for k in range(S):
+                u = u1[k] if pass_ == 0 else u2[k]
+                g = segs[k]
+                lo_u = -inf if g == 0 else -1e-9
+                hi_u = inf if g == n_seg - 1 else 1.0 + 1e-9
+                valid = np.isfinite(u) and u >= lo_u and u <= hi_u
+                uc = min(max(u if valid else 0.0, 0.0), 1.0)
+                m0 = (1.0 - uc) * vnormal[g, 0] + uc * vnormal[g + 1, 0]
+                m1 = (1.0 - uc) * vnormal[g, 1] + uc * vnormal[g + 1, 1]
+                nm = math.sqrt(m0 * m0 + m1 * m1)
+                m0, m1 = m0 / nm, m1 / nm
+                uu = u if valid else 0.0
+                c0 = points[g, 0] + uu * (points[g + 1, 0] - points[g, 0])
+                c1 = points[g, 1] + uu * (points[g + 1, 1] - points[g, 1])
+                w0, w1 = x - c0, y - c1
+                q = (0.0 + w0 * m0) + w1 * m1
+                f0, f1 = w0 - q * m0, w1 - q * m1
+                resid = math.sqrt(f0 * f0 + f1 * f1)
+                valid = valid and resid < 1e-6 + 1e-9 * abs(q)
+                aq = abs(q) if valid else inf
+                if k == 0 or aq < aq_j:  # argmin: the first of the smallest
+                    j, aq_j, q_j, uu_j = k, aq, q, uu
+            if aq_j < abs(best_q):
+                best_q = q_j
+                best_p = s[segs[j]] + uu_j * seg_len[segs[j]]
+        pq[i, 0] = best_p
+        pq[i, 1] = best_q if np.isfinite(best_q) else 0.0
+        found[i] = np.isfinite(best_q)
