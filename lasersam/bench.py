@@ -9,7 +9,10 @@ the median process CPU time per detection). A second detector with the visibilit
 off (``visibility.enabled`` and ``visibility.removed`` false) runs interleaved with the first,
 on the same frame, so that on a shared machine both see the same load: ``*_no_visibility``
 figures and ``visibility_ms`` (median of the per-repeat differences; the visibility test's
-cost). Pin to one core for the one-core figure:
+cost). The prompts stage is also given in its parts: ``prompts_visibility_ms`` (the visibility
+test), ``prompts_difference_ms`` (the 3D difference: its map lookups run on the worker thread
+beside the visibility test, so this is what is left of them after it, plus the components) and
+``prompts_points_ms`` (the prompt points). Pin to one core for the one-core figure:
 ``taskset -c 0 lasersam bench perception --json``.
 
 With ``--segmenter mobile_sam`` (or ``mobile_sam_eager``) the default repeats drop to 3 and
@@ -78,6 +81,9 @@ def bench_scene(seed: int = 0) -> dict[str, Any]:
 
 
 SAM_REPEATS = 3
+# the prompts stage's parts: the visibility test, the 3D difference (the map lookups, beside
+# the visibility test on the worker thread, and the components), the prompt points
+PROMPT_PARTS = ("prompts_visibility", "prompts_difference", "prompts_points")
 
 
 def _detect_timings(
@@ -89,13 +95,18 @@ def _detect_timings(
     runs, cpu = [], []
     for _ in range(repeats):
         c0 = time.process_time()
-        runs.append(det.detect(*args).timings)
+        timings = det.detect(*args).timings
         cpu.append((time.process_time() - c0) * 1e3)
+        parts = getattr(det, "prompt_parts", {})  # LaserSAM's prompts stage, in its parts
+        runs.append({**timings, **{f"prompts_{k}": v for k, v in parts.items()}})
     return first, runs, cpu
 
 
 def _stage_medians(runs: list[dict[str, float]], cpu: list[float]) -> dict[str, float]:
     med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 1) for k in STAGES}
+    for k in PROMPT_PARTS:  # where the prompts stage goes (when the detector reports it)
+        if all(k in r for r in runs):
+            med[f"{k}_ms"] = round(float(np.median([r[k] for r in runs])), 1)
     med["total_min_ms"] = round(float(min(r["total"] for r in runs)), 1)
     # CPU time of this process per detection: on a shared, oversubscribed machine the
     # wall-clock figures include waiting for a core

@@ -71,7 +71,12 @@ from lasersam.types import (
     transform_points,
 )
 from lasersam.views import VirtualView, render_virtual_view
-from lasersam.visibility import Visibility, grow_unseen, visibility_evidence
+from lasersam.visibility import (
+    Visibility,
+    grow_unseen,
+    keep_3d_evidence,
+    visibility_evidence,
+)
 
 
 def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
@@ -105,6 +110,9 @@ class LaserSAM:
         self.camera = PinholeCamera(c.width, c.height, c.fov_u_deg, c.fov_v_deg)
         self._segmenter = segmenter
         self._map_cache: tuple[PointCloud, MapIndex] | None = None
+        # the last detection's prompts stage in parts [ms] (lasersam bench perception): the
+        # visibility test, the 3D difference (its map lookups ran beside it), the prompt points
+        self.prompt_parts: dict[str, float] = {}
 
     @property
     def segmenter(self) -> Segmenter:
@@ -193,6 +201,7 @@ class LaserSAM:
     ) -> Detection:
         cfg = self.config
         t0 = time.perf_counter()
+        self.prompt_parts = {}
         cached = self._map_cache is not None and self._map_cache[0] is map_cloud
         map_cloud = as_point_cloud("map_cloud", map_cloud, check=not cached)
         live_cloud = as_point_cloud("live_cloud", live_cloud)
@@ -242,6 +251,7 @@ class LaserSAM:
         if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
             vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index,
                                    no_return_dirs, worker_free=distances is None)
+        t_vis = time.perf_counter()
         if distances is not None:
             use = vis is not None and cfg.visibility.enabled
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
@@ -257,6 +267,7 @@ class LaserSAM:
                            total=(t2 - t0) * 1e3)
             return Detection(cfg.method, changed, live.in_view, inst, timings=timings,
                              off_map=diff.off_map(n), **base)
+        t_diff = time.perf_counter()
         sources = np.zeros(0, np.int64)
         if diff is not None:
             prompts, sources = component_prompts(diff.components, live, cfg.num_prompts,
@@ -269,6 +280,8 @@ class LaserSAM:
         prompts = np.vstack([prompts, tp])  # no source: never cut, a large one rejected
         t2 = time.perf_counter()
         timings["prompts"] = (t2 - t1) * 1e3
+        self.prompt_parts = {"visibility": (t_vis - t1) * 1e3, "difference": (t_diff - t_vis) * 1e3,
+                             "points": (t2 - t_diff) * 1e3}
 
         # 3. Segment both views at the same prompts.
         H, W = self.camera.shape
@@ -289,7 +302,7 @@ class LaserSAM:
             T_map_live)
         if cfg.keep_3d_evidence and diff is not None and vis is not None \
                 and cfg.visibility.enabled:
-            _keep_3d_evidence(diff, vis, changed, inst, cfg.keep_min_short_fraction)
+            keep_3d_evidence(diff, vis, changed, inst, cfg.keep_min_short_fraction)
         removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
         t4 = time.perf_counter()
         timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
@@ -433,18 +446,3 @@ class LaserSAM:
             inst.append(ChangeInstance(pts, off_map_fraction=1.0))
         return removed, inst
 
-
-def _keep_3d_evidence(diff: Diff3D, vis: Visibility, changed: NDArray[np.bool_],
-                      inst: list[ChangeInstance], min_short_fraction: float) -> None:
-    """Never less than the 3D evidence: mark components of mostly short returns changed.
-
-    A component whose rays ended in front of the map's surfaces (short returns) is new matter
-    (one in space the map never reached, e.g. behind a tree, predicts nothing and is left to
-    the masks). Updates ``changed`` and ``inst`` in place.
-    """
-    for comp in diff.components:
-        if np.mean(vis.short[comp]) < min_short_fraction:
-            continue
-        if np.mean(changed[comp]) < 0.5:
-            inst.append(ChangeInstance(comp, off_map_fraction=1.0))
-        changed[comp] = True

@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numba
@@ -35,8 +36,12 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from lasersam.config import VisibilityConfig
+from lasersam.detection import ChangeInstance
 from lasersam.map_index import query_workers
 from lasersam.parallel import beside
+
+if TYPE_CHECKING:
+    from lasersam.prompts import Diff3D
 
 NO_RETURN_RANGE_M = 1.0e6  # the range a ray that returned nothing stands for [m]
 
@@ -277,3 +282,19 @@ def grow_unseen(seeds: NDArray[np.int64], map_xyz: NDArray, map_tree: cKDTree,
         have = np.union1d(have, near)
         frontier = near
     return have
+
+
+def keep_3d_evidence(diff: Diff3D, vis: Visibility, changed: NDArray[np.bool_],
+                      inst: list[ChangeInstance], min_short_fraction: float) -> None:
+    """Never less than the 3D evidence: mark components of mostly short returns changed.
+
+    A component whose rays ended in front of the map's surfaces (short returns) is new matter
+    (one in space the map never reached, e.g. behind a tree, predicts nothing and is left to
+    the masks). Updates ``changed`` and ``inst`` in place.
+    """
+    for comp in diff.components:
+        if np.mean(vis.short[comp]) < min_short_fraction:
+            continue
+        if np.mean(changed[comp]) < 0.5:
+            inst.append(ChangeInstance(comp, off_map_fraction=1.0))
+        changed[comp] = True

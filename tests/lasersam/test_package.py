@@ -21,3 +21,7 @@ def test_bench_reports_all_stages():
     assert r["segmenter"] == "geometric" and r["repeats"] == 1
     assert r["instances"] == 3 and r["point_iou"] >= 0.9  # the 3 new objects are found
     assert r["total_ms_no_visibility"] > 0 and r["point_iou_no_visibility"] >= 0.9
+    # the prompts stage in its parts: one detection's parts add up to its prompts stage
+    # (each rounded to 0.1 ms)
+    parts = [r[f"prompts_{k}_ms"] for k in ("visibility", "difference", "points")]
+    assert parts[0] > 0 and abs(sum(parts) - r["prompts_ms"]) <= 0.2 + 1e-9
