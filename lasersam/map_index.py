@@ -18,7 +18,8 @@ from scipy.spatial import cKDTree
 class MapIndex:
     """Nearest-neighbour index of a map cloud (map frame), built once per map.
 
-    Holds a ``cKDTree`` over the map points (for other callers' queries) and, for
+    Holds a ``cKDTree`` over the map points (for other callers' queries; built when first
+    asked for) and, for
     :meth:`distance`, hashed voxel grids: two occupancy sets at cell size
     ``threshold / sqrt(3)`` (the second grid shifted by half a cell along the diagonal) and the
     map points bucketed into voxels of edge ``threshold``. A query point whose voxel in either
@@ -38,7 +39,8 @@ class MapIndex:
         self.threshold_m = float(threshold_m)
         self.cell_m = self.threshold_m / np.sqrt(3.0) * (1.0 - 1e-9)
         self.n = len(map_xyz)
-        self.tree = cKDTree(map_xyz) if self.n else None
+        self._xyz = map_xyz
+        self._tree: cKDTree | None = None  # built on first use (:attr:`tree`)
         self._shift = self.cell_m / 2.0
         self._bits = max(int(np.ceil(np.log2(2 * max(self.n, 1)))), 4)  # load factor <= 1/2
         self._occupied = [hash_buckets(_voxel_keys(map_xyz, s, self.cell_m), self._bits)[0]
@@ -48,6 +50,13 @@ class MapIndex:
         self._near_table, self._near_bucket, self._near_start, order, _ = hash_buckets(
             _voxel_keys(map_xyz, 0.0, self._near_cell), self._bits)
         self._near_xyz = map_xyz[order]
+
+    @property
+    def tree(self) -> cKDTree | None:
+        """A ``cKDTree`` over the map points (None for an empty map), built on first use."""
+        if self._tree is None and self.n:
+            self._tree = cKDTree(self._xyz)
+        return self._tree
 
     def distance(self, xyz: NDArray, bound_m: float | None = None) -> NDArray[np.float64]:
         """(M,) float64 distance [m] from each (M, 3) map-frame point to the map, capped.
@@ -60,7 +69,7 @@ class MapIndex:
         (``cKDTree.query(xyz, distance_upper_bound=bound_m)``'s distances, bit for bit).
         """
         out = np.full(len(xyz), np.inf)
-        if self.tree is None or not len(xyz):
+        if not self.n or not len(xyz):
             return out
         if bound_m is not None and bound_m > self.threshold_m:  # beyond the voxel search
             return self.tree.query(xyz, distance_upper_bound=bound_m,

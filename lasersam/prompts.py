@@ -20,7 +20,6 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from lasersam.map_index import MapIndex, hash_buckets, hash_slot
 from lasersam.types import transform_points
@@ -238,7 +237,8 @@ def cut_to_evidence(points: NDArray[np.int64], evidence: NDArray[np.int64], live
     """
     if not len(points) or not len(evidence):
         return np.zeros(0, np.int64)
-    d, _ = cKDTree(live_xyz[evidence]).query(live_xyz[points], distance_upper_bound=radius_m)
+    # the hashed voxel search of MapIndex: cKDTree's answer (distance_upper_bound=radius_m)
+    d = MapIndex(live_xyz[evidence], radius_m).distance(live_xyz[points], bound_m=radius_m)
     return np.union1d(points[np.isfinite(d)], evidence).astype(np.int64)
 
 
