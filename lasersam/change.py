@@ -391,7 +391,7 @@ class LaserSAM:
         map_live = (R32 @ np.take(map_cloud.xyz32_t, msel, axis=1)).T
         map_live += t32
         sub = visibility_evidence(live_cloud.xyz[lsel], map_live,
-                                  cfg.visibility, map_distance if index.tree is not None else None,
+                                  cfg.visibility, map_distance if index.n else None,
                                   no_return_dirs if cfg.visibility.removed else None,
                                   map_on_worker=worker_free)
         short = np.zeros(len(live_cloud), bool)
@@ -428,7 +428,7 @@ class LaserSAM:
         cand = np.flatnonzero(seen)
         comps = connected_point_components(map_cloud.xyz[cand], cfg.cluster_radius_m,
                                            cfg.min_cluster_points)
-        if not comps or index.tree is None:
+        if not comps or not index.n:
             return removed, []
         mxyz = map_cloud.xyz
         seeds = np.concatenate([cand[c] for c in comps])
