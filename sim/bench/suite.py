@@ -34,6 +34,10 @@ BENCHMARKS: dict[str, str] = {
     "declutter": "sim.bench.declutter",
     "localization": "sim.bench.localization",
 }
+# benchmarks too long for `bench all` (run by name only)
+LONG_BENCHMARKS: dict[str, str] = {
+    "scale": "sim.bench.scale",  # routes of 100 m and 1 km, taught and repeated: ~15+ minutes
+}
 
 # repeats of each benchmark in `bench all` (None: the benchmark's own default), budgeted to 5
 # minutes on 2 quiet cores. Measured on 2 cores shared with other work (1-min load 3.4-6):
@@ -61,8 +65,8 @@ Runner = Callable[..., dict[str, Any]]
 
 
 def runner(name: str) -> Runner:
-    """The ``run_benchmark`` function of benchmark ``name`` (a key of :data:`BENCHMARKS`)."""
-    return importlib.import_module(BENCHMARKS[name]).run_benchmark
+    """The ``run_benchmark`` of benchmark ``name`` (:data:`BENCHMARKS`, :data:`LONG_BENCHMARKS`)."""
+    return importlib.import_module({**BENCHMARKS, **LONG_BENCHMARKS}[name]).run_benchmark
 
 
 def _load() -> float:

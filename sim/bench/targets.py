@@ -113,6 +113,15 @@ TARGETS: tuple[Target, ...] = (
     Target("localization", "seq_genz_icp_p95_m", "localization p95, GenZ-ICP, sequence",
            unit="m"),
     Target("sweep", "identical_results", "sweep results identical on 1 and 2 workers", "==", True),
+    # bench scale (not in bench all): the longest route against the shortest, worse kind
+    Target("scale", "peak_rss_ratio", "peak memory, longest route / shortest", "<=", 1.3, "x"),
+    Target("scale", "wall_per_m_ratio", "wall time per metre, slowest length / fastest", "<=",
+           1.2, "x"),
+    Target("scale", "record_mb_per_km_max", "teach record size per km of route, largest", "<=",
+           100.0, "MB"),
+    Target("scale", "peak_rss_mb_max", "peak memory (RSS high-water) of a repeat, largest",
+           unit="MiB"),
+    Target("scale", "realtime_factor_min", "repeat real-time factor, smallest", unit="x"),
 )
 
 

@@ -11,6 +11,8 @@ from typing import Protocol
 
 import numpy as np
 
+_DISTANCE_CHUNK = 1 << 20  # entries of one points x segments table (distance_to)
+
 
 class RouteSpec(Protocol):
     """What a route is built from (:class:`sim.config.RouteConfig` is one)."""
@@ -134,7 +136,15 @@ class Route:
         p = np.atleast_2d(np.asarray(xy, dtype=np.float64))
         a, b = self.xy[:-1], self.xy[1:]
         ab = b - a
-        t = ((p[:, None, :] - a[None]) * ab[None]).sum(-1) / np.maximum((ab**2).sum(-1), 1e-12)
-        t = np.clip(t, 0.0, 1.0)
-        closest = a[None] + t[..., None] * ab[None]
-        return np.sqrt(((p[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+        ab2 = np.maximum((ab**2).sum(-1), 1e-12)
+        # points x segments tables in chunks of ~1M entries: a long route's world (thousands
+        # of trees x thousands of segments) would otherwise take GBs; rows are independent,
+        # so the chunking changes no value
+        step = max(1, _DISTANCE_CHUNK // max(1, len(a)))
+        out = np.empty(len(p))
+        for i in range(0, len(p), step):
+            q = p[i:i + step]
+            t = np.clip(((q[:, None, :] - a[None]) * ab[None]).sum(-1) / ab2, 0.0, 1.0)
+            closest = a[None] + t[..., None] * ab[None]
+            out[i:i + step] = np.sqrt(((q[:, None, :] - closest) ** 2).sum(-1)).min(axis=1)
+        return out

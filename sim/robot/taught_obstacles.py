@@ -47,19 +47,19 @@ def taught_obstacles(
         cell_m: ground cell edge [m].
         max_range_m: keyframe points farther than this from their sensor are ignored [m].
     """
+    path = _resample(np.asarray(path_xy, np.float64), cell_m)
+    tree = cKDTree(path)
     parts = []
-    for k in range(teach.num_vertices):
+    for k in range(teach.num_vertices):  # one keyframe at a time: only corridor points kept
         xyz, _ = teach.keyframe(k)
         xyz = np.asarray(xyz, np.float64)
         xyz = xyz[np.hypot(xyz[:, 0], xyz[:, 1]) <= max_range_m]
         T = teach.vertex_poses[k] @ teach.T_vehicle_sensor
-        parts.append(xyz @ T[:3, :3].T + T[:3, 3])
+        world = xyz @ T[:3, :3].T + T[:3, 3]
+        if len(world):
+            d, _ = tree.query(world[:, :2], distance_upper_bound=half_width_m + cell_m)
+            parts.append(world[d <= half_width_m])
     pts = np.concatenate(parts) if parts else np.zeros((0, 3))
-    if not len(pts):
-        return np.zeros((0, 2))
-    path = _resample(np.asarray(path_xy, np.float64), cell_m)
-    d, _ = cKDTree(path).query(pts[:, :2], distance_upper_bound=half_width_m + cell_m)
-    pts = pts[d <= half_width_m]
     if not len(pts):
         return np.zeros((0, 2))
     height = pts[:, 2] - GroundGrid(pts, cell_m).ground_z(pts[:, :2])

@@ -5,7 +5,8 @@ The cache folder is ``$LASERSAM_CACHE`` if set, else ``.lasersam_cache/`` in the
 directory. Two processes may ask for the same teach at once: an exclusive ``flock`` on
 ``teach-<hash>.lock`` makes the second wait for the first instead of teaching twice, and the
 record is written into a private temporary folder that is renamed into place (atomic), so a
-reader never sees a half-written record. A record that fails to load is taught again.
+reader never sees a half-written record. A record that fails to load is taught again. The
+record returned is always the one on disk (read by window, :mod:`sim.teach.record`).
 :func:`teach_all` fills the cache for many scenarios at once on spawned worker processes
 (:mod:`sim.experiments.workers`: they exit when the caller dies).
 
@@ -92,6 +93,9 @@ def load_or_teach(
         except BaseException:
             shutil.rmtree(tmp, ignore_errors=True)
             raise
+        # the saved record, read by window from disk: the taught one holds every keyframe's
+        # blob in memory (the same arrays either way, bit for bit)
+        record = TeachRecord.load(final)
     return record, False
 
 

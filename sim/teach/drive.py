@@ -4,7 +4,8 @@ Reads like VT&R's teach: build the teach world -> follow the smoothed route with
 tracker -> every ``keyframe_spacing_m`` of travel record (pose, scan) as a vertex -> build a
 submap per vertex from the scans of its neighbours, in the vertex frame, voxel-downsampled.
 A full scan is taken only at keyframes, so the teach runs faster than real time; each is
-voxel-filtered at once (:mod:`sim.teach.submap`), and the record keeps only the filtered ones.
+voxel-filtered at once (:mod:`sim.teach.submap`) and encoded (:mod:`sim.teach.keyframes`, on
+the ``record_quantum_m`` grid), and the record keeps only those blobs.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from sim.config import Scenario
 from sim.progress import progress_bar
 from sim.sensors.lidar import Lidar
 from sim.sensors.scan import Scan
+from sim.teach.keyframes import encode
 from sim.teach.record import TeachRecord
 from sim.teach.submap import voxel_downsample_labelled
 from sim.world.build import World, build_world
@@ -89,21 +91,22 @@ def run_teach(scenario: Scenario, *, progress: bool = True, scan_fn: ScanFn | No
         "keyframe_spacing_m": tc.keyframe_spacing_m,
         "submap_neighbours": tc.submap_neighbours,
         "submap_voxel_m": tc.submap_voxel_m,
+        "record_quantum_m": tc.record_quantum_m,
         "versions": {"python": platform.python_version(), "mujoco": mujoco.__version__,
                      "numpy": np.__version__},
     }
-    return TeachRecord.from_parts(np.stack(drive.poses), world.vehicle.T_vehicle_sensor,
-                                  drive.keyframes, np.asarray(drive.path_xy), world.route.xy,
-                                  manifest, drive.instances)
+    return TeachRecord.from_blobs(np.stack(drive.poses), world.vehicle.T_vehicle_sensor,
+                                  drive.blobs, drive.sizes, np.asarray(drive.path_xy),
+                                  world.route.xy, manifest)
 
 
 @dataclass
 class _Drive:
-    """What the teach drive recorded: vertex poses, keyframes, the driven path."""
+    """What the teach drive recorded: vertex poses, keyframes (encoded), the driven path."""
 
     poses: list[np.ndarray] = field(default_factory=list)
-    keyframes: list[tuple[np.ndarray, np.ndarray]] = field(default_factory=list)
-    instances: list[np.ndarray] = field(default_factory=list)  # per keyframe point
+    blobs: list[bytes] = field(default_factory=list)  # sim.teach.keyframes.encode, per vertex
+    sizes: list[int] = field(default_factory=list)  # points per keyframe
     path_xy: list[tuple[float, float]] = field(default_factory=list)
     reached: bool = False
 
@@ -129,8 +132,10 @@ def _drive_route(scenario: Scenario, sim: Simulation, scan_fn: ScanFn,
             if travelled_since_kf >= tc.keyframe_spacing_m:
                 out.poses.append(vehicle.base_pose())
                 xyz, inten, inst = _keyframe(scan_fn(sim), tc.submap_voxel_m)
-                out.keyframes.append((xyz, inten))
-                out.instances.append(inst)
+                # encoded at once: the teach holds ~3 bytes a point, not 20
+                out.blobs.append(encode(xyz, inten, inst, quantum_m=tc.record_quantum_m,
+                                        voxel_m=tc.submap_voxel_m))
+                out.sizes.append(len(xyz))
                 # keep the overshoot so that the mean spacing is the configured one
                 travelled_since_kf = (0.0 if not np.isfinite(travelled_since_kf)
                                       else travelled_since_kf - tc.keyframe_spacing_m)

@@ -2,13 +2,20 @@
 
 As VT&R preprocesses scans, each keyframe scan is voxel-filtered once in its own (sensor) frame:
 that is what a teach record stores. Submap k merges the filtered keyframes k-n..k+n moved into
-vertex k's vehicle frame and voxel-filters them again; it is built the first time it is asked
-for and kept, by the same code whether the record was just taught or loaded from disk.
+vertex k's vehicle frame and voxel-filters them again; it is built when asked for and a few
+are kept (the window around the robot), by the same code whether the record was just taught
+or loaded from disk.
 """
 
 from __future__ import annotations
 
+import threading
+from collections import OrderedDict
+from collections.abc import Sequence
+
 import numpy as np
+
+from sim.teach.keyframes import KeyframeStore
 
 
 def voxel_downsample(xyz: np.ndarray, intensity: np.ndarray, voxel_m: float
@@ -80,18 +87,25 @@ def _mode_per_voxel(inv: np.ndarray, labels: np.ndarray, m: int) -> np.ndarray:
 
 
 class Submaps:
-    """Submap per vertex from voxel-filtered keyframe scans (built on first use, then kept).
+    """Submap per vertex from voxel-filtered keyframe scans, built on use, a window of them kept.
 
     vertex_poses: (K,4,4) T_world_vehicle; T_vehicle_sensor: (4,4); keyframes: per vertex
-    (xyz (n,3) float32 sensor frame, intensity (n,) float32), already voxel-filtered;
+    (xyz (n,3) float32 sensor frame, intensity (n,) float32), already voxel-filtered, or a
+    :class:`~sim.teach.keyframes.KeyframeStore` (whose items also carry the instances);
     ``neighbours`` keyframes each side go into a submap, filtered at ``voxel_m`` [m];
     ``instances``: per vertex (n,) int32 instance labels of the keyframe points, or None
-    (:meth:`instances` then gives zeros).
+    (:meth:`instances` then gives zeros; a store brings its own).
+
+    Only ``cache_size`` submaps (and the keyframes around them in the world frame) are kept,
+    least recently used evicted: memory does not grow with the route. A submap built again is
+    the same bit for bit (the same code on the same keyframes). Asking for submap k asks a
+    store to decode the next ``prefetch`` keyframes ahead on its worker thread.
     """
 
     def __init__(self, vertex_poses: np.ndarray, T_vehicle_sensor: np.ndarray,
-                 keyframes: list[tuple[np.ndarray, np.ndarray]], neighbours: int,
-                 voxel_m: float, instances: list[np.ndarray] | None = None) -> None:
+                 keyframes: Sequence[tuple[np.ndarray, np.ndarray]] | KeyframeStore,
+                 neighbours: int, voxel_m: float, instances: list[np.ndarray] | None = None,
+                 *, cache_size: int = 6, prefetch: int = 4) -> None:
         if len(vertex_poses) != len(keyframes):
             raise ValueError(f"{len(vertex_poses)} poses but {len(keyframes)} keyframes")
         if instances is not None and len(instances) != len(keyframes):
@@ -99,39 +113,65 @@ class Submaps:
         self.vertex_poses, self.T_vehicle_sensor = vertex_poses, T_vehicle_sensor
         self.keyframes, self.neighbours, self.voxel_m = keyframes, int(neighbours), voxel_m
         self.keyframe_instances = instances
-        self._world: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._maps: dict[int, tuple[np.ndarray, np.ndarray]] = {}
-        self._instances: dict[int, np.ndarray] = {}
+        self.cache_size, self.prefetch = max(1, int(cache_size)), max(0, int(prefetch))
+        self._world: OrderedDict[int, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._maps: OrderedDict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = OrderedDict()
+        self._lock = threading.Lock()
 
     def __len__(self) -> int:
         return len(self.keyframes)
 
-    def _world_points(self, j: int) -> tuple[np.ndarray, np.ndarray]:
-        """Keyframe j in the world frame: xyz (n,3) float64, intensity (n,) float64."""
-        if j not in self._world:
-            T = self.vertex_poses[j] @ self.T_vehicle_sensor
-            p, i = self.keyframes[j]
-            self._world[j] = (p.astype(np.float64) @ T[:3, :3].T + T[:3, 3],
-                              i.astype(np.float64))
-        return self._world[j]
+    def _keyframe(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        if isinstance(self.keyframes, KeyframeStore):
+            return self.keyframes[j]
+        p, i = self.keyframes[j]
+        return p, i, None if self.keyframe_instances is None else self.keyframe_instances[j]
+
+    def _world_points(self, j: int) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Keyframe j in the world frame: xyz (n,3) float64, intensity (n,) float64, labels."""
+        p, i, labels = self._keyframe(j)
+        with self._lock:
+            hit = self._world.get(j)
+            if hit is not None:
+                self._world.move_to_end(j)
+                return (*hit, labels)
+        T = self.vertex_poses[j] @ self.T_vehicle_sensor
+        world = (p.astype(np.float64) @ T[:3, :3].T + T[:3, 3], i.astype(np.float64))
+        with self._lock:
+            self._world[j] = world
+            while len(self._world) > 2 * self.neighbours + 1 + self.cache_size:
+                self._world.popitem(last=False)
+        return (*world, labels)
+
+    def _get(self, k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        with self._lock:
+            hit = self._maps.get(k)
+            if hit is not None:
+                self._maps.move_to_end(k)
+                return hit
+        lo, hi = max(0, k - self.neighbours), min(len(self), k + self.neighbours + 1)
+        if isinstance(self.keyframes, KeyframeStore) and self.prefetch:
+            self.keyframes.prefetch(range(hi, min(len(self), hi + self.prefetch)))
+        parts = [self._world_points(j) for j in range(lo, hi)]
+        pts = np.concatenate([p for p, _, _ in parts])
+        inten = np.concatenate([i for _, i, _ in parts])
+        labels = (None if parts[0][2] is None else
+                  np.concatenate([lab for _, _, lab in parts]))
+        T_inv = np.linalg.inv(self.vertex_poses[k])
+        local = pts @ T_inv[:3, :3].T + T_inv[:3, 3]
+        xyz, inten_out, inst = voxel_downsample_labelled(local, inten, labels, self.voxel_m)
+        entry = (xyz, inten_out, np.zeros(len(xyz), np.int32) if inst is None else inst)
+        with self._lock:
+            self._maps[k] = entry
+            while len(self._maps) > self.cache_size:
+                self._maps.popitem(last=False)
+        return entry
 
     def __getitem__(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Submap k: xyz (m,3) float32 in vertex k's vehicle frame, intensity (m,) float32."""
-        if k not in self._maps:
-            lo, hi = max(0, k - self.neighbours), min(len(self), k + self.neighbours + 1)
-            parts = [self._world_points(j) for j in range(lo, hi)]
-            pts = np.concatenate([p for p, _ in parts])
-            inten = np.concatenate([i for _, i in parts])
-            labels = (None if self.keyframe_instances is None else
-                      np.concatenate([self.keyframe_instances[j] for j in range(lo, hi)]))
-            T_inv = np.linalg.inv(self.vertex_poses[k])
-            local = pts @ T_inv[:3, :3].T + T_inv[:3, 3]
-            xyz, inten_out, inst = voxel_downsample_labelled(local, inten, labels, self.voxel_m)
-            self._maps[k] = (xyz, inten_out)
-            self._instances[k] = np.zeros(len(xyz), np.int32) if inst is None else inst
-        return self._maps[k]
+        xyz, inten, _ = self._get(k)
+        return xyz, inten
 
     def instances(self, k: int) -> np.ndarray:
         """(m,) int32 instance id per point of submap k (the points of ``self[k]``)."""
-        self[k]
-        return self._instances[k]
+        return self._get(k)[2]

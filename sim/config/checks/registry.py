@@ -37,12 +37,13 @@ BUDGETS: dict[str, tuple[int, str]] = {
     "scatter_objects": (20_000, "trees (density_per_100m2 * area / 100) + rocks.count + "
                                 "poles.count"),
     "route_samples": (20_000, "route samples, waypoint polyline length / route.spacing_m"),
-    "scatter_pairs": (5_000_000, "scatter objects * (route samples + explicit objects + "
-                                 "changes), the keep-out distance tables"),
+    "scatter_pairs": (50_000_000, "scatter objects * (route samples + explicit objects + "
+                                  "changes), the keep-out distances (computed in chunks)"),
     "lidar_rays": (524_288, "LiDAR rays per scan, lidar.beams * lidar.columns"),
     "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),
     "teach_keyframes": (5_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
-    "teach_points": (100_000_000, "teach scan points kept, keyframes * LiDAR rays"),
+    "teach_points": (200_000_000, "teach scan points taken, keyframes * LiDAR rays (each "
+                                  "keyframe voxel-filtered and compressed at once)"),
     "planner_cells": (4_000_000, "planner grid nodes, (max(window_m, lookahead_m) / "
                                  "grid_resolution_m) * "
                                  "(2 q_max_m / grid_resolution_m)"),

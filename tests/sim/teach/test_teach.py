@@ -95,7 +95,7 @@ def test_save_load_round_trip(tiny_records, tmp_path: Path) -> None:
         a, b = getattr(rec, name), getattr(back, name)
         assert a.dtype == b.dtype and np.array_equal(a, b), name
     assert back.manifest["scenario"] == "tiny"
-    assert back.manifest["format_version"] == FORMAT_VERSION == 3
+    assert back.manifest["format_version"] == FORMAT_VERSION == 4
     for k in range(rec.num_vertices):  # submaps rebuilt from the stored keyframes: identical
         for a, b in zip(rec.submap(k), back.submap(k), strict=True):
             assert a.dtype == b.dtype and np.array_equal(a, b)
@@ -156,7 +156,7 @@ def test_load_rejects_another_format_version(tiny_records, tmp_path: Path) -> No
     m = json.loads(manifest.read_text())
     assert m["format_version"] == FORMAT_VERSION
     manifest.write_text(json.dumps({**m, "format_version": FORMAT_VERSION - 1}))
-    with pytest.raises(TeachRecordError, match="format_version 2.*teach again"):
+    with pytest.raises(TeachRecordError, match="format_version 3.*teach again"):
         TeachRecord.load(tmp_path / "t")
 
 
@@ -222,6 +222,9 @@ def test_cache_reteaches_a_record_of_another_version(tiny_records, tmp_path: Pat
         return rec
 
     got, cached = load_or_teach(sc, cache_dir=tmp_path, teach_fn=teach_fn)
-    assert not cached and calls == ["tiny"] and got is rec
+    assert not cached and calls == ["tiny"] and got is not rec  # the saved one, read back
+    assert got.store.path == old / "keyframes.bin"
+    for name in TeachRecord.ARRAY_FIELDS:
+        assert np.array_equal(getattr(got, name), getattr(rec, name)), name
     assert TeachRecord.load(old).manifest["format_version"] == FORMAT_VERSION  # replaced
     assert load_or_teach(sc, cache_dir=tmp_path, teach_fn=teach_fn)[1]  # now from the cache
