@@ -3,9 +3,10 @@
 :func:`scale_scenario` makes a scenario dict whose route (the waypoint polyline) is
 ``length_m`` long: legs of :data:`LEG_M` along +x, each turning to a seeded lateral offset
 within :data:`WANDER_M` (the route meanders; its smoothed form is a little shorter, by the
-corner cuts). A change stands every :data:`CHANGE_EVERY_M` along the route from
-:data:`FIRST_CHANGE_M` until :data:`CHANGE_END_MARGIN_M` before its end (cones, mannequins and
-signs in turn, on or near the path). The world's extent covers the route with
+corner cuts), folded into rows of :data:`ROW_M` beyond that (:func:`route_waypoints`). A
+change stands every :data:`CHANGE_EVERY_M` along the (smoothed) route from
+:data:`FIRST_CHANGE_M` until :data:`CHANGE_END_MARGIN_M` before its end (cones, mannequins
+and signs in turn, on or near the path). The world's extent covers the route with
 :data:`EXTENT_MARGIN_M` all round; trees (forest) or poles and static look-alikes (lot) are
 scattered at the densities of the shipped ``forest`` and ``flat_lot`` scenarios, so a longer
 route has a proportionally larger world. The same (kind, length, seed) gives the same dict.
@@ -18,9 +19,13 @@ from typing import Any
 
 import numpy as np
 
+from sim.geometry.route import Route
+
 KINDS = ("forest", "lot")
 LEG_M = 25.0  # route leg length [m] (the last leg is cut to the asked length)
 WANDER_M = 8.0  # lateral offsets of the waypoints within +-this [m]
+ROW_M = 1000.0  # x length of a row before the route turns into the next one [m]
+ROW_PITCH_M = 50.0  # distance between the rows' centre lines [m]
 CHANGE_EVERY_M = 25.0  # one change per this much route [m]
 FIRST_CHANGE_M = 12.5  # arc length of the first change [m]
 CHANGE_END_MARGIN_M = 8.0  # no change this close to the route's end [m]
@@ -37,24 +42,39 @@ _POLES_PER_M2 = 8 / 3500.0
 
 
 def route_waypoints(length_m: float, seed: int) -> np.ndarray:
-    """(n,2) waypoints [m] of a meandering polyline exactly ``length_m`` long, from the seed."""
+    """(n,2) waypoints [m] of a meandering polyline exactly ``length_m`` long, from the seed.
+
+    Legs of :data:`LEG_M` go along +x, each to a seeded lateral offset within :data:`WANDER_M`
+    of the row's centre line; a row ends at :data:`ROW_M` of x, where the route turns through
+    a :data:`ROW_PITCH_M` connector into the next row, driven the other way (a long route
+    folds into a field whose extent stays within the world's bounds).
+    """
     if not MIN_LENGTH_M <= length_m <= MAX_LENGTH_M:
         raise ValueError(f"route length must be in [{MIN_LENGTH_M:g}, {MAX_LENGTH_M:g}] m, "
                          f"got {length_m:g}")
     rng = np.random.default_rng([int(seed), 37])
     pts = [np.zeros(2)]
     left = float(length_m)
+    row, direction = 0, 1.0
     while left > 1e-9:
-        y = float(rng.uniform(-WANDER_M, WANDER_M))
-        dy = y - pts[-1][1]
-        dx = math.sqrt(max(LEG_M**2 - dy**2, 1.0))
-        step = np.array([dx, dy])
-        seg = float(np.linalg.norm(step))
-        if seg >= left:
-            step *= left / seg
-            seg = left
-        pts.append(pts[-1] + step)
-        left -= seg
+        here = pts[-1]
+        room = ROW_M - here[0] if direction > 0 else here[0]
+        if room >= 2 * LEG_M:
+            y = row * ROW_PITCH_M + float(rng.uniform(-WANDER_M, WANDER_M))
+            dy = y - here[1]
+            steps = [np.array([direction * math.sqrt(max(LEG_M**2 - dy**2, 1.0)), dy])]
+        else:  # to the row's end on its centre line, then across to the next row
+            steps = [np.array([direction * room, row * ROW_PITCH_M - here[1]]),
+                     np.array([0.0, ROW_PITCH_M])]
+            row, direction = row + 1, -direction
+        for step in steps:
+            seg = float(np.linalg.norm(step))
+            if seg >= left:
+                step, seg = step * (left / seg), left
+            pts.append(pts[-1] + step)
+            left -= seg
+            if left <= 1e-9:
+                break
     xy = np.stack(pts)
     return xy - (xy.min(axis=0) + xy.max(axis=0)) / 2.0  # centred on the world's origin
 
@@ -65,7 +85,7 @@ def polyline_length(xy: np.ndarray) -> float:
 
 
 def change_arcs(length_m: float) -> list[float]:
-    """Arc lengths [m] of the changes along a route of ``length_m``."""
+    """Arc lengths [m] of the changes along a (smoothed) route of ``length_m``."""
     last = length_m - CHANGE_END_MARGIN_M
     n = max(0, math.floor((last - FIRST_CHANGE_M) / CHANGE_EVERY_M) + 1)
     return [FIRST_CHANGE_M + i * CHANGE_EVERY_M for i in range(n)]
@@ -76,12 +96,14 @@ def scale_scenario(kind: str, length_m: float, seed: int = 0) -> dict[str, Any]:
     if kind not in KINDS:
         raise ValueError(f"route kind must be one of {', '.join(KINDS)}, got {kind!r}")
     xy = route_waypoints(length_m, seed)
+    # the smoothed route (what the world and the changes' arc lengths use) cuts the corners
+    smoothed_m = Route(xy, 0.25, 6.0).length
     span = xy.max(axis=0) - xy.min(axis=0)
     extent = [round(float(span[0]) + 2 * EXTENT_MARGIN_M, 1),
               round(float(span[1]) + 2 * EXTENT_MARGIN_M, 1)]
     area = extent[0] * extent[1]
     changes = []
-    for i, s in enumerate(change_arcs(length_m)):
+    for i, s in enumerate(change_arcs(smoothed_m)):
         typ, q, yaw = _CHANGES[i % len(_CHANGES)]
         changes.append({"type": typ, "along": [s, q], **({"yaw_deg": yaw} if yaw else {})})
     speed = 1.0
@@ -117,5 +139,5 @@ def scale_scenario(kind: str, length_m: float, seed: int = 0) -> dict[str, Any]:
             # static look-alikes 4 m off the path, one per change, never in the changes' way
             "objects": [{"type": c["type"], "along": [c["along"][0] + 6.0,
                                                       4.0 if i % 2 else -4.0]}
-                        for i, c in enumerate(changes) if c["along"][0] + 6.0 < length_m - 2]})
+                        for i, c in enumerate(changes) if c["along"][0] + 6.0 < smoothed_m - 2]})
     return sc

@@ -34,7 +34,7 @@ class TeachConfig(Section):
     submap_neighbours: Annotated[int, Field(ge=0, le=50)] = _f(3, "scans on each side merged "
                                                                   "per vertex, 0-50")
     submap_voxel_m: float = _f(0.1, "[m], 0.01-5", ge=0.01, le=5)
-    record_quantum_m: float = _f(0.01, "[m], 0-0.05; the teach record stores keyframe points "
+    record_quantum_m: float = _f(0.02, "[m], 0-0.05; the teach record stores keyframe points "
                                        "on this grid (0: exact float32)", ge=0, le=0.05)
     speed_mps: float = _f(1.0, "[m/s], (0, 10]", gt=0, le=10)
     timeout_s: float = _f(600.0, "[s], (0, 36000]", gt=0, le=36_000)

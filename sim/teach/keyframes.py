@@ -9,9 +9,9 @@ Two codecs, chosen by ``quantum_m`` (the teach's ``record_quantum_m``):
 
 - ``quantum_m > 0`` (quantised): each point as its voxel (the keyframe's own voxel grid of
   ``voxel_m``, whose keys the teach's voxel filter sorted, stored as flat-key differences) and
-  its offset inside the voxel on a ``quantum_m`` grid; intensity as ``round(sqrt(I) * 32)``
+  its offset inside the voxel on a ``quantum_m`` grid; intensity as ``round(sqrt(I) * 16)``
   (uint16). Coordinates are off by at most ``quantum_m / 2`` and the virtual camera's value
-  byte ``V = 15.5 sqrt(I)`` (:mod:`lasersam.views`) by at most 0.25.
+  byte ``V = 15.5 sqrt(I)`` (:mod:`lasersam.views`) by at most 0.49 (so one level at most).
 - ``quantum_m == 0`` (exact): the float32 arrays as they are.
 
 Decoding is deterministic: the teach itself keeps only blobs and reads its keyframes back
@@ -34,7 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
-SQRT_INTENSITY_STEPS = 32.0  # intensity stored as round(sqrt(I) * this) (quantised codec)
+SQRT_INTENSITY_STEPS = 16.0  # intensity stored as round(sqrt(I) * this) (quantised codec)
 _U16_MAX = np.iinfo(np.uint16).max
 LZMA_PRESET = 6  # xz level of each stream: ~10% smaller than deflate, decodes as fast
 

@@ -47,10 +47,13 @@ def _scatter(sc: Scenario, ctx: Context) -> Iterator[Problem]:
     samples = ctx.polyline_m / sc.route.spacing_m
     others = len(sc.world.objects) + len(sc.changes)
     pairs = total * (samples + others)
-    if samples <= _limit("route_samples") and pairs > _limit("scatter_pairs"):
+    # the route's distances are computed in chunks (time only); the objects' table at once
+    over = ("scatter_pairs" if total * samples > _limit("scatter_pairs") else
+            "scatter_object_pairs" if total * others > _limit("scatter_object_pairs") else None)
+    if samples <= _limit("route_samples") and over is not None:
         yield field, (f"{total:,.0f} scattered objects x ({samples:,.0f} route samples + "
                       f"{others} objects and changes) is {pairs:,.0f} keep-out distances; the "
-                      f"budget is {_limit('scatter_pairs'):,} (fewer objects or a larger "
+                      f"budget is {_limit(over):,} (fewer objects or a larger "
                       f"route.spacing_m)")
 
 

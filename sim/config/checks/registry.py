@@ -32,17 +32,19 @@ Check = Callable[[Scenario, "Context"], Iterator[Problem]]
 #: Budgets on allocation-heavy settings: name -> (limit, what it counts). Printed by
 #: ``lasersam check --explain``.
 BUDGETS: dict[str, tuple[int, str]] = {
-    "heightfield_cells": (1_000_000, "rolling terrain cells, (x / resolution_m + 1) * "
+    "heightfield_cells": (3_000_000, "rolling terrain cells, (x / resolution_m + 1) * "
                                      "(y / resolution_m + 1) over world.extent_m"),
     "scatter_objects": (20_000, "trees (density_per_100m2 * area / 100) + rocks.count + "
                                 "poles.count"),
-    "route_samples": (20_000, "route samples, waypoint polyline length / route.spacing_m"),
-    "scatter_pairs": (50_000_000, "scatter objects * (route samples + explicit objects + "
-                                  "changes), the keep-out distances (computed in chunks)"),
+    "route_samples": (50_000, "route samples, waypoint polyline length / route.spacing_m"),
+    "scatter_pairs": (800_000_000, "scatter objects * route samples, the keep-out distances "
+                                   "to the route (computed in chunks)"),
+    "scatter_object_pairs": (10_000_000, "scatter objects * (explicit objects + changes), the "
+                                        "keep-out distance table to the objects"),
     "lidar_rays": (524_288, "LiDAR rays per scan, lidar.beams * lidar.columns"),
     "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),
-    "teach_keyframes": (5_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
-    "teach_points": (200_000_000, "teach scan points taken, keyframes * LiDAR rays (each "
+    "teach_keyframes": (12_000, "teach keyframes, route length / teach.keyframe_spacing_m"),
+    "teach_points": (1_500_000_000, "teach scan points taken, keyframes * LiDAR rays (each "
                                   "keyframe voxel-filtered and compressed at once)"),
     "planner_cells": (4_000_000, "planner grid nodes, (max(window_m, lookahead_m) / "
                                  "grid_resolution_m) * "
