@@ -39,7 +39,7 @@ BUDGETS: dict[str, tuple[int, str]] = {
     "route_samples": (50_000, "route samples, waypoint polyline length / route.spacing_m"),
     "scatter_pairs": (800_000_000, "scatter objects * route samples, the keep-out distances "
                                    "to the route (computed in chunks)"),
-    "scatter_object_pairs": (10_000_000, "scatter objects * (explicit objects + changes), the "
+    "scatter_object_pairs": (8_000_000, "scatter objects * (explicit objects + changes), the "
                                         "keep-out distance table to the objects"),
     "lidar_rays": (524_288, "LiDAR rays per scan, lidar.beams * lidar.columns"),
     "camera_pixels": (1_048_576, "virtual camera pixels, perception.camera width * height"),

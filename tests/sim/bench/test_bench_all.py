@@ -38,7 +38,11 @@ def test_targets_are_the_briefs() -> None:
     assert [(t.figure, t.op, t.value) for t in sam] == [("total_ms", "<=", 330.0)]
     assert by[("declutter", "declutter_ms")] == ("<=", 3.0)
     assert by[("env", "steps_per_s_random")] == (None, None)
-    assert {t.benchmark for t in TARGETS} == set(suite.BENCHMARKS)
+    assert by[("scale", "peak_rss_ratio")] == ("<=", 1.3)
+    assert by[("scale", "wall_per_m_ratio")] == ("<=", 1.2)
+    assert by[("scale", "record_mb_per_km_max")] == ("<=", 100.0)
+    assert {t.benchmark for t in TARGETS} == set(suite.BENCHMARKS) | set(suite.LONG_BENCHMARKS)
+    assert not set(suite.LONG_BENCHMARKS) & set(suite.BENCHMARKS)  # scale: not in bench all
 
 
 FAKE_RESULTS: dict[str, dict[str, Any]] = {
@@ -54,7 +58,8 @@ FAKE_RESULTS: dict[str, dict[str, Any]] = {
                      "kiss_icp_p95_m": 0.1, "genz_icp_p95_m": 0.1},
 }
 # the targets that rate FAKE_RESULTS (perception there is geometric's: no segmenter given)
-APPLYING = [t for t in TARGETS if t.applies(FAKE_RESULTS[t.benchmark])]
+APPLYING = [t for t in TARGETS
+            if t.benchmark in FAKE_RESULTS and t.applies(FAKE_RESULTS[t.benchmark])]
 
 
 @pytest.fixture

@@ -48,6 +48,15 @@ def test_scenarios_check_and_repeat_their_seed(kind: str) -> None:
     assert np.all(np.abs(xy[:, 0]) <= ex / 2 - 19.9) and np.all(np.abs(xy[:, 1]) <= ey / 2 - 19.9)
 
 
+def test_a_10_km_route_folds_into_rows_and_checks() -> None:
+    xy = route_waypoints(10_000.0, seed=0)
+    assert polyline_length(xy) == pytest.approx(10_000.0, abs=1e-6)
+    assert np.ptp(xy[:, 0]) == pytest.approx(1000.0) and np.ptp(xy[:, 1]) < 480.0  # 10 rows
+    for kind in ("forest", "lot"):  # within every budget (a world of ~1040 x 505 m)
+        sc = parse_scenario(scale_scenario(kind, 10_000.0), "<test>")
+        assert len(sc.changes) == len(change_arcs(Route.from_config(sc.route).length))
+
+
 def _fake_rows() -> list[dict[str, Any]]:
     def row(kind: str, length: float, peak: float, wall_s: float, dist: float,
             record_bytes: int, route_m: float) -> dict[str, Any]:
@@ -118,7 +127,7 @@ def test_a_real_30_m_lot_route_in_fresh_processes() -> None:
     (["--lengths-m", "5"], "route length 5 m is outside [20, 20000] m"),
     (["--kinds", "desert"], "--kinds 'desert': each must be one of forest, lot"),
     (["--repeats", "3"], "--repeats does not apply to scale"),
-    (["--km", "10"], "world.extent_m[0]: must be at most 2000"),
+    (["--km", "30"], "route length 30000 m is outside [20, 20000] m"),
 ])
 def test_bad_arguments_exit_2(argv: list[str], message: str,
                               capsys: pytest.CaptureFixture) -> None:
