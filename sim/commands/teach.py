@@ -23,7 +23,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Run the teach pass, print the real-time factor and where the record was saved."""
+    """Run the teach pass, print the real-time factor, where the record was saved, its size."""
+    import numpy as np
+
     from sim.cli import UsageError
     from sim.teach.drive import run_teach
 
@@ -41,4 +43,9 @@ def run(args: argparse.Namespace) -> int:
           f"({m['sim_time_s'] / max(m['wall_time_s'], 1e-9):.1f}x real time)")
     print(f"saved {rec.num_vertices} vertices to {out}"
           + ("" if m["reached_goal"] else " (goal NOT reached: timeout)"))
+    size = sum(f.stat().st_size for f in out.iterdir() if f.is_file())
+    km = float(np.linalg.norm(np.diff(rec.route_xy, axis=0), axis=1).sum()) / 1000.0
+    print(f"record {size / 1e6:.1f} MB" + (f", {size / 1e6 / km:.1f} MB per km of route"
+                                           if km > 0 else "")
+          + f" (keyframes on a {m.get('record_quantum_m', 0):g} m grid)")
     return 0
