@@ -36,7 +36,7 @@ BENCHMARKS: dict[str, str] = {
 }
 # benchmarks too long for `bench all` (run by name only)
 LONG_BENCHMARKS: dict[str, str] = {
-    "scale": "sim.bench.scale",  # routes of 100 m and 1 km, taught and repeated: ~15+ minutes
+    "scale": "sim.bench.scale",  # 100 m and 1 km routes taught and repeated: a 1 km one 10+ min
 }
 
 # repeats of each benchmark in `bench all` (None: the benchmark's own default), budgeted to 5
