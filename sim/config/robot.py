@@ -34,8 +34,10 @@ class TeachConfig(Section):
     submap_neighbours: Annotated[int, Field(ge=0, le=50)] = _f(3, "scans on each side merged "
                                                                   "per vertex, 0-50")
     submap_voxel_m: float = _f(0.1, "[m], 0.01-5", ge=0.01, le=5)
-    record_quantum_m: float = _f(0.02, "[m], 0-0.05; the teach record stores keyframe points "
-                                       "on this grid (0: exact float32)", ge=0, le=0.05)
+    record_quantum_m: float = _f(0.0, "[m], 0-0.05; the teach record stores keyframe points "
+                                      "on this grid (0: exact float32, the default: the shipped "
+                                      "suite's results; 0.02: ~1/4 of the size, results shift "
+                                      "slightly)", ge=0, le=0.05)
     speed_mps: float = _f(1.0, "[m/s], (0, 10]", gt=0, le=10)
     timeout_s: float = _f(600.0, "[s], (0, 36000]", gt=0, le=36_000)
 
