@@ -142,6 +142,15 @@ TARGETS: tuple[Target, ...] = (
     *(Target("localization", f"seq_icp_nees_inside@{s}",
              f"mean NEES inside its 95 % chi-square bounds, sequence, {s}", "==", True)
       for s in LOCALIZATION_SCENARIOS),
+    # bench scale (not in bench all): the longest route against the shortest, worse kind
+    Target("scale", "peak_rss_ratio", "peak memory, longest route / shortest", "<=", 1.3, "x"),
+    Target("scale", "wall_per_m_ratio", "wall time per metre, slowest length / fastest", "<=",
+           1.2, "x"),
+    Target("scale", "record_mb_per_km_max", "teach record size per km of route, largest", "<=",
+           100.0, "MB"),
+    Target("scale", "peak_rss_mb_max", "peak memory (RSS high-water) of a repeat, largest",
+           unit="MiB"),
+    Target("scale", "realtime_factor_min", "repeat real-time factor, smallest", unit="x"),
 )
 
 
