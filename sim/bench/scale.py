@@ -97,10 +97,15 @@ def check_lengths(lengths_m: Sequence[float]) -> list[float]:
     return out
 
 
-def run_row(kind: str, length_m: float, seed: int, runner: Runner = in_fresh_process
-            ) -> dict[str, Any]:
-    """Teach and repeat one route (each in a fresh process through ``runner``); its row."""
+def run_row(kind: str, length_m: float, seed: int, runner: Runner = in_fresh_process,
+            record_quantum_m: float | None = None) -> dict[str, Any]:
+    """Teach and repeat one route (each in a fresh process through ``runner``); its row.
+
+    ``record_quantum_m``: the route's ``[teach] record_quantum_m`` (None: the default).
+    """
     scenario = scale_scenario(kind, length_m, seed)
+    if record_quantum_m is not None:
+        scenario["teach"]["record_quantum_m"] = float(record_quantum_m)
     with tempfile.TemporaryDirectory(prefix="lasersam-scale-") as cache:
         taught = runner(teach_job, scenario, cache)
         rep = runner(repeat_job, scenario, cache)
@@ -160,6 +165,7 @@ def run_benchmark(
     kinds: Sequence[str] = KINDS,
     progress: Callable[[str], None] | None = None,
     runner: Runner = in_fresh_process,
+    record_quantum_m: float | None = None,
 ) -> dict[str, Any]:
     """Teach and repeat a route of each kind and length; the rows and the rated figures.
 
@@ -170,6 +176,8 @@ def run_benchmark(
         kinds: route kinds (``forest``, ``lot``).
         progress: called with a line before and after each teach and repeat.
         runner: ``runner(job, *args) -> dict`` runs a job (default: a fresh process each).
+        record_quantum_m: every route's ``[teach] record_quantum_m`` (None: the default, 0:
+            exact records; 0.02 m: the compact ones).
 
     Returns:
         :func:`summarise`'s figures, ``lengths_m``, ``kinds``, ``seed``, ``wall_s`` and
@@ -193,12 +201,13 @@ def run_benchmark(
     for length in lengths:
         for kind in kinds:
             say(f"scale {kind} {length:g} m: teach and repeat (fresh processes) ...")
-            row = run_row(kind, length, seed, runner)
+            row = run_row(kind, length, seed, runner, record_quantum_m)
             say(f"scale {kind} {length:g} m: {row['wall_ms_per_m']} ms/m, real-time factor "
                 f"{row['realtime_factor']}, peak {row['peak_rss_mb']} MiB, record "
                 f"{row['record_mb_per_km']} MB/km ({row['end_reason']})")
             rows.append(row)
     return {**summarise(rows), "lengths_m": lengths, "kinds": list(kinds), "seed": seed,
+            "record_quantum_m": record_quantum_m,
             "wall_s": round(time.perf_counter() - t0, 1), "runs": rows}
 
 

@@ -59,6 +59,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="scale only: route lengths in m (default 100,1000)")
     p.add_argument("--kinds", default=None, metavar="KIND[,KIND]",
                    help="scale only: route kinds, forest and/or lot (default both)")
+    p.add_argument("--record-quantum-m", type=float, default=None, metavar="M",
+                   help="scale only: the routes' [teach] record_quantum_m (default 0: exact "
+                   "records; 0.02: the compact ones, ~1/4 of the size)")
     p.add_argument("--no-levers", action="store_true",
                    help="perception (or all) with mobile_sam only: skip the eager baseline and "
                         "the lever table (keeps the frame with the map embedding reused)")
@@ -80,7 +83,9 @@ def _options(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         raise UsageError("--no-levers applies to the perception target (or all) with "
                          "--segmenter mobile_sam only")
     scale_flags = [f for f, v in (("--km", args.km), ("--lengths-m", args.lengths_m),
-                                  ("--kinds", args.kinds)) if v is not None]
+                                  ("--kinds", args.kinds),
+                                  ("--record-quantum-m", args.record_quantum_m))
+                   if v is not None]
     if scale_flags and target != "scale":
         verb = "apply" if len(scale_flags) > 1 else "applies"
         raise UsageError(f"{', '.join(scale_flags)} {verb} to the scale target only")
@@ -135,6 +140,11 @@ def _scale_options(args: argparse.Namespace) -> dict[str, Any]:
         if bad or not kinds:
             raise UsageError(f"--kinds {args.kinds!r}: each must be one of {', '.join(KINDS)}")
         opts["kinds"] = kinds
+    if args.record_quantum_m is not None:
+        q = args.record_quantum_m
+        if not (math.isfinite(q) and 0.0 <= q <= 0.05):
+            raise UsageError(f"--record-quantum-m {q!r}: expected a number in [0, 0.05] m")
+        opts["record_quantum_m"] = q
     opts["progress"] = lambda line: print(line, file=sys.stderr, flush=True)
     return opts
 

@@ -113,7 +113,7 @@ def test_run_benchmark_with_a_fake_runner() -> None:
 
 
 def test_a_real_30_m_lot_route_in_fresh_processes() -> None:
-    out = scale.run_benchmark(lengths_m=[30], kinds=["lot"])
+    out = scale.run_benchmark(lengths_m=[30], kinds=["lot"], record_quantum_m=0.02)
     (row,) = out["runs"]
     assert row["route_m"] == pytest.approx(30.0, rel=0.03) and row["vertices"] >= 25
     assert row["distance_m"] > 20 and row["wall_ms_per_m"] > 0 and row["realtime_factor"] > 0
