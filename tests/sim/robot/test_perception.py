@@ -129,11 +129,12 @@ def test_obstacle_points_carry_their_instance_and_tracks_come_from_the_detector(
     assert len(own) == 1 and perception.tracker.tracks == own
 
 
-def test_the_loop_drives_with_the_temporal_detector_by_default():
+def test_the_loop_drives_with_the_temporal_detector_when_told():
     from sim.config.robot import PerceptionSection
-    assert isinstance(make_detector(PerceptionSection()), TemporalLaserSAM)
-    assert not isinstance(make_detector(PerceptionSection(temporal=False)), TemporalLaserSAM)
-    assert not isinstance(make_detector(PerceptionSection(prompts="pixel")), TemporalLaserSAM)
+    assert not isinstance(make_detector(PerceptionSection()), TemporalLaserSAM)  # the default
+    assert isinstance(make_detector(PerceptionSection(temporal=True)), TemporalLaserSAM)
+    assert not isinstance(make_detector(PerceptionSection(temporal=True, prompts="pixel")),
+                          TemporalLaserSAM)
     assert not isinstance(make_detector(LaserSAMConfig()), TemporalLaserSAM)
 
 
