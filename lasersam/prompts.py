@@ -23,6 +23,7 @@ from numpy.typing import NDArray
 
 from lasersam.map_index import MapIndex, hash_buckets, hash_slot
 from lasersam.types import transform_points
+from lasersam.union_find import find, union
 from lasersam.views import VirtualView
 
 
@@ -129,14 +130,6 @@ def connected_point_components(
     ]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _root(parent, i):  # pragma: no cover (compiled)
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]  # path halving
-        i = parent[i]
-    return i
-
-
 @numba.njit(cache=True, nogil=True)
 def _voxel_components(key, delta, bits):  # pragma: no cover (compiled)
     """(M,) component label per point; voxels ``key`` and ``key + delta[j]`` are linked.
@@ -151,14 +144,12 @@ def _voxel_components(key, delta, bits):  # pragma: no cover (compiled)
         for d in delta:
             j = hash_slot(table, k + d, bits)
             if table[j] == k + d:
-                ra, rb = _root(parent, b), _root(parent, bucket[j])
-                if ra != rb:
-                    parent[max(ra, rb)] = min(ra, rb)
+                union(parent, b, bucket[j])
     label = np.full(n_vox, -1, np.int64)
     out = np.empty(len(key), np.int64)
     n_lab = 0
     for i in range(len(key)):
-        r = _root(parent, vox[i])
+        r = find(parent, vox[i])
         if label[r] < 0:
             label[r] = n_lab
             n_lab += 1

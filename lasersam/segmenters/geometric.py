@@ -31,6 +31,7 @@ from numpy.typing import NDArray
 from lasersam.parallel import beside
 from lasersam.segmenters.base import Segmenter, register_segmenter
 from lasersam.types import LaserSAMError, PinholeCamera
+from lasersam.union_find import find, union
 from lasersam.views import HUE_RANGE_M, VirtualView
 
 
@@ -199,9 +200,9 @@ def _pixel_components(nodes, h_link, v_link, out):  # pragma: no cover (compiled
                 continue
             i = r * W + c
             if c + 1 < W and h_link[r, c] and nodes[r, c + 1]:
-                _union(parent, i, i + 1)
+                union(parent, i, i + 1)
             if r + 1 < H and v_link[r, c] and nodes[r + 1, c]:
-                _union(parent, i, i + W)
+                union(parent, i, i + W)
     label = np.zeros(H * W, np.int64)
     n_lab = 0
     for r in range(H):
@@ -209,26 +210,11 @@ def _pixel_components(nodes, h_link, v_link, out):  # pragma: no cover (compiled
             if not nodes[r, c]:
                 out[r, c] = 0
                 continue
-            root = _find(parent, r * W + c)
+            root = find(parent, r * W + c)
             if label[root] == 0:
                 n_lab += 1
                 label[root] = n_lab
             out[r, c] = label[root]
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _find(parent, i):  # pragma: no cover (compiled)
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]  # path halving
-        i = parent[i]
-    return i
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _union(parent, a, b):  # pragma: no cover (compiled)
-    ra, rb = _find(parent, a), _find(parent, b)
-    if ra != rb:
-        parent[max(ra, rb)] = min(ra, rb)
 
 
 class GeometricSegmenter(Segmenter):
