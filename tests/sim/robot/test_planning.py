@@ -85,17 +85,24 @@ def test_a_held_detour_backs_off_after_safety_backoff_s() -> None:
     assert all(pl.command(T, 0.0, t)[0] >= 0.0 for t in np.arange(0.0, 6.0, 0.05))
 
 
+def walk_and_stand(pl: Planning) -> float:
+    """A walker crossing towards +y at x = 6 at 1 m/s, standing on the path (y = 0) from t = 2 s
+    to 6 s, seen at 3 Hz by a robot standing at the origin. Returns the last time."""
+    tracker, t = Tracker(), 0.0  # perception's
+    for i in range(19):
+        t = i / 3.0
+        pts = blob(6.0, min(-2.0 + t, 0.0))
+        pl.add_obstacles(pts, t, np.eye(4), t_capture=t,
+                         tracks=tracker.update(instances_from_points(pts), t))
+    return t
+
+
 def test_a_walker_standing_on_the_path_is_not_passed_in_front_of() -> None:
     # a walker crosses towards +y at x = 6 and stops on the path (y = 0) for 3 s: the planner
     # and the monitor keep out of a disc 1 m wider than it and of the strip ahead of it (+y,
     # 3 m); the walker's own points alone would leave room to pass on its +y side
     pl = planning()
-    tracker, T, t = Tracker(), np.eye(4), 0.0
-    for i in range(19):
-        t = i / 3.0
-        pts = blob(6.0, min(-2.0 + t, 0.0))
-        pl.add_obstacles(pts, t, T, t_capture=t,
-                         tracks=tracker.update(instances_from_points(pts), t))
+    t = walk_and_stand(pl)
     pl.replan(t, np.eye(4))
     (k,) = pl.moving.standing()
     obs = pl.safety_obstacles
@@ -108,12 +115,7 @@ def test_a_walker_standing_on_the_path_stops_the_blocked_clock() -> None:
     # the walker of the test above, standing on the path at x = 6 in a corridor 1.5 m wide: the
     # plan is blocked, by a walker ahead, and the robot waits for it: no blocked time counts
     pl = planning(q_max_m=1.5)
-    tracker, T, t = Tracker(), np.eye(4), 0.0
-    for i in range(19):
-        t = i / 3.0
-        pts = blob(6.0, min(-2.0 + t, 0.0))
-        pl.add_obstacles(pts, t, T, t_capture=t,
-                         tracks=tracker.update(instances_from_points(pts), t))
+    t, T = walk_and_stand(pl), np.eye(4)
     plan = pl.replan(t, T)
     assert plan is not None and plan.status == "blocked"
     assert pl.blocked_by_walker and pl.blocked_for(t + 30.0) == 0.0
