@@ -4,7 +4,7 @@ pose_uncertainty = "localization"`` the localization's covariance (and frames.js
 import numpy as np
 import pytest
 
-from lasersam.temporal import TemporalLaserSAM
+from lasersam import LaserSAM
 from sim.robot.covariance import isotropic_sigma
 
 MISSING = "not passed"
@@ -15,13 +15,13 @@ def _run(scenario, cache, monkeypatch, steps=12):
     from sim.loop.session import RepeatSession
 
     told, estimates = [], []
-    original = TemporalLaserSAM.detect
+    original = LaserSAM.detect
 
     def spy(self, *args, **kwargs):
         told.append(kwargs.get("pose_sigma", MISSING))
         return original(self, *args, **kwargs)
 
-    monkeypatch.setattr(TemporalLaserSAM, "detect", spy)
+    monkeypatch.setattr(LaserSAM, "detect", spy)
     s = RepeatSession(scenario, cache_dir=cache)
     s.reset()
     infos = []
