@@ -85,8 +85,10 @@ def test_loaded_record_reads_keyframes_by_window(tmp_path: Path) -> None:
     assert not back.store._cache  # nothing decoded at load
     first = [a.copy() for a in (*back.submap(0), back.submap_instances(0))]
     back.submap(10)  # keyframes 9..11 (and the prefetch 12..15 ahead), not the rest
+    # which of them are still decoded depends on when the prefetch thread's ones arrive (least
+    # recently used evicted): only the bound and what was never asked for are fixed
     cached = set(back.store._cache)
-    assert {9, 10, 11} <= cached and 19 not in cached and len(cached) <= back.store.cache_size
+    assert 19 not in cached and len(cached) <= back.store.cache_size
     for k in range(20):  # the window slides: submaps evicted, rebuilt identical
         for a, b in zip(back.submap(k), rec.submap(k), strict=True):
             assert np.array_equal(a, b)
