@@ -11,10 +11,11 @@ with a :class:`~lasersam.tracking.Tracker` of its changed instances in the world
    (:func:`lasersam.prompts.track_prompts`): an object whose 3D difference is too small to
    prompt in this frame (far, partly hidden, seen by few beams) is still asked about;
 2. a track prompt's instance that repeats a difference prompt's is dropped
-   (:func:`drop_track_duplicates`); the frame's changed instances, in the world frame, update
-   the tracker: a track whose
-   instance's size keeps jumping is dropped as spurious, one whose object left the view is
-   kept (predicted on, still prompting when it comes back) until its time to live;
+   (:func:`drop_track_duplicates`), and so is one that fits no track that asked (far from
+   every prediction, or of another size: :func:`consistent_with_tracks`); the frame's
+   changed instances, in the world frame, update the tracker: a track whose instance's size
+   keeps jumping is dropped as spurious, one whose object left the view is kept (predicted
+   on, still prompting when it comes back) until its time to live;
 3. the detection reports the confirmed tracks (``Detection.tracks``, the contract's optional
    track output); ``timings["track"]`` is this module's own work (predicting the tracks'
    prompts, dropping duplicates, the tracker's update) [ms], added to ``total`` (the track
@@ -26,6 +27,7 @@ The frame's time is ``t`` when ``detect`` is given one, else the frame count tim
 
 from __future__ import annotations
 
+import functools
 import time
 from collections.abc import Hashable
 from typing import Any
@@ -35,8 +37,9 @@ from numpy.typing import NDArray
 
 from lasersam.change import LaserSAM
 from lasersam.detection import Detection, TrackedInstance
-from lasersam.tracking import Tracker, TrackerConfig
+from lasersam.tracking import Track, Tracker, TrackerConfig
 from lasersam.types import PointCloud, invert_pose, transform_points
+from lasersam.views import VirtualView
 
 
 class TemporalLaserSAM(LaserSAM):
@@ -91,9 +94,10 @@ class TemporalLaserSAM(LaserSAM):
         T_wm = np.eye(4) if T_world_map is None else np.asarray(T_world_map, np.float64)
         T_world_live = T_wm @ invert_pose(np.asarray(T_cam_map, np.float64)) @ \
             np.asarray(T_cam_live, np.float64)
-        pred = [np.r_[k.predict(t), k.z] for k in self.tracker.confirmed()
-                if k.hits >= self.prompt_min_hits and self._bridged.get(k.id, 0) < self.max_bridge]
-        prompts_at = transform_points(invert_pose(T_world_live), np.array(pred).reshape(-1, 3))
+        asked = [k for k in self.tracker.confirmed()
+                 if k.hits >= self.prompt_min_hits and self._bridged.get(k.id, 0) < self.max_bridge]
+        pred = np.array([np.r_[k.predict(t), k.z] for k in asked]).reshape(-1, 3)
+        prompts_at = transform_points(invert_pose(T_world_live), pred)
         if track_points is not None:
             prompts_at = np.vstack([prompts_at, np.asarray(track_points, np.float64)])
         t1 = time.perf_counter()
@@ -103,8 +107,18 @@ class TemporalLaserSAM(LaserSAM):
         from_track = drop_track_duplicates(det)
         xyz = np.asarray(live_cloud.xyz, np.float64) if len(det.changed) else np.zeros((0, 3))
         world = [transform_points(T_world_live, xyz[inst.points]) for inst in det.instances]
+        cfg = self.tracker.config
+        keep = consistent_with_tracks(world, from_track, pred[:, :2],
+                                      np.array([k.extent for k in asked]), cfg.gate_m,
+                                      cfg.max_size_ratio)
+        if not all(keep):
+            from_track = drop_instances(det, keep, from_track)
+            world = [w for w, ok in zip(world, keep, strict=True) if ok]
         nonempty = [i for i, w in enumerate(world) if len(w)]
-        self.tracker.update([world[i] for i in nonempty], t)
+        view = det.live_view
+        seen = None if view is None else functools.partial(
+            place_seen_empty, view, np.asarray(T_cam_live, np.float64) @ invert_pose(T_world_live))
+        self.tracker.update([world[i] for i in nonempty], t, seen)
         of_track = {tid: nonempty[i] for tid, i in self.tracker.assignment.items()}
         alive = {k.id for k in self.tracker.tracks}
         self._bridged = {tid: (self._bridged.get(tid, 0) + 1 if from_track[i] else 0)
@@ -154,6 +168,88 @@ def drop_track_duplicates(det: Detection, share: float = 0.5) -> list[bool]:
     for inst in keep:
         det.changed[inst.points] = True
     return flags
+
+
+def place_seen_empty(view: VirtualView, T_cam_world: NDArray, track: Track,
+                     margin_m: float = 0.3, ground_m: float = 0.2, min_rays: int = 5,
+                     share: float = 0.8) -> bool:
+    """Whether the live view sees the place where ``track`` was first seen empty.
+
+    The place is the first instance's box (its first centroid, radius and height span, world
+    frame) projected into ``view`` (``T_cam_world``: world to camera). Of the view's measured
+    pixels in that box, the rays that reached the place (range beyond its near side less
+    ``margin_m``), ground returns inside it (less than ``ground_m`` above its lowest point)
+    left out, a share of at least ``share`` must have gone on beyond its far side (plus
+    ``margin_m``), and at least ``min_rays`` must have reached it. A place out of view, behind
+    the camera, or not reached by enough rays is not seen empty (unknown is not empty).
+    """
+    (cx, cy), r = track.first_xy, max(track.first_radius_m, 0.1)
+    zlo, zhi = track.first_z
+    box = np.array([[cx + dx, cy + dy, z] for dx in (-r, r) for dy in (-r, r)
+                    for z in (zlo, max(zhi, zlo + 0.1))])
+    cam = transform_points(T_cam_world, box)
+    if (cam[:, 2] <= 0.1).any():
+        return False
+    u, v = view.camera.project(cam)
+    h, w = view.valid.shape
+    u0, u1 = max(int(np.floor(u.min())), 0), min(int(np.ceil(u.max())), w)
+    v0, v1 = max(int(np.floor(v.min())), 0), min(int(np.ceil(v.max())), h)
+    if u0 >= u1 or v0 >= v1:
+        return False
+    valid = view.valid[v0:v1, u0:u1]
+    rng = view.range_m[v0:v1, u0:u1][valid].astype(np.float64)
+    world_z = transform_points(invert_pose(T_cam_world),
+                               view.xyz_cam[v0:v1, u0:u1][valid].astype(np.float64))[:, 2]
+    d = float(np.linalg.norm(transform_points(T_cam_world,
+                                              np.array([[cx, cy, 0.5 * (zlo + zhi)]]))))
+    beyond = rng > d + r + margin_m
+    reached = (rng > d - r - margin_m) & (beyond | (world_z > zlo + ground_m))
+    if int(reached.sum()) < min_rays:
+        return False
+    return bool(beyond[reached].mean() >= share)
+
+
+MIN_TRACK_EXTENT_M = 0.3  # the smallest extent a track prompt's mask is compared with [m]
+
+
+def consistent_with_tracks(world: list[NDArray], from_track: list[bool], pred_xy: NDArray,
+                           extents: NDArray, gate_m: float, max_size_ratio: float) -> list[bool]:
+    """Per instance, whether it stays: a track prompt's instance must fit a track that asked.
+
+    ``world``: each instance's (P, 3) world points; ``from_track``: found by a track prompt
+    alone; ``pred_xy`` (K, 2), ``extents`` (K,): the asking tracks' predicted centroids and
+    extents [m]. A track prompt's instance stays when some asking track's prediction lies
+    within ``gate_m`` of its centroid and its extent is at most ``max_size_ratio`` times the
+    track's (at least :data:`MIN_TRACK_EXTENT_M`): a prompt that the pose error or the
+    object's motion put beside the object segments what is there (the ground, a wall), a
+    mask of another size, not the object (the paper: masks inconsistent over time are
+    spurious). Difference prompts' instances always stay.
+    """
+    out = []
+    for w, tracked in zip(world, from_track, strict=True):
+        if not tracked or not len(w):
+            out.append(True)
+            continue
+        c = w[:, :2].mean(axis=0)
+        ext = float(np.hypot(*np.ptp(w[:, :2], axis=0)))
+        near = np.hypot(*(pred_xy - c).T) <= gate_m
+        fits = ext <= max_size_ratio * np.maximum(extents, MIN_TRACK_EXTENT_M)
+        out.append(bool(np.any(near & fits)))
+    return out
+
+
+def drop_instances(det: Detection, keep: list[bool], flags: list[bool]) -> list[bool]:
+    """Drop (in place) the instances not kept; their points no other holds are unchanged.
+
+    Returns ``flags`` of the instances kept.
+    """
+    gone = [inst for inst, ok in zip(det.instances, keep, strict=True) if not ok]
+    det.instances = [inst for inst, ok in zip(det.instances, keep, strict=True) if ok]
+    for inst in gone:
+        det.changed[inst.points] = False
+    for inst in det.instances:
+        det.changed[inst.points] = True
+    return [f for f, ok in zip(flags, keep, strict=True) if ok]
 
 
 def temporal_lasersam(context: Any) -> TemporalLaserSAM:

@@ -12,21 +12,31 @@ Life of a track: a new instance starts a **tentative** track; ``confirm_hits`` h
 A tentative track that misses a frame is dropped (seen once: spurious). A track whose
 instance's size jumps (its extent changes by more than ``max_size_ratio`` between two hits, or
 the instance lies more than ``gate_m`` from the prediction) counts one inconsistency;
-``max_inconsistent`` in a row drop it as spurious. A confirmed track that is not seen (its
+``max_inconsistent`` in a row drop it as spurious. An instance whose size jumps does not move
+the filter (its centroid is another object's, or a mask merged over two: the filter's velocity
+would take the jump for motion, and the track would then ride along a row of cones); it becomes
+the size the next instance is compared with. A confirmed track that is not seen (its
 object left the view, or hides behind another) is kept, predicted on, until ``ttl_s`` after its
 last hit (``moved_ttl_s`` for one that has moved: a walker who stood beside the vehicle and
 left the view may still be there).
 
-A track has **moved** once its centroid has been ``moved_m`` (and at least its extent) away
-from where it was first seen at ``min_speed_mps`` or more: a static object's centroid drifts
-while more of it comes into view, but by less than its own size. ``heading`` is its last
-velocity direction at ``min_speed_mps`` or more: a walker who stops keeps it.
+A track has **moved** once, in ``moved_hits`` hits in a row, its centroid has been ``moved_m``
+(and at least its extent) away from where it was first seen at ``min_speed_mps`` or more, and
+where it was first seen is vacated: no instance of the frame has a point within the first
+instance's radius plus ``vacated_margin_m`` of its first centroid, and, when the caller can
+tell (``update``'s ``seen_empty``: e.g. the live rays passed through that place), the place is
+seen empty (a place out of view, or not looked through, is not vacated). A static object's centroid
+drifts while more of it comes into view, but by less than its own size; and an object that
+stands where it stood has not moved, whatever track its neighbour's instance was taken for.
+``heading`` is its last velocity direction at ``min_speed_mps`` or more: a walker who stops
+keeps it.
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -101,6 +111,8 @@ class TrackerConfig:
     min_speed_mps: float = 0.3
     moved_m: float = 1.0
     moved_ttl_s: float = 8.0
+    moved_hits: int = 2
+    vacated_margin_m: float = 0.25
 
     def __post_init__(self) -> None:
         for name in ("gate_m", "ttl_s", "moved_ttl_s", "max_size_ratio", "accel_std_mps2",
@@ -108,8 +120,11 @@ class TrackerConfig:
             val = getattr(self, name)
             if not (math.isfinite(val) and val > 0):
                 raise ValueError(f"tracker {name} must be a finite positive number, got {val}")
-        if self.confirm_hits < 1 or self.max_inconsistent < 1:
-            raise ValueError("tracker confirm_hits and max_inconsistent must be >= 1")
+        if self.confirm_hits < 1 or self.max_inconsistent < 1 or self.moved_hits < 1:
+            raise ValueError("tracker confirm_hits, max_inconsistent and moved_hits must be >= 1")
+        if not (math.isfinite(self.vacated_margin_m) and self.vacated_margin_m >= 0):
+            raise ValueError("tracker vacated_margin_m must be a finite number >= 0, got "
+                             f"{self.vacated_margin_m}")
 
 
 @dataclass(eq=False)
@@ -126,6 +141,9 @@ class Track:
         confirmed: ``confirm_hits`` reached; moved: see the module; heading: (2,) unit
             vector of the last velocity at ``min_speed_mps`` or more (zeros: none yet).
         z: the newest instance's mean height [m] ((P, 3) instances; 0 for (P, 2)).
+        first_radius_m: the first instance's radius [m]; first_z: its (lowest, highest)
+            point height [m] ((0, 0) for (P, 2)); away_hits: hits in a row that
+            found it away from a vacated first place (see the module's **moved**).
     """
 
     id: int
@@ -145,6 +163,10 @@ class Track:
     heading: np.ndarray = field(default_factory=lambda: np.zeros(2))
     last_xy: np.ndarray = field(default_factory=lambda: np.zeros(2))
     z: float = 0.0
+    first_radius_m: float = 0.0
+    first_z: tuple[float, float] = (0.0, 0.0)
+    away_hits: int = 0
+    _away: bool = False  # this frame's hit was away from its first place (not yet checked)
 
     @property
     def centroid(self) -> np.ndarray:
@@ -203,7 +225,9 @@ class Tracker:
         kf.P = np.diag([cfg.meas_std_m ** 2, cfg.init_speed_std_mps ** 2] * 2)
         ext, rad = _size(pts, c)
         return Track(next(self._ids), kf, c.copy(), ext, rad, pts, t, t, t, last_xy=c.copy(),
-                     z=_mean_z(pts3))
+                     z=_mean_z(pts3), first_radius_m=rad,
+                     first_z=(float(pts3[:, 2].min()), float(pts3[:, 2].max()))
+                     if pts3.shape[1] > 2 else (0.0, 0.0))
 
     def _predict(self, k: Track, t: float) -> None:
         dt = t - k.t
@@ -220,8 +244,12 @@ class Tracker:
         k.kf.predict(F=F, Q=Q)
         k.t = t
 
-    def update(self, instances: list[np.ndarray], t: float) -> list[Track]:
+    def update(self, instances: list[np.ndarray], t: float,
+               seen_empty: Callable[[Track], bool] | None = None) -> list[Track]:
         """One frame's instances (each (P, 2) or (P, 3) world points [m]) seen at ``t`` [s].
+
+        ``seen_empty(track)``: whether this frame sees the place where ``track`` was first
+        seen empty (see the module's **moved**); None: the frame's instances alone tell.
 
         Returns the tracks (tentative ones included); :attr:`assignment` maps the id of each
         track seen in this frame to its instance's index in ``instances`` (empty ones left out
@@ -251,6 +279,7 @@ class Tracker:
                 matched_k.add(int(j))
                 self._hit(self.tracks[j], insts[i], cents[i], t)
                 assigned[self.tracks[j].id] = int(i)
+        self._moved(insts, seen_empty)
         keep = []
         for j, k in enumerate(self.tracks):
             if j not in matched_k:
@@ -273,15 +302,35 @@ class Tracker:
         pts, k.z = pts3[:, :2], _mean_z(pts3)
         ext, rad = _size(pts, c)
         lo, hi = sorted((max(ext, 0.05), max(k.extent, 0.05)))
-        k.inconsistent = k.inconsistent + 1 if hi / lo > cfg.max_size_ratio else 0
-        k.kf.update(c.reshape(2, 1))
+        jump = hi / lo > cfg.max_size_ratio
+        k.inconsistent = k.inconsistent + 1 if jump else 0
+        if not jump:  # a jump's centroid is another object's (or two merged): not motion
+            k.kf.update(c.reshape(2, 1))
         k.extent, k.radius_m, k.points = ext, rad, pts
         k.last_t, k.hits, k.misses, k.last_xy = t, k.hits + 1, 0, c.copy()
         k.confirmed = k.confirmed or k.hits >= cfg.confirm_hits
-        if k.speed >= cfg.min_speed_mps:
+        k._away = False
+        if k.speed >= cfg.min_speed_mps and not jump:
             k.heading = self.velocity_direction(k)
             away = float(np.hypot(*(c - k.first_xy)))
-            k.moved = k.moved or (away >= cfg.moved_m and away >= ext)
+            k._away = away >= cfg.moved_m and away >= ext
+        if not k._away:
+            k.away_hits = 0
+
+    def _moved(self, insts: list[np.ndarray],
+               seen_empty: Callable[[Track], bool] | None) -> None:
+        """Count the hits away from a vacated first place; ``moved_hits`` in a row: moved."""
+        away = [k for k in self.tracks if k._away]
+        if not away:
+            return
+        pts = np.vstack([p[:, :2] for p in insts])
+        for k in away:
+            k._away = False
+            reach = k.first_radius_m + self.config.vacated_margin_m
+            vacated = float(((pts - k.first_xy) ** 2).sum(axis=1).min()) > reach ** 2 \
+                and (seen_empty is None or bool(seen_empty(k)))
+            k.away_hits = k.away_hits + 1 if vacated else 0
+            k.moved = k.moved or k.away_hits >= self.config.moved_hits
 
     @staticmethod
     def velocity_direction(k: Track) -> np.ndarray:

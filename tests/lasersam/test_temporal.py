@@ -85,3 +85,36 @@ def test_a_track_prompt_repeating_a_difference_prompt_is_dropped() -> None:
     assert drop_track_duplicates(det) == [False, True]
     assert [len(i.points) for i in det.instances] == [10, 10]
     assert np.flatnonzero(det.changed).tolist() == list(range(10)) + list(range(20, 30))
+
+
+def test_a_track_prompt_mask_that_fits_no_asking_track_is_dropped() -> None:
+    from lasersam.detection import ChangeInstance, Detection
+    from lasersam.temporal import consistent_with_tracks, drop_instances
+
+    def square(cx: float, cy: float, side: float) -> np.ndarray:
+        g = np.linspace(-side / 2, side / 2, 5)
+        xs, ys = np.meshgrid(cx + g, cy + g)
+        return np.stack([xs.ravel(), ys.ravel(), np.zeros(xs.size)], axis=1)
+
+    # two tracks asked: a cone at (10, 0) (extent 0.4 m) and a walker at (0, 5) (extent 0.6).
+    # Instances found by track prompts: (a) 0.3 m square at (10.2, 0): near the cone, extent
+    # 0.42 <= 3 x 0.4: kept; (b) a 4 m square of ground at (10, 0.5): near, but 5.66 m > 1.2 m:
+    # dropped; (c) a 0.5 m square at (3, 5): 3 m from the walker > gate 1 m: dropped; a
+    # difference prompt's 4 m wall stays whatever its size
+    world = [square(10.2, 0.0, 0.3), square(10.0, 0.5, 4.0), square(3.0, 5.0, 0.5),
+             square(-5.0, -5.0, 4.0)]
+    pred = np.array([[10.0, 0.0], [0.0, 5.0]])
+    keep = consistent_with_tracks(world, [True, True, True, False], pred,
+                                  np.array([0.4, 0.6]), gate_m=1.0, max_size_ratio=3.0)
+    assert keep == [True, False, False, True]
+    # an extent below the floor is compared with 0.3 m: a 0.1 m track allows masks to 0.9 m
+    assert consistent_with_tracks([square(10.0, 0.0, 0.6)], [True], pred[:1], np.array([0.1]),
+                                  1.0, 3.0) == [True]
+    changed = np.zeros(20, bool)
+    changed[:15] = True
+    det = Detection("lasersam", changed, np.ones(20, bool),
+                    [ChangeInstance(np.arange(5)), ChangeInstance(np.arange(3, 10)),
+                     ChangeInstance(np.arange(10, 15))])
+    # the second goes: its points 5-9 are no longer changed, 3-4 stay (the first holds them)
+    assert drop_instances(det, [True, False, True], [False, True, True]) == [False, True]
+    assert np.flatnonzero(det.changed).tolist() == list(range(5)) + list(range(10, 15))

@@ -114,3 +114,47 @@ def test_a_track_that_moved_lives_longer_unseen() -> None:
     assert len(tr.tracks) == 1
     tr.update([], 2.0 + 5.1)
     assert tr.tracks == []
+
+
+def cones(ys: list[float]) -> list[np.ndarray]:
+    """Cones (0.3 m squares) at x = 0 and each y [m]."""
+    return [blob(0.0, y, half=0.15) for y in ys]
+
+
+def test_a_merged_mask_does_not_move_a_cone_along_its_row() -> None:
+    # cones 1.1 m apart in a row along y. At t = 1 the first two come as one instance (a mask
+    # merged over both: centroid y = 0.55, extent 1.52 m against 0.42 m: a jump, ratio 3.6 > 3);
+    # the filter ignores the jump, so the cone's track stays at y = 0, still, and rides nowhere
+    tr = Tracker()
+    row = [0.0, 1.1, 2.2]
+    for i in range(3):
+        tr.update(cones(row), i / 3)
+    first = tr.tracks[0]
+    tr.update([np.vstack(cones(row[:2])), *cones(row[2:])], 1.0)
+    assert tr.assignment[first.id] == 0 and first.inconsistent == 1
+    for i in range(4, 10):
+        tr.update(cones(row), i / 3)
+    assert np.allclose(first.centroid, [0.0, 0.0], atol=0.02) and first.speed < 0.05
+    assert not any(k.moved for k in tr.tracks) and len(tr.tracks) == 3
+
+
+def test_moved_needs_the_first_place_vacated() -> None:
+    # a track taken 1.1 m along to the next cone while the first cone still stands where its
+    # track began: away 1.1 m >= moved_m and >= its extent, fast, but its first place is held
+    # (a point of the frame within radius 0.21 + 0.25 m of it): not moved, in any number of hits
+    cfg = TrackerConfig(gate_m=1.5)
+    tr = Tracker(cfg)
+    tr.update(cones([0.0]), 0.0)
+    k = tr.tracks[0]
+    tr.update(cones([0.55]), 1 / 3)  # half-way (a merge seen as one object)
+    speeds = []
+    for i, y in enumerate((1.1, 1.65, 2.2)):
+        tr.update([blob(0.0, y, half=0.15), blob(0.0, 0.0, half=0.15)], (i + 2) / 3)
+        assert tr.assignment[k.id] == 0 and not k.moved and k.away_hits == 0
+        speeds.append(k.speed)
+    assert min(speeds) >= cfg.min_speed_mps
+    # the same walk with the first place empty: moved after moved_hits = 2 hits away
+    tr2 = Tracker(cfg)
+    for i, y in enumerate((0.0, 0.55, 1.1, 1.65)):
+        tr2.update(cones([y]), i / 3)
+        assert tr2.tracks[0].moved == (i == 3)
