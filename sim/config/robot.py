@@ -132,12 +132,11 @@ class PerceptionSection(LaserSAMConfig):
     camera: CameraSection = CameraSection()
     geometric: GeometricSection = GeometricSection()
     temporal: bool = _f(
-        False, "drive with the temporal LaserSAM (lasersam.temporal: tracks across frames, "
-               "prompts where the tracked objects will be; the planner's moving obstacles are "
-               "its tracks); default false: single-frame LaserSAM, its obstacle points tracked "
-               "by the loop (in a dense cone field the temporal detector's mask instances "
-               "merge neighbouring cones and a static cone can look like a walker). Only for "
-               "method lasersam with 3d prompts; eval's rows are set by their keys")
+        True, "drive with the temporal LaserSAM (lasersam.temporal: tracks across frames, "
+              "prompts where the tracked objects will be; the planner's moving obstacles are "
+              "its tracks; the default); false: single-frame LaserSAM, its obstacle points "
+              "tracked by the loop. Only for method lasersam with 3d prompts; eval's rows are "
+              "set by their keys")
     pose_uncertainty: Literal["none", "localization"] = _f(
         "none", "what LaserSAM is told of its pose's uncertainty each frame: none (nothing, the "
                 "default) or localization (the localization's covariance: GICP's at the solution, "

@@ -129,10 +129,10 @@ def test_obstacle_points_carry_their_instance_and_tracks_come_from_the_detector(
     assert len(own) == 1 and perception.tracker.tracks == own
 
 
-def test_the_loop_drives_with_the_temporal_detector_when_told():
+def test_the_loop_drives_with_the_temporal_detector_by_default():
     from sim.config.robot import PerceptionSection
-    assert not isinstance(make_detector(PerceptionSection()), TemporalLaserSAM)  # the default
-    assert isinstance(make_detector(PerceptionSection(temporal=True)), TemporalLaserSAM)
+    assert isinstance(make_detector(PerceptionSection()), TemporalLaserSAM)  # the default
+    assert not isinstance(make_detector(PerceptionSection(temporal=False)), TemporalLaserSAM)
     assert not isinstance(make_detector(PerceptionSection(temporal=True, prompts="pixel")),
                           TemporalLaserSAM)
     assert not isinstance(make_detector(LaserSAMConfig()), TemporalLaserSAM)
