@@ -172,21 +172,24 @@ def drop_track_duplicates(det: Detection, share: float = 0.5) -> list[bool]:
 
 def place_seen_empty(view: VirtualView, T_cam_world: NDArray, track: Track,
                      margin_m: float = 0.3, ground_m: float = 0.2, min_rays: int = 5,
-                     share: float = 0.8) -> bool:
+                     share: float = 0.8, below_m: float = 2.0) -> bool:
     """Whether the live view sees the place where ``track`` was first seen empty.
 
-    The place is the first instance's box (its first centroid, radius and height span, world
-    frame) projected into ``view`` (``T_cam_world``: world to camera). Of the view's measured
-    pixels in that box, the rays that reached the place (range beyond its near side less
-    ``margin_m``), ground returns inside it (less than ``ground_m`` above its lowest point)
-    left out, a share of at least ``share`` must have gone on beyond its far side (plus
-    ``margin_m``), and at least ``min_rays`` must have reached it. A place out of view, behind
-    the camera, or not reached by enough rays is not seen empty (unknown is not empty).
+    The place is the column over the first instance's footprint (its first centroid and
+    radius, world frame), from ``below_m`` under its lowest point (a first instance seen from
+    afar may be a head alone) to its highest, projected into ``view`` (``T_cam_world``: world
+    to camera). Of the view's measured pixels there, the rays that reached the place (range
+    beyond its near side less ``margin_m``) tell: one that went on beyond its far side (plus
+    ``margin_m``), or hit the ground inside it (within ``ground_m`` of the lowest return inside
+    it), saw it empty; one that hit something else inside it saw it occupied. At least
+    ``min_rays`` must have reached it and at least ``share`` of them seen it empty. A place out
+    of view, behind the camera, or reached by too few rays is not seen empty (unknown is not
+    empty).
     """
     (cx, cy), r = track.first_xy, max(track.first_radius_m, 0.1)
     zlo, zhi = track.first_z
     box = np.array([[cx + dx, cy + dy, z] for dx in (-r, r) for dy in (-r, r)
-                    for z in (zlo, max(zhi, zlo + 0.1))])
+                    for z in (zlo - below_m, max(zhi, zlo + 0.1))])
     cam = transform_points(T_cam_world, box)
     if (cam[:, 2] <= 0.1).any():
         return False
@@ -198,15 +201,16 @@ def place_seen_empty(view: VirtualView, T_cam_world: NDArray, track: Track,
         return False
     valid = view.valid[v0:v1, u0:u1]
     rng = view.range_m[v0:v1, u0:u1][valid].astype(np.float64)
-    world_z = transform_points(invert_pose(T_cam_world),
-                               view.xyz_cam[v0:v1, u0:u1][valid].astype(np.float64))[:, 2]
     d = float(np.linalg.norm(transform_points(T_cam_world,
                                               np.array([[cx, cy, 0.5 * (zlo + zhi)]]))))
-    beyond = rng > d + r + margin_m
-    reached = (rng > d - r - margin_m) & (beyond | (world_z > zlo + ground_m))
+    reached = rng > d - r - margin_m
     if int(reached.sum()) < min_rays:
         return False
-    return bool(beyond[reached].mean() >= share)
+    beyond = rng[reached] > d + r + margin_m
+    z = transform_points(invert_pose(T_cam_world),
+                         view.xyz_cam[v0:v1, u0:u1][valid][reached].astype(np.float64))[:, 2]
+    ground = ~beyond & (z <= (z[~beyond].min() if (~beyond).any() else 0.0) + ground_m)
+    return bool((beyond | ground).mean() >= share)
 
 
 MIN_TRACK_EXTENT_M = 0.3  # the smallest extent a track prompt's mask is compared with [m]

@@ -118,3 +118,50 @@ def test_a_track_prompt_mask_that_fits_no_asking_track_is_dropped() -> None:
     # the second goes: its points 5-9 are no longer changed, 3-4 stay (the first holds them)
     assert drop_instances(det, [True, False, True], [False, True, True]) == [False, True]
     assert np.flatnonzero(det.changed).tolist() == list(range(5)) + list(range(10, 15))
+
+
+def test_the_first_place_is_seen_empty_only_when_the_rays_pass_through_it() -> None:
+    from lasersam import PinholeCamera, render_virtual_view
+    from lasersam.temporal import place_seen_empty
+    from lasersam.tracking import Tracker
+    from lasersam.types import PointCloud, T_cam_vehicle, invert_pose
+
+    def grid(xs, ys, zs) -> np.ndarray:
+        return np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3)
+
+    # the sensor 0.8 m up at the origin, looking along +x; flat ground to x = 25 m and a 1 m
+    # wall at x = 25 (rays through the head go over it: no return); a person (a 0.4 m column,
+    # 1.8 m tall) at (10, 0), first seen as a head alone
+    ground = grid(np.arange(1.0, 25.0, 0.05), np.arange(-4.0, 4.0, 0.05), [0.0])
+    wall = grid([25.0], np.arange(-4.0, 4.0, 0.05), np.arange(0.0, 1.0, 0.05))
+    person = grid(np.arange(9.8, 10.21, 0.04), np.arange(-0.2, 0.21, 0.04),
+                  np.arange(0.05, 1.8, 0.04))
+    track = Tracker().update([person[person[:, 2] > 1.2]], 0.0)[0]
+    assert track.first_z[0] > 1.2  # the head: above the sensor, where rays see the sky
+    T_world_sensor = np.eye(4)
+    T_world_sensor[2, 3] = 0.8
+    T_cam_world = T_cam_vehicle() @ invert_pose(T_world_sensor)
+    cam = PinholeCamera(width=512, height=256)
+
+    def seen(world: np.ndarray, t=track) -> bool:
+        cloud = PointCloud(world - T_world_sensor[:3, 3], np.ones(len(world), np.float32))
+        view = render_virtual_view(cloud, T_cam_vehicle(), cam)
+        return place_seen_empty(view, T_cam_world, t)
+
+    # the person stands there: the rays that reach the column hit it (occupied)
+    assert not seen(np.vstack([ground[np.hypot(ground[:, 0] - 10, ground[:, 1]) > 0.25],
+                               wall, person]))
+    # gone: the rays pass over the ground inside the footprint to the ground behind and the
+    # wall (seen empty), although the first instance (the head) was above the sensor
+    assert seen(np.vstack([ground, wall]))
+    # a place behind the sensor, or out of the view, is unknown: not seen empty
+    behind = Tracker().update([person - [20.0, 0.0, 0.0]], 0.0)[0]
+    aside = Tracker().update([person + [0.0, 30.0, 0.0]], 0.0)[0]
+    assert not seen(np.vstack([ground, wall]), behind)
+    assert not seen(np.vstack([ground, wall]), aside)
+    # looked for at the head's height alone, the place is unknown (the rays see the sky)
+    head = place_seen_empty(render_virtual_view(
+        PointCloud(np.vstack([ground, wall]) - T_world_sensor[:3, 3],
+                   np.ones(len(ground) + len(wall), np.float32)), T_cam_vehicle(), cam),
+        T_cam_world, track, below_m=0.0)
+    assert not head
