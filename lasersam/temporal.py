@@ -101,8 +101,9 @@ class TemporalLaserSAM(LaserSAM):
         if track_points is not None:
             prompts_at = np.vstack([prompts_at, np.asarray(track_points, np.float64)])
         t1 = time.perf_counter()
-        det = super().detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
-                             no_return_dirs, T_world_map, pose_sigma, prompts_at)
+        det = super().detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key=map_key,
+                             no_return_dirs=no_return_dirs, T_world_map=T_world_map,
+                             pose_sigma=pose_sigma, track_points=prompts_at)
         t2 = time.perf_counter()
         from_track = drop_track_duplicates(det)
         xyz = np.asarray(live_cloud.xyz, np.float64) if len(det.changed) else np.zeros((0, 3))

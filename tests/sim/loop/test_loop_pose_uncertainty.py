@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from lasersam import LaserSAM
+from lasersam.temporal import TemporalLaserSAM
 from sim.robot.covariance import isotropic_sigma
 
 MISSING = "not passed"
@@ -14,14 +15,24 @@ def _run(scenario, cache, monkeypatch, steps=12):
     """Step a session; each detect call's ``pose_sigma`` (or MISSING) and the session."""
     from sim.loop.session import RepeatSession
 
-    told, estimates = [], []
-    original = LaserSAM.detect
+    told, estimates, depth = [], [], [0]
 
-    def spy(self, *args, **kwargs):
-        told.append(kwargs.get("pose_sigma", MISSING))
-        return original(self, *args, **kwargs)
+    def spy_on(cls):  # what the loop's call tells (the temporal one's inner call left out)
+        original = cls.detect
 
-    monkeypatch.setattr(LaserSAM, "detect", spy)
+        def spy(self, *args, **kwargs):
+            if depth[0] == 0:
+                told.append(kwargs.get("pose_sigma", MISSING))
+            depth[0] += 1
+            try:
+                return original(self, *args, **kwargs)
+            finally:
+                depth[0] -= 1
+
+        monkeypatch.setattr(cls, "detect", spy)
+
+    spy_on(LaserSAM)
+    spy_on(TemporalLaserSAM)
     s = RepeatSession(scenario, cache_dir=cache)
     s.reset()
     infos = []
