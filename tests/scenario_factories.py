@@ -81,3 +81,15 @@ def blocked_metrics(scenario: str, seed: int | None) -> dict:
             "false_evasions": 0, "evasions": 0, "evasion_change_distance_m": [],
             "max_lateral_deviation_m": 0.1, "stops": 1, "sim_time_s": 30.0,
             "min_clearance_m": None}
+
+
+def default_sigint() -> None:
+    """``preexec_fn`` of a CLI subprocess that a test interrupts: SIGINT at its default.
+
+    A child inherits an ignored SIGINT (a test process or its runner may ignore it), and
+    Python then installs no ``KeyboardInterrupt`` handler: the Ctrl-C the test sends would be
+    lost. As a user's terminal does, the child starts with the default.
+    """
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

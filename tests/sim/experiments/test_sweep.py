@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from scenario_factories import blocked_metrics
+from scenario_factories import blocked_metrics, default_sigint
 
 from sim.cli import main as cli_main
 from sim.config import Scenario
@@ -452,7 +452,8 @@ def test_interrupted_sweep_resumes_to_same_aggregate(scenarios: list[str], tmp_p
         FAKE,
     ]
     env = {**_subprocess_env(), "FAKE_EPISODE_SLEEP": "0.4"}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=default_sigint)
     folder = out / "episodes" / "alpha"
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(list(folder.glob("seed_*.json"))) < 2:

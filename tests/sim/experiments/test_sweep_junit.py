@@ -12,7 +12,7 @@ from typing import Any
 
 import pytest
 from junitparser import Error, Failure, JUnitXml, Properties, Skipped
-from scenario_factories import blocked_metrics, write_tiny_scenario
+from scenario_factories import blocked_metrics, default_sigint, write_tiny_scenario
 
 from sim.cli import main as cli_main
 from sim.config import Scenario
@@ -142,7 +142,8 @@ def test_the_report_is_written_as_the_sweep_goes(scenarios: list[str], tmp_path:
            "--episode-fn", BLOCKED, "--junit-xml", str(xml)]
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in sys.path if p),
            "SLEEP": "0.4", "FAIL_SEED": "-1"}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            preexec_fn=default_sigint)
     passed: list[str] = []
     deadline = time.monotonic() + 60
     while time.monotonic() < deadline and len(passed) < 2:

@@ -2,6 +2,7 @@ import json
 
 import numpy as np
 import pytest
+from scenario_factories import default_sigint
 
 from sim.config import CriteriaConfig
 from sim.io.results import JsonlWriter, read_jsonl, write_json_atomic
@@ -289,7 +290,8 @@ def test_sigint_mid_run_leaves_partial_results(tmp_path, teach_cache, small_scen
     env = dict(os.environ, LASERSAM_CACHE=str(teach_cache))
     proc = subprocess.Popen([sys.executable, "-m", "sim.cli", "run", str(path), "--out", str(out),
                              "--quiet", "--no-panels"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=default_sigint)
     frames = out / "frames.jsonl"
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
