@@ -154,21 +154,9 @@ def drop_track_duplicates(det: Detection, share: float = 0.5) -> list[bool]:
                 for inst in det.instances]
     diff_pts = [inst.points for inst, t in zip(det.instances, is_track, strict=True) if not t]
     ref = np.unique(np.concatenate(diff_pts)) if diff_pts else np.zeros(0, np.int64)
-    keep, drop = [], []
-    for inst, t in zip(det.instances, is_track, strict=True):
-        dup = t and len(inst.points) and \
-            np.isin(inst.points, ref).mean() >= share
-        (drop if dup else keep).append(inst)
-    flags = [t for inst, t in zip(det.instances, is_track, strict=True)
-             if any(inst is k for k in keep)]
-    if not drop:
-        return flags
-    det.instances = keep
-    for inst in drop:
-        det.changed[inst.points] = False
-    for inst in keep:
-        det.changed[inst.points] = True
-    return flags
+    keep = [not (t and len(inst.points) and np.isin(inst.points, ref).mean() >= share)
+            for inst, t in zip(det.instances, is_track, strict=True)]
+    return is_track if all(keep) else drop_instances(det, keep, is_track)
 
 
 def place_seen_empty(view: VirtualView, T_cam_world: NDArray, track: Track,
