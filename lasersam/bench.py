@@ -133,7 +133,8 @@ def _detect_timings(
 
 
 def _stage_medians(runs: list[dict[str, float]], cpu: list[float]) -> dict[str, float]:
-    med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 1) for k in STAGES}
+    med = {f"{k}_ms": round(float(np.median([r[k] for r in runs])), 2 if k == "self_check" else 1)
+           for k in STAGES}
     for k in PROMPT_PARTS:  # where the prompts stage goes (when the detector reports it)
         if all(k in r for r in runs):
             med[f"{k}_ms"] = round(float(np.median([r[k] for r in runs])), 1)
@@ -356,6 +357,10 @@ def run_benchmark(
         "map_points": len(scene["map"]),
         **_stage_medians(runs, cpu),
         "first_call_ms": round(first.timings["total"], 1),
+        # the first call builds the self-check's map target (once per map object)
+        "self_check_map_ms": round(first.timings.get("self_check", 0.0)
+                                   - float(np.median([r["self_check"] for r in runs])), 1),
+        "self_check_applied": bool(first.alignment is not None and first.alignment.applied),
         "segmenter": segmenter,
         "repeats": repeats,
         "prompts": len(first.prompts),

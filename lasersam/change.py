@@ -45,8 +45,9 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from lasersam.align import Alignment, SelfCheck
 from lasersam.baselines import diff3d_baseline, pixel_baseline
-from lasersam.config import LaserSAMConfig, as_config
+from lasersam.config import LaserSAMConfig, SelfCheckConfig, as_config
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
 from lasersam.map_index import MapIndex
 from lasersam.parallel import beside, single_threaded_blas
@@ -110,6 +111,8 @@ class LaserSAM:
         self.camera = PinholeCamera(c.width, c.height, c.fov_u_deg, c.fov_v_deg)
         self._segmenter = segmenter
         self._map_cache: tuple[PointCloud, MapIndex] | None = None
+        # (its config, the self-check): its map target cached per map object
+        self._self_checker: tuple[SelfCheckConfig, SelfCheck] | None = None
         # the last detection's prompts stage in parts [ms] (lasersam bench perception): the
         # visibility test, the 3D difference (its map lookups ran beside it), the prompt points
         self.prompt_parts: dict[str, float] = {}
@@ -180,14 +183,12 @@ class LaserSAM:
         sm, sd = (base.pose_sigma_m, base.pose_sigma_deg) if pose_sigma is None else pose_sigma
         if not (np.isfinite(sm) and np.isfinite(sd) and sm >= 0 and sd >= 0):
             raise LaserSAMError(f"pose_sigma must be finite and >= 0, got {pose_sigma}")
-        # this call's config (the steps below read self.config); restored whatever happens
-        self.config = base.with_pose_uncertainty(sm, sd)
         try:
             with single_threaded_blas():  # lasersam.parallel: spinning BLAS workers steal a core
                 return self._detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
-                                    no_return_dirs, track_points)
+                                    no_return_dirs, track_points, (float(sm), float(sd)))
         finally:
-            self.config = base
+            self.config = base  # _detect sets this call's config (the steps read self.config)
 
     def _detect(
         self,
@@ -198,8 +199,9 @@ class LaserSAM:
         map_key: Hashable | None,
         no_return_dirs: NDArray | None,
         track_points: NDArray | None = None,
+        pose_sigma: tuple[float, float] = (0.0, 0.0),
     ) -> Detection:
-        cfg = self.config
+        base = self.config
         t0 = time.perf_counter()
         self.prompt_parts = {}
         cached = self._map_cache is not None and self._map_cache[0] is map_cloud
@@ -215,7 +217,17 @@ class LaserSAM:
                 raise LaserSAMError(f"no_return_dirs must be finite (K, 3) directions, got "
                                     f"shape {no_return_dirs.shape}")
         if n == 0:
-            return empty_detection(cfg.method, 0, "live cloud is empty")
+            return empty_detection(base.method, 0, "live cloud is empty")
+
+        # 0. Self-check: the map-to-live pose refined from the two clouds (lasersam.align).
+        aligned = None
+        if base.self_check.enabled and base.method == "lasersam":
+            T_cam_map, T_cam_live, aligned = self._self_check(
+                map_cloud, live_cloud, T_cam_map, T_cam_live, map_key)
+            if aligned.applied and aligned.blind_dims == 0:
+                pose_sigma = (0.0, 0.0)  # the registration's residual is within the tolerances
+        self.config = cfg = base.with_pose_uncertainty(*pose_sigma)
+        t_align = time.perf_counter()
 
         # 1. Virtual views (the map's on the worker thread).
         pending = beside(render_virtual_view, map_cloud, T_cam_map, self.camera,
@@ -224,13 +236,13 @@ class LaserSAM:
         mview = pending.result()
         if live.is_empty:
             return empty_detection(cfg.method, n, "no live point in the camera view",
-                                   live_view=live)
+                                   live_view=live, alignment=aligned)
         t1 = time.perf_counter()
-        timings = {"render": (t1 - t0) * 1e3}
+        timings = {"self_check": (t_align - t0) * 1e3, "render": (t1 - t_align) * 1e3}
         T_map_live = invert_pose(T_cam_map) @ T_cam_live
         index = None if cfg.method == "pixel_baseline" else self.map_index(map_cloud)
 
-        base = dict(live_view=live, map_view=mview)
+        base = dict(live_view=live, map_view=mview, alignment=aligned)
         if cfg.method == "pixel_baseline":
             changed, inst = pixel_baseline(live, mview, cfg.pixel_threshold,
                                            cfg.depth_tolerance_m)
@@ -254,11 +266,20 @@ class LaserSAM:
         t_vis = time.perf_counter()
         if distances is not None:
             use = vis is not None and cfg.visibility.enabled
+            dist = distances.result()
+            never = vis.revealed if use else None
+            if cfg.method == "lasersam" and cfg.surface_radius_m > 0:  # between sparse rings
+                cand, xyz_map, d = dist
+                ask = d > index.threshold_m
+                if use:
+                    ask |= vis.short[cand]
+                on = np.zeros(n, bool)
+                on[cand[ask]] = self._on_surface(map_cloud, xyz_map[ask])
+                never = on if never is None else (never | on)
             diff = diff_3d(live_cloud.xyz, T_map_live, live, index, cfg.cluster_radius_m,
                            cfg.min_cluster_points, cfg.max_diff_depth_m,
                            also_off_map=vis.short if use else None,
-                           never_off_map=vis.revealed if use else None,
-                           distances=distances.result())
+                           never_off_map=never, distances=dist)
         if cfg.method == "3d_baseline":
             assert diff is not None
             changed, inst = diff3d_baseline(diff, n)
@@ -311,6 +332,57 @@ class LaserSAM:
                          mask_changed=decided, timings=timings, removed=removed,
                          removed_instances=removed_inst, off_map=off_map,
                          track_prompts=len(tp), **base)
+
+    def _checker(self) -> SelfCheck:
+        """The self-check (its map target: the map voxelised with normals, per map object)."""
+        sc = self.config.self_check
+        if self._self_checker is None or self._self_checker[0] != sc:
+            self._self_checker = (sc, SelfCheck(**sc.model_dump(exclude={"enabled"})))
+        return self._self_checker[1]
+
+    def _on_surface(self, map_cloud: PointCloud, xyz_map: NDArray) -> NDArray[np.bool_]:
+        """(M,) bool: map-frame points on a sampled map surface between its samples.
+
+        A sparse LiDAR samples a surface in rings: a live point between two of the map's rings
+        is farther than ``diff_threshold_m`` from every map point, and the map's range along its
+        ray may come from the next ring. It is on the surface when the nearest point of the
+        map's voxelised cloud (the self-check's target, with its normals) is within
+        ``surface_radius_m`` and the point lies within ``surface_plane_m`` of that voxel's
+        tangent plane. An object standing on the ground or before a wall rises off the plane.
+        """
+        out = np.zeros(len(xyz_map), bool)
+        target = self._checker().target(map_cloud, map_cloud.xyz)
+        if target is None or not len(xyz_map):
+            return out
+        cloud, tree = target
+        idx, sq = tree.batch_nearest_neighbor_search(np.ascontiguousarray(xyz_map, np.float64))
+        idx, sq = np.asarray(idx, np.int64).reshape(-1), np.asarray(sq).reshape(-1)
+        cfg = self.config
+        ok = (idx >= 0) & (sq <= cfg.surface_radius_m ** 2)
+        if not ok.any():
+            return out
+        q = np.asarray(cloud.points())[idx[ok], :3]
+        nrm = np.asarray(cloud.normals())[idx[ok], :3]
+        out[ok] = np.abs(np.einsum("ij,ij->i", xyz_map[ok] - q, nrm)) <= cfg.surface_plane_m
+        return out
+
+    def _self_check(self, map_cloud: PointCloud, live_cloud: PointCloud, T_cam_map: NDArray,
+                    T_cam_live: NDArray, map_key: Hashable | None
+                    ) -> tuple[NDArray, NDArray, Alignment]:
+        """The camera chain through the self-checked map-to-live pose, and the check.
+
+        The refined pose moves the map's view (``T_cam_map``), unless the caller keys the map
+        view (``map_key``: one map view, one map embedding per key, e.g. the camera at a teach
+        vertex): then the live view moves instead. Either way the camera stays where the caller
+        put it relative to the cloud it did not correct.
+        """
+        T_map_live = invert_pose(T_cam_map) @ T_cam_live
+        a = self._checker().align(map_cloud, map_cloud.xyz, live_cloud.xyz, T_map_live)
+        if not a.applied:
+            return T_cam_map, T_cam_live, a
+        if map_key is None:
+            return T_cam_live @ invert_pose(a.T_map_live), T_cam_live, a
+        return T_cam_map, T_cam_map @ a.T_map_live, a
 
     def _compare_masks(
         self,

@@ -70,6 +70,31 @@ class VisibilityConfig(BaseModel):
         return np.maximum(self.margin_m, self.rel_margin * np.asarray(r))
 
 
+class SelfCheckConfig(BaseModel):
+    """The detector's own map-to-live alignment before rendering (see :mod:`lasersam.align`).
+
+    Lengths [m], angles [deg]. ``enabled`` False: the pose is used as given (and the caller's
+    ``pose_sigma`` widens the tolerances as before).
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    enabled: bool = True
+    voxel_m: Annotated[float, Field(ge=0.05, le=5.0)] = 0.5  # both clouds' voxel grid
+    max_points: Annotated[int, Field(ge=50, le=100_000)] = 1500  # live points registered
+    max_range_m: Annotated[float, Field(gt=0, le=1000.0)] = 30.0  # live points this near
+    max_correspondence_m: Annotated[float, Field(gt=0, le=10.0)] = 1.0  # GICP gate
+    max_iterations: Annotated[int, Field(ge=1, le=100)] = 20
+    min_inlier_ratio: Fraction = 0.5  # else the given pose is kept
+    max_correction_m: Annotated[float, Field(gt=0, le=10.0)] = 1.0  # else kept (wrong basin)
+    max_correction_deg: Annotated[float, Field(gt=0, le=45.0)] = 5.0
+    # information per inlier below which a direction is blind [1/m^2] (lasersam.degeneracy);
+    # the given pose is kept along it. 0.5: the in-surface floor, a direction no surface faces.
+    # (The localizer's 2.0 is stricter: on the pose-error sweep's scenes the weakest direction
+    # has 1.4-12, and keeping the given pose along those below 2 cost 7 points of IoU.)
+    degenerate_below: Annotated[float, Field(gt=0, le=1000.0)] = 0.003
+
+
 class LaserSAMConfig(BaseModel):
     """Change-detection settings. Owned by the perception library; extended there.
 
@@ -86,6 +111,9 @@ class LaserSAMConfig(BaseModel):
     map-to-live pose, so the map view (and a segmenter's embedding of it) is the same for
     every frame at that vertex (:func:`lasersam.types.vertex_camera_poses`). The detector
     itself takes whatever camera chain it is given.
+    ``self_check``: LaserSAM (either prompts; not the baselines) first registers the live scan
+    to the map from the pose it is handed and renders through the refined pose when the
+    registration is trustworthy (:mod:`lasersam.align`); on by default.
     ``temporal``: a caller that runs frames in sequence (the simulator's loop) builds
     :class:`lasersam.temporal.TemporalLaserSAM` (tracks, track prompts) for LaserSAM with 3D
     prompts; :class:`~lasersam.LaserSAM` itself does not read it (each frame alone).
@@ -103,6 +131,7 @@ class LaserSAMConfig(BaseModel):
         "live", description="virtual camera at the live sensor pose, or at the nearest teach "
         "vertex's taught sensor pose (one map view, one map embedding per vertex)")
     geometric: GeometricConfig = GeometricConfig()
+    self_check: SelfCheckConfig = SelfCheckConfig()
     temporal: bool = Field(False, description="a caller running frames in sequence uses the "
                            "temporal LaserSAM (lasersam.temporal)")
     pose_uncertainty: Literal["none", "localization"] = Field(
@@ -116,6 +145,11 @@ class LaserSAMConfig(BaseModel):
     # (above localisation/range noise, below the smallest inserted object)
     diff_threshold_m: PosFloat = 0.3
     max_diff_depth_m: PosFloat = 30.0  # 3D difference only up to this camera depth [m]
+    # the surface test (LaserSAM only): a live point off the map by distance or by its ray that
+    # lies within surface_plane_m of the tangent plane of a map voxel within surface_radius_m
+    # is on that surface, between the map's rings (a sparse LiDAR's); 0: off
+    surface_radius_m: Annotated[float, Field(ge=0, le=5.0)] = 1.0
+    surface_plane_m: Annotated[float, Field(gt=0, le=1.0)] = 0.15
     cluster_radius_m: PosFloat = 0.5  # voxel edge of the 3D-difference components [m]
     min_cluster_points: Annotated[int, Field(ge=1)] = 5
     iou_threshold: Fraction = 0.5  # live/map mask IoU below this -> candidate change (paper)

@@ -8,9 +8,10 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from lasersam.align import Alignment
 from lasersam.views import VirtualView
 
-STAGES = ("render", "prompts", "segment", "compare", "total")
+STAGES = ("self_check", "render", "prompts", "segment", "compare", "total")
 
 
 @dataclass(frozen=True, eq=False)
@@ -89,6 +90,8 @@ class Detection:
             (:class:`TrackedInstance`), or None (a single-frame detector).
         track_prompts: how many of the last ``prompts`` came from tracks (LaserSAM's
             ``track_points``).
+        alignment: LaserSAM's self-check of the map-to-live pose
+            (:class:`lasersam.align.Alignment`), or None when it did not run.
     """
 
     method: str
@@ -109,6 +112,7 @@ class Detection:
     off_map: NDArray[np.bool_] | None = None
     tracks: list[TrackedInstance] | None = None
     track_prompts: int = 0
+    alignment: Alignment | None = None
 
     @property
     def live_image(self) -> NDArray[np.uint8] | None:

@@ -77,6 +77,11 @@ TARGETS: tuple[Target, ...] = (
     Target("lidar", "agreement", "LiDAR rays agreeing with mj_multiRay (1 cm)", ">=", 0.995),
     Target("perception", "total_ms", "perception (geometric) per frame", "<=", 20.0, "ms",
            segmenter="geometric"),
+    # LaserSAM's own map-to-live registration before rendering (lasersam.align), per frame
+    Target("perception", "self_check_ms", "self-check (map-to-live GICP) per frame", "<=", 3.0,
+           "ms", segmenter="geometric"),
+    Target("perception", "self_check_map_ms", "self-check's map target, once per map", unit="ms",
+           segmenter="geometric"),
     # 3 Hz LaserSAM frames (both views, the frame's prompts) on a 2-core CPU
     Target("perception", "tracking_ms", "temporal LaserSAM's tracking per frame (geometric)",
            "<=", 3.0, "ms", segmenter="geometric"),

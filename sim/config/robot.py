@@ -17,7 +17,7 @@ from pydantic import (
     model_validator,
 )
 
-from lasersam.config import CameraConfig, GeometricConfig, LaserSAMConfig
+from lasersam.config import CameraConfig, GeometricConfig, LaserSAMConfig, SelfCheckConfig
 from planner.config import PlannerConfig
 from sim.config.errors import FieldProblem, show_value
 from sim.config.types import (
@@ -120,6 +120,12 @@ class GeometricSection(GeometricConfig):
     model_config = ConfigDict(strict=True)
 
 
+class SelfCheckSection(SelfCheckConfig):
+    """LaserSAM's own map-to-live alignment before rendering (lasersam.align)."""
+
+    model_config = ConfigDict(strict=True)
+
+
 def _inherit(model: type[BaseModel], name: str, description: str, **bounds: Any) -> Any:
     """The field's default from the owning model, with scenario-file bounds."""
     return Field(model.model_fields[name].default, description=description, **bounds)
@@ -131,6 +137,7 @@ class PerceptionSection(LaserSAMConfig):
     model_config = ConfigDict(strict=True)
     camera: CameraSection = CameraSection()
     geometric: GeometricSection = GeometricSection()
+    self_check: SelfCheckSection = SelfCheckSection()
     temporal: bool = _f(
         True, "drive with the temporal LaserSAM (lasersam.temporal: tracks across frames, "
               "prompts where the tracked objects will be; the planner's moving obstacles are "

@@ -306,6 +306,9 @@ def frame_record(session: RepeatSession, info: StepInfo) -> dict[str, Any]:
     frame, health = session.last_frame, session.robot.health
     if frame is not None and health is not None:  # the robot's perception health
         rec.update(clutter_fraction=round(frame.clutter_fraction, 5), swamped=health.swamped)
+    aligned = None if frame is None or not info.perception_ran else frame.detection.alignment
+    if aligned is not None:  # LaserSAM's own self-check of the pose it was handed
+        rec["self_check"] = aligned.to_json()
     estimate = session.robot.estimate
     loc = None if estimate is None else estimate.registration
     if loc is not None:

@@ -39,7 +39,7 @@ def test_finds_new_box_and_person(forest, changed_scan):
     assert ids == [100, 101]
     for inst in det.instances:
         assert inst.iou < 0.5 and inst.area_fraction < 0.2 and inst.off_map_fraction >= 0.3
-    assert set(det.timings) == {"render", "prompts", "segment", "compare", "total"}
+    assert set(det.timings) == {"self_check", "render", "prompts", "segment", "compare", "total"}
     assert det.live_image.shape == (128, 256, 3) and det.map_image.dtype == np.uint8
     assert det.live_masks.shape == (len(det.prompts), 128, 256)
 

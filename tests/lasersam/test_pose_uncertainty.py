@@ -48,16 +48,43 @@ def test_zero_sigma_is_bit_for_bit_and_config_restored(forest, new_box):
         det.detect(forest.map, live, forest.T_cam_map, forest.T_cam_live, pose_sigma=(-1, 0))
 
 
+NO_SELF_CHECK = LaserSAMConfig(self_check={"enabled": False})
+
+
 def test_told_uncertainty_reports_fewer_static_points(forest, new_box):
     scene = forest.static.with_new(new_box)
     live = forest.live(scene, seed=3)
     truth = scene.changed_mask(live)
     T = _misaligned(forest.T_cam_map)
-    blind = LaserSAM().detect(forest.map, live, T, forest.T_cam_live)
-    told = LaserSAM().detect(forest.map, live, T, forest.T_cam_live, pose_sigma=(0.2, 1.0))
+    blind = LaserSAM(NO_SELF_CHECK).detect(forest.map, live, T, forest.T_cam_live)
+    told = LaserSAM(NO_SELF_CHECK).detect(forest.map, live, T, forest.T_cam_live,
+                                          pose_sigma=(0.2, 1.0))
     m_blind = pointwise_metrics(blind.changed, truth, blind.in_view)
     m_told = pointwise_metrics(told.changed, truth, told.in_view)
     # fewer static points reported; on this one scene the wider tolerances also cost recall
     # (FN 40 -> 134), which the pose-error sweep over four scenarios more than makes up for
     assert m_told["fp"] < m_blind["fp"] and m_told["precision"] > m_blind["precision"]
     assert m_told["tp"] > 0.5 * m_blind["tp"], (m_blind, m_told)
+
+
+def test_self_check_corrects_what_it_is_not_told(forest, new_box):
+    """Nothing told, the misaligned map: the self-check registers the scan and the detector
+    scores about as it does on the true pose; without it the static scene floods in."""
+    scene = forest.static.with_new(new_box)
+    live = forest.live(scene, seed=3)
+    truth = scene.changed_mask(live)
+    T = _misaligned(forest.T_cam_map)
+    true = LaserSAM().detect(forest.map, live, forest.T_cam_map, forest.T_cam_live)
+    off = LaserSAM(NO_SELF_CHECK).detect(forest.map, live, T, forest.T_cam_live)
+    fixed = LaserSAM().detect(forest.map, live, T, forest.T_cam_live)
+    m_true, m_off, m_fixed = (pointwise_metrics(d.changed, truth, d.in_view)
+                              for d in (true, off, fixed))
+    assert off.alignment is None and fixed.alignment.applied
+    # it undid the 0.2 m / 1 deg error it was handed (the live scan's own error is 0.02 m)
+    assert 0.15 < fixed.alignment.correction_m < 0.3 and fixed.alignment.correction_deg > 0.7
+    assert m_off["fp"] > 100 and m_off["iou"] < 0.8, m_off  # 165 static points, IoU 0.72
+    assert m_fixed["fp"] <= m_true["fp"] + 5 and m_fixed["iou"] >= m_true["iou"] - 0.02, \
+        (m_true, m_fixed)
+    # told a sigma too, an accepted alignment supersedes it: the same answer
+    told = LaserSAM().detect(forest.map, live, T, forest.T_cam_live, pose_sigma=(0.2, 1.0))
+    np.testing.assert_array_equal(told.changed, fixed.changed)

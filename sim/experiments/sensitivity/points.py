@@ -36,7 +36,7 @@ from sim.experiments.workers import THREAD_ENV
 
 # 2: LaserSAM is told the pose-error sigma; 3: the [declutter] pre-filter; 4: told nothing
 # unless the job's pose_oracle says so
-RECORD_VERSION = 4
+RECORD_VERSION = 5
 ORACLE_LABEL = " [oracle: told the injected pose sigma]"
 LOCALIZATION_LABEL = " [told: the ICP estimate's covariance]"
 
@@ -163,7 +163,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
 
     Returns:
         ``{"version", "digest", "scenario", "axes", "seed", "frames", "methods": [{"key",
-        "label", "method", "prompts", "segmenter", "counts", "runtimes_ms", "removed",
+        "label", "method", "prompts", "segmenter", "counts", "runtimes_ms", "self_check", "removed",
         "row", "failed"}], "pose_error": {"translation_m", "rotation_deg"} (medians over
         frames, of the pose handed to the detectors), "icp_fallbacks", "failed", "wall_s",
         "worker_pid"}``. A method that failed (:class:`lasersam.detectors.DetectorError`:
@@ -220,6 +220,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
             "key": m.key, "label": m.label + told(m),
             "method": m.method, "prompts": m.prompts,
             "segmenter": seg, "counts": tally.counts, "runtimes_ms": tally.runtimes_ms,
+            "self_check": [list(x) for x in tally.self_check],
             "removed": tally.removed, "row": tally.row(m, seg),
             "failed": ev.failures[m.key].to_json() if m.key in ev.failures else None,
         })

@@ -49,7 +49,9 @@ def pool(records: Sequence[dict[str, Any]], points: Sequence[Point]) -> list[dic
                     failed.setdefault(m["key"], m["failed"])
                 t = MethodTally(counts={k: list(v) for k, v in m["counts"].items()},
                                 runtimes_ms=list(m["runtimes_ms"]),
-                                removed=None if m["removed"] is None else list(m["removed"]))
+                                removed=None if m["removed"] is None else list(m["removed"]),
+                                self_check=[(bool(a), float(c))
+                                            for a, c in m.get("self_check") or []])
                 if m["key"] not in tallies:
                     spec = MethodSpec(m["key"], m["label"], m["method"], m["prompts"])
                     tallies[m["key"]] = (spec, m["segmenter"], MethodTally())

@@ -278,6 +278,9 @@ class ScenarioEvaluator:
                 self.failures[spec.key] = exc
                 continue
             self.tallies[spec.key].runtimes_ms.append(1000.0 * (time.perf_counter() - t0))
+            aligned = getattr(dets[spec.key], "alignment", None)  # LaserSAM's self-check
+            if aligned is not None:
+                self.tallies[spec.key].add_self_check(aligned.applied, aligned.correction_m)
         self.last_frame = (scan, keep, dets)  # for a frame_hook (e.g. the Rerun log)
         # Live points in the live-pose camera's view: the same for every method (same live
         # cloud, same camera); taken from the library's own projection.

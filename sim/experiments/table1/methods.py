@@ -60,6 +60,8 @@ PAPER_LASERSAM: tuple[tuple[str, Any], ...] = (
     ("large_masks", "reject"),
     ("keep_3d_evidence", False),
     ("pose_margin_sigmas", 0.0),  # nor tolerances that widen with the pose uncertainty
+    ("self_check.enabled", False),  # nor its own registration of the pose (lasersam.align)
+    ("surface_radius_m", 0.0),  # nor the surface test between sparse rings
 )
 
 
@@ -128,6 +130,10 @@ def ablation_methods(segmenters: Sequence[str]) -> list[MethodSpec]:
                     f"Ablation, LaserSAM-3D ({name}): {cut_label}, {vis_label}",
                     "lasersam", "3d", seg, cut_over + vis_over,
                 ))
+        rows.append(MethodSpec(  # the default, but on the pose it is handed
+            f"ablation_{seg}_no_self_check",
+            f"Ablation, LaserSAM-3D ({name}): no self-check (the pose as handed)",
+            "lasersam", "3d", seg, (("self_check.enabled", False),)))
     return rows
 
 

@@ -27,6 +27,12 @@ class MethodTally:
     # removed objects (map points): TP/FP/FN over frames that had removed-point truth; None
     # while no frame had any (the row then says "n/a")
     removed: list[int] | None = None
+    # LaserSAM's self-check (lasersam.align) per frame: (applied, correction [m])
+    self_check: list[tuple[bool, float]] = field(default_factory=list)
+
+    def add_self_check(self, applied: bool, correction_m: float) -> None:
+        """Add one frame's self-check: whether it was applied, the correction it found [m]."""
+        self.self_check.append((bool(applied), float(correction_m)))
 
     def add_removed(self, m: dict[str, Any]) -> None:
         """Add one frame's removed-map-point counts (``pointwise_metrics`` output)."""
@@ -50,6 +56,7 @@ class MethodTally:
                 a + b for a, b in zip(self.counts[view], other.counts[view], strict=True)
             ]
         self.runtimes_ms += other.runtimes_ms
+        self.self_check += other.self_check
         if other.removed is not None:
             if self.removed is None:
                 self.removed = [0, 0, 0]
@@ -72,5 +79,11 @@ class MethodTally:
                 "mean": float(rt.mean()) if len(rt) else None,
                 "std": float(rt.std(ddof=1)) if len(rt) > 1 else None,
                 "n": len(rt),
+            },
+            # frames its self-check ran in, was applied in, and the median correction [m]
+            "self_check": None if not self.self_check else {
+                "frames": len(self.self_check),
+                "applied": sum(a for a, _ in self.self_check),
+                "median_correction_m": float(np.median([c for _, c in self.self_check])),
             },
         }
