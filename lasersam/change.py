@@ -111,6 +111,7 @@ class LaserSAM:
         self.camera = PinholeCamera(c.width, c.height, c.fov_u_deg, c.fov_v_deg)
         self._segmenter = segmenter
         self._map_cache: tuple[PointCloud, MapIndex] | None = None
+        self._for_sensor: tuple[LaserSAMConfig, LaserSAMConfig] | None = None
         # (its config, the self-check): its map target cached per map object
         self._self_checker: tuple[SelfCheckConfig, SelfCheck] | None = None
         # the last detection's prompts stage in parts [ms] (lasersam bench perception): the
@@ -201,7 +202,7 @@ class LaserSAM:
         track_points: NDArray | None = None,
         pose_sigma: tuple[float, float] = (0.0, 0.0),
     ) -> Detection:
-        base = self.config
+        base = self._sensor_config()
         t0 = time.perf_counter()
         self.prompt_parts = {}
         cached = self._map_cache is not None and self._map_cache[0] is map_cloud
@@ -332,6 +333,12 @@ class LaserSAM:
                          mask_changed=decided, timings=timings, removed=removed,
                          removed_instances=removed_inst, off_map=off_map,
                          track_prompts=len(tp), **base)
+
+    def _sensor_config(self) -> LaserSAMConfig:
+        """``config.for_sensor()``, kept while the config is the same object."""
+        if self._for_sensor is None or self._for_sensor[0] is not self.config:
+            self._for_sensor = (self.config, self.config.for_sensor())
+        return self._for_sensor[1]
 
     def _checker(self) -> SelfCheck:
         """The self-check (its map target: the map voxelised with normals, per map object)."""

@@ -9,6 +9,7 @@ import numpy as np
 from numpy.typing import NDArray
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from lasersam.sensor import BeamPattern
 from lasersam.types import LaserSAMError
 
 PosFloat = Annotated[float, Field(gt=0)]
@@ -111,6 +112,8 @@ class LaserSAMConfig(BaseModel):
     map-to-live pose, so the map view (and a segmenter's embedding of it) is the same for
     every frame at that vertex (:func:`lasersam.types.vertex_camera_poses`). The detector
     itself takes whatever camera chain it is given.
+    ``sensor``: the LiDAR's :class:`~lasersam.sensor.BeamPattern`; :class:`~lasersam.LaserSAM`
+    detects with :meth:`for_sensor`'s tolerances (the simulator fills it from ``[lidar]``).
     ``self_check``: LaserSAM (either prompts; not the baselines) first registers the live scan
     to the map from the pose it is handed and renders through the refined pose when the
     registration is trustworthy (:mod:`lasersam.align`); on by default.
@@ -132,6 +135,9 @@ class LaserSAMConfig(BaseModel):
         "vertex's taught sensor pose (one map view, one map embedding per vertex)")
     geometric: GeometricConfig = GeometricConfig()
     self_check: SelfCheckConfig = SelfCheckConfig()
+    sensor: BeamPattern | None = Field(
+        None, description="the LiDAR's beam pattern: the detector scales its sampling "
+        "tolerances with it (lasersam.sensor); None: the OS1-128's, as set")
     temporal: bool = Field(False, description="a caller running frames in sequence uses the "
                            "temporal LaserSAM (lasersam.temporal)")
     pose_uncertainty: Literal["none", "localization"] = Field(
@@ -178,6 +184,15 @@ class LaserSAMConfig(BaseModel):
     pose_sigma_m: Annotated[float, Field(ge=0, le=10.0)] = 0.0
     pose_sigma_deg: Annotated[float, Field(ge=0, le=45.0)] = 0.0
     pose_margin_sigmas: Annotated[float, Field(ge=0, le=10.0)] = 1.0  # 2: -12 IoU at 0.2 m
+
+    def for_sensor(self) -> LaserSAMConfig:
+        """The config with its ``sensor``'s tolerances (:func:`lasersam.sensor.sensor_tolerances`).
+
+        Itself when ``sensor`` is None or no sparser than the OS1-128 the defaults were set on.
+        """
+        from lasersam.sensor import sensor_tolerances
+
+        return sensor_tolerances(self, self.sensor)
 
     def with_pose_uncertainty(self, sigma_m: float, sigma_deg: float) -> LaserSAMConfig:
         """The config for a live pose known to ``sigma_m`` [m], ``sigma_deg`` [deg] (1 sigma).

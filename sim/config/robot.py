@@ -18,6 +18,7 @@ from pydantic import (
 )
 
 from lasersam.config import CameraConfig, GeometricConfig, LaserSAMConfig, SelfCheckConfig
+from lasersam.sensor import BeamPattern
 from planner.config import PlannerConfig
 from sim.config.errors import FieldProblem, show_value
 from sim.config.types import (
@@ -126,6 +127,12 @@ class SelfCheckSection(SelfCheckConfig):
     model_config = ConfigDict(strict=True)
 
 
+class SensorSection(BeamPattern):
+    """The LiDAR's beam pattern the detector's tolerances scale with (lasersam.sensor)."""
+
+    model_config = ConfigDict(strict=True)
+
+
 def _inherit(model: type[BaseModel], name: str, description: str, **bounds: Any) -> Any:
     """The field's default from the owning model, with scenario-file bounds."""
     return Field(model.model_fields[name].default, description=description, **bounds)
@@ -138,6 +145,10 @@ class PerceptionSection(LaserSAMConfig):
     camera: CameraSection = CameraSection()
     geometric: GeometricSection = GeometricSection()
     self_check: SelfCheckSection = SelfCheckSection()
+    sensor: SensorSection | None = _f(
+        None, "the LiDAR's beam pattern (elevations_deg, columns, range_noise_m) the detector "
+              "scales its sampling tolerances with (lasersam.sensor); unset: the scenario's "
+              "[lidar], as taught and repeated (the default)")
     temporal: bool = _f(
         True, "drive with the temporal LaserSAM (lasersam.temporal: tracks across frames, "
               "prompts where the tracked objects will be; the planner's moving obstacles are "

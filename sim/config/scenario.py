@@ -13,6 +13,7 @@ from pydantic import (
     model_validator,
 )
 
+from lasersam.sensor import BeamPattern
 from sim.config.changes import ChangeConfig, MoveConfig, RemovalConfig
 from sim.config.criteria import CriteriaConfig
 from sim.config.declutter import DeclutterConfig
@@ -22,6 +23,7 @@ from sim.config.robot import (
     PerceptionSection,
     PlannerSection,
     RepeatConfig,
+    SensorSection,
     TeachConfig,
 )
 from sim.config.sensors import LidarConfig, WeatherConfig
@@ -48,6 +50,26 @@ def _filled(model: Any, values: dict[str, Any]) -> Any:
     out = model.model_copy(update=values)
     out.__pydantic_fields_set__.difference_update(set(values) - model.model_fields_set)
     return out
+
+
+def derived_sensor(perception: PerceptionSection, lidar: LidarConfig) -> PerceptionSection:
+    """``perception`` with its ``sensor`` (the detector's beam pattern) from ``lidar``.
+
+    Unless the file gave ``[perception.sensor]``: then ``perception`` itself. The derived
+    value is not marked as given, so a scenario whose ``[lidar]`` changes (a sweep's sensor
+    axis) derives it again.
+    """
+    if "sensor" in perception.model_fields_set:
+        return perception
+    el = lidar.elevations_deg
+    if el is None:
+        pattern = BeamPattern.uniform(lidar.beams, lidar.elevation_min_deg,
+                                      lidar.elevation_max_deg, lidar.columns,
+                                      lidar.range_noise_std_m)
+    else:
+        pattern = BeamPattern(elevations_deg=list(el), columns=lidar.columns,
+                              range_noise_m=lidar.range_noise_std_m)
+    return _filled(perception, {"sensor": SensorSection.model_validate(pattern.model_dump())})
 
 
 def _safe_name(v: str) -> str:
@@ -127,6 +149,7 @@ class Scenario(Section):
         self.planner = _filled(pl, update)
         if rep.target_speed_mps is None:
             self.repeat = _filled(rep, {"target_speed_mps": speed})
+        self.perception = derived_sensor(self.perception, self.lidar)
         return self
 
     def digest_dump(self) -> dict[str, Any]:

@@ -23,6 +23,7 @@ import numpy as np
 
 from sim.config import LidarConfig, Scenario, WeatherConfig, load_scenario
 from sim.config.lidar_presets import LIDAR_PRESETS
+from sim.config.scenario import derived_sensor
 from sim.experiments.sensitivity.axes import ICP, Point, PointSettings, point_name
 from sim.experiments.sensitivity.perturb import SweepPerturbation
 from sim.experiments.table1.methods import (
@@ -78,6 +79,8 @@ def point_scenario(scenario: Scenario, settings: PointSettings) -> Scenario:
         update["weather"] = WeatherConfig.model_validate({
             "kind": w.kind if w.kind != "clear" else "snow",
             "returns_per_s": settings.weather_per_s, "max_range_m": w.max_range_m})
+    if "lidar" in update:  # the detector's beam pattern follows the sensor
+        update["perception"] = derived_sensor(scenario.perception, update["lidar"])
     return scenario.model_copy(update=update) if update else scenario
 
 

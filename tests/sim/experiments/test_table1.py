@@ -424,7 +424,8 @@ def test_ablation_rows_span_cuts_and_visibility_for_each_segmenter() -> None:
     from sim.experiments.table1 import TABLE_METHODS, ablation_methods
 
     rows = ablation_methods(["geometric", "mobile_sam", "geometric"])
-    assert len(rows) == 12 and len({r.key for r in rows}) == 12  # 3 cuts x 2 visibility x 2
+    # (3 cuts x 2 visibility + no self-check) x 2 segmenters
+    assert len(rows) == 14 and len({r.key for r in rows}) == 14
     base = LaserSAMConfig()
     cfg = {r.key: r.config(base) for r in rows}
     # the default row is the ablation's "every mask cut, visibility on" with geometric
@@ -434,6 +435,9 @@ def test_ablation_rows_span_cuts_and_visibility_for_each_segmenter() -> None:
     assert off.segmenter == "mobile_sam" and off.large_masks == "reject"
     assert not off.visibility.enabled and not off.keep_3d_evidence
     assert cfg["ablation_geometric_cut_large_vis"].cut_masks == "large"
+    blind = cfg["ablation_mobile_sam_no_self_check"]
+    assert not blind.self_check.enabled and blind.model_copy(
+        update={"self_check": base.self_check}) == cfg["ablation_mobile_sam_cut_all_vis"]
 
 
 def test_eval_with_the_camera_at_the_vertex(tiny_eval: tuple[dict, list[Path], Path]) -> None:
