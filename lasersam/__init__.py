@@ -5,6 +5,7 @@
 torch is imported only by the SAM segmenter backends.
 """
 
+from lasersam.align import Alignment, SelfCheck
 from lasersam.change import LaserSAM, mask_iou
 from lasersam.config import LaserSAMConfig
 from lasersam.crop import crop_to_path, project_onto_polyline
@@ -18,6 +19,7 @@ from lasersam.metrics import (
     scores,
 )
 from lasersam.segmenters import SEGMENTERS, Segmenter, SegmenterUnavailable, make_segmenter
+from lasersam.sensor import BeamPattern, sensor_tolerances
 from lasersam.types import (
     LaserSAMError,
     PinholeCamera,
@@ -33,6 +35,10 @@ from lasersam.views import VirtualView, render_virtual_view
 
 __all__ = [
     "SEGMENTERS",
+    "Alignment",
+    "BeamPattern",
+    "SelfCheck",
+    "sensor_tolerances",
     "ChangeInstance",
     "Detection",
     "LaserSAM",

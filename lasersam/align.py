@@ -11,14 +11,20 @@ small_gicp's point-to-plane ICP of a fixed-stride subset of the live points (sen
 about ``max_points`` within ``max_range_m``) against the map (map frame, voxelised at
 ``voxel_m`` with its normals, prepared once per map object), from the pose it was handed.
 Point to plane, not GICP: the live points need no covariances of their own, so the per-frame
-cost is the registration alone (on the 2-core EPYC, ``lasersam bench perception``: ~1.2 ms for
-~900 points against ~3 ms for GICP with its source preprocessing, the same IoU on the
-pose-error sweep). The result is accepted only when
+cost is the registration alone (on the 2-core EPYC: ~1.7 ms for ~1250 points and 3 iterations
+against ~3 ms for GICP with its source preprocessing, the same IoU on the pose-error sweep;
+1000 points instead of 1500 lost nothing there either). The result is accepted only when
 
 - it converged (or, unconverged, a few more iterations move it less than 5 cm / 0.3 deg), with
   at least ``min_inlier_ratio`` of the source points matched;
-- the correction is at most ``max_correction_m`` / ``max_correction_deg`` (a larger one is a
-  wrong basin, not a refinement);
+- the correction is at most ``max_correction_m`` / ``max_correction_deg`` (1 m, 10 deg: a
+  larger one is a wrong basin, not a refinement);
+- (LaserSAM asks this too) at least as many of the registered points lie within the difference
+  threshold of the map through the refined pose as through the given one: a registration that
+  slid along rolling ground or a row of trees makes fewer agree, however well it converged.
+  On steep ground a vehicle rocking on its springs tilts by degrees between scans; the
+  localization's prior lags, and there the check is what corrects the pitch (up to 5.7 deg in
+  ``steep_hills``);
 
 and it keeps the pose it was given along the directions the scene does not constrain (the
 Hessian's eigen-analysis, :mod:`lasersam.degeneracy`, solution remapping, with point-to-plane's
@@ -39,6 +45,7 @@ Deterministic: one thread, a fixed stride, the same inputs give the same bits.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -63,6 +70,8 @@ class Alignment:
         blind_dims: directions the scene leaves unconstrained (their update was dropped).
         health: the information per inlier of the weakest direction [1/m^2]
             (:class:`lasersam.degeneracy.Degeneracy`).
+        agree_before, agree_after: the registered points' fraction that agrees with the map
+            through the given and the refined pose (NaN: not asked).
         reason: why it was not applied ("" when applied).
         time_ms: its wall time, the map's preprocessing included when it ran.
     """
@@ -75,6 +84,8 @@ class Alignment:
     iterations: int = 0
     blind_dims: int = 0
     health: float = 0.0
+    agree_before: float = float("nan")
+    agree_after: float = float("nan")
     reason: str = ""
     time_ms: float = 0.0
 
@@ -84,6 +95,8 @@ class Alignment:
                 "correction_deg": round(self.correction_deg, 4),
                 "inlier_ratio": round(self.inlier_ratio, 3), "iterations": self.iterations,
                 "blind_dims": self.blind_dims, "health": round(self.health, 3),
+                "agree": [None if np.isnan(v) else round(v, 4)
+                          for v in (self.agree_before, self.agree_after)],
                 "reason": self.reason,
                 "time_ms": round(self.time_ms, 3)}
 
@@ -103,10 +116,10 @@ class SelfCheck:
     max_correction_deg, degenerate_below).
     """
 
-    def __init__(self, *, voxel_m: float = 0.5, max_points: int = 1500, max_range_m: float = 30.0,
+    def __init__(self, *, voxel_m: float = 0.5, max_points: int = 1000, max_range_m: float = 30.0,
                  max_correspondence_m: float = 1.0, max_iterations: int = 20,
                  min_inlier_ratio: float = 0.5, max_correction_m: float = 1.0,
-                 max_correction_deg: float = 5.0,
+                 max_correction_deg: float = 10.0,
                  degenerate_below: float = 0.003) -> None:
         self.voxel_m = float(voxel_m)
         self.max_points = int(max_points)
@@ -161,8 +174,17 @@ class SelfCheck:
         return dm < 0.05 and dd < 0.3
 
     def align(self, map_key: object, map_xyz: NDArray, live_xyz: NDArray,
-              T_map_live: NDArray) -> Alignment:
-        """Refine ``T_map_live`` (4, 4): live sensor frame -> map frame. See the module doc."""
+              T_map_live: NDArray,
+              agreement: Callable[[NDArray], NDArray] | None = None) -> Alignment:
+        """Refine ``T_map_live`` (4, 4): live sensor frame -> map frame. See the module doc.
+
+        ``agreement``: optional ``(M, 3) map-frame points -> (M,) bool``, the points the caller
+        counts as on the map (LaserSAM: within its difference threshold). Given, a refined
+        pose is used only when at least as many of the registered points agree with the map
+        through it as through the given pose (less 0.5 points of the percentage): a
+        registration that slid into another basin (rolling ground, a row of trees) makes
+        fewer of them agree, however well it converged.
+        """
         t0 = time.perf_counter()
         T0 = np.asarray(T_map_live, np.float64)
 
@@ -195,4 +217,12 @@ class SelfCheck:
             return keep(f"inlier ratio {ratio:.2f} < {self.min_inlier_ratio}", **kw)
         if dm > self.max_correction_m or dd > self.max_correction_deg:
             return keep(f"correction {dm:.2f} m / {dd:.1f} deg beyond the gate", **kw)
+        if agreement is not None:
+            pts = np.asarray(src.points())[:, :3]
+            before = float(np.mean(agreement(pts @ T0[:3, :3].T + T0[:3, 3])))
+            after = float(np.mean(agreement(pts @ T[:3, :3].T + T[:3, 3])))
+            kw.update(agree_before=before, agree_after=after)
+            if after < before - 0.005:
+                return keep(f"fewer points agree with the map ({after:.3f} < {before:.3f})",
+                            **kw)
         return Alignment(True, T, time_ms=(time.perf_counter() - t0) * 1e3, **kw)

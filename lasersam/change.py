@@ -384,7 +384,13 @@ class LaserSAM:
         put it relative to the cloud it did not correct.
         """
         T_map_live = invert_pose(T_cam_map) @ T_cam_live
-        a = self._checker().align(map_cloud, map_cloud.xyz, live_cloud.xyz, T_map_live)
+        index = self.map_index(map_cloud)
+
+        def agreement(xyz_map: NDArray) -> NDArray[np.bool_]:  # within the difference threshold
+            return np.isfinite(index.distance(xyz_map))
+
+        a = self._checker().align(map_cloud, map_cloud.xyz, live_cloud.xyz, T_map_live,
+                                  agreement)
         if not a.applied:
             return T_cam_map, T_cam_live, a
         if map_key is None:

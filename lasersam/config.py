@@ -82,13 +82,13 @@ class SelfCheckConfig(BaseModel):
 
     enabled: bool = True
     voxel_m: Annotated[float, Field(ge=0.05, le=5.0)] = 0.5  # both clouds' voxel grid
-    max_points: Annotated[int, Field(ge=50, le=100_000)] = 1500  # live points registered
+    max_points: Annotated[int, Field(ge=50, le=100_000)] = 1000  # live points registered
     max_range_m: Annotated[float, Field(gt=0, le=1000.0)] = 30.0  # live points this near
     max_correspondence_m: Annotated[float, Field(gt=0, le=10.0)] = 1.0  # GICP gate
     max_iterations: Annotated[int, Field(ge=1, le=100)] = 20
     min_inlier_ratio: Fraction = 0.5  # else the given pose is kept
     max_correction_m: Annotated[float, Field(gt=0, le=10.0)] = 1.0  # else kept (wrong basin)
-    max_correction_deg: Annotated[float, Field(gt=0, le=45.0)] = 5.0
+    max_correction_deg: Annotated[float, Field(gt=0, le=45.0)] = 10.0
     # information per inlier below which a direction is blind [1/m^2] (lasersam.degeneracy);
     # the given pose is kept along it. 0.5: the in-surface floor, a direction no surface faces.
     # (The localizer's 2.0 is stricter: on the pose-error sweep's scenes the weakest direction

@@ -174,5 +174,7 @@ class Scenario(Section):
         data["lidar"].pop("preset", None)
         if data["lidar"].get("elevations_deg") is None:
             data["lidar"].pop("elevations_deg", None)
+        if data["world"]["terrain"]["kind"] != "flat":  # the vehicle starts on the slope's
+            data["start"] = "terrain-normal"  # plane (sim.world.build.start_pose); was level
         blob = json.dumps(data, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:16]

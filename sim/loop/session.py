@@ -83,6 +83,10 @@ from sim.teach.record import TeachRecord
 from sim.world.build import World, build_world
 from sim.world.stepping import Simulation
 
+#: [s] the vehicle settles on the ground this long before a repeat's clock starts (the teach
+#: settles as long before its first keyframe, sim.teach.drive.run_teach)
+SETTLE_S = 0.3
+
 __all__ = ["CONTACT_CHECK_STEPS", "TAUGHT_HEADROOM_M", "EpisodeError", "RepeatSession", "Robot",
            "Simulator", "StepInfo"]
 
@@ -262,7 +266,9 @@ class RepeatSession(PeriodStages):
         if isinstance(self.detector, TemporalLaserSAM):
             self.detector.reset()  # a new sequence: the previous episode's tracks go
         world = build_world(sc, "repeat")
-        self.sim = Simulator(world, Simulation(world), Lidar(world, sc.lidar, rng_lidar))
+        physics = Simulation(world)
+        physics.settle(SETTLE_S)  # at rest on its wheels before the clock starts (slopes)
+        self.sim = Simulator(world, physics, Lidar(world, sc.lidar, rng_lidar))
         self.time = self.sim.physics.time
         self.robot = build_robot(sc, self.teach, world, self.detector, self.method,
                                  self.T_cam_sensor, self.time, self.teach_path_xy,

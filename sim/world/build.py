@@ -103,7 +103,8 @@ def build_world(scenario: Scenario, phase: Phase, *, path: str = "<scenario>") -
     walls = [placer.wall(i, w) for i, w in enumerate(sc.world.walls)]
     buildings = [placer.building(i, bl) for i, bl in enumerate(sc.world.buildings)]
     trees_rocks_poles = scatter(placer, rng, sc.world, avoid + [c.xy for c in changes])
-    vehicle = vehicle_body(b, sc.vehicle, _start_position(route, terrain), float(route.yaw[0]))
+    start, quat = start_pose(route, terrain, sc.vehicle.length_m, sc.vehicle.width_m)
+    vehicle = vehicle_body(b, sc.vehicle, start, float(route.yaw[0]), quat)
     change_xml, peds = change_bodies(placer, changes) if phase == "repeat" else ([], [])
     static = [ground.geom, *objects, *walls, *buildings, *trees_rocks_poles]
     xml = document(sc, ground.assets, static, vehicle, change_xml)
@@ -117,10 +118,37 @@ def build_world(scenario: Scenario, phase: Phase, *, path: str = "<scenario>") -
     return world
 
 
-def _start_position(route: Route, terrain: Terrain) -> np.ndarray:
-    """The vehicle's start (3,) [m]: the route's first point, 1 cm above the terrain."""
+def start_pose(route: Route, terrain: Terrain, length_m: float, width_m: float
+               ) -> tuple[np.ndarray, tuple[float, float, float, float] | None]:
+    """The vehicle's start: position (3,) [m] and orientation (w, x, y, z), None when level.
+
+    At the route's first point, heading along the route, 1 cm above the terrain. On a slope
+    the vehicle stands on the terrain's tangent plane there (its z axis the terrain normal), and
+    is lifted by whatever of the terrain's curvature under its footprint rises above that
+    plane: a level body spawned on a side slope of 20 deg would have its uphill wheels 0.2 m in
+    the ground, and the contact solver would throw it over.
+    """
     x, y = route.xy[0]
-    return np.array([x, y, float(terrain.height(x, y)) + 0.01])
+    yaw = float(route.yaw[0])
+    z = float(terrain.height(x, y))
+    e = 0.05
+    gx = float(terrain.height(x + e, y) - terrain.height(x - e, y)) / (2 * e)
+    gy = float(terrain.height(x, y + e) - terrain.height(x, y - e)) / (2 * e)
+    n = np.array([-gx, -gy, 1.0]) / np.sqrt(gx * gx + gy * gy + 1.0)
+    h = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    ax = h - (h @ n) * n
+    ax /= np.linalg.norm(ax)
+    R = np.column_stack([ax, np.cross(n, ax), n])
+    base = np.array([x, y, z])
+    corners = np.array([[sx * length_m / 2, sy * width_m / 2, 0.0]
+                        for sx in (-1, 0, 1) for sy in (-1, 0, 1)]) @ R.T + base
+    lift = max(0.0, float(np.max(terrain.height(corners[:, 0], corners[:, 1]) - corners[:, 2])))
+    if gx == 0.0 and gy == 0.0:  # level there: the heading alone (flat ground: as ever)
+        return np.array([x, y, z + 0.01 + lift]), None
+    pos = base + n * (0.01 + lift)
+    q = np.empty(4)
+    mujoco.mju_mat2Quat(q, R.reshape(-1))
+    return pos, (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
 
 
 def _compile(xml: str, hfield: np.ndarray | None) -> tuple[mujoco.MjModel, mujoco.MjData]:

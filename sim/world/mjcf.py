@@ -117,8 +117,12 @@ class MjcfBuilder:
         return out
 
 
-def vehicle_body(b: MjcfBuilder, v: VehicleConfig, start: np.ndarray, yaw: float) -> str:
+def vehicle_body(b: MjcfBuilder, v: VehicleConfig, start: np.ndarray, yaw: float,
+                 quat: tuple[float, float, float, float] | None = None) -> str:
     """The vehicle's ``<body>`` at ``start`` (3,) world [m] heading ``yaw`` [rad].
+
+    ``quat``: its orientation (w, x, y, z) instead of the level heading ``yaw`` (a start on a
+    slope, :func:`sim.world.build.start_pose`).
 
     Chassis box, LiDAR site and housing, optional mast struts (the only LiDAR-visible vehicle
     geoms), and four wheels, each on a sprung slide joint under a driven hinge.
@@ -131,7 +135,8 @@ def vehicle_body(b: MjcfBuilder, v: VehicleConfig, start: np.ndarray, yaw: float
         raise WorldBuildError(f"vehicle.mass_kg {v.mass_kg} is below the wheels' mass")
     half_h = (top - C.CHASSIS_BOTTOM_M) / 2
     lines = [
-        f'<body name="{C.VEHICLE_BODY}" pos="{vec(start)}" quat="{vec(yaw_quat(yaw))}">',
+        f'<body name="{C.VEHICLE_BODY}" pos="{vec(start)}" '
+        f'quat="{vec(yaw_quat(yaw) if quat is None else quat)}">',
         f'<freejoint name="{C.VEHICLE_JOINT}"/>',
         b.geom(lab("chassis"), "box", (v.length_m / 2, half_w, half_h),
                np.array([0.0, 0.0, C.CHASSIS_BOTTOM_M + half_h]), contype=C.BIT_VEHICLE,

@@ -33,6 +33,18 @@ class Simulation:
                 set_mocap_poses(self.world, self.data.time)
             mujoco.mj_step(self.model, self.data)
 
+    def settle(self, duration_s: float) -> None:
+        """Let the vehicle come to rest for ``duration_s`` [s], then restart the clock at 0.
+
+        What moves on a schedule (pedestrians) holds its pose of time 0, and the episode starts
+        from the settled state, as a robot standing at the route's start would.
+        """
+        if self.world.info.movers:
+            set_mocap_poses(self.world, 0.0)
+        for _ in range(int(round(duration_s / self.dt))):
+            mujoco.mj_step(self.model, self.data)
+        self.data.time = 0.0
+
     def advance_to(self, t: float) -> None:
         """Step until sim time reaches ``t`` [s] (to within half a step)."""
         if t < self.time - 0.5 * self.dt:

@@ -101,3 +101,25 @@ def test_too_few_points_keep_the_given_pose():
     c = SelfCheck(max_range_m=0.5).align("room", ROOM, _in_sensor(ROOM, TRUE), given)
     assert not c.applied and "in range" in c.reason
     assert set(a.to_json()) >= {"applied", "correction_m", "reason", "time_ms"}
+
+
+def test_a_refinement_that_fewer_points_agree_with_is_not_used():
+    live = _in_sensor(ROOM, TRUE)
+    given = TRUE @ _pose(0.15, -0.15, 1.0)
+    answers = iter([np.ones(10_000, bool), np.zeros(10_000, bool)])  # before, after
+
+    def worse(xyz):  # the caller's test: through the refined pose nothing agrees
+        return next(answers)[: len(xyz)]
+
+    a = SelfCheck().align("room", ROOM, live, given, agreement=worse)
+    assert not a.applied and "fewer points agree" in a.reason
+    assert (a.agree_before, a.agree_after) == (1.0, 0.0)
+    np.testing.assert_array_equal(a.T_map_live, given)
+    # the real test (within 0.3 m of the room): more agree through the refined pose
+    from lasersam.map_index import MapIndex
+
+    index = MapIndex(ROOM, 0.3)
+    b = SelfCheck().align("room", ROOM, live, given,
+                          agreement=lambda xyz: np.isfinite(index.distance(xyz)))
+    assert b.applied and b.agree_after >= b.agree_before
+    assert b.to_json()["agree"] == [round(b.agree_before, 4), round(b.agree_after, 4)]

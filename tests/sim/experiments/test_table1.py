@@ -459,3 +459,25 @@ def test_eval_with_the_camera_at_the_vertex(tiny_eval: tuple[dict, list[Path], P
     with pytest.raises(EvaluationError, match="camera_at must be 'live' or 'vertex'"):
         evaluate(paths[:1], frames_per_scenario=1, cache_dir=d / "cache", progress=False,
                  camera_at="sensor")
+
+
+def test_eval_hands_the_detectors_nothing_of_the_truth(tiny_eval, monkeypatch) -> None:
+    """Issue 33, item 7: no labels, no truth, no sigma reach a detector in eval (the sweep's
+    injected sigma only with --pose-oracle, tested in test_sensitivity)."""
+    from lasersam import LaserSAM
+    from sim.experiments.table1 import evaluate
+
+    _, paths, d = tiny_eval
+    calls = []
+    original = LaserSAM.detect
+
+    def spy(self, map_cloud, live_cloud, T_cam_map, T_cam_live, *args, **kwargs):
+        calls.append((map_cloud.labels, live_cloud.labels, kwargs))
+        return original(self, map_cloud, live_cloud, T_cam_map, T_cam_live, *args, **kwargs)
+
+    monkeypatch.setattr(LaserSAM, "detect", spy)
+    evaluate(paths[:1], frames_per_scenario=1, cache_dir=d / "cache", progress=False)
+    assert len(calls) == len(TABLE_METHODS)  # one frame, every row (baselines: LaserSAM too)
+    for map_labels, live_labels, kw in calls:
+        assert map_labels is None and live_labels is None
+        assert set(kw) <= {"map_key", "no_return_dirs", "T_world_map"}, set(kw)

@@ -68,3 +68,54 @@ def test_localization_option_tells_the_estimates_sigma(small_scenario, teach_cac
     sigmas = [isotropic_sigma(e.cov_xy_yaw) for e in estimates]
     assert told[-1] in [pytest.approx(x) for x in sigmas]
     s.close()
+
+
+def test_the_loop_hands_the_detector_nothing_of_the_truth(small_scenario, teach_cache,
+                                                          monkeypatch):
+    """Issue 33, item 7: the default detector gets no label, no truth mask, no told sigma, and
+    the live pose it is handed is the robot's estimate (its localization error included)."""
+    from sim.loop.session import RepeatSession
+
+    calls = []
+    original = TemporalLaserSAM.detect
+
+    def spy(self, map_cloud, live_cloud, T_cam_map, T_cam_live, *args, **kwargs):
+        calls.append((map_cloud, live_cloud, T_cam_map, T_cam_live, kwargs))
+        return original(self, map_cloud, live_cloud, T_cam_map, T_cam_live, *args, **kwargs)
+
+    monkeypatch.setattr(TemporalLaserSAM, "detect", spy)
+    s = RepeatSession(small_scenario, cache_dir=teach_cache)
+    s.reset()
+    T_vs = s.teach.T_vehicle_sensor
+    gaps = []
+    for _ in range(12):
+        n = len(calls)
+        s.step()
+        if len(calls) > n:  # this step's perception frame: the pose handed is the estimate's
+            map_cloud, live, T_cam_map, T_cam_live, kw = calls[-1]
+            # T_cam_map = T_cam_sensor inv(T_world_sensor) T_world_map, T_cam_live = T_cam_sensor
+            implied = kw["T_world_map"] @ np.linalg.inv(T_cam_map) @ T_cam_live
+            est = s.robot.estimate.T_world_vehicle @ T_vs
+            np.testing.assert_allclose(implied, est, atol=1e-9)
+            true = s.world.vehicle.sensor_pose()
+            gaps.append(float(np.linalg.norm(est[:3, 3] - true[:3, 3])))
+    assert len(calls) >= 2 and max(gaps) > 0  # a localization error, not the truth
+    for map_cloud, live, _, _, kw in calls:
+        assert live.labels is None and map_cloud.labels is None  # no instance ids
+        assert set(kw) <= {"map_key", "no_return_dirs", "T_world_map", "t"}, set(kw)
+    s.close()
+
+
+def test_the_repeat_starts_settled_at_time_zero(small_scenario, teach_cache):
+    """The vehicle rests on its wheels before the clock starts (sim.world.stepping.settle)."""
+    from sim.loop.session import SETTLE_S, RepeatSession
+    from sim.world.build import build_world
+
+    s = RepeatSession(small_scenario, cache_dir=teach_cache)
+    s.reset()
+    assert s.time == 0.0 and s.sim.physics.time == 0.0
+    assert np.abs(s.world.data.qvel[:6]).max() < 0.05  # at rest after SETTLE_S of physics
+    spawned = build_world(small_scenario, "repeat").vehicle.base_pose()
+    settled = s.world.vehicle.base_pose()
+    assert SETTLE_S > 0 and settled[2, 3] < spawned[2, 3]  # came down onto its springs
+    s.close()
