@@ -161,6 +161,11 @@ def _shift_left(T: np.ndarray, offset_m: float) -> np.ndarray:
     return S
 
 
+def segmenter_spec(methods: list[MethodSpec], segmenter: str) -> MethodSpec:
+    """The first row that runs ``segmenter`` (the SAM rows; a ``--method`` row may follow)."""
+    return next(m for m in methods if m.segmenter == segmenter)
+
+
 def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
     """Evaluate every method on the point's frames; return the record (nothing is written).
 
@@ -188,7 +193,7 @@ def run_point(job: PointJob, cache_dir: str | None = None) -> dict[str, Any]:
     methods = table_methods(job.segmenter, job.detectors, job.ablation)
     shared = {}
     if job.segmenter:
-        cfg = methods[-1].config(sc.perception, job.checkpoint)
+        cfg = segmenter_spec(methods, job.segmenter).config(sc.perception, job.checkpoint)
         shared[job.segmenter] = LaserSAM(cfg).segmenter
     localizer = None
     if settings.pose_error == ICP:

@@ -310,3 +310,14 @@ def test_icp_tells_its_own_covariance_only_when_the_scenario_asks() -> None:
     assert told["none"] is None  # not even the oracle flag tells ICP anything
     sm, sd = told["localization"]
     assert 5e-4 < sm < 0.01 and 2e-3 < sd < 0.1  # millimetres, hundredths of a degree
+
+
+def test_the_sam_rows_segmenter_is_theirs_whatever_rows_follow() -> None:
+    """--segmenter with --method: the shared segmenter is built from the SAM rows' spec, not
+    from the last row (a plugin's, geometric), which made the MobileSAM rows run geometric."""
+    from sim.experiments.sensitivity.points import segmenter_spec, table_methods
+
+    methods = table_methods("mobile_sam", ("dufomap",), False)
+    assert methods[-1].segmenter != "mobile_sam"  # the plugin's row comes last
+    spec = segmenter_spec(methods, "mobile_sam")
+    assert spec.segmenter == "mobile_sam" and spec.key == "lasersam_sam_pixel"
