@@ -308,7 +308,8 @@ def frame_record(session: RepeatSession, info: StepInfo) -> dict[str, Any]:
         rec.update(clutter_fraction=round(frame.clutter_fraction, 5), swamped=health.swamped)
     aligned = None if frame is None or not info.perception_ran else frame.detection.alignment
     if aligned is not None:  # LaserSAM's own self-check of the pose it was handed
-        rec["self_check"] = aligned.to_json()
+        rec["self_check"] = {k: v for k, v in aligned.to_json().items()
+                             if k != "time_ms"}  # its time: in timing_ms' perception
     estimate = session.robot.estimate
     loc = None if estimate is None else estimate.registration
     if loc is not None:

@@ -135,8 +135,8 @@ def start_pose(route: Route, terrain: Terrain, length_m: float, width_m: float
     gx = float(terrain.height(x + e, y) - terrain.height(x - e, y)) / (2 * e)
     gy = float(terrain.height(x, y + e) - terrain.height(x, y - e)) / (2 * e)
     n = np.array([-gx, -gy, 1.0]) / np.sqrt(gx * gx + gy * gy + 1.0)
-    h = np.array([np.cos(yaw), np.sin(yaw), 0.0])
-    ax = h - (h @ n) * n
+    c, s = np.cos(yaw), np.sin(yaw)  # forward: the route's heading, tilted into the plane
+    ax = np.array([c, s, -(n[0] * c + n[1] * s) / n[2]])
     ax /= np.linalg.norm(ax)
     R = np.column_stack([ax, np.cross(n, ax), n])
     base = np.array([x, y, z])
@@ -145,7 +145,7 @@ def start_pose(route: Route, terrain: Terrain, length_m: float, width_m: float
     lift = max(0.0, float(np.max(terrain.height(corners[:, 0], corners[:, 1]) - corners[:, 2])))
     if gx == 0.0 and gy == 0.0:  # level there: the heading alone (flat ground: as ever)
         return np.array([x, y, z + 0.01 + lift]), None
-    pos = base + n * (0.01 + lift)
+    pos = base + np.array([0.0, 0.0, (0.01 + lift) / n[2]])  # over the route's first point
     q = np.empty(4)
     mujoco.mju_mat2Quat(q, R.reshape(-1))
     return pos, (float(q[0]), float(q[1]), float(q[2]), float(q[3]))

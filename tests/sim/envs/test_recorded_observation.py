@@ -2,7 +2,10 @@
 
 The speed work of issue 37 (perception kernels, LiDAR ray generation and hit finishing, mover
 poses, path projection, the observation path) changed no bit of what the env observes; these
-values were recorded from the code before it.
+values were recorded from the code before it, and recorded again when issue 33 changed what the
+robot does: the repeat now settles 0.3 s before its clock starts, and LaserSAM's surface test
+no longer reports the 16 x 64 LiDAR's ground rings near the cone (36 changed points before, the
+cone's own 2-4 returns among them; none now).
 """
 
 from __future__ import annotations
@@ -46,20 +49,18 @@ def test_a_seeded_episode_observes_what_it_observed_before_the_speed_work(make_e
     actions = np.random.default_rng(0).uniform(-0.3, 1.0, (12, 2)).astype(np.float32)
     for a in actions:
         obs, reward, _, _, info = env.step(a)
-    np.testing.assert_allclose(obs["state"], [0.6809545159339905, 0.07271859049797058,
-                                              0.15745998919010162, 0.37502560019493103],
+    np.testing.assert_allclose(obs["state"], [0.7070298790931702, 0.06472130119800568,
+                                              0.15499484539031982, 0.35438501834869385],
                                rtol=1e-6)
     rng = obs["lidar_range"].astype(np.float64)
-    assert int(np.count_nonzero(rng)) == 413  # returns in the 16 x 64 image
-    assert rng.sum() == pytest.approx(1800.2331275939941, rel=1e-6)
-    assert obs["lidar_intensity"].astype(np.float64).sum() == pytest.approx(28049.97030687332,
+    assert int(np.count_nonzero(rng)) == 411  # returns in the 16 x 64 image
+    assert rng.sum() == pytest.approx(1783.3315727710724, rel=1e-6)
+    assert obs["lidar_intensity"].astype(np.float64).sum() == pytest.approx(31326.69494986534,
                                                                            rel=1e-6)
-    np.testing.assert_allclose(obs["path_ahead"][[0, -1]], [[-0.011403012089431286,
-                                                             -0.07181897759437561],
-                                                            [5.241839408874512,
-                                                             -0.905899167060852]], rtol=1e-6)
-    assert int(obs["changes"][:, 2].sum()) == 36  # changed points reported, nearest first
-    np.testing.assert_allclose(obs["changes"][0], [3.1241331100463867, -0.324398934841156, 1.0],
-                               rtol=1e-6)
-    assert reward == pytest.approx(0.02370930145727268, rel=1e-6)
+    np.testing.assert_allclose(obs["path_ahead"][[0, -1]], [[-0.009991351515054703,
+                                                             -0.06394544243812561],
+                                                            [5.2195281982421875,
+                                                             -0.881047785282135]], rtol=1e-6)
+    assert int(obs["changes"][:, 2].sum()) == 0  # no changed point reported (see above)
+    assert reward == pytest.approx(0.024836895559112282, rel=1e-6)
     assert info["perception"]["frames"] == 7 and info["sim_time"] == pytest.approx(1.2)

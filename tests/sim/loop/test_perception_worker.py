@@ -8,7 +8,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from scenario_factories import write_tiny_scenario
+from scenario_factories import tiny_scenario_dict, write_tiny_scenario
 
 from sim.loop.pending import PendingFrames, use_worker
 
@@ -197,7 +197,9 @@ def test_recorded_scans_get_their_own_frame_detection_after_the_latency(tmp_path
         def on_end(self, session, metrics):
             pass
 
-    toml = write_tiny_scenario(tmp_path / "tiny.toml", repeat={
+    # a 32 x 256 LiDAR: the tiny one's 16 x 64 puts 2-4 points on the cone, too few to find
+    lidar = {**tiny_scenario_dict()["lidar"], "beams": 32, "columns": 256}
+    toml = write_tiny_scenario(tmp_path / "tiny.toml", lidar=lidar, repeat={
         "timeout_s": 1.2, "perception_hz": 5.0, "perception_latency_s": 0.25,
         "perception_worker": True})
     tap = Tap()

@@ -39,7 +39,8 @@ def test_a_side_slope_stands_the_vehicle_on_its_plane():
     np.testing.assert_allclose(R[:, 2], n, atol=1e-9)  # up: the terrain normal
     np.testing.assert_allclose(R[:, 0], [0.0, 1.0, 0.0], atol=1e-9)  # forward: the route
     assert np.degrees(np.arccos(R[2, 2])) == pytest.approx(np.degrees(np.arctan(0.3)))
-    np.testing.assert_allclose(pos, [2.0, 0.0, 0.6] + 0.01 * n, atol=1e-9)  # a plane: no lift
+    # over the route's point, 1 cm from the plane along its normal (a plane: no lift)
+    np.testing.assert_allclose(pos, [2.0, 0.0, 0.6 + 0.01 / n[2]], atol=1e-9)
 
 
 def test_a_hollow_lifts_the_vehicle_clear_of_its_rims():

@@ -226,7 +226,8 @@ def test_vehicle_starts_on_the_route_heading_along_it() -> None:
     x, y, yaw = w.vehicle.pose2d()
     assert np.allclose([x, y], w.route.xy[0])
     assert yaw == pytest.approx(w.route.yaw[0], abs=1e-6)
-    assert w.vehicle.base_pose()[2, 3] == pytest.approx(float(w.terrain_height(x, y)), abs=0.02)
+    # on the terrain, lifted clear of its curvature under the footprint (a few cm)
+    assert 0.0 <= w.vehicle.base_pose()[2, 3] - float(w.terrain_height(x, y)) <= 0.05
 
 
 def test_placement_outside_the_world_is_a_scenario_error() -> None:
