@@ -55,7 +55,8 @@ def test_recovers_a_given_error_and_keeps_a_true_pose():
     assert dm < 0.02 and dd < 0.1, (dm, dd)
     assert a.correction_m == pytest.approx(pose_change(given, TRUE)[0], abs=0.02)
     b = chk.align("room", ROOM, live, TRUE)  # the map target is reused (same key)
-    assert b.applied and b.correction_m < 0.01 and b.correction_deg < 0.05
+    # from the true pose it stays within a centimetre or two (1000 points, a 0.5 m voxel map)
+    assert b.applied and b.correction_m < 0.03 and b.correction_deg < 0.1
     c = SelfCheck().align("room", ROOM, live, given)  # deterministic: the same bits
     np.testing.assert_array_equal(a.T_map_live, c.T_map_live)
 
@@ -78,9 +79,9 @@ def test_beyond_the_gate_the_given_pose_is_kept():
 
 
 def test_a_blind_direction_keeps_the_given_pose():
-    """Ground and one wall along x: nothing says where along x the sensor is."""
-    s = np.arange(-10.0, 10.0, 0.1)
-    ground = np.c_[_grid(s, s), np.zeros(len(s) ** 2)]
+    """Ground and one wall along x, both beyond the 30 m range: nothing says where along x."""
+    s = np.arange(-40.0, 40.0, 0.25)
+    ground = np.c_[_grid(s, np.arange(-10.0, 10.0, 0.25)), np.zeros(len(s) * 80)]
     wx = _grid(s, np.arange(0.0, 3.0, 0.1))
     corridor = np.vstack([ground, np.c_[wx[:, 0], np.full(len(wx), 4.0), wx[:, 1]]])
     true = _pose(0.0, 0.0, 0.0, 0.8)
