@@ -294,6 +294,9 @@ class ChangeDetection:
             frame=frame,
             timeout_s=self.timeout_s,
             T_world_map=self.teach.vertex_poses[k],
+            # the camera at the vertex: one map view per vertex, named so (LaserSAM's
+            # self-check then moves the live view, never the map's)
+            **({"map_key": ("vertex", k)} if cfg.camera_at == "vertex" else {}),
             # a temporal detector (lasersam.temporal) is told the scan's time
             **({"t": float(scan.time.max())} if isinstance(self.detector, TemporalLaserSAM)
                and len(scan.time) else {}),

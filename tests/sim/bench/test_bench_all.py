@@ -143,14 +143,15 @@ def test_perception_target_follows_the_segmenter() -> None:
     assert [(r["label"], r["target"], r["met"]) for r in fast] == [
         ("perception (mobile_sam) per frame", "<= 330.0 ms", True)]
     geo = target_rows({"perception": {"total_ms": 300.0, "segmenter": "geometric"}})
-    assert [(r["target"], r["met"]) for r in geo] == [
-        ("<= 20.0 ms", False), ("<= 3.0 ms", None), ("-", None)]  # + the temporal cost
+    assert [(r["target"], r["met"]) for r in geo] == [  # + the self-check, the temporal cost
+        ("<= 20.0 ms", False), ("<= 3.0 ms", None), ("-", None), ("<= 3.0 ms", None),
+        ("-", None)]
     assert target_rows({"perception": {"total_ms": 1.0, "segmenter": "sam_vit_b"}}) == []
 
 
 def test_format_target_table_marks_missing_figures() -> None:
     rows = target_rows({"perception": {"render_ms": 1.0}})  # no total_ms
-    assert len(rows) == 3 and all(r["measured"] is None and r["met"] is None for r in rows)
+    assert len(rows) == 5 and all(r["measured"] is None and r["met"] is None for r in rows)
     rows = rows[:1]  # the frame's target
     last = format_target_table(rows).splitlines()[-1].split()
     assert last[-5:] == ["-", "<=", "20.0", "ms", "missing"]
