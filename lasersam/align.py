@@ -131,6 +131,7 @@ class SelfCheck:
         self.max_correction_deg = float(max_correction_deg)
         self.degenerate_below = float(degenerate_below)
         self._target: tuple[object, Any, Any] | None = None  # (map object, cloud, tree)
+        self._surfaces: tuple[NDArray, NDArray] | None = None  # the target's points, normals
 
     def target(self, map_key: object, map_xyz: NDArray) -> tuple[Any, Any] | None:
         """The map's small_gicp cloud (normals) and tree, once per ``map_key`` (None: too few)."""
@@ -141,8 +142,32 @@ class SelfCheck:
                 cloud, tree = small_gicp.preprocess_points(
                     xyz, downsampling_resolution=self.voxel_m, num_neighbors=10)
             self._target = (map_key, cloud, tree)
+            self._surfaces = None if cloud is None else (  # copied out once, not per frame
+                np.asarray(cloud.points())[:, :3], np.asarray(cloud.normals())[:, :3])
         _, cloud, tree = self._target
         return None if cloud is None else (cloud, tree)
+
+    def on_surface(self, map_key: object, map_xyz: NDArray, xyz_map: NDArray,
+                   radius_m: float, plane_m: float) -> NDArray[np.bool_]:
+        """(M,) bool: map-frame points on the map's surface between its samples.
+
+        True where the nearest voxel of the map target is within ``radius_m`` and the point
+        lies within ``plane_m`` of that voxel's tangent plane (LaserSAM's surface test,
+        :meth:`lasersam.change.LaserSAM._on_surface`).
+        """
+        out = np.zeros(len(xyz_map), bool)
+        target = self.target(map_key, map_xyz)
+        if target is None or not len(xyz_map):
+            return out
+        idx, sq = target[1].batch_nearest_neighbor_search(
+            np.ascontiguousarray(xyz_map, np.float64))
+        idx, sq = np.asarray(idx, np.int64).reshape(-1), np.asarray(sq).reshape(-1)
+        ok = (idx >= 0) & (sq <= radius_m ** 2)
+        if ok.any():
+            pts, nrm = self._surfaces
+            d = np.einsum("ij,ij->i", xyz_map[ok] - pts[idx[ok]], nrm[idx[ok]])
+            out[ok] = np.abs(d) <= plane_m
+        return out
 
     def source(self, live_xyz: NDArray) -> Any | None:
         """The live points registered: a fixed stride of those in range (None: too few).

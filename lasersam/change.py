@@ -357,21 +357,9 @@ class LaserSAM:
         ``surface_radius_m`` and the point lies within ``surface_plane_m`` of that voxel's
         tangent plane. An object standing on the ground or before a wall rises off the plane.
         """
-        out = np.zeros(len(xyz_map), bool)
-        target = self._checker().target(map_cloud, map_cloud.xyz)
-        if target is None or not len(xyz_map):
-            return out
-        cloud, tree = target
-        idx, sq = tree.batch_nearest_neighbor_search(np.ascontiguousarray(xyz_map, np.float64))
-        idx, sq = np.asarray(idx, np.int64).reshape(-1), np.asarray(sq).reshape(-1)
         cfg = self.config
-        ok = (idx >= 0) & (sq <= cfg.surface_radius_m ** 2)
-        if not ok.any():
-            return out
-        q = np.asarray(cloud.points())[idx[ok], :3]
-        nrm = np.asarray(cloud.normals())[idx[ok], :3]
-        out[ok] = np.abs(np.einsum("ij,ij->i", xyz_map[ok] - q, nrm)) <= cfg.surface_plane_m
-        return out
+        return self._checker().on_surface(map_cloud, map_cloud.xyz, xyz_map,
+                                          cfg.surface_radius_m, cfg.surface_plane_m)
 
     def _self_check(self, map_cloud: PointCloud, live_cloud: PointCloud, T_cam_map: NDArray,
                     T_cam_live: NDArray, map_key: Hashable | None
