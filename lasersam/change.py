@@ -152,6 +152,7 @@ class LaserSAM:
         T_world_map: NDArray | None = None,
         pose_sigma: tuple[float, float] | None = None,
         track_points: NDArray | None = None,
+        pose_cov: NDArray | None = None,
     ) -> Detection:
         """Detect the live points that are new with respect to the map.
 
@@ -175,6 +176,11 @@ class LaserSAM:
                 (:meth:`~lasersam.config.LaserSAMConfig.with_pose_uncertainty`).
             track_points: optional (K, 3) tracked objects' predicted centroids, live sensor
                 frame: prompts beside the difference ones (:func:`lasersam.prompts.track_prompts`).
+            pose_cov: optional (3, 3) covariance of the live pose's planar error against the
+                map, over (x [m], y [m], yaw [rad]) in the live sensor frame (e.g. the
+                localization's, :func:`sim.robot.covariance.sensor_covariance`); it replaces
+                ``pose_sigma``, and the tolerances widen along its uncertain directions only
+                (:meth:`~lasersam.config.LaserSAMConfig.with_pose_covariance`).
 
         Returns:
             A :class:`Detection` (empty with a ``reason`` if the live cloud is empty or has no
@@ -184,10 +190,13 @@ class LaserSAM:
         sm, sd = (base.pose_sigma_m, base.pose_sigma_deg) if pose_sigma is None else pose_sigma
         if not (np.isfinite(sm) and np.isfinite(sd) and sm >= 0 and sd >= 0):
             raise LaserSAMError(f"pose_sigma must be finite and >= 0, got {pose_sigma}")
+        if pose_cov is not None:
+            base.with_pose_covariance(pose_cov)  # checked here: one clear error
+        pose = (float(sm), float(sd)) if pose_cov is None else np.asarray(pose_cov, np.float64)
         try:
             with single_threaded_blas():  # lasersam.parallel: spinning BLAS workers steal a core
                 return self._detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,
-                                    no_return_dirs, track_points, (float(sm), float(sd)))
+                                    no_return_dirs, track_points, pose)
         finally:
             self.config = base  # _detect sets this call's config (the steps read self.config)
 
@@ -200,7 +209,7 @@ class LaserSAM:
         map_key: Hashable | None,
         no_return_dirs: NDArray | None,
         track_points: NDArray | None = None,
-        pose_sigma: tuple[float, float] = (0.0, 0.0),
+        pose: tuple[float, float] | NDArray = (0.0, 0.0),
     ) -> Detection:
         base = self._sensor_config()
         t0 = time.perf_counter()
@@ -226,8 +235,9 @@ class LaserSAM:
             T_cam_map, T_cam_live, aligned = self._self_check(
                 map_cloud, live_cloud, T_cam_map, T_cam_live, map_key)
             if aligned.applied and aligned.blind_dims == 0:
-                pose_sigma = (0.0, 0.0)  # the registration's residual is within the tolerances
-        self.config = cfg = base.with_pose_uncertainty(*pose_sigma)
+                pose = (0.0, 0.0)  # the registration's residual is within the tolerances
+        self.config = cfg = (base.with_pose_uncertainty(*pose) if isinstance(pose, tuple)
+                             else base.with_pose_covariance(pose))
         t_align = time.perf_counter()
 
         # 1. Virtual views (the map's on the worker thread).

@@ -65,10 +65,41 @@ class VisibilityConfig(BaseModel):
     # a ray that returned nothing counts as passing the map points up to this range [m]: a dark
     # surface at a grazing angle farther away may return nothing (the sensor's dropout)
     no_return_range_m: Annotated[float, Field(gt=0, le=1000.0)] = 20.0
+    # (xx, xy, yy) [m^2]: the pose error's planar covariance in the live sensor frame, scaled
+    # by pose_margin_sigmas^2 (set by LaserSAMConfig.with_pose_covariance; zero: none). The
+    # range margin of a ray widens by its standard deviation along that ray.
+    pose_cov_m2: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
-    def margin(self, r: NDArray) -> NDArray:
-        """(N,) range margin [m] for ranges ``r`` [m]: ``max(margin_m, rel_margin * r)``."""
-        return np.maximum(self.margin_m, self.rel_margin * np.asarray(r))
+    @field_validator("pose_cov_m2")
+    @classmethod
+    def _covariance(cls, c: tuple[float, float, float]) -> tuple[float, float, float]:
+        if not (c[0] >= 0 and c[2] >= 0 and c[1] * c[1] <= c[0] * c[2] * (1 + 1e-9) + 1e-300):
+            raise ValueError(f"must be a covariance (xx >= 0, yy >= 0, xy^2 <= xx yy), got {c}")
+        return c
+
+    def margin(self, r: NDArray, xyz: NDArray | None = None) -> NDArray:
+        """(N,) range margin [m] for ranges ``r`` [m] of the rays to ``xyz`` (N, 3), sensor frame.
+
+        ``max(margin_m + t, rel_margin * r)``, with ``t`` the pose covariance's (``pose_cov_m2``)
+        standard deviation along each ray's horizontal direction: ``sqrt(u^T C u)``. ``t`` is 0
+        without a covariance; without ``xyz``, and for a vertical ray, it is the worst
+        direction's (the covariance's largest eigenvalue).
+        """
+        r = np.asarray(r)
+        cxx, cxy, cyy = self.pose_cov_m2
+        if cxx == 0.0 and cyy == 0.0:
+            return np.maximum(self.margin_m, self.rel_margin * r)
+        worst = float(np.sqrt(np.linalg.eigvalsh(np.array([[cxx, cxy], [cxy, cyy]]))[-1]))
+        if xyz is None:
+            return np.maximum(self.margin_m + worst, self.rel_margin * r)
+        p = np.asarray(xyz, np.float64).reshape(-1, 3)
+        h = np.hypot(p[:, 0], p[:, 1])
+        ok = h > 0
+        ux = np.where(ok, p[:, 0] / np.where(ok, h, 1.0), 0.0)
+        uy = np.where(ok, p[:, 1] / np.where(ok, h, 1.0), 0.0)
+        t = np.where(ok, np.sqrt(np.maximum(cxx * ux * ux + 2 * cxy * ux * uy + cyy * uy * uy,
+                                            0.0)), worst)
+        return np.maximum(self.margin_m + t, self.rel_margin * r).astype(r.dtype, copy=False)
 
 
 class SelfCheckConfig(BaseModel):
@@ -224,6 +255,41 @@ class LaserSAMConfig(BaseModel):
                 "window_az": min(20, vis.window_az + int(np.ceil(a / vis.bin_deg))),
             }),
         })
+
+    def with_pose_covariance(self, cov: NDArray) -> LaserSAMConfig:
+        """The config for a live pose whose planar error has covariance ``cov``.
+
+        ``cov``: (3, 3) over (x [m], y [m], yaw [rad]) in the live sensor frame (x forward).
+        The tolerances widen along the uncertain directions only: the visibility test's range
+        margin of each ray by ``k`` times the covariance's standard deviation along that ray
+        (``visibility.pose_cov_m2``, :meth:`VisibilityConfig.margin`), so a pose blind along
+        x widens the rays that look along x and leaves those that look sideways as they are;
+        the angular tolerances by ``k`` yaw sigmas. Distances to the map (``diff_threshold_m``,
+        ``visibility.surface_m``, ``cut_radius_m``) widen by the worst direction's ``k``
+        sigmas, as in :meth:`with_pose_uncertainty`: a surface of any orientation turns a
+        displacement into a distance along its own normal. An isotropic ``cov`` (``sigma^2``
+        in x and y) gives exactly :meth:`with_pose_uncertainty`'s tolerances.
+        """
+        P = np.asarray(cov, np.float64)
+        if P.shape != (3, 3) or not np.all(np.isfinite(P)):
+            raise LaserSAMError(f"pose_cov must be a finite (3, 3) covariance, got shape "
+                                f"{P.shape}")
+        S = 0.5 * (P[:2, :2] + P[:2, :2].T)
+        lam = np.linalg.eigvalsh(S)
+        scale = max(float(np.abs(P).max()), 1e-300)
+        if lam[0] < -1e-9 * scale or P[2, 2] < 0:
+            raise LaserSAMError(f"pose_cov must be positive semi-definite, got {P.tolist()}")
+        sm = float(np.sqrt(max(lam[-1], 0.0)))
+        sd = float(np.rad2deg(np.sqrt(P[2, 2])))
+        out = self.with_pose_uncertainty(sm, sd)
+        if out is self or sm == 0.0:
+            return out
+        k2 = self.pose_margin_sigmas ** 2
+        xy = float(np.clip(S[0, 1], -np.sqrt(S[0, 0] * S[1, 1]), np.sqrt(S[0, 0] * S[1, 1])))
+        vis = out.visibility.model_copy(update={
+            "margin_m": self.visibility.margin_m,
+            "pose_cov_m2": (k2 * max(S[0, 0], 0.0), k2 * xy, k2 * max(S[1, 1], 0.0))})
+        return out.model_copy(update={"visibility": vis})
 
     @field_validator("segmenter")
     @classmethod

@@ -86,6 +86,7 @@ class TemporalLaserSAM(LaserSAM):
         pose_sigma: tuple[float, float] | None = None,
         track_points: NDArray | None = None,
         t: float | None = None,
+        pose_cov: NDArray | None = None,
     ) -> Detection:
         """:meth:`LaserSAM.detect` with the tracks' prompts; ``t``: the frame's time [s]."""
         t0 = time.perf_counter()
@@ -103,7 +104,8 @@ class TemporalLaserSAM(LaserSAM):
         t1 = time.perf_counter()
         det = super().detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key=map_key,
                              no_return_dirs=no_return_dirs, T_world_map=T_world_map,
-                             pose_sigma=pose_sigma, track_points=prompts_at)
+                             pose_sigma=pose_sigma, track_points=prompts_at,
+                             pose_cov=pose_cov)
         t2 = time.perf_counter()
         from_track = drop_track_duplicates(det)
         xyz = np.asarray(live_cloud.xyz, np.float64) if len(det.changed) else np.zeros((0, 3))

@@ -20,6 +20,9 @@ map's first surface. Both clouds are binned into one angular grid around the liv
   (sky, dropouts) say nothing. Live returns behind such a surface are *revealed*: matter the
   removed object used to hide from the teach, which the map never held but which is not new.
 
+A told pose covariance (``VisibilityConfig.pose_cov_m2``) widens ``margin_m`` ray by ray, by its
+standard deviation along the ray (:meth:`~lasersam.config.VisibilityConfig.margin`).
+
 Frames: every input is in the live sensor frame (x forward, y left, z up) [m].
 """
 
@@ -205,7 +208,7 @@ def visibility_evidence(
     # short returns: in front of the nearest map surface anywhere in the window
     pred = _window_min(grid.zbuffer(cell_m, r_m), size).reshape(-1)
     predicted = pred[cell_l]
-    cand = np.flatnonzero(np.isfinite(predicted) & (r_l < predicted - s.margin(r_l)))
+    cand = np.flatnonzero(np.isfinite(predicted) & (r_l < predicted - s.margin(r_l, live)))
     if len(cand):
         if map_distance is None:
             d = cKDTree(mp).query(live[cand], distance_upper_bound=s.surface_m,
@@ -220,7 +223,7 @@ def visibility_evidence(
     live_min = _window_min(live_near, size).reshape(-1)
     support = _window_half(np.isfinite(live_near), size).reshape(-1)
     lm = live_min[cell_m]
-    cand = np.flatnonzero(support[cell_m] & np.isfinite(lm) & (lm > r_m + s.margin(r_m)))
+    cand = np.flatnonzero(support[cell_m] & np.isfinite(lm) & (lm > r_m + s.margin(r_m, mp)))
     if len(cand):
         d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m,
                                 workers=query_workers(len(cand)))[0]
@@ -244,7 +247,7 @@ def visibility_evidence(
         passed = through.copy()
         cand = np.flatnonzero(~through & ray[cell_m] & sup_n[cell_m]
                               & (r_m <= s.no_return_range_m)
-                              & np.isfinite(lm_n) & (lm_n > r_m + s.margin(r_m)))
+                              & np.isfinite(lm_n) & (lm_n > r_m + s.margin(r_m, mp)))
         if len(cand):
             d = cKDTree(live).query(mp[cand], distance_upper_bound=s.surface_m,
                                     workers=query_workers(len(cand)))[0]
@@ -252,7 +255,7 @@ def visibility_evidence(
     revealed = np.zeros(n, bool)
     if through.any():  # behind a surface that is gone (the window's nearest such surface)
         gone = _window_min(grid.zbuffer(cell_m[through], r_m[through]), size).reshape(-1)[cell_l]
-        revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone))
+        revealed = np.isfinite(gone) & (r_l > gone + s.margin(gone, live))
     return Visibility(short, through, predicted.astype(np.float32), revealed, passed)
 
 

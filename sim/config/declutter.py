@@ -17,7 +17,9 @@ class DeclutterConfig(Section):
     ``isolated`` (no range-consistent image neighbour) or ``none``. The default, ``dlior`` with
     ``intensity_max`` 60 counts (above a snow flake's 50, below most surfaces' returns), was
     chosen by measurement (README, "Weather"): DROR's recall, none of a cone's returns removed
-    (DROR drops a few of its edge returns), half DROR's time.
+    (DROR drops a few of its edge returns), half DROR's time. ``grazing_line`` keeps DLIOR
+    off steep ground seen at a grazing angle: such returns are weak and their neighbours jump
+    in range, but each lies between its neighbours, where a flake lies in front of them.
 
     ``swamped_fraction``: when the filter removes more than this fraction of the scan's
     returns nearer than ``max_range_m`` for ``swamped_frames`` perception frames in a row,
@@ -38,6 +40,11 @@ class DeclutterConfig(Section):
                         gt=0, le=1)
     intensity_max: float = _f(60.0, "LIOR/DLIOR: returns weaker than this are candidates "
                                     "[counts], 0-1e6", ge=0, le=1e6)
+    grazing_line: float = _f(0.25, "dlior: a weak, sparse return on the segment between its "
+                                   "two ring or two column neighbours (within this fraction "
+                                   "of its length plus r_min_m of its midpoint) is a grazing "
+                                   "surface and stays; negative turns the test off, -1 to 1",
+                             ge=-1, le=1)
     swamped_fraction: float = _f(0.15, "fail-safe: fraction of near returns removed as "
                                        "clutter above which perception is swamped (the robot "
                                        "slows from 2/3 of it), (0, 1]", gt=0, le=1)

@@ -158,8 +158,8 @@ class PerceptionSection(LaserSAMConfig):
     pose_uncertainty: Literal["none", "localization"] = _f(
         "none", "what LaserSAM is told of its pose's uncertainty each frame: none (nothing, the "
                 "default) or localization (the localization's covariance: GICP's at the solution, "
-                "the odometry's growing one along blind directions; told as pose_sigma = (largest "
-                "xy standard deviation, yaw standard deviation), its tolerances widen). icp "
+                "the odometry's growing one along blind directions; told as pose_cov in the "
+                "sensor's frame, its tolerances widen along the uncertain directions). icp "
                 "localization only (other modes tell nothing); also eval --vary pose_error=icp")
     prompt_window_px: int = _inherit(LaserSAMConfig, "prompt_window_px", "[px], 1-255",
                                      ge=1, le=255)

@@ -90,11 +90,11 @@ def compute_frame(perception: ChangeDetection, vertex: int, scan: Scan,
                   T_world_vehicle: np.ndarray, T_end_start: np.ndarray, t: float,
                   context: Any = None, started: list[float] | None = None,
                   frame: int | None = None,
-                  pose_sigma: tuple[float, float] | None = None) -> FrameResult:
+                  pose_cov: np.ndarray | None = None) -> FrameResult:
     """One frame at teach vertex ``vertex``: detect, then the obstacle gate and free space.
 
     ``frame``: the frame's number, named in a :class:`lasersam.detectors.DetectorError`;
-    ``pose_sigma``: the pose's uncertainty for the detector (see
+    ``pose_cov``: the pose's covariance for the detector (see
     :meth:`~sim.robot.perception.ChangeDetection.detect`).
     """
     if started is not None:
@@ -102,7 +102,7 @@ def compute_frame(perception: ChangeDetection, vertex: int, scan: Scan,
     at_vertex = copy.copy(perception)  # the same detector, map clouds and gate; a fixed vertex
     at_vertex.nearest_vertex = _Vertex(vertex)
     t0 = time.perf_counter()
-    told = {} if pose_sigma is None else {"pose_sigma": pose_sigma}  # nothing told by default
+    told = {} if pose_cov is None else {"pose_cov": pose_cov}  # nothing told by default
     result = at_vertex.detect(scan, T_world_vehicle, T_end_start, frame=frame, **told)
     detect_s = time.perf_counter() - t0
     points, heights, instance = perception.obstacle_instances(result)  # off the map, world
@@ -147,11 +147,11 @@ class PendingFrames:
 
     def submit(self, t: float, scan: Scan, T_world_vehicle: np.ndarray,
                T_end_start: np.ndarray, context: Any = None, frame: int | None = None,
-               pose_sigma: tuple[float, float] | None = None) -> None:
+               pose_cov: np.ndarray | None = None) -> None:
         """Take the frame of ``scan`` at sim time ``t`` [s] from the estimated pose at its end.
 
         ``context`` comes back with the result; ``frame``: its number (for errors);
-        ``pose_sigma``: the pose's uncertainty told to the detector (None: nothing told).
+        ``pose_cov``: the pose's covariance told to the detector (None: nothing told).
         Without a worker the frame is computed now.
         """
         T_wv = np.array(T_world_vehicle, copy=True)
@@ -160,14 +160,14 @@ class PendingFrames:
             done: Future[FrameResult] = Future()
             done.set_result(compute_frame(self.perception, vertex, scan, T_wv,
                                           np.array(T_end_start, copy=True), t, context,
-                                          frame=frame, pose_sigma=pose_sigma))
+                                          frame=frame, pose_cov=pose_cov))
             self._items.append(_Pending(t, done))
             return
         item = _Pending(t, Future())
         item.future = self._pool.submit(compute_frame, self.perception, vertex,
                                         copy.deepcopy(scan), T_wv,
                                         np.array(T_end_start, copy=True), t, context,
-                                        item.started, frame, pose_sigma)
+                                        item.started, frame, pose_cov)
         self._items.append(item)
 
     def release(self, t: float) -> list[FrameResult]:

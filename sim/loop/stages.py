@@ -16,7 +16,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from sim.loop.pending import FrameResult
-from sim.robot.covariance import isotropic_sigma
 from sim.robot.localization import PoseEstimate
 from sim.sensors.lidar import Scan
 
@@ -32,16 +31,16 @@ log = logging.getLogger("sim.loop.session")
 CONTACT_CHECK_STEPS = 5  # contacts are sampled every 5 physics steps (100 Hz at 500 Hz)
 
 
-def told_pose_sigma(scenario: Scenario, estimate: PoseEstimate) -> tuple[float, float] | None:
-    """The pose uncertainty told to the detector: ``[perception] pose_uncertainty``.
+def told_pose_cov(scenario: Scenario, estimate: PoseEstimate) -> np.ndarray | None:
+    """The pose covariance told to the detector: ``[perception] pose_uncertainty``.
 
     None (nothing told) by default (``"none"``) and wherever the estimate has no covariance;
-    with ``"localization"`` the estimate's covariance as
-    :func:`~sim.robot.covariance.isotropic_sigma`.
+    with ``"localization"`` the estimate's world (x, y, yaw) covariance (the detector gets it
+    in its sensor's frame: :meth:`~sim.robot.perception.ChangeDetection.detect`).
     """
     if scenario.perception.pose_uncertainty != "localization" or estimate.cov_xy_yaw is None:
         return None
-    return isotropic_sigma(estimate.cov_xy_yaw)
+    return np.asarray(estimate.cov_xy_yaw, np.float64)
 
 
 class PeriodStages:
@@ -135,7 +134,7 @@ class PeriodStages:
             robot.results.submit(self.time, scan, estimate.T_world_vehicle,
                                  estimate.T_end_start, self.truth.scan_truth(),
                                  frame=self.frame_index + 1,
-                                 pose_sigma=told_pose_sigma(self.scenario, estimate))
+                                 pose_cov=told_pose_cov(self.scenario, estimate))
 
     def _update_obstacles(self) -> list[FrameResult]:
         """Release the frames whose latency is over (waiting for the worker if need be).

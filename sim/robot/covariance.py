@@ -276,3 +276,29 @@ def isotropic_sigma(P: np.ndarray) -> tuple[float, float]:
     P = np.asarray(P, np.float64)
     sm = float(np.sqrt(max(np.linalg.eigvalsh(0.5 * (P[:2, :2] + P[:2, :2].T))[-1], 0.0)))
     return sm, float(np.rad2deg(np.sqrt(max(P[2, 2], 0.0))))
+
+
+def sensor_covariance(P: np.ndarray, T_world_vehicle: np.ndarray,
+                      T_vehicle_sensor: np.ndarray) -> np.ndarray:
+    """(3, 3) the sensor's planar pose error covariance in its own frame, of the vehicle's ``P``.
+
+    ``P``: the vehicle's world (x, y, yaw) covariance; the result is for ``LaserSAM.detect(
+    pose_cov=...)``.
+    The sensor sits at ``m`` (the mount's xy) from the vehicle origin, so a yaw error ``d``
+    moves it by ``d R J m`` (``R`` the vehicle's heading, ``J`` the 90 deg rotation) besides the
+    vehicle's own translation error; the result is then turned into the sensor's frame by its
+    heading (the sensor x axis's direction in the world plane): ``G A P A^T G^T``.
+    """
+    P = np.asarray(P, np.float64)
+    T_wv = np.asarray(T_world_vehicle, np.float64)
+    T_ws = T_wv @ np.asarray(T_vehicle_sensor, np.float64)
+    lever = T_wv[:2, :2] @ np.array([[0.0, -1.0], [1.0, 0.0]]) @ \
+        np.asarray(T_vehicle_sensor, np.float64)[:2, 3]
+    A = np.eye(3)
+    A[:2, 2] = lever
+    h = float(np.arctan2(T_ws[1, 0], T_ws[0, 0]))
+    c, s = np.cos(h), np.sin(h)
+    G = np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]])  # world -> sensor frame
+    M = G @ A
+    out = M @ P @ M.T
+    return 0.5 * (out + out.T)

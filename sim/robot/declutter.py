@@ -16,7 +16,10 @@ ground-truth fields. Filters (:data:`FILTERS`, chosen by ``[declutter].method``)
   surface's signal), and a candidate is removed when ROR (fixed radius ``r_min``) finds fewer
   than ``k_min`` neighbours. Bright points (signs, cones, walls) are never removed.
 - ``dlior``: the combination: low-intensity candidates (LIOR's first stage), DROR's dynamic
-  radius for the neighbour test.
+  radius for the neighbour test, and a grazing-surface test: a candidate that lies on the
+  segment between its two ring neighbours, or its two column neighbours, stays. Steep ground
+  seen at a grazing angle returns weak points whose neighbours jump in range (DROR finds too
+  few within its radius), but each lies between them; a flake lies in front of its neighbours.
 
 The neighbour search runs on the range image, not a k-d tree: a point within ``R`` of ``p``
 (range ``r``) lies within an angle ``asin(R / r)`` of ``p``'s beam, so it is in the image
@@ -75,7 +78,8 @@ class DeclutterParams:
 
     max_range_m: points farther than this are never removed [m]. k_min: neighbours a point
     needs to stay. beta: DROR radius multiplier. r_min_m: DROR minimum radius, ROR radius [m].
-    intensity_max: LIOR/DLIOR candidates are weaker than this [counts].
+    intensity_max: LIOR/DLIOR candidates are weaker than this [counts]. grazing_line: DLIOR's
+    grazing-surface test (``line_rel`` of :func:`radius_outliers`; negative: off).
     """
 
     max_range_m: float = 10.0
@@ -83,12 +87,14 @@ class DeclutterParams:
     beta: float = 3.0
     r_min_m: float = 0.04
     intensity_max: float = 60.0
+    grazing_line: float = 0.25
 
     @classmethod
     def of(cls, cfg: DeclutterConfig) -> DeclutterParams:
         """The parameters of a scenario's ``[declutter]`` section."""
         return cls(max_range_m=cfg.max_range_m, k_min=cfg.k_min, beta=cfg.beta,
-                   r_min_m=cfg.r_min_m, intensity_max=cfg.intensity_max)
+                   r_min_m=cfg.r_min_m, intensity_max=cfg.intensity_max,
+                   grazing_line=cfg.grazing_line)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -110,8 +116,32 @@ def _within(img, beams, columns, rr, cc, x, y, z, rad2):  # pragma: no cover - c
 
 
 @numba.njit(cache=True, nogil=True)
+def _between(img, beams, columns, ri, ci, dr, dc, x, y, z, line_rel,
+             tol):  # pragma: no cover - compiled
+    """Whether (x, y, z) lies on the segment between cells (ri - dr, ci - dc), (ri + dr, ci + dc).
+
+    On it: within ``line_rel`` of the segment's length plus ``tol`` [m] of its midpoint (both
+    neighbours present). A grazing surface's returns are evenly spaced along such a line.
+    """
+    if ri - dr < 0 or ri + dr >= beams:
+        return False
+    ca, cb = ci - dc, ci + dc
+    if ca < 0:
+        ca += columns
+    if cb >= columns:
+        cb -= columns
+    ax, ay, az = img[ri - dr, ca, 0], img[ri - dr, ca, 1], img[ri - dr, ca, 2]
+    bx, by, bz = img[ri + dr, cb, 0], img[ri + dr, cb, 1], img[ri + dr, cb, 2]
+    if not (np.isfinite(ax) and np.isfinite(bx)):
+        return False
+    span = math.sqrt((bx - ax) ** 2 + (by - ay) ** 2 + (bz - az) ** 2)
+    mx, my, mz = 0.5 * (ax + bx) - x, 0.5 * (ay + by) - y, 0.5 * (az + bz) - z
+    return math.sqrt(mx * mx + my * my + mz * mz) <= line_rel * span + tol
+
+
+@numba.njit(cache=True, nogil=True)
 def _radius_outliers(ring, column, xyz, range_m, cand, beams, columns, alpha_h, alpha_v,
-                     beta, r_min, k_min, max_window):  # pragma: no cover - compiled
+                     beta, r_min, k_min, max_window, line_rel):  # pragma: no cover - compiled
     n = len(ring)
     # the points laid out as a (ring, column) image: a window's neighbours are close in memory
     # (empty cells hold NaN: every distance test with them fails)
@@ -157,13 +187,18 @@ def _radius_outliers(ring, column, xyz, range_m, cand, beams, columns, alpha_h, 
                         break
             if found >= k_min:
                 break
-        out[i] = found < k_min
+        # a weak, sparse return on a surface seen at a grazing angle (a slope, a wall along the
+        # ring) lies on the line through its two ring neighbours or its two column neighbours;
+        # a flake or droplet lies in front of them
+        out[i] = found < k_min and not (line_rel >= 0 and (
+            _between(img, beams, columns, ri, ci, 0, 1, x, y, z, line_rel, r_min)
+            or _between(img, beams, columns, ri, ci, 1, 0, x, y, z, line_rel, r_min)))
     return out
 
 
 def radius_outliers(ring: np.ndarray, column: np.ndarray, xyz: np.ndarray, range_m: np.ndarray,
                     candidates: np.ndarray, geometry: BeamGeometry, *, beta: float,
-                    r_min_m: float, k_min: int) -> np.ndarray:
+                    r_min_m: float, k_min: int, line_rel: float | None = None) -> np.ndarray:
     """(N,) bool: candidates with fewer than ``k_min`` neighbours within their search radius.
 
     The radius is ``max(r_min_m, beta * r * alpha_h)`` (DROR); ``beta = 0`` gives ROR's fixed
@@ -179,12 +214,17 @@ def radius_outliers(ring: np.ndarray, column: np.ndarray, xyz: np.ndarray, range
         beta: DROR radius multiplier (0: ROR).
         r_min_m: minimum radius [m].
         k_min: neighbours a candidate needs to stay.
+        line_rel: None: the radius test alone (DROR, ROR as published). A number: a candidate
+            that lies on the segment between its two ring neighbours or its two column
+            neighbours (within ``line_rel`` of the segment's length plus ``r_min_m`` of its
+            midpoint) stays too: a grazing surface, not a flake in front of one.
     """
     return _radius_outliers(
         np.asarray(ring), np.asarray(column),
         np.ascontiguousarray(xyz, np.float32), np.asarray(range_m, np.float32),
         np.asarray(candidates, np.bool_), geometry.beams, geometry.columns,
-        geometry.alpha_h, geometry.alpha_v, float(beta), float(r_min_m), int(k_min), MAX_WINDOW)
+        geometry.alpha_h, geometry.alpha_v, float(beta), float(r_min_m), int(k_min), MAX_WINDOW,
+        -1.0 if line_rel is None else float(line_rel))
 
 
 def _near(range_m: np.ndarray, p: DeclutterParams) -> np.ndarray:
@@ -208,10 +248,15 @@ def lior(ring, column, xyz, range_m, intensity, geometry: BeamGeometry,
 
 def dlior(ring, column, xyz, range_m, intensity, geometry: BeamGeometry,
           p: DeclutterParams) -> np.ndarray:
-    """(N,) bool: weak returns (LIOR's stage 1) that DROR calls outliers."""
+    """(N,) bool: weak returns (LIOR's stage 1) that DROR calls outliers, off grazing surfaces.
+
+    A return on the segment between its ring or column neighbours stays (``grazing_line``,
+    :func:`radius_outliers`'s ``line_rel``).
+    """
     cand = _near(range_m, p) & (np.asarray(intensity) < p.intensity_max)
     return radius_outliers(ring, column, xyz, range_m, cand, geometry, beta=p.beta,
-                           r_min_m=p.r_min_m, k_min=p.k_min)
+                           r_min_m=p.r_min_m, k_min=p.k_min,
+                           line_rel=p.grazing_line if p.grazing_line >= 0 else None)
 
 
 def isolated(ring, column, xyz, range_m, intensity, geometry: BeamGeometry,

@@ -38,6 +38,7 @@ from lasersam import Detection, LaserSAM, LaserSAMConfig, PointCloud, vertex_cam
 from lasersam.detectors import ChangeDetector, call_detect
 from lasersam.temporal import TemporalLaserSAM
 from lasersam.tracking import Tracker, instances_from_points
+from sim.robot.covariance import sensor_covariance
 from sim.robot.declutter import Declutter
 from sim.robot.drive_over import driven_over, height_above_ground
 from sim.robot.free_space import FREE_CELL_M, GroundGrid, free_cells
@@ -256,7 +257,7 @@ class ChangeDetection:
 
     def detect(self, scan: Scan, T_world_vehicle: np.ndarray, T_end_start: np.ndarray,
                frame: int | None = None,
-               pose_sigma: tuple[float, float] | None = None) -> ChangeFrame:
+               pose_cov: np.ndarray | None = None) -> ChangeFrame:
         """One frame on ``scan`` seen from the estimated pose at its end.
 
         Args:
@@ -264,9 +265,11 @@ class ChangeDetection:
             T_world_vehicle: (4, 4) estimated vehicle pose at the scan end.
             T_end_start: (4, 4) the scan's motion (see :func:`~sim.robot.preprocess.deskew_to_end`).
             frame: the frame's number in errors (``frames.jsonl``'s ``frame``).
-            pose_sigma: (translation [m], yaw [deg]) 1-sigma uncertainty of the pose, told to a
-                LaserSAM detector (``detect(pose_sigma=...)``: its tolerances widen); None:
-                nothing told (the default: ``[perception] pose_uncertainty = "none"``).
+            pose_cov: (3, 3) covariance of the estimate's world (x, y, yaw), told to a LaserSAM
+                detector in its sensor's frame (``detect(pose_cov=...)``,
+                :func:`~sim.robot.covariance.sensor_covariance`: its tolerances widen along the
+                uncertain directions); None: nothing told (the default: ``[perception]
+                pose_uncertainty = "none"``).
         """
         k = self.nearest_vertex((T_world_vehicle[0, 3], T_world_vehicle[1, 3]))
         map_cloud = self.map_clouds(k)
@@ -300,8 +303,9 @@ class ChangeDetection:
             # a temporal detector (lasersam.temporal) is told the scan's time
             **({"t": float(scan.time.max())} if isinstance(self.detector, TemporalLaserSAM)
                and len(scan.time) else {}),
-            **({"pose_sigma": pose_sigma} if pose_sigma is not None
-               and isinstance(self.detector, LaserSAM) else {}),
+            **({"pose_cov": sensor_covariance(pose_cov, T_world_vehicle,
+                                              self.teach.T_vehicle_sensor)}
+               if pose_cov is not None and isinstance(self.detector, LaserSAM) else {}),
         )
         det.changed = _scatter(det.changed, index, len(scan))
         det.in_view = _scatter(det.in_view, index, len(scan))

@@ -1,4 +1,5 @@
-"""Tolerances that widen with the live pose's uncertainty (``detect(pose_sigma=...)``)."""
+"""Tolerances that widen with the live pose's uncertainty (``detect(pose_sigma=...)``,
+``detect(pose_cov=...)``)."""
 
 import numpy as np
 import pytest
@@ -25,6 +26,78 @@ def test_widened_config_hand_computed():
     assert base.with_pose_uncertainty(0.2, 1.0) is base  # the baselines stay as published
     pix = LaserSAMConfig(prompts="pixel")
     assert pix.with_pose_uncertainty(0.2, 1.0) is pix
+
+
+def test_covariance_widens_along_its_uncertain_direction_only():
+    cfg = LaserSAMConfig()
+    # isotropic: exactly with_pose_uncertainty's thresholds (0.2 m, 1 deg)
+    iso = cfg.with_pose_covariance(np.diag([0.04, 0.04, np.deg2rad(1.0) ** 2]))
+    ref = cfg.with_pose_uncertainty(0.2, 1.0)
+    for name in ("diff_threshold_m", "cut_radius_m"):
+        assert getattr(iso, name) == pytest.approx(getattr(ref, name))
+    for name in ("surface_m", "rel_margin", "window_az"):
+        assert getattr(iso.visibility, name) == pytest.approx(getattr(ref.visibility, name))
+    rays = np.array([[5.0, 0.0, -1.0], [0.0, 5.0, 0.0], [3.0, 3.0, 0.0], [0.0, 0.0, -1.0]])
+    r = np.linalg.norm(rays, axis=1)
+    np.testing.assert_allclose(iso.visibility.margin(r, rays), ref.visibility.margin(r))
+    # blind along x only (sigma 0.2 m): a ray along x gets 0.4 + 0.2 m, along y 0.4 m, at 45
+    # deg 0.4 + 0.2 / sqrt(2) m, straight down the worst direction's 0.2 m
+    ax = cfg.with_pose_covariance(np.diag([0.04, 0.0, 0.0]))
+    assert ax.visibility.margin_m == 0.4 and ax.visibility.pose_cov_m2 == (0.04, 0.0, 0.0)
+    np.testing.assert_allclose(ax.visibility.margin(r, rays),
+                               [0.6, 0.4, 0.4 + 0.2 / np.sqrt(2), 0.6])
+    np.testing.assert_allclose(ax.visibility.margin(np.array([20.0]), rays[1:2]), [1.0])  # rel
+    assert ax.diff_threshold_m == pytest.approx(0.5)  # distances: the worst direction's
+    assert ax.visibility.window_az == 2  # no yaw uncertainty: no wider azimuth window
+    # k = 2 scales the covariance by 4
+    k2 = LaserSAMConfig(pose_margin_sigmas=2.0).with_pose_covariance(np.diag([0.04, 0, 0]))
+    np.testing.assert_allclose(k2.visibility.margin(r[:1], rays[:1]), [0.8])
+    assert cfg.with_pose_covariance(np.zeros((3, 3))) is cfg
+    with pytest.raises(LaserSAMError, match="positive semi-definite"):
+        cfg.with_pose_covariance(np.diag([-0.1, 0.0, 0.0]))
+    with pytest.raises(LaserSAMError, match=r"\(3, 3\)"):
+        cfg.with_pose_covariance(np.eye(2))
+
+
+def test_visibility_margin_widens_only_for_the_rays_along_the_blind_direction():
+    from lasersam.visibility import visibility_evidence
+
+    # the map has a wall 8 m ahead (x) and one 8 m to the left (y); live, both are 0.5 m
+    # nearer (0.5 m > margin 0.4 m: short). Told sigma_x = 0.2 m, the ahead rays' margin is
+    # 0.6 m (not short); the left ones' stays 0.4 m (still short). Told 0.2 m in every
+    # direction, neither wall is short.
+    g = np.arange(-1.0, 1.0, 0.05)
+    zz = np.arange(-0.5, 0.5, 0.05)
+    a, b = (m.ravel() for m in np.meshgrid(g, zz, indexing="ij"))
+
+    def walls(d):
+        return np.r_[np.c_[np.full(a.size, d), a, b], np.c_[a, np.full(a.size, d), b]]
+
+    live, mp = walls(7.5), walls(8.0)
+    ahead = np.arange(len(live)) < a.size
+    cfg = LaserSAMConfig()
+    plain = visibility_evidence(live, mp, cfg.visibility)
+    assert plain.short.all()
+    ax = cfg.with_pose_covariance(np.diag([0.04, 0.0, 0.0])).visibility
+    vis = visibility_evidence(live, mp, ax)
+    assert not vis.short[ahead].any() and vis.short[~ahead].all()
+    iso = cfg.with_pose_uncertainty(0.2, 0.0).visibility
+    assert not visibility_evidence(live, mp, iso).short.any()
+
+
+def test_detect_takes_a_covariance_and_rejects_a_bad_one(forest, new_box):
+    scene = forest.static.with_new(new_box)
+    live = forest.live(scene, seed=3)
+    cfg = LaserSAMConfig(self_check={"enabled": False})  # the told pose used as it is
+    ls = LaserSAM(cfg)
+    args = (forest.map, live, _misaligned(forest.T_cam_map), forest.T_cam_live)
+    iso = ls.detect(*args, pose_sigma=(0.2, 1.0))
+    cov = ls.detect(*args, pose_cov=np.diag([0.04, 0.04, np.deg2rad(1.0) ** 2]))
+    np.testing.assert_array_equal(iso.changed, cov.changed)  # isotropic: the same tolerances
+    assert iso.changed.sum() != ls.detect(*args).changed.sum()  # and they do widen
+    assert ls.config == cfg  # restored after the call
+    with pytest.raises(LaserSAMError, match="pose_cov"):
+        ls.detect(*args, pose_cov=np.full((3, 3), np.nan))
 
 
 def _misaligned(T_cam_map: np.ndarray) -> np.ndarray:

@@ -17,7 +17,7 @@ from scipy.spatial.transform import Rotation
 
 from lasersam.types import PointCloud
 from sim.experiments.table1.frames import EvalFrame
-from sim.robot.covariance import isotropic_sigma, result_covariance
+from sim.robot.covariance import result_covariance, sensor_covariance
 
 if TYPE_CHECKING:
     from sim.robot.registration import Localizer
@@ -101,24 +101,24 @@ class SweepPerturbation:
         self.localizer = localizer
         self.oracle = bool(oracle)
         self.pose_uncertainty = pose_uncertainty
-        self._icp_sigma: tuple[float, float] | None = None  # the last ICP estimate's
+        self._icp_cov: np.ndarray | None = None  # the last ICP estimate's, sensor frame
         self.errors: list[tuple[float, float]] = []
         self.icp_fallbacks = 0
 
-    def pose_sigma(self) -> tuple[float, float] | None:
-        """(sigma [m], yaw sigma [deg]) of the drawn pose error, or None.
+    def told(self) -> dict[str, object]:
+        """What LaserSAM is told of the pose's uncertainty: ``detect``'s keyword arguments.
 
-        Only with ``oracle`` (``--pose-oracle``): the very sigma the sweep injected, which no
-        robot has; by default the detectors are told nothing (None), as in the loop. None for
-        the truth; for ICP the last frame's estimated covariance
-        (:func:`~sim.robot.covariance.isotropic_sigma`) with ``pose_uncertainty =
-        "localization"``, else None.
+        Nothing (``{}``) by default, as in the loop. With ``oracle`` (``--pose-oracle``) the
+        very sigma the sweep injected, which no robot has: ``{"pose_sigma": (sigma [m], yaw
+        [deg])}`` (none at 0). For ICP with ``pose_uncertainty = "localization"``, the last
+        frame's estimated covariance in the sensor's frame (``{"pose_cov": (3, 3)}``,
+        :func:`~sim.robot.covariance.sensor_covariance`); nothing for the truth.
         """
         if self.pose == "icp":
-            return self._icp_sigma
+            return {} if self._icp_cov is None else {"pose_cov": self._icp_cov}
         if not self.oracle or float(self.pose) == 0.0:
-            return None
-        return float(self.pose), YAW_DEG_PER_M * float(self.pose)
+            return {}
+        return {"pose_sigma": (float(self.pose), YAW_DEG_PER_M * float(self.pose))}
 
     def map_cloud(self, vertex: int, cloud: PointCloud) -> PointCloud:
         """The submap with noisy intensities (drawn per vertex), or as is."""
@@ -149,8 +149,10 @@ class SweepPerturbation:
             res = self.localizer.localize(np.asarray(live.xyz, np.float64), prior)
             self.icp_fallbacks += int(res.fallback)
             if self.pose_uncertainty == "localization":
-                P = result_covariance(res, ICP_PRIOR_COV, self.localizer.T_vehicle_sensor)
-                self._icp_sigma = None if P is None else isotropic_sigma(P)
+                T_vs = self.localizer.T_vehicle_sensor
+                P = result_covariance(res, ICP_PRIOR_COV, T_vs)
+                self._icp_cov = None if P is None else sensor_covariance(
+                    P, res.T_world_vehicle, T_vs)
             T_wv_est = res.T_world_vehicle
         else:
             E = pose_error(float(self.pose), draw_rng(self.seed, self.scenario, frame.index,

@@ -90,8 +90,11 @@ class FramePerturbation(Protocol):
                     live: PointCloud) -> np.ndarray:
         """(4,4) the live sensor pose the detectors' map-to-camera transform is built from."""
 
-    def pose_sigma(self) -> tuple[float, float] | None:
-        """The pose's 1-sigma uncertainty (translation [m], yaw [deg]) for LaserSAM, or None."""
+    def told(self) -> dict[str, object]:
+        """What LaserSAM is told of the pose's uncertainty: ``detect``'s keyword arguments.
+
+        ``pose_sigma`` or ``pose_cov``, or nothing (``{}``).
+        """
 
 
 class ScenarioEvaluator:
@@ -256,8 +259,7 @@ class ScenarioEvaluator:
         # the rays that returned nothing (the vehicle stands still: no motion distortion)
         no_return = self.lidar.pattern.dirs[scan.no_return_mask()]
         # the localization's own uncertainty, where a sweep knows it (LaserSAM widens with it)
-        sigma = None if self.perturbation is None else self.perturbation.pose_sigma()
-        extra = {} if sigma is None else {"pose_sigma": sigma}
+        extra = {} if self.perturbation is None else self.perturbation.told()
         dets = {}
         for spec in self.methods:
             if spec.key not in self.detectors or spec.key in self.failures:

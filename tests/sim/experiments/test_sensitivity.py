@@ -63,10 +63,10 @@ def test_sigma_zero_hands_the_detectors_the_truth() -> None:
 
 def test_the_injected_sigma_is_told_only_to_an_oracle_run() -> None:
     # nothing told by default (the loop's robot has no such number); 0.2 m -> 1 deg yaw
-    assert SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0).pose_sigma() is None
-    assert SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0, oracle=True).pose_sigma() == \
-        pytest.approx((0.2, 1.0))
-    assert SweepPerturbation(3, "lot", "0", 0.0, 4095.0, oracle=True).pose_sigma() is None
+    assert SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0).told() == {}
+    told = SweepPerturbation(3, "lot", "0.2", 0.0, 4095.0, oracle=True).told()
+    assert set(told) == {"pose_sigma"} and told["pose_sigma"] == pytest.approx((0.2, 1.0))
+    assert SweepPerturbation(3, "lot", "0", 0.0, 4095.0, oracle=True).told() == {}
 
 
 def test_pose_error_is_keyed_by_frame_not_by_call_order() -> None:
@@ -306,9 +306,12 @@ def test_icp_tells_its_own_covariance_only_when_the_scenario_asks() -> None:
                               pose_uncertainty=option)
         p.sensor_pose(frame, np.eye(4), live)
         assert p.icp_fallbacks == 0
-        told[option] = p.pose_sigma()
-    assert told["none"] is None  # not even the oracle flag tells ICP anything
-    sm, sd = told["localization"]
+        told[option] = p.told()
+    assert told["none"] == {}  # not even the oracle flag tells ICP anything
+    assert set(told["localization"]) == {"pose_cov"}
+    P = told["localization"]["pose_cov"]  # the sensor frame's (x, y, yaw) covariance
+    assert P.shape == (3, 3) and np.allclose(P, P.T) and np.all(np.linalg.eigvalsh(P) > 0)
+    sm, sd = np.sqrt(np.linalg.eigvalsh(P[:2, :2])[-1]), np.rad2deg(np.sqrt(P[2, 2]))
     assert 5e-4 < sm < 0.01 and 2e-3 < sd < 0.1  # millimetres, hundredths of a degree
 
 

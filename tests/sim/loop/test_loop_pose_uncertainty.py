@@ -2,17 +2,16 @@
 pose_uncertainty = "localization"`` the localization's covariance (and frames.jsonl has it)."""
 
 import numpy as np
-import pytest
 
 from lasersam import LaserSAM
 from lasersam.temporal import TemporalLaserSAM
-from sim.robot.covariance import isotropic_sigma
+from sim.robot.covariance import sensor_covariance
 
 MISSING = "not passed"
 
 
 def _run(scenario, cache, monkeypatch, steps=12):
-    """Step a session; each detect call's ``pose_sigma`` (or MISSING) and the session."""
+    """Step a session; each detect call's ``pose_cov`` (or MISSING) and the session."""
     from sim.loop.session import RepeatSession
 
     told, estimates, depth = [], [], [0]
@@ -22,7 +21,7 @@ def _run(scenario, cache, monkeypatch, steps=12):
 
         def spy(self, *args, **kwargs):
             if depth[0] == 0:
-                told.append(kwargs.get("pose_sigma", MISSING))
+                told.append(kwargs.get("pose_cov", MISSING))
             depth[0] += 1
             try:
                 return original(self, *args, **kwargs)
@@ -45,7 +44,7 @@ def _run(scenario, cache, monkeypatch, steps=12):
 def test_default_loop_tells_the_detector_nothing(small_scenario, teach_cache, monkeypatch):
     assert small_scenario.perception.pose_uncertainty == "none"
     told, estimates, s, info = _run(small_scenario, teach_cache, monkeypatch)
-    assert len(told) >= 2 and all(t == MISSING for t in told)  # not even pose_sigma=None
+    assert len(told) >= 2 and all(isinstance(t, str) for t in told)  # not even pose_cov=None
     # the estimate still carries its covariance, and frames.jsonl records it
     P = estimates[-1].cov_xy_yaw
     assert P.shape == (3, 3) and np.all(np.linalg.eigvalsh(P) > 0)
@@ -61,12 +60,14 @@ def test_localization_option_tells_the_estimates_sigma(small_scenario, teach_cac
     perception = small_scenario.perception.model_copy(update={"pose_uncertainty": "localization"})
     sc = small_scenario.model_copy(update={"perception": perception})
     told, estimates, s, _ = _run(sc, teach_cache, monkeypatch)
-    assert len(told) >= 2 and MISSING not in told
-    for sm, sd in told:
+    assert len(told) >= 2 and not any(isinstance(t, str) for t in told)
+    for P in told:
+        sm, sd = np.sqrt(np.linalg.eigvalsh(P[:2, :2])[-1]), np.rad2deg(np.sqrt(P[2, 2]))
         assert 0 < sm < 0.2 and 0 < sd < 2.0  # a walled lot: millimetres, hundredths of a degree
-    # the last frame's sigma is its estimate's covariance, told as the worst xy direction
-    sigmas = [isotropic_sigma(e.cov_xy_yaw) for e in estimates]
-    assert told[-1] in [pytest.approx(x) for x in sigmas]
+    # the last frame's is its estimate's covariance, turned into the sensor's frame
+    T_vs = s.teach.T_vehicle_sensor
+    in_sensor = [sensor_covariance(e.cov_xy_yaw, e.T_world_vehicle, T_vs) for e in estimates]
+    assert any(np.allclose(told[-1], P, rtol=1e-9, atol=0) for P in in_sensor)
     s.close()
 
 

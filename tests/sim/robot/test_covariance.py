@@ -15,6 +15,7 @@ from sim.robot.covariance import (
     planar_lift,
     registration_covariance,
     residual_variance,
+    sensor_covariance,
 )
 from sim.robot.degeneracy import analyze
 from sim.robot.localization import Odometry
@@ -141,6 +142,21 @@ def test_planar_error_wraps_yaw_and_isotropic_sigma_takes_the_worst_direction():
     np.testing.assert_allclose(e, [0.5, -0.5, np.deg2rad(-2.0)], atol=1e-12)
     sm, sd = isotropic_sigma(np.diag([0.01, 0.04, np.deg2rad(2.0) ** 2]))
     assert (sm, sd) == (pytest.approx(0.2), pytest.approx(2.0))
+
+
+def test_sensor_covariance_turns_into_the_sensor_frame_and_adds_the_mount_lever():
+    # heading 90 deg, sensor on the vehicle origin: world x is the sensor's -y, world y its x
+    T_wv = pose2d_to_matrix(3.0, 4.0, np.pi / 2)
+    P = np.diag([0.01, 0.04, 0.0])
+    np.testing.assert_allclose(sensor_covariance(P, T_wv, np.eye(4)),
+                               np.diag([0.04, 0.01, 0.0]), atol=1e-15)
+    # heading 0, sensor 1 m ahead of the origin: a yaw error v moves it along y by the same
+    # angle (1 m lever): y and yaw fully correlated
+    T_vs = np.eye(4)
+    T_vs[0, 3] = 1.0
+    v = np.deg2rad(1.0) ** 2
+    np.testing.assert_allclose(sensor_covariance(np.diag([0.0, 0.0, v]), np.eye(4), T_vs),
+                               [[0, 0, 0], [0, v, v], [0, v, v]], atol=1e-15)
 
 
 def _plane_and_wall(rng: np.random.Generator) -> np.ndarray:

@@ -95,6 +95,43 @@ def test_weak_points_in_a_dense_patch_stay() -> None:
         assert not clutter_mask(m, ring, col, xyz, r, inten, GEOM, DeclutterParams()).any(), m
 
 
+def test_dlior_keeps_a_grazing_surface_whose_neighbours_jump_in_range() -> None:
+    # ground seen at a grazing angle along ring 8: columns 100-110 at 3.0, 3.3, ... 6.0 m, weak
+    # (20 counts). Neighbours are ~0.3 m apart, beyond DROR's radius (3 * r * 0.00614 <= 0.11
+    # m), so DROR and DLIOR without the line test remove them all. Each interior return lies
+    # on the segment between its ring neighbours (its midpoint within 0.005 m, the rays' 0.006
+    # rad spread), so DLIOR keeps them; the two ends have one neighbour and go.
+    cells = [(8, c, 3.0 + 0.3 * (c - 100)) for c in range(100, 111)]
+    ring, col, xyz, r, inten = _cloud(cells, intensity=20.0)
+    p = DeclutterParams(intensity_max=60.0)
+    assert clutter_mask("dlior", ring, col, xyz, r, inten, GEOM, p).tolist() == (
+        [True] + [False] * 9 + [True])
+    off = DeclutterParams(intensity_max=60.0, grazing_line=-1.0)
+    assert clutter_mask("dlior", ring, col, xyz, r, inten, GEOM, off).all()
+    assert clutter_mask("dror", ring, col, xyz, r, inten, GEOM, p).all()  # DROR as published
+
+
+def test_dlior_line_test_also_runs_across_the_rings() -> None:
+    # the same grazing ground down one column (rings 4-12 of column 300): kept but the ends
+    cells = [(k, 300, 3.0 + 0.3 * (k - 4)) for k in range(4, 13)]
+    out = clutter_mask("dlior", *_cloud(cells, intensity=20.0), GEOM, DeclutterParams())
+    assert out.tolist() == [True] + [False] * 7 + [True]
+
+
+def test_dlior_removes_a_flake_in_front_of_its_neighbours() -> None:
+    # a weak flake at 2 m in ring 8, column 200, with a wall 4 m behind it (its ring and column
+    # neighbours at 6 m, bright): it lies 4 m in front of their midpoint, far outside 0.25 *
+    # 0.074 + 0.04 m; and a flake 1.5 m in front of a grazing line (neighbours 3.3, 3.9 m,
+    # 0.6 m apart: 0.19 m allowed) goes too
+    wall = [(k, c, 6.0) for k in range(6, 11) for c in range(198, 203) if (k, c) != (8, 200)]
+    ring, col, xyz, r, inten = _cloud(wall + [(8, 200, 2.0)])
+    inten[-1] = 20.0
+    assert clutter_mask("dlior", ring, col, xyz, r, inten, GEOM, DeclutterParams())[-1]
+    line = [(20, 600, 3.3), (20, 601, 2.1), (20, 602, 3.9)]
+    out = clutter_mask("dlior", *_cloud(line, intensity=20.0), GEOM, DeclutterParams())
+    assert out[1]
+
+
 def test_unknown_method_is_one_clear_error() -> None:
     with pytest.raises(ValueError, match="unknown declutter method 'median'"):
         clutter_mask("median", *_cloud([(1, 1, 1.0)]), GEOM, DeclutterParams())
