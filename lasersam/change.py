@@ -36,17 +36,16 @@ the same object for the same submap.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Hashable, Mapping
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from lasersam.align import Alignment, SelfCheck
 from lasersam.baselines import diff3d_baseline, pixel_baseline
+from lasersam.cloud_evidence import cloud_visibility, removed_objects
 from lasersam.config import LaserSAMConfig, SelfCheckConfig, as_config
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
 from lasersam.map_index import MapIndex
@@ -54,7 +53,6 @@ from lasersam.parallel import beside, single_threaded_blas
 from lasersam.prompts import (
     Diff3D,
     component_prompts,
-    connected_point_components,
     cut_to_evidence,
     diff_3d,
     map_distances,
@@ -73,10 +71,7 @@ from lasersam.types import (
 )
 from lasersam.views import VirtualView, render_virtual_view
 from lasersam.visibility import (
-    Visibility,
-    grow_unseen,
     keep_3d_evidence,
-    visibility_evidence,
 )
 
 
@@ -272,7 +267,7 @@ class LaserSAM:
             distances = beside(map_distances, live_cloud.xyz, T_map_live, live, index,
                                cfg.max_diff_depth_m)
         if cfg.method == "lasersam" and (cfg.visibility.enabled or cfg.visibility.removed):
-            vis = self._visibility(live_cloud, map_cloud, live, mview, T_map_live, index,
+            vis = cloud_visibility(cfg, live_cloud, map_cloud, live, mview, T_map_live, index,
                                    no_return_dirs, worker_free=distances is None)
         t_vis = time.perf_counter()
         if distances is not None:
@@ -335,7 +330,7 @@ class LaserSAM:
         if cfg.keep_3d_evidence and diff is not None and vis is not None \
                 and cfg.visibility.enabled:
             keep_3d_evidence(diff, vis, changed, inst, cfg.keep_min_short_fraction)
-        removed, removed_inst = self._removed(vis, map_cloud, live_cloud, T_map_live, index)
+        removed, removed_inst = removed_objects(cfg, vis, map_cloud, live_cloud, T_map_live, index)
         t4 = time.perf_counter()
         timings.update(compare=(t4 - t3) * 1e3, total=(t4 - t0) * 1e3)
         return Detection(cfg.method, changed, live.in_view, inst, prompts=prompts,
@@ -451,81 +446,3 @@ class LaserSAM:
             inst.append(ChangeInstance(pts, live_masks[i], prompts[i], float(ious[i]), area,
                                        frac))
         return changed, inst, decided, ious
-
-    def _visibility(self, live_cloud: PointCloud, map_cloud: PointCloud, live: VirtualView,
-                    mview: VirtualView, T_map_live: NDArray, index: MapIndex,
-                    no_return_dirs: NDArray | None = None, worker_free: bool = True) -> Visibility:
-        """Visibility evidence over the in-view points of both clouds (live sensor frame).
-
-        A :class:`Visibility` whose arrays span the whole live and map clouds; ``worker_free``
-        False: the worker is busy, so the map's directions are found on this thread.
-        """
-        cfg = self.config
-        lsel = np.flatnonzero(live.in_view & (live.point_depth <= cfg.max_diff_depth_m))
-        msel = np.flatnonzero(mview.in_view & (mview.point_depth <= cfg.max_diff_depth_m))
-        T_live_map = invert_pose(T_map_live)
-        surface = cfg.visibility.surface_m
-
-        def map_distance(p: NDArray) -> NDArray:
-            return index.distance(transform_points(T_map_live, p), bound_m=surface)
-
-        # float32 (what the evidence works in), from the cloud's cached (3, N) float32 copy
-        R32, t32 = T_live_map[:3, :3].astype(np.float32), T_live_map[:3, 3].astype(np.float32)
-        map_live = (R32 @ np.take(map_cloud.xyz32_t, msel, axis=1)).T
-        map_live += t32
-        sub = visibility_evidence(live_cloud.xyz[lsel], map_live,
-                                  cfg.visibility, map_distance if index.n else None,
-                                  no_return_dirs if cfg.visibility.removed else None,
-                                  map_on_worker=worker_free)
-        short = np.zeros(len(live_cloud), bool)
-        short[lsel] = sub.short
-        through = np.zeros(len(map_cloud), bool)
-        through[msel] = sub.seen_through
-        predicted = np.full(len(live_cloud), np.inf, np.float32)
-        predicted[lsel] = sub.predicted_m
-        revealed = np.zeros(len(live_cloud), bool)
-        revealed[lsel] = sub.revealed
-        passed = None
-        if sub.passed_through is not None:
-            passed = np.zeros(len(map_cloud), bool)
-            passed[msel] = sub.passed_through
-        return Visibility(short, through, predicted, revealed, passed)
-
-    def _removed(self, vis: Visibility | None, map_cloud: PointCloud, live_cloud: PointCloud,
-                 T_map_live: NDArray, index: MapIndex
-                 ) -> tuple[NDArray[np.bool_], list[ChangeInstance]]:
-        """Map points of removed objects.
-
-        Seen-through map points are grouped into connected components; each component grows,
-        in steps of ``cluster_radius_m`` up to ``visibility.removed_grow_m``, through the map
-        points that no live point lies near (within ``visibility.surface_m``): the parts of the
-        object whose rays cannot tell (its base against the ground behind it, its edges, its
-        top against the sky) but that the live scan does not show either.
-        """
-        cfg = self.config
-        removed = np.zeros(len(map_cloud), bool)
-        seen = None if vis is None else (
-            vis.seen_through if vis.passed_through is None else vis.passed_through)
-        if seen is None or not cfg.visibility.removed or not seen.any():
-            return removed, []
-        cand = np.flatnonzero(seen)
-        comps = connected_point_components(map_cloud.xyz[cand], cfg.cluster_radius_m,
-                                           cfg.min_cluster_points)
-        if not comps or not index.n:
-            return removed, []
-        mxyz = map_cloud.xyz
-        seeds = np.concatenate([cand[c] for c in comps])
-        pad = cfg.visibility.removed_grow_m + cfg.cluster_radius_m + cfg.visibility.surface_m
-        lo, hi = mxyz[seeds].min(0) - pad, mxyz[seeds].max(0) + pad
-        live_map = transform_points(T_map_live, live_cloud.xyz)
-        near_live = live_map[np.all((live_map >= lo) & (live_map <= hi), axis=1)]
-        live_tree = cKDTree(near_live) if len(near_live) else None
-        steps = math.ceil(cfg.visibility.removed_grow_m / cfg.cluster_radius_m - 1e-9)
-        inst = []
-        for c in comps:
-            pts = grow_unseen(cand[c], mxyz, index.tree, live_tree, cfg.cluster_radius_m,
-                               cfg.visibility.surface_m, steps, cfg.visibility.removed_ground_m)
-            removed[pts] = True
-            inst.append(ChangeInstance(pts, off_map_fraction=1.0))
-        return removed, inst
-

@@ -24,8 +24,12 @@ error under it (``nees``: the calibrated covariance the estimate carries; ``nees
 with the registration's residual-scaled inverse Hessian uninflated), and per scenario
 (:func:`nees_figures`) the mean NEES against its two-sided 95 % chi-square bounds for 3 degrees
 of freedom (:func:`~sim.robot.covariance.nees_bounds`). The frames of one sequence are not
-independent (the error along a blind direction carries over), so the bounds are those of
-independent samples: a yardstick, not a test of exact level.
+independent (the error along a blind direction carries over, dead reckoning's error is a random
+walk), and the bounds of independent samples reject even the odometry's exact noise model. So
+each scenario's test is made twice: with the bounds of independent samples (``_inside``), and
+with those of the series' effective sample size (``_inside_eff``: ``n / tau``, ``tau`` its
+integrated autocorrelation time, :func:`~sim.robot.covariance.effective_samples`). The
+odometry row, whose covariance is its own exact noise model, checks that yardstick.
 """
 
 from __future__ import annotations
@@ -36,7 +40,13 @@ from typing import Any
 import numpy as np
 
 from sim.config import LocalizationConfig
-from sim.robot.covariance import PoseCovariance, nees, nees_bounds, planar_error
+from sim.robot.covariance import (
+    PoseCovariance,
+    effective_samples,
+    nees,
+    nees_bounds,
+    planar_error,
+)
 from sim.robot.localization import Odometry, make_localization, make_registration
 from sim.robot.pose import pose2d_to_matrix
 
@@ -138,11 +148,14 @@ def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str
     Per scenario S and mode M with a covariance: ``seq_M_nees@S`` (mean NEES, calibrated),
     ``seq_M_nees_raw@S`` (uninflated), ``seq_M_nees_lo@S`` / ``seq_M_nees_hi@S`` (the 95 %
     bounds of a mean of that many 3-DOF samples) and ``seq_M_nees_inside@S`` (calibrated mean
-    within them); over the scenarios ``seq_M_nees_inside`` (scenarios inside),
+    within them); ``seq_M_nees_neff@S`` (the series' effective sample size), its bounds
+    ``seq_M_nees_lo_eff@S`` / ``seq_M_nees_hi_eff@S`` and ``seq_M_nees_inside_eff@S``; over
+    the scenarios ``seq_M_nees_inside`` and ``seq_M_nees_inside_eff`` (scenarios inside),
     ``seq_M_nees_scenarios``, and the pooled frames' ``seq_M_nees`` (mean NEES, calibrated),
     ``seq_M_nees_raw``, ``seq_M_nees_lo`` / ``seq_M_nees_hi`` and ``seq_M_nees_pooled_inside``.
     """
     inside: dict[str, int] = {}
+    inside_eff: dict[str, int] = {}
     counted: dict[str, int] = {}
     pooled: dict[str, tuple[list[float], list[float]]] = {}
     for s, res in per_scenario.items():
@@ -160,12 +173,20 @@ def nees_figures(fig: dict[str, Any], per_scenario: dict[str, dict[str, dict[str
             fig[f"{prefix}{m}_nees_hi@{s}"] = round(hi, 3)
             fig[f"{prefix}{m}_nees_inside@{s}"] = bool(lo <= mean <= hi)
             inside[m] = inside.get(m, 0) + int(lo <= mean <= hi)
+            neff = effective_samples(x[ok])
+            lo_e, hi_e = nees_bounds(neff)
+            fig[f"{prefix}{m}_nees_neff@{s}"] = round(neff, 1)
+            fig[f"{prefix}{m}_nees_lo_eff@{s}"] = round(lo_e, 3)
+            fig[f"{prefix}{m}_nees_hi_eff@{s}"] = round(hi_e, 3)
+            fig[f"{prefix}{m}_nees_inside_eff@{s}"] = bool(lo_e <= mean <= hi_e)
+            inside_eff[m] = inside_eff.get(m, 0) + int(lo_e <= mean <= hi_e)
             counted[m] = counted.get(m, 0) + 1
             cal_raw = pooled.setdefault(m, ([], []))
             cal_raw[0].extend(x[ok].tolist())
             cal_raw[1].extend(raw[np.isfinite(raw)].tolist())
     for m, n in counted.items():
         fig[f"{prefix}{m}_nees_inside"] = inside[m]
+        fig[f"{prefix}{m}_nees_inside_eff"] = inside_eff[m]
         fig[f"{prefix}{m}_nees_scenarios"] = n
         cal, raw_all = pooled[m]
         lo, hi = nees_bounds(len(cal))

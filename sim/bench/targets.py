@@ -132,6 +132,12 @@ TARGETS: tuple[Target, ...] = (
     Target("localization", "seq_icp_nees_inside",
            "scenarios whose mean NEES (default icp covariance) is inside its 95 % bounds",
            ">=", len(LOCALIZATION_SCENARIOS)),
+    Target("localization", "seq_icp_nees_inside_eff",
+           "scenarios whose mean NEES (default icp covariance) is inside its 95 % bounds for "
+           "correlated frames (effective sample size)", ">=", len(LOCALIZATION_SCENARIOS)),
+    Target("localization", "seq_odometry_nees_inside_eff",
+           "the same for dead reckoning, whose covariance is its exact noise model (the "
+           "yardstick's check)", ">=", len(LOCALIZATION_SCENARIOS)),
     Target("localization", "seq_icp_nees",
            "mean NEES, default icp covariance, sequence, every frame (3 DOF: ~3)"),
     Target("localization", "seq_icp_nees_pooled_inside",
@@ -146,6 +152,10 @@ TARGETS: tuple[Target, ...] = (
       for s in LOCALIZATION_SCENARIOS),
     *(Target("localization", f"seq_icp_nees_inside@{s}",
              f"mean NEES inside its 95 % chi-square bounds, sequence, {s}", "==", True)
+      for s in LOCALIZATION_SCENARIOS),
+    *(Target("localization", f"seq_icp_nees_inside_eff@{s}",
+             f"mean NEES inside its 95 % bounds for correlated frames, sequence, {s}", "==",
+             True)
       for s in LOCALIZATION_SCENARIOS),
     # bench scale (not in bench all): the longest route against the shortest, worse kind
     Target("scale", "peak_rss_ratio", "peak memory, longest route / shortest", "<=", 1.3, "x"),

@@ -256,15 +256,43 @@ def nees(e: np.ndarray, P: np.ndarray) -> float:
         return float("nan")
 
 
-def nees_bounds(n: int, dof: int = 3, level: float = 0.95) -> tuple[float, float]:
+def nees_bounds(n: float, dof: int = 3, level: float = 0.95) -> tuple[float, float]:
     """Two-sided ``level`` bounds of the mean of ``n`` NEES samples of ``dof`` degrees of freedom.
 
     ``n`` times the mean is chi-square with ``dof n`` degrees of freedom (independent samples):
-    ``chi2.ppf([a/2, 1 - a/2], dof n) / n``.
+    ``chi2.ppf([a/2, 1 - a/2], dof n) / n``. ``n`` may be an effective sample size
+    (:func:`effective_samples`, not an integer) for a series whose samples are correlated.
     """
     a = 1.0 - level
-    lo, hi = chi2.ppf([a / 2, 1 - a / 2], dof * int(n)) / int(n)
+    n = float(n)
+    lo, hi = chi2.ppf([a / 2, 1 - a / 2], dof * n) / n
     return float(lo), float(hi)
+
+
+def effective_samples(x: np.ndarray) -> float:
+    """The effective number of independent samples of the series ``x`` (in its order).
+
+    ``n / tau`` with the integrated autocorrelation time ``tau = 1 + 2 sum_k rho_k`` estimated
+    by Geyer's initial positive sequence (Geyer, "Practical Markov chain Monte Carlo",
+    Statistical Science 1992): the sums of adjacent pairs of autocorrelations ``rho_2m +
+    rho_2m+1`` are added while they are positive. A mean of ``n`` correlated samples varies as
+    one of ``n / tau`` independent ones. Clipped to ``[1, n]``; ``n`` for fewer than 4 samples
+    or a constant series.
+    """
+    x = np.asarray(x, np.float64).ravel()
+    n = len(x)
+    d = x - x.mean() if n else x
+    v = float(d @ d) / n if n else 0.0
+    if n < 4 or v <= 0.0:
+        return float(n)
+    acf = np.correlate(d, d, "full")[n - 1:] / (n * v)  # rho_0 (= 1) ... rho_n-1
+    tau = -1.0
+    for m in range(n // 2):
+        pair = acf[2 * m] + acf[2 * m + 1]
+        if pair <= 0.0:
+            break
+        tau += 2.0 * pair
+    return float(np.clip(n / max(tau, 1e-12), 1.0, n))
 
 
 def isotropic_sigma(P: np.ndarray) -> tuple[float, float]:

@@ -122,6 +122,28 @@ def test_nees_figures_by_hand():
     assert fig["seq_icp_nees_hi"] == round(nees_bounds(5)[1], 3)
     assert fig["seq_icp_nees_pooled_inside"] is False
     assert not any(k.startswith("seq_kiss_icp") for k in fig)
+    # under 4 samples the effective sample size is the count: the same bounds
+    assert fig["seq_icp_nees_neff@a"] == 3.0 and fig["seq_icp_nees_hi_eff@a"] == round(hi3, 3)
+    assert fig["seq_icp_nees_inside_eff@a"] is True and fig["seq_icp_nees_inside_eff"] == 1
+
+
+def test_correlated_frames_widen_the_bounds_by_their_effective_sample_size():
+    from sim.bench.localization_sequence import nees_figures
+    from sim.robot.covariance import nees_bounds
+
+    # 40 frames whose NEES holds for 10 frames at a time (4 independent draws): their mean,
+    # 5.0, is outside the bounds of 40 independent samples (about 2.3-3.8) ...
+    x = np.repeat([1.0, 6.0, 2.0, 11.0], 10)  # mean 5.0
+    fig: dict = {}
+    nees_figures(fig, {"s": {"icp": {"nees": x.tolist(), "nees_raw": x.tolist()}}})
+    lo, hi = nees_bounds(40)
+    assert fig["seq_icp_nees@s"] == 5.0 and not lo <= 5.0 <= hi
+    assert fig["seq_icp_nees_inside@s"] is False
+    # ... but the series has only a few independent samples, whose bounds hold it
+    neff = fig["seq_icp_nees_neff@s"]
+    assert 1.0 <= neff < 10.0
+    assert fig["seq_icp_nees_lo_eff@s"] < 5.0 < fig["seq_icp_nees_hi_eff@s"]
+    assert fig["seq_icp_nees_inside_eff@s"] is True
 
 
 def test_nees_targets_cover_the_benchmarks_scenarios():

@@ -7,6 +7,7 @@ import pytest
 from sim.robot.covariance import (
     REGISTRATION_INFLATION,
     PoseCovariance,
+    effective_samples,
     isotropic_sigma,
     nees,
     nees_bounds,
@@ -142,6 +143,23 @@ def test_planar_error_wraps_yaw_and_isotropic_sigma_takes_the_worst_direction():
     np.testing.assert_allclose(e, [0.5, -0.5, np.deg2rad(-2.0)], atol=1e-12)
     sm, sd = isotropic_sigma(np.diag([0.01, 0.04, np.deg2rad(2.0) ** 2]))
     assert (sm, sd) == (pytest.approx(0.2), pytest.approx(2.0))
+
+
+def test_effective_samples_of_independent_and_of_ar1_series():
+    rng = np.random.default_rng(0)
+    n = 20000
+    assert effective_samples(rng.normal(size=n)) == pytest.approx(n, rel=0.1)
+    # AR(1) with phi = 0.8: tau = (1 + phi) / (1 - phi) = 9
+    e = rng.normal(size=n)
+    x = np.empty(n)
+    x[0] = e[0]
+    for i in range(1, n):
+        x[i] = 0.8 * x[i - 1] + e[i]
+    assert effective_samples(x) == pytest.approx(n / 9, rel=0.15)
+    assert effective_samples([1.0, 2.0, 3.0]) == 3.0  # too short to tell
+    assert effective_samples(np.full(50, 2.0)) == 50.0  # constant: nothing to correlate
+    # anticorrelated: never more than the count
+    assert effective_samples(np.tile([1.0, -1.0], 50)) <= 100.0
 
 
 def test_sensor_covariance_turns_into_the_sensor_frame_and_adds_the_mount_lever():
