@@ -22,11 +22,13 @@ the result adds ``baseline`` (the same stages with ``mobile_sam_eager``, segment
 :class:`lasersam.segmenters.mobile_sam.MobileSamOptions` alone and of the chosen defaults,
 as a ratio to the eager baseline, with the mask IoU against the baseline's masks. All variants
 are timed in interleaved rounds, so a shared machine's load shifts them alike; compare ratios.
-With ``mobile_sam`` the result also has ``map_reused``: the whole frame with both views encoded
-against the frame with the map view's embedding reused (``[perception] camera_at = "vertex"``:
-the map view is the same for every frame at a teach vertex, so only the live view is encoded),
-in interleaved rounds on the same detector; ``--no-levers`` skips the eager baseline and the
-levers (minutes on a loaded 2-core CPU).
+With ``mobile_sam`` the result also has ``flops`` (GFLOP per frame, counted on the encoder,
+the achieved GFLOP/s over the segment stage, and the nominal peak of the CPU's flags and clock:
+:func:`lasersam.segmenters.mobile_sam.flops.frame_flops`) and ``map_reused``: the whole
+frame with both views encoded against the frame with the map view's embedding reused
+(``[perception] camera_at = "vertex"``: the map view is the same for every frame at a teach
+vertex, so only the live view is encoded), in interleaved rounds on the same detector;
+``--no-levers`` skips the eager baseline and the levers (minutes on a loaded 2-core CPU).
 """
 
 from __future__ import annotations
@@ -310,6 +312,21 @@ def format_lever_table(result: dict[str, Any]) -> str:
              f"{'yes' if cpu.get('bf16') else 'no (bf16 levers not run, never a default)'}; "
              f"INT8 (VNNI) hardware: {'yes (INT8 on by default)' if cpu.get('int8') else 'no'}; "
              f"OpenVINO: {' '.join(cpu.get('openvino') or []) or '-'}"]
+    fl = result.get("flops")
+    if fl:
+        def g(v: Any, unit: str) -> str:
+            return "-" if v is None else f"{v:g} {unit}"
+
+        lines.append(
+            f"work: {fl['gflop_per_frame']:g} GFLOP per frame ({fl['images_per_frame']:g} "
+            f"encoder passes at {fl['encoder_input'][0]} x {fl['encoder_input'][1]}, "
+            f"{fl['encoder_gflop_per_image']:g} GFLOP each); achieved "
+            f"{g(fl['achieved_gflops'], 'GFLOP/s')} over the segment stage; nominal peak "
+            f"of {fl['cores']} cores at {g(fl['clock_ghz'], 'GHz')}: fp32 "
+            f"{g(fl['peak_fp32_gflops'], 'GFLOP/s')}, bf16 {g(fl['peak_bf16_gflops'], 'GFLOP/s')}"
+            f", int8 {g(fl['peak_int8_gops'], 'GOP/s')}")
+    if not result.get("levers"):
+        return "\n".join(lines)
     head = ("lever", "segment ms", "encoder", "decoder", "cpu ms", "x eager", "IoU mean",
             "IoU min")
     rows = [head]
@@ -350,6 +367,7 @@ def run_benchmark(
     _ = det.segmenter
     t_load = (time.perf_counter() - t0) * 1e3
     _no_content_cache(det.segmenter)  # every timed detection encodes its views
+    encoded0 = getattr(det.segmenter, "encoded_images", None)
     first, runs, cpu = _detect_timings(det, scene, repeats)
     m = pointwise_metrics(first.changed, scene["truth"], first.in_view)
     result: dict[str, Any] = {
@@ -393,6 +411,12 @@ def run_benchmark(
         result["torch_threads"] = torch.get_num_threads()
         result["cpu_count"] = os.cpu_count()
     if segmenter == "mobile_sam":
+        from lasersam.segmenters.mobile_sam.flops import frame_flops
+
+        encoded = det.segmenter.encoded_images - (encoded0 or 0)
+        result["flops"] = frame_flops(det.segmenter, first.live_view.rgb.shape[:2],
+                                      encoded / (repeats + 1), result["segment_ms"],
+                                      result["cpu"]["flags"])
         result["map_reused"] = _map_reused(det, scene, repeats)
     if segmenter == "mobile_sam" and levers:
         base = LaserSAM(LaserSAMConfig(segmenter="mobile_sam_eager", checkpoint=checkpoint))

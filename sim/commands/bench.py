@@ -205,7 +205,7 @@ def run(args: argparse.Namespace) -> int:
             from sim.bench.scale import format_runs_table
 
             print("\n" + format_runs_table(result["runs"]))
-        if "levers" in result:  # mobile_sam: the CPU and each lever, as a table
+        if "levers" in result or "flops" in result:  # mobile_sam: the CPU, its work, levers
             from lasersam.bench import format_lever_table
 
             print("\n" + format_lever_table(result))
