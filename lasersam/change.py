@@ -70,9 +70,7 @@ from lasersam.types import (
     transform_points,
 )
 from lasersam.views import VirtualView, render_virtual_view
-from lasersam.visibility import (
-    keep_3d_evidence,
-)
+from lasersam.visibility import keep_3d_evidence
 
 
 def mask_iou(a: NDArray[np.bool_], b: NDArray[np.bool_]) -> float:
