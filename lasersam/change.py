@@ -46,7 +46,7 @@ from numpy.typing import NDArray
 from lasersam.align import Alignment, SelfCheck
 from lasersam.baselines import diff3d_baseline, pixel_baseline
 from lasersam.cloud_evidence import cloud_visibility, removed_objects
-from lasersam.config import LaserSAMConfig, SelfCheckConfig, as_config
+from lasersam.config import LaserSAMConfig, SelfCheckConfig, as_config, check_pose_covariance
 from lasersam.detection import ChangeInstance, Detection, backproject_mask, empty_detection
 from lasersam.map_index import MapIndex
 from lasersam.parallel import beside, single_threaded_blas
@@ -183,9 +183,7 @@ class LaserSAM:
         sm, sd = (base.pose_sigma_m, base.pose_sigma_deg) if pose_sigma is None else pose_sigma
         if not (np.isfinite(sm) and np.isfinite(sd) and sm >= 0 and sd >= 0):
             raise LaserSAMError(f"pose_sigma must be finite and >= 0, got {pose_sigma}")
-        if pose_cov is not None:
-            base.with_pose_covariance(pose_cov)  # checked here: one clear error
-        pose = (float(sm), float(sd)) if pose_cov is None else np.asarray(pose_cov, np.float64)
+        pose = (float(sm), float(sd)) if pose_cov is None else check_pose_covariance(pose_cov)
         try:
             with single_threaded_blas():  # lasersam.parallel: spinning BLAS workers steal a core
                 return self._detect(map_cloud, live_cloud, T_cam_map, T_cam_live, map_key,

@@ -270,15 +270,9 @@ class LaserSAMConfig(BaseModel):
         displacement into a distance along its own normal. An isotropic ``cov`` (``sigma^2``
         in x and y) gives exactly :meth:`with_pose_uncertainty`'s tolerances.
         """
-        P = np.asarray(cov, np.float64)
-        if P.shape != (3, 3) or not np.all(np.isfinite(P)):
-            raise LaserSAMError(f"pose_cov must be a finite (3, 3) covariance, got shape "
-                                f"{P.shape}")
+        P = check_pose_covariance(cov)
         S = 0.5 * (P[:2, :2] + P[:2, :2].T)
         lam = np.linalg.eigvalsh(S)
-        scale = max(float(np.abs(P).max()), 1e-300)
-        if lam[0] < -1e-9 * scale or P[2, 2] < 0:
-            raise LaserSAMError(f"pose_cov must be positive semi-definite, got {P.tolist()}")
         sm = float(np.sqrt(max(lam[-1], 0.0)))
         sd = float(np.rad2deg(np.sqrt(P[2, 2])))
         out = self.with_pose_uncertainty(sm, sd)
@@ -299,6 +293,17 @@ class LaserSAMConfig(BaseModel):
         if name not in SEGMENTERS:
             raise ValueError(f"unknown segmenter {name!r}; known: {', '.join(sorted(SEGMENTERS))}")
         return name
+
+
+def check_pose_covariance(cov: object) -> NDArray:
+    """``cov`` as a (3, 3) float64 covariance (x, y, yaw), or one :class:`LaserSAMError`."""
+    P = np.asarray(cov, np.float64)
+    if P.shape != (3, 3) or not np.all(np.isfinite(P)):
+        raise LaserSAMError(f"pose_cov must be a finite (3, 3) covariance, got shape {P.shape}")
+    lam = np.linalg.eigvalsh(0.5 * (P[:2, :2] + P[:2, :2].T))
+    if lam[0] < -1e-9 * max(float(np.abs(P).max()), 1e-300) or P[2, 2] < 0:
+        raise LaserSAMError(f"pose_cov must be positive semi-definite, got {P.tolist()}")
+    return P
 
 
 def as_config(config: object) -> LaserSAMConfig:
